@@ -1,0 +1,34 @@
+"""The exceptions flexsim raises.
+
+Every message names the field or stage, the offending value and what would fix it, so the CLI can
+print it as one line. Catch :class:`FlexsimError` to handle all of them.
+"""
+
+
+class FlexsimError(Exception):
+    """Base class of every error flexsim raises on purpose."""
+
+
+class SpecError(FlexsimError, ValueError):
+    """An arm or design specification is missing, malformed or physically impossible."""
+
+
+class SynthesisError(FlexsimError, RuntimeError):
+    """A controller synthesis was infeasible, failed in the solver, or did not verify."""
+
+
+class SimulationDiverged(FlexsimError, RuntimeError):
+    """A simulation produced NaN or runaway motion.
+
+    Attributes
+    ----------
+    time_s : numpy.ndarray or None
+        Time stamps of the samples computed before the divergence was detected.
+    trace : dict or None
+        Whatever was computed up to that point, keyed by signal name (time-first arrays).
+    """
+
+    def __init__(self, message, time_s=None, trace=None):
+        super().__init__(message)
+        self.time_s = time_s
+        self.trace = trace

@@ -1,0 +1,259 @@
+"""Arm specification: the one source of physical truth for the FEM and the MuJoCo models.
+
+An :class:`ArmSpec` is a frozen dataclass in SI units, loaded from TOML by :func:`load_arm_spec`
+(see ``models/two_link.toml`` for every key, documented). Validation happens once, here: a spec
+that exists is physically possible, so the model builders never check it again.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import SpecError
+
+__all__ = ["LinkSpec", "ArmSpec", "load_arm_spec", "arm_spec_from_dict", "DEFAULT_ARM_SPEC_PATH"]
+
+DEFAULT_ARM_SPEC_PATH = Path(__file__).resolve().parent.parent / "models" / "two_link.toml"
+
+
+@dataclass(frozen=True)
+class LinkSpec:
+    """One flexible link: a uniform Euler–Bernoulli beam of rectangular cross-section.
+
+    The link bends in the arm's plane, about the axis along its width, so the thickness is the
+    dimension that sets its flexural rigidity.
+    """
+
+    length_m: float
+    thickness_m: float
+    width_m: float
+    mass_per_length_kg_m: float
+    youngs_modulus_pa: float
+
+    @property
+    def area_moment_m4(self) -> float:
+        """Second moment of area for in-plane bending, w h³ / 12."""
+        return self.width_m * self.thickness_m**3 / 12.0
+
+    @property
+    def flexural_rigidity_n_m2(self) -> float:
+        """EI, in N·m²."""
+        return self.youngs_modulus_pa * self.area_moment_m4
+
+    @property
+    def density_kg_m3(self) -> float:
+        """Material density implied by the mass per length and the cross-section."""
+        return self.mass_per_length_kg_m / (self.width_m * self.thickness_m)
+
+    @property
+    def mass_kg(self) -> float:
+        return self.mass_per_length_kg_m * self.length_m
+
+
+@dataclass(frozen=True)
+class ArmSpec:
+    """A planar two-link flexible arm.
+
+    Attributes
+    ----------
+    link1, link2 : LinkSpec
+        Upper arm and forearm.
+    initial_angles_rad : tuple of float
+        (θ1, θ2) of the configuration the linear model is taken at; θ2 is relative to link 1's tip.
+    hub_inertia_kg_m2 : float
+        Rigid shoulder hub turning with θ1 (zero in the paper).
+    elbow_motor_mass_kg, elbow_motor_inertia_kg_m2 : float
+        Elbow motor carried at link 1's tip; its housing turns with link 1's tip slope.
+    payload_mass_kg, payload_inertia_kg_m2 : float
+        Payload at link 2's tip; it turns with link 2's tip slope.
+    shoulder_armature_kg_m2, elbow_armature_kg_m2 : float
+        Reflected rotor inertia of each motor, on the joint coordinate alone (MuJoCo's
+        ``armature``).
+    stiffness_damping_s : float
+        β of the stiffness-proportional damping D = βK (mode i gets ζ = β ωᵢ / 2); MuJoCo hinge
+        damping β·k realizes the same law.
+    modal_damping_ratio : float
+        Extra damping ratio given to every flexible mode of the FEM model (linear model only).
+    elements_per_link : int
+        Euler–Bernoulli elements per link in the FEM model.
+    segments_per_link : int
+        Rigid pieces per link in the MuJoCo model.
+    gravity : bool
+        Gravity along −z (perpendicular to the plane of motion); off in the paper.
+    name : str
+    """
+
+    link1: LinkSpec
+    link2: LinkSpec
+    initial_angles_rad: tuple[float, float] = (math.pi / 6, math.pi / 3)
+    hub_inertia_kg_m2: float = 0.0
+    elbow_motor_mass_kg: float = 0.0
+    elbow_motor_inertia_kg_m2: float = 0.0
+    payload_mass_kg: float = 0.0
+    payload_inertia_kg_m2: float = 0.0
+    shoulder_armature_kg_m2: float = 0.0
+    elbow_armature_kg_m2: float = 0.0
+    stiffness_damping_s: float = 0.0
+    modal_damping_ratio: float = 0.0
+    elements_per_link: int = 10
+    segments_per_link: int = 10
+    gravity: bool = False
+    name: str = "arm"
+    source: str | None = field(default=None, compare=False)
+
+    @property
+    def links(self) -> tuple[LinkSpec, LinkSpec]:
+        return (self.link1, self.link2)
+
+    def replace(self, **changes) -> "ArmSpec":
+        """A copy with some fields changed, validated like a freshly loaded spec."""
+        return arm_spec_from_dict(_to_dict(dataclasses.replace(self, **changes)), source=self.source)
+
+
+# --- loading and validation -------------------------------------------------------------------
+
+_LINK_KEYS = {f.name for f in dataclasses.fields(LinkSpec)}
+_INERTIA_KEYS = (
+    "hub_inertia_kg_m2",
+    "elbow_motor_mass_kg",
+    "elbow_motor_inertia_kg_m2",
+    "payload_mass_kg",
+    "payload_inertia_kg_m2",
+    "shoulder_armature_kg_m2",
+    "elbow_armature_kg_m2",
+)
+_DAMPING_KEYS = ("stiffness_damping_s", "modal_damping_ratio")
+_MODEL_KEYS = ("elements_per_link", "segments_per_link")
+_SECTIONS = {
+    "arm": ("name", "gravity", "initial_angles_rad"),
+    "link1": tuple(sorted(_LINK_KEYS)),
+    "link2": tuple(sorted(_LINK_KEYS)),
+    "inertia": _INERTIA_KEYS,
+    "damping": _DAMPING_KEYS,
+    "discretization": _MODEL_KEYS,
+}
+
+
+def _to_dict(spec: ArmSpec) -> dict:
+    return {
+        "arm": {"name": spec.name, "gravity": spec.gravity,
+                "initial_angles_rad": list(spec.initial_angles_rad)},
+        "link1": dataclasses.asdict(spec.link1),
+        "link2": dataclasses.asdict(spec.link2),
+        "inertia": {k: getattr(spec, k) for k in _INERTIA_KEYS},
+        "damping": {k: getattr(spec, k) for k in _DAMPING_KEYS},
+        "discretization": {k: getattr(spec, k) for k in _MODEL_KEYS},
+    }
+
+
+def _suggest(key, allowed):
+    import difflib
+
+    close = difflib.get_close_matches(key, allowed, n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _number(where, value, *, positive=False, nonnegative=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise SpecError(f"{where} = {value!r}: expected a finite number")
+    if positive and not value > 0:
+        raise SpecError(f"{where} = {value!r}: must be > 0")
+    if nonnegative and value < 0:
+        raise SpecError(f"{where} = {value!r}: must be >= 0 (use 0 for none)")
+    return float(value)
+
+
+def _count(where, value):
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise SpecError(f"{where} = {value!r}: must be a whole number >= 1")
+    return value
+
+
+def arm_spec_from_dict(data: dict, source: str | None = None) -> ArmSpec:
+    """Build and validate an :class:`ArmSpec` from the TOML layout (a dict of sections).
+
+    Raises
+    ------
+    SpecError
+        On an unknown section or key, a missing link field, or a value outside its allowed range.
+    """
+    where = f"{source}: " if source else ""
+    for section, body in data.items():
+        if section not in _SECTIONS:
+            raise SpecError(f"{where}unknown section [{section}]{_suggest(section, _SECTIONS)}; "
+                            f"allowed: {', '.join(_SECTIONS)}")
+        if not isinstance(body, dict):
+            raise SpecError(f"{where}[{section}] must be a table of keys")
+        for key in body:
+            if key not in _SECTIONS[section]:
+                raise SpecError(f"{where}unknown key {section}.{key}{_suggest(key, _SECTIONS[section])}; "
+                                f"allowed: {', '.join(_SECTIONS[section])}")
+
+    links = []
+    for name in ("link1", "link2"):
+        body = data.get(name)
+        if body is None:
+            raise SpecError(f"{where}missing section [{name}] with keys {', '.join(sorted(_LINK_KEYS))}")
+        missing = sorted(_LINK_KEYS - set(body))
+        if missing:
+            raise SpecError(f"{where}[{name}] is missing {', '.join(missing)}")
+        links.append(LinkSpec(**{k: _number(f"{where}{name}.{k}", body[k], positive=True)
+                                 for k in sorted(_LINK_KEYS)}))
+
+    arm = data.get("arm", {})
+    kwargs = {}
+    if "name" in arm:
+        if not isinstance(arm["name"], str) or not arm["name"]:
+            raise SpecError(f"{where}arm.name = {arm['name']!r}: must be a non-empty string")
+        kwargs["name"] = arm["name"]
+    if "gravity" in arm:
+        if not isinstance(arm["gravity"], bool):
+            raise SpecError(f"{where}arm.gravity = {arm['gravity']!r}: must be true or false")
+        kwargs["gravity"] = arm["gravity"]
+    if "initial_angles_rad" in arm:
+        angles = arm["initial_angles_rad"]
+        if not isinstance(angles, (list, tuple)) or len(angles) != 2:
+            raise SpecError(f"{where}arm.initial_angles_rad = {angles!r}: must be [theta1, theta2]")
+        angles = tuple(_number(f"{where}arm.initial_angles_rad[{i}]", a) for i, a in enumerate(angles))
+        for i, a in enumerate(angles):
+            if abs(a) > math.pi:
+                raise SpecError(f"{where}arm.initial_angles_rad[{i}] = {a!r}: must lie in [-pi, pi]")
+        kwargs["initial_angles_rad"] = angles
+    for key in _INERTIA_KEYS:
+        if key in data.get("inertia", {}):
+            kwargs[key] = _number(f"{where}inertia.{key}", data["inertia"][key], nonnegative=True)
+    for key in _DAMPING_KEYS:
+        if key in data.get("damping", {}):
+            kwargs[key] = _number(f"{where}damping.{key}", data["damping"][key], nonnegative=True)
+    for key in _MODEL_KEYS:
+        if key in data.get("discretization", {}):
+            kwargs[key] = _count(f"{where}discretization.{key}", data["discretization"][key])
+    return ArmSpec(link1=links[0], link2=links[1], source=source, **kwargs)
+
+
+def load_arm_spec(path: str | Path | None = None) -> ArmSpec:
+    """Load an arm specification from a TOML file (default: ``models/two_link.toml``).
+
+    Raises
+    ------
+    SpecError
+        If the file is missing, is not valid TOML, or holds a bad value (see
+        :func:`arm_spec_from_dict`).
+    """
+    path = Path(path) if path is not None else DEFAULT_ARM_SPEC_PATH
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SpecError(f"arm spec file {str(path)!r} not found; pass --config with an existing "
+                        f"TOML file such as models/two_link.toml") from None
+    except OSError as exc:
+        raise SpecError(f"arm spec file {str(path)!r} cannot be read: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{path}: not valid TOML ({exc})") from None
+    return arm_spec_from_dict(data, source=str(path))

@@ -1,0 +1,103 @@
+"""The arm spec holds Table I and refuses bad input with an error naming field, value and fix."""
+
+import math
+
+import pytest
+
+from flexsim.errors import SpecError
+from flexsim.spec import arm_spec_from_dict, load_arm_spec
+
+
+def test_paper_table_one(paper_spec):
+    s = paper_spec
+    assert (s.link1.length_m, s.link2.length_m) == (0.3, 0.3)
+    assert s.link1.thickness_m == 1.5e-3 and s.link2.thickness_m == 1e-3
+    assert s.link1.width_m == 30e-3 and s.link2.width_m == 25e-3
+    assert s.link1.mass_per_length_kg_m == 0.1993 and s.link2.mass_per_length_kg_m == 0.1107
+    assert s.initial_angles_rad == pytest.approx((math.pi / 6, math.pi / 3))
+    # Flexural rigidities quoted in DESIGN.md from Table I, and a titanium-like density.
+    assert s.link1.flexural_rigidity_n_m2 == pytest.approx(0.9602, rel=1e-4)
+    assert s.link2.flexural_rigidity_n_m2 == pytest.approx(0.2371, rel=1e-3)
+    assert 4300 < s.link1.density_kg_m3 < 4500
+    assert s.elements_per_link == 10 and not s.gravity
+    assert s.hub_inertia_kg_m2 == s.payload_mass_kg == s.elbow_motor_mass_kg == 0.0
+
+
+def _base():
+    link = dict(length_m=0.3, thickness_m=1e-3, width_m=0.02, mass_per_length_kg_m=0.1,
+                youngs_modulus_pa=1e11)
+    return {"link1": dict(link), "link2": dict(link)}
+
+
+@pytest.mark.parametrize("field", ["length_m", "thickness_m", "width_m", "mass_per_length_kg_m",
+                                   "youngs_modulus_pa"])
+@pytest.mark.parametrize("value", [0.0, -1.0])
+def test_non_positive_link_values(field, value):
+    data = _base()
+    data["link2"][field] = value
+    with pytest.raises(SpecError, match=rf"link2\.{field} = {value!r}: must be > 0"):
+        arm_spec_from_dict(data)
+
+
+@pytest.mark.parametrize("section,key", [("inertia", "hub_inertia_kg_m2"),
+                                         ("inertia", "payload_inertia_kg_m2"),
+                                         ("damping", "stiffness_damping_s"),
+                                         ("damping", "modal_damping_ratio")])
+def test_negative_inertia_or_damping(section, key):
+    data = _base()
+    data[section] = {key: -0.5}
+    with pytest.raises(SpecError, match=rf"{section}\.{key} = -0.5: must be >= 0"):
+        arm_spec_from_dict(data)
+
+
+def test_zero_elements():
+    data = _base()
+    data["discretization"] = {"elements_per_link": 0}
+    with pytest.raises(SpecError, match=r"elements_per_link = 0: must be a whole number >= 1"):
+        arm_spec_from_dict(data)
+
+
+def test_misspelt_key_suggests_the_right_one():
+    data = _base()
+    data["link1"]["lenght_m"] = data["link1"].pop("length_m")
+    with pytest.raises(SpecError, match=r"unknown key link1\.lenght_m \(did you mean 'length_m'\?\)"):
+        arm_spec_from_dict(data)
+
+
+def test_unknown_section():
+    data = _base()
+    data["payload"] = {}
+    with pytest.raises(SpecError, match=r"unknown section \[payload\]"):
+        arm_spec_from_dict(data)
+
+
+def test_missing_link_field():
+    data = _base()
+    del data["link1"]["youngs_modulus_pa"]
+    with pytest.raises(SpecError, match=r"\[link1\] is missing youngs_modulus_pa"):
+        arm_spec_from_dict(data)
+
+
+def test_wrong_type():
+    data = _base()
+    data["link1"]["width_m"] = "wide"
+    with pytest.raises(SpecError, match=r"link1\.width_m = 'wide': expected a finite number"):
+        arm_spec_from_dict(data)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(SpecError, match=r"not found; pass --config"):
+        load_arm_spec(tmp_path / "absent.toml")
+
+
+def test_invalid_toml(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text("[link1\nlength_m = 1\n")
+    with pytest.raises(SpecError, match="not valid TOML"):
+        load_arm_spec(p)
+
+
+def test_replace_validates(paper_spec):
+    assert paper_spec.replace(payload_mass_kg=0.05).payload_mass_kg == 0.05
+    with pytest.raises(SpecError, match="payload_mass_kg"):
+        paper_spec.replace(payload_mass_kg=-1.0)
