@@ -68,3 +68,53 @@ def plot_mode_shapes(model, path, count=4, scale_m=0.06):
                  f"{model.elements_per_link} elements per link")
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+def plot_comparison(modes, response, path, sweep=None):
+    """FEM against MuJoCo: traces of θ1, θ2, v_tip for one pulse, mode errors, and (optionally)
+    the amplitude sweep's NRMSE."""
+    ncols = 3 if sweep else 2
+    fig = plt.figure(figsize=(6 * ncols, 8))
+    grid = fig.add_gridspec(3, ncols)
+    t = response.time_s
+    nr = response.nrmse
+    rows = [("θ1 − θ1(0) (deg)", np.degrees(response.theta_fem[:, 0] - response.theta_fem[0, 0]),
+             np.degrees(response.theta_mujoco[:, 0] - response.theta_fem[0, 0]), nr["theta1"]),
+            ("θ2 − θ2(0) (deg)", np.degrees(response.theta_fem[:, 1] - response.theta_fem[0, 1]),
+             np.degrees(response.theta_mujoco[:, 1] - response.theta_fem[0, 1]), nr["theta2"]),
+            ("v_tip (mm)", 1e3 * response.v_tip_fem, 1e3 * response.v_tip_mujoco, nr["v_tip"])]
+    for i, (label, fem, mj, err) in enumerate(rows):
+        ax = fig.add_subplot(grid[i, 0])
+        ax.plot(t, fem, color="tab:orange", lw=2, label="FEM (linear)")
+        ax.plot(t, mj, color="tab:blue", lw=1, ls="--", label="MuJoCo (nonlinear)")
+        ax.set_ylabel(label)
+        ax.set_title(f"NRMSE {100 * err:.2f} %", fontsize=9, loc="right")
+        ax.grid(alpha=0.3)
+        if i == 0:
+            ax.legend(fontsize=8)
+            ax.set_title(f"pulse response, {response.amplitude_deg:g}° per joint", loc="left", fontsize=10)
+    ax.set_xlabel("time (s)")
+    ax = fig.add_subplot(grid[:, 1])
+    k = np.arange(1, len(modes.fem_hz) + 1)
+    ax.bar(k, 100 * modes.rel_err, color="tab:blue")
+    for ki, f, e in zip(k, modes.fem_hz, modes.rel_err):
+        ax.annotate(f"{f:.1f} Hz", (ki, 100 * e), textcoords="offset points",
+                    xytext=(0, -12 if e < 0 else 4), ha="center", fontsize=8)
+    ax.axhline(0, color="k", lw=0.8)
+    ax.set_xlabel("flexible mode")
+    ax.set_ylabel("MuJoCo − FEM (% of FEM)")
+    ax.set_title("natural frequencies")
+    ax.grid(alpha=0.3)
+    if sweep:
+        ax = fig.add_subplot(grid[:, 2])
+        amp = [r.joint_excursion_deg.max() for r in sweep]
+        for key, color in (("theta1", "tab:green"), ("theta2", "tab:red"), ("v_tip", "tab:purple")):
+            ax.loglog(amp, [100 * r.nrmse[key] for r in sweep], "o-", color=color, label=key)
+        ax.axhline(5, color="0.5", ls=":", lw=1)
+        ax.set_xlabel("largest joint motion of the nonlinear arm (deg)")
+        ax.set_ylabel("NRMSE of the linear prediction (%)")
+        ax.set_title("where the linear model stops predicting")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    return save_figure(fig, path)

@@ -1,0 +1,214 @@
+"""MJCF (MuJoCo) model of the flexible arm, generated from the same :class:`~flexsim.spec.ArmSpec`.
+
+Each link is laid out as the rigid finite element method does: it is cut into ``n`` segments of
+length ℓ = L/n, a spring hinge of stiffness k = EI/ℓ sits at the middle of each segment, and the
+rigid pieces between hinges are boxes of the true cross-section and density — half-length pieces
+at both ends, full-length ones between. The first piece of each link is rigid with its joint
+(the clamped-hub frame of the FEM model), and the elbow hinge rides on link 1's last piece, so the
+elbow angle is measured from link 1's tip tangent exactly as θ2 is in the FEM model.
+
+Stiffness-proportional damping D = βK becomes hinge damping β·k. The shoulder hub inertia and the
+motors' reflected rotor inertias become joint ``armature`` (they turn with the joint coordinate
+alone); the elbow-motor housing and the payload are child bodies at the link tips.
+
+Names a user can rely on (see :class:`~flexsim.mujoco_arm.MujocoArm`):
+
+- joints ``shoulder``, ``elbow``; flexible hinges ``link{k}_h{i}`` (i = 1…n)
+- bodies ``link{k}_p{i}`` (i = 0…n, root piece to tip piece)
+- sites ``link{k}_s{i}`` at the root (0), at every hinge (1…n) and at the tip (n+1)
+- actuators ``tau1``, ``tau2`` (torque motors, N·m); keyframe ``initial`` (the spec's angles)
+- sensors ``theta1``, ``theta2`` (joint angles), ``v_tip`` (link 2's tip position in link 2's
+  root frame: its y is the FEM's v_tip), ``shape_{k}_{i}`` (site positions)
+
+:func:`build_mjcf` is pure: the same spec and options always give the same text.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+from .errors import SpecError
+from .spec import ArmSpec
+
+__all__ = ["build_mjcf", "INTEGRATORS", "DEFAULT_TIMESTEP_MARGIN"]
+
+#: MuJoCo integrators accepted by :func:`build_mjcf`.
+INTEGRATORS = ("implicitfast", "Euler", "implicit", "RK4")
+
+#: Fraction of the explicit stability limit 2/ω_max used when the timestep is chosen automatically.
+DEFAULT_TIMESTEP_MARGIN = 0.5
+
+_COLORS = ("0.20 0.45 0.80 1", "0.95 0.55 0.15 1")
+
+
+def _f(x):
+    """Shortest round-trip text for a float, so generated files are stable and exact."""
+    return repr(float(x)) if x != int(x) or abs(x) >= 1e15 else f"{int(x)}"
+
+
+def _vec(*xs):
+    return " ".join(_f(x) for x in xs)
+
+
+def _check_options(segments, timestep_s, integrator):
+    if isinstance(segments, bool) or not isinstance(segments, int) or segments < 1:
+        raise SpecError(f"segments = {segments!r}: must be a whole number >= 1 (default 10)")
+    if timestep_s is not None and not (isinstance(timestep_s, (int, float)) and timestep_s > 0
+                                       and math.isfinite(timestep_s)):
+        raise SpecError(f"timestep_s = {timestep_s!r}: must be a positive number of seconds, "
+                        f"or None to choose it from the highest mode")
+    if integrator not in INTEGRATORS:
+        raise SpecError(f"integrator = {integrator!r}: must be one of {', '.join(INTEGRATORS)}")
+
+
+def _link_xml(spec: ArmSpec, k: int, n: int, inner: str, indent: str, root_x: float = 0.0) -> str:
+    """Nested bodies of link k (1 or 2), rooted at x = root_x in the parent; ``inner`` is placed
+    inside its tip piece."""
+    link = spec.links[k - 1]
+    le = link.length_m / n
+    ki = link.flexural_rigidity_n_m2 / le
+    damping = spec.stiffness_damping_s * ki
+    h, w = link.thickness_m, link.width_m
+    rgba = _COLORS[k - 1]
+    lengths = [le / 2] + [le] * (n - 1) + [le / 2]
+    # Build from the tip inwards so each piece can wrap the next.
+    body = inner
+    for i in range(n, -1, -1):
+        piece = lengths[i]
+        pad = indent + "  " * (i + 1)
+        lines = []
+        if i > 0:
+            lines.append(f'{pad}  <joint name="link{k}_h{i}" class="flex_hinge" stiffness="{_f(ki)}" '
+                         f'damping="{_f(damping)}"/>')
+        lines.append(f'{pad}  <geom name="link{k}_g{i}" type="box" size="{_vec(piece / 2, h / 2, w / 2)}" '
+                     f'pos="{_vec(piece / 2, 0, 0)}" density="{_f(link.density_kg_m3)}" rgba="{rgba}"/>')
+        lines.append(f'{pad}  <site name="link{k}_s{i}" pos="0 0 0" class="node"/>')
+        if i == n:
+            lines.append(f'{pad}  <site name="link{k}_s{n + 1}" pos="{_vec(piece, 0, 0)}" class="node"/>')
+        if body:
+            lines.append(body)
+        pos = root_x if i == 0 else lengths[i - 1]
+        head = f'{pad}<body name="link{k}_p{i}" pos="{_vec(pos, 0, 0)}">'
+        if i == 0:
+            joint = "shoulder" if k == 1 else "elbow"
+            armature = (spec.hub_inertia_kg_m2 + spec.shoulder_armature_kg_m2 if k == 1
+                        else spec.elbow_armature_kg_m2)
+            lines.insert(0, f'{pad}  <joint name="{joint}" class="motor_joint" armature="{_f(armature)}"/>')
+        body = "\n".join([head] + lines + [f"{pad}</body>"])
+    return body
+
+
+def _point_body(name, pos_x, mass, inertia, pad):
+    if mass == 0 and inertia == 0:
+        return ""
+    # MuJoCo needs a positive mass for a body with inertia; 1e-9 kg is nothing physically.
+    m = max(mass, 1e-9)
+    i = max(inertia, 1e-15)
+    return (f'{pad}<body name="{name}" pos="{_vec(pos_x, 0, 0)}">\n'
+            f'{pad}  <inertial pos="0 0 0" mass="{_f(m)}" diaginertia="{_vec(i, i, i)}"/>\n'
+            f'{pad}</body>')
+
+
+def build_mjcf(spec: ArmSpec, segments: int | None = None, timestep_s: float | None = None,
+               integrator: str = "implicitfast", timestep_margin: float = DEFAULT_TIMESTEP_MARGIN) -> str:
+    """MJCF text of the arm.
+
+    Parameters
+    ----------
+    spec : ArmSpec
+    segments : int, optional
+        Segments (spring hinges) per link; default the spec's ``segments_per_link``.
+    timestep_s : float, optional
+        Physics timestep. By default it is ``timestep_margin · 2/ω_max`` with ω_max the highest
+        natural frequency of this very chain (linearized in MuJoCo at the spec's angles): the
+        springs are integrated explicitly by every integrator but RK4, and need h < 2/ω_max.
+    integrator : {'implicitfast', 'Euler', 'implicit', 'RK4'}
+        ``implicitfast`` (default) treats the hinge damping implicitly and costs no more than
+        Euler.
+
+    Returns
+    -------
+    str
+        The MJCF document.
+    """
+    n = spec.segments_per_link if segments is None else segments
+    _check_options(n, timestep_s, integrator)
+    if timestep_s is None:
+        if not 0 < timestep_margin <= 1:
+            raise SpecError(f"timestep_margin = {timestep_margin!r}: must be in (0, 1]")
+        from .mujoco_arm import MujocoArm
+
+        probe = MujocoArm.from_xml(_document(spec, n, 1e-5, integrator))
+        omega_max = probe.linearize().omega_rad_s.max()
+        timestep_s = float(f"{timestep_margin * 2.0 / omega_max:.3g}")
+    return _document(spec, n, timestep_s, integrator)
+
+
+def _document(spec, n, timestep_s, integrator):
+    L1, L2 = spec.link1.length_m, spec.link2.length_m
+    le1, le2 = L1 / n, L2 / n
+    tip2 = "\n".join(x for x in [
+        _point_body("payload", le2 / 2, spec.payload_mass_kg, spec.payload_inertia_kg_m2,
+                    "  " * (n + 6))] if x)
+    link2 = _link_xml(spec, 2, n, tip2, "  " * (n + 4), root_x=le1 / 2)
+    motor = _point_body("elbow_motor", le1 / 2, spec.elbow_motor_mass_kg, spec.elbow_motor_inertia_kg_m2,
+                        "  " * (n + 4))
+    inner1 = "\n".join(x for x in (motor, link2) if x)
+    link1 = _link_xml(spec, 1, n, inner1, "    ")
+    gravity = "0 -9.81 0" if spec.gravity else "0 0 0"
+    shape_sensors = "\n".join(
+        f'    <framepos name="shape_{k}_{i}" objtype="site" objname="link{k}_s{i}"/>'
+        for k in (1, 2) for i in range(n + 2))
+    nq = 2 * (n + 1)
+    qpos = [0.0] * nq
+    qpos[0], qpos[n + 1] = spec.initial_angles_rad
+    reach = L1 + L2
+    return f"""<!-- Generated by flexsim.mjcf.build_mjcf from {quoteattr(Path(spec.source).name if spec.source else spec.name)}: do not edit by hand.
+     {n} segments per link, rigid-finite-element layout (half pieces at both ends, k = EI/l),
+     timestep {timestep_s} s ({integrator}). Rebuild with: flexsim model build -->
+<mujoco model={quoteattr(spec.name)}>
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{_f(timestep_s)}" integrator="{integrator}" gravity="{gravity}">
+    <flag contact="disable" energy="enable"/>
+  </option>
+  <size memory="1M"/>
+  <visual>
+    <global offwidth="1280" offheight="960"/>
+  </visual>
+  <default>
+    <geom contype="0" conaffinity="0"/>
+    <site size="{_f(0.004)}" rgba="0.1 0.1 0.1 1"/>
+    <default class="motor_joint">
+      <joint type="hinge" axis="0 0 1"/>
+    </default>
+    <default class="flex_hinge">
+      <joint type="hinge" axis="0 0 1"/>
+    </default>
+    <default class="node">
+      <site type="sphere"/>
+    </default>
+  </default>
+  <worldbody>
+    <light name="top" pos="0 0 2" dir="0 0 -1" directional="true"/>
+    <camera name="top" pos="{_vec(0.2, 0.2, 1.5)}" xyaxes="1 0 0 0 1 0"/>
+    <geom name="table" type="plane" size="{_vec(reach * 1.2, reach * 1.2, 0.01)}" pos="0 0 -0.02" rgba="0.9 0.9 0.9 1"/>
+    <geom name="hub" type="cylinder" size="{_vec(0.012, 0.015)}" pos="0 0 0" rgba="0.3 0.3 0.3 1"/>
+{link1}
+  </worldbody>
+  <actuator>
+    <motor name="tau1" joint="shoulder" gear="1"/>
+    <motor name="tau2" joint="elbow" gear="1"/>
+  </actuator>
+  <sensor>
+    <jointpos name="theta1" joint="shoulder"/>
+    <jointpos name="theta2" joint="elbow"/>
+    <framepos name="v_tip" objtype="site" objname="link2_s{n + 1}" reftype="body" refname="link2_p0"/>
+{shape_sensors}
+  </sensor>
+  <keyframe>
+    <key name="initial" qpos="{_vec(*qpos)}"/>
+  </keyframe>
+</mujoco>
+"""

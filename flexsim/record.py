@@ -1,0 +1,162 @@
+"""rerun recordings (rerun-sdk 0.41, pinned): whole runs sent through the columnar API.
+
+A recording is written headless to a temporary file beside the target and renamed when complete,
+so a crash never leaves a half-written ``.rrd``. Logging happens after the physics, from
+finished time-first arrays.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import shutil
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from .atomic import atomic_path
+
+__all__ = ["write_recording", "send_scalars", "send_shapes", "read_recording", "view", "rrb"]
+
+#: Colours per model/role, RGB 0–255.
+COLORS = {
+    "mujoco": (31, 119, 180),
+    "fem": (255, 127, 14),
+    "reference": (120, 120, 120),
+    "rigid": (200, 200, 200),
+    "tau1": (44, 160, 44),
+    "tau2": (214, 39, 40),
+}
+
+
+@contextlib.contextmanager
+def write_recording(path, application_id, blueprint=None):
+    """Yield a :class:`rerun.RecordingStream` saving to ``path``; the file appears complete or not
+    at all."""
+    with atomic_path(path) as tmp:
+        rec = rr.RecordingStream(application_id)
+        rec.save(str(tmp), default_blueprint=blueprint)
+        try:
+            yield rec
+        finally:
+            rec.flush()
+            rec.disconnect()
+
+
+def _time(time_s):
+    return [rr.TimeColumn("time", duration=np.asarray(time_s, dtype=float))]
+
+
+def send_scalars(rec, entity, time_s, values, names=None, colors=None, width=1.5):
+    """One time series per column of ``values`` (samples, channels) under ``entity``."""
+    values = np.asarray(values, dtype=float)
+    if values.ndim == 1:
+        values = values[:, None]
+    rec.send_columns(entity, indexes=_time(time_s), columns=rr.Scalars.columns(scalars=values))
+    style = {"widths": [width] * values.shape[1]}
+    if names is not None:
+        style["names"] = list(names)
+    if colors is not None:
+        style["colors"] = [list(c) for c in colors]
+    rec.log(entity, rr.SeriesLines(**style), static=True)
+
+
+def send_shapes(rec, entity, time_s, strips, color, radius=0.002):
+    """Line strips per frame: ``strips`` has shape (samples, nstrips, npoints, 2)."""
+    strips = np.asarray(strips, dtype=np.float32)
+    k, s = strips.shape[:2]
+    cols = rr.LineStrips2D.columns(strips=strips.reshape(k * s, *strips.shape[2:])).partition([s] * k)
+    rec.send_columns(entity, indexes=_time(time_s), columns=cols)
+    rec.log(entity, rr.LineStrips2D.from_fields(colors=[list(color)], radii=[radius]), static=True)
+
+
+def read_recording(path):
+    """Temporal row counts and component names per entity of a ``.rrd`` (for checks and tests).
+
+    Returns
+    -------
+    dict
+        entity path -> {"rows": int, "components": set of str}; ``"__blueprints__"`` -> count.
+    """
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(str(path))
+    out = {}
+    for chunk in reader.stream().to_chunks():
+        if chunk.is_static:
+            continue
+        entry = out.setdefault(chunk.entity_path, {"rows": 0, "components": set()})
+        entry["rows"] += chunk.num_rows
+        entry["components"] |= {n for n in chunk.to_record_batch().schema.names
+                                if ":" in n}
+    out["__blueprints__"] = len(reader.blueprints())
+    return out
+
+
+def view(path):
+    """Open a recording in the rerun viewer, or explain in one line why it cannot be opened here.
+
+    Returns the process exit status (0 on success).
+    """
+    import os
+    import subprocess
+    import sys
+
+    if not os.path.isfile(path):
+        print(f"flexsim view: error: {path!r} not found", file=sys.stderr)
+        return 2
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        print(f"flexsim view: no display on this machine; on a desktop run: rerun {path}", file=sys.stderr)
+        return 3
+    exe = shutil.which("rerun")
+    cmd = [exe, str(path)] if exe else [sys.executable, "-m", "rerun", str(path)]
+    return subprocess.call(cmd)
+
+
+def magnify_deflection(shape_xy, scale):
+    """Exaggerate each link's deflection in its own root frame, for display.
+
+    ``shape_xy`` is (samples, 2, npoints, 2), each link's points from root to tip with its first
+    two points on the root tangent. Link 2's root moves with link 1's magnified tip.
+    """
+    s = np.array(shape_xy, dtype=float)
+    out = np.empty_like(s)
+    offset = np.zeros(s.shape[:1] + (2,))
+    for k in range(s.shape[1]):
+        root = s[:, k, :1, :]
+        u = s[:, k, 1, :] - s[:, k, 0, :]
+        u /= np.linalg.norm(u, axis=-1, keepdims=True)
+        n = np.stack([-u[:, 1], u[:, 0]], axis=-1)
+        rel = s[:, k] - root
+        along = np.einsum("kpi,ki->kp", rel, u)
+        across = np.einsum("kpi,ki->kp", rel, n)
+        out[:, k] = root + offset[:, None, :] + along[..., None] * u[:, None] + scale * across[..., None] * n[:, None]
+        offset = out[:, k, -1] - s[:, k, -1]
+    return out
+
+
+def record_comparison(response, path, magnify=50.0):
+    """A ``.rrd`` of one FEM-vs-MuJoCo pulse: traces overlaid, both arms' shapes over time (true
+    and with deflection magnified)."""
+    r = response
+    t = r.time_s
+    fem, mj = COLORS["fem"], COLORS["mujoco"]
+    bp = rrb.Blueprint(rrb.Horizontal(
+        rrb.Vertical(*[rrb.TimeSeriesView(origin=f"/signals/{s}", name=s)
+                       for s in ("theta1", "theta2", "v_tip", "torque")]),
+        rrb.Vertical(rrb.Spatial2DView(origin="/arm", name="arm shape (true scale)"),
+                     rrb.Spatial2DView(origin="/arm_magnified", name=f"deflection x{magnify:g}")),
+        column_shares=[1, 1]))
+    with write_recording(path, "flexsim-compare", bp) as rec:
+        for i, name in enumerate(("theta1", "theta2")):
+            send_scalars(rec, f"signals/{name}/fem", t, r.theta_fem[:, i], ["FEM"], [fem])
+            send_scalars(rec, f"signals/{name}/mujoco", t, r.theta_mujoco[:, i], ["MuJoCo"], [mj])
+        send_scalars(rec, "signals/v_tip/fem", t, r.v_tip_fem, ["FEM"], [fem])
+        send_scalars(rec, "signals/v_tip/mujoco", t, r.v_tip_mujoco, ["MuJoCo"], [mj])
+        send_scalars(rec, "signals/torque", t, r.torque, ["tau1", "tau2"], [COLORS["tau1"], COLORS["tau2"]])
+        if r.shape_fem is not None:
+            send_shapes(rec, "arm/fem", t, r.shape_fem, fem, 0.003)
+            send_shapes(rec, "arm/mujoco", t, r.shape_mujoco, mj, 0.0015)
+            send_shapes(rec, "arm_magnified/fem", t, magnify_deflection(r.shape_fem, magnify), fem, 0.003)
+            send_shapes(rec, "arm_magnified/mujoco", t, magnify_deflection(r.shape_mujoco, magnify), mj, 0.0015)
+    return path
