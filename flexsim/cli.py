@@ -248,3 +248,145 @@ def _register_view(add):
 
 
 _EXTRA_COMMANDS.extend([_register_model, _register_compare, _register_view])
+
+
+# --- synth, sweep ---------------------------------------------------------------------------------
+
+def _synth_summary(d):
+    r = d.record
+    return {k: r[k] for k in ("name", "method", "n", "gamma", "nu", "gamma_bound", "nu_bound", "gamma_full_order",
+                              "nu_full_order", "stable_full_order", "order", "full_order", "time_s")} | {
+        "iterations": r["solver"]["iterations"], "status": r["solver"]["status"]}
+
+
+def _fmt(x, spec=".4g"):
+    return "—" if x is None else format(x, spec)
+
+
+def _cmd_synth(args):
+    from .arm_synthesis import save_controller, synthesize
+    from .design import load_design_spec
+    from .spec import load_arm_spec
+
+    spec = load_arm_spec(args.config)
+    design = load_design_spec(args.design)
+    if args.order is not None:
+        flex = (args.order - 12) // 2
+        if flex < 0 or 12 + 2 * flex != args.order:
+            raise SpecError(f"--order {args.order}: the design order is 4 rigid + 8 weight states + 2 per "
+                            f"flexible mode, so an even number >= 12")
+        design = type(design)(**{**design.to_dict(), "flexible_modes": flex}, source=design.source)
+    if args.method != "mixed" and args.n is not None:
+        raise SpecError("--n applies to --method mixed only")
+    print(f"synthesizing {args.method} controller (order {12 + 2 * design.flexible_modes}) ...", file=sys.stderr,
+          flush=True)
+    d = synthesize(spec, design, args.method, n=args.n if args.n is not None else 5.0)
+    out = args.out or f"controllers/{d.name}.npz"
+    save_controller(out, d)
+    summary = _synth_summary(d) | {"file": out}
+    if args.json:
+        _print_json(summary)
+        return 0
+    r = d.record
+    print(f"{d.name}: γ = {_fmt(r['gamma'])} (bound {_fmt(r['gamma_bound'])}), ν = {_fmt(r['nu'])} "
+          f"(bound {_fmt(r['nu_bound'])}) on the {r['order']}-state design plant")
+    print(f"  full-order FEM plant ({r['full_order']} states): stable = {r['stable_full_order']}, "
+          f"γ = {_fmt(r['gamma_full_order'])}, ν = {_fmt(r['nu_full_order'])}")
+    print(f"  solver {r['solver']['status']}, {r['solver']['iterations']} iterations, {r['time_s']:.1f} s; wrote {out}")
+    return 0
+
+
+def _register_synth(add):
+    p = add("synth", "Synthesize an H2, H∞ or mixed H2/H∞ controller for the arm by LMI, verified.")
+    p.add_argument("--method", required=True, choices=["h2", "hinf", "mixed"])
+    p.add_argument("--n", type=float, metavar="N", help="mixed: ‖T2‖₂ ≤ n·ν0 (default 5)")
+    p.add_argument("--order", type=int, metavar="R", help="design order (even, >= 12; default from the design spec: 24)")
+    p.add_argument("--config", metavar="F", help="arm spec TOML (default models/two_link.toml)")
+    p.add_argument("--design", metavar="F", help="design spec TOML (default models/design.toml)")
+    p.add_argument("--out", metavar="FILE.npz", help="default controllers/METHOD.npz (mixed: mixed_nN.npz)")
+    p.add_argument("--json", action="store_true", help="print a summary as JSON on stdout")
+    p.set_defaults(func=_cmd_synth)
+
+
+def _parse_ns(text):
+    try:
+        ns = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected numbers like 1,2,3,5") from None
+    if not ns or any(n <= 0 for n in ns):
+        raise argparse.ArgumentTypeError(f"{text!r}: every n must be > 0")
+    return ns
+
+
+def _cmd_sweep(args):
+    from pathlib import Path
+
+    from .arm_synthesis import paper_workflow, save_controller
+    from .atomic import write_text_atomic
+    from .design import load_design_spec
+    from .linear_loop import step_responses
+    from .plots import plot_pareto, plot_step_responses
+    from .spec import load_arm_spec
+
+    spec = load_arm_spec(args.config)
+    design = load_design_spec(args.design)
+    t_start = __import__("time").perf_counter()
+
+    def progress(msg):
+        print(f"  [{__import__('time').perf_counter() - t_start:5.1f} s] {msg}", file=sys.stderr, flush=True)
+
+    res = paper_workflow(spec, design, args.n, progress=progress)
+    out = Path(args.out)
+    rows = []
+    for label, d in [("h2", res["h2"]), ("hinf", res["hinf"])] + [(f"n={n:g}", d) for n, d in res["mixed"]]:
+        if isinstance(d, Exception):
+            rows.append({"design": label, "n": float(label[2:]), "error": str(d)})
+            continue
+        rows.append({"design": label} | _synth_summary(d))
+    mixed_rows = [r for r in rows if r["design"].startswith("n=")]
+    plot_pareto(mixed_rows, out / "pareto.png", res["nu0"])
+    arm = res["plants"].arm_full
+    responses = {}
+    t = None
+    for label, d in [("H2", res["h2"]), ("H∞", res["hinf"])] + [(f"n={n:g}", d) for n, d in res["mixed"]
+                                                               if not isinstance(d, Exception)]:
+        t, y = step_responses(arm, d.controller, duration_s=3.0)
+        responses[label] = y
+    plot_step_responses(t, {k: v for k, v in responses.items() if k.startswith("n=")}, out / "steps_mixed.png",
+                        "mixed H2/H∞ designs: linear closed loop on the full FEM plant (Fig. 7)")
+    plot_step_responses(t, {k: responses[k] for k in ("H2", "H∞")}, out / "steps_h2_hinf.png",
+                        "H2 and H∞ designs: linear closed loop on the full FEM plant (Fig. 5–6)")
+    if args.save:
+        for d in [res["h2"], res["hinf"]] + [d for _, d in res["mixed"] if not isinstance(d, Exception)]:
+            save_controller(Path(args.save) / f"{d.name}.npz", d)
+    table = ["| design | γ | ν | γ full order | ν full order | stable (full) | iterations | time (s) |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if "error" in r:
+            table.append(f"| {r['design']} | infeasible or failed: {r['error'][:90]} | | | | | | |")
+            continue
+        table.append(f"| {r['design']} | {_fmt(r['gamma'])} | {_fmt(r['nu'])} | {_fmt(r['gamma_full_order'])} | "
+                     f"{_fmt(r['nu_full_order'])} | {r['stable_full_order']} | {r['iterations']} | {r['time_s']:.1f} |")
+    text = "\n".join(table)
+    write_text_atomic(out / "sweep.md", f"ν0 = {res['nu0']:.5g}; workflow wall time {res['time_s']:.1f} s\n\n{text}\n")
+    if args.json:
+        _print_json({"nu0": res["nu0"], "time_s": res["time_s"], "designs": rows, "out": str(out)})
+        return 0
+    print(text)
+    print(f"ν0 = {res['nu0']:.5g}; whole workflow {res['time_s']:.1f} s; figures in {out}/")
+    return 0
+
+
+def _register_sweep(add):
+    p = add("sweep", "The paper's workflow: H2, H∞ and mixed designs over n (Fig. 7 trade-off).")
+    p.add_argument("--n", type=_parse_ns, default=[1, 2, 3, 5, 7, 10, 20], metavar="N1,N2,...",
+                   help="factors n of ‖T2‖₂ ≤ n·ν0 (default 1,2,3,5,7,10,20)")
+    p.add_argument("--config", metavar="F", help="arm spec TOML (default models/two_link.toml)")
+    p.add_argument("--design", metavar="F", help="design spec TOML (default models/design.toml)")
+    p.add_argument("--out", default="runs/sweep", metavar="DIR", help="figures and table (default runs/sweep)")
+    p.add_argument("--save", metavar="DIR", help="also save every controller into DIR")
+    p.add_argument("--json", action="store_true", help="print the table as JSON on stdout")
+    p.set_defaults(func=_cmd_sweep)
+
+
+_EXTRA_COMMANDS.extend([_register_synth, _register_sweep])

@@ -118,3 +118,53 @@ def plot_comparison(modes, response, path, sweep=None):
         ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+def plot_step_responses(t, responses, path, title):
+    """The paper's Fig. 5–8 layout: one column per stepped joint, rows θ1, θ2, v_tip.
+
+    ``responses`` maps a label to y of shape (2, K, ≥3) from
+    :func:`flexsim.linear_loop.step_responses` (or the MuJoCo equivalent).
+    """
+    fig, axes = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
+    rows = [("θ1 (rad)", 0, 1.0), ("θ2 (rad)", 1, 1.0), ("v_tip (mm)", 2, 1e3)]
+    for label, y in responses.items():
+        for j in range(2):
+            for i, (name, col, scale) in enumerate(rows):
+                axes[i, j].plot(t, scale * y[j][:, col], label=label, lw=1.4)
+    for j in range(2):
+        axes[0, j].set_title(f"unit step on r{j + 1}")
+        axes[-1, j].set_xlabel("time (s)")
+        for i, (name, _, _) in enumerate(rows):
+            axes[i, j].set_ylabel(name)
+            axes[i, j].grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def plot_pareto(rows, path, nu0=None):
+    """γ and ν against n for the mixed designs (the paper's trade-off)."""
+    ok = [r for r in rows if r.get("gamma") is not None]
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    n = [r["n"] for r in ok]
+    ax1.semilogx(n, [r["gamma"] for r in ok], "o-", label="γ (design plant)")
+    ax1.semilogx(n, [r["gamma_full_order"] for r in ok], "s--", label="γ (full FEM)")
+    ax1.semilogx(n, [r["nu"] for r in ok], "o-", label="ν = ‖T2‖₂ (design plant)")
+    if nu0:
+        ax1.semilogx(n, [k * nu0 for k in n], ":", color="0.5", label="bound n·ν0")
+    ax1.set_xlabel("n")
+    ax1.set_yscale("log")
+    ax1.grid(alpha=0.3, which="both")
+    ax1.legend(fontsize=8)
+    ax1.set_title("mixed H2/H∞: norms against n")
+    ax2.plot([r["nu"] for r in ok], [r["gamma"] for r in ok], "o-")
+    for r in ok:
+        ax2.annotate(f"n={r['n']:g}", (r["nu"], r["gamma"]), textcoords="offset points", xytext=(4, 4), fontsize=8)
+    ax2.set_xlabel("ν = ‖T2‖₂")
+    ax2.set_ylabel("γ = ‖[W1S; W2KS; W3T]‖∞")
+    ax2.set_title("Pareto front")
+    ax2.grid(alpha=0.3)
+    fig.tight_layout()
+    return save_figure(fig, path)

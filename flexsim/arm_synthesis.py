@@ -1,0 +1,233 @@
+"""The paper's synthesis workflow on the arm: H2, H∞ and mixed H2/H∞ designs, each verified on
+the design plant (inside :mod:`flexsim.synthesis`) and again on the full-order FEM plant, and
+saved as ``controllers/*.npz`` with a JSON record of how it was made.
+"""
+
+from __future__ import annotations
+
+import datetime
+import io
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import control
+import numpy as np
+
+from .atomic import atomic_path, write_text_atomic
+from .design import DesignPlants, DesignSpec, design_plants
+from .errors import SpecError, SynthesisError
+from .fem import arm_fem
+from .spec import ArmSpec
+from .synthesis import h2_norm, h2hinfsyn, h2syn_lmi, hinf_norm, hinfsyn_lmi
+from .synthesis.lmi import LmiOptions
+
+__all__ = ["ArmDesign", "synthesize", "paper_workflow", "save_controller", "load_controller",
+           "closed_loop_metrics", "METHODS"]
+
+METHODS = ("h2", "hinf", "mixed")
+
+
+@dataclass(frozen=True)
+class ArmDesign:
+    """One verified arm controller and its record (JSON-serializable)."""
+
+    method: str
+    controller: control.StateSpace
+    record: dict
+
+    @property
+    def name(self):
+        return self.record["name"]
+
+
+def _finite(x):
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def _channels(plants: DesignPlants):
+    zi = list(range(plants.nz_inf))
+    z2 = list(range(plants.nz_inf, plants.nz_inf + plants.nz2))
+    y = list(range(plants.nz_inf + plants.nz2, plants.nz_inf + plants.nz2 + plants.nmeas))
+    return zi, z2, y
+
+
+def closed_loop_metrics(plants: DesignPlants, K, full=True):
+    """Norms and stability of a controller on the full generalized plant (all channels).
+
+    Returns
+    -------
+    dict
+        ``stable``, ``max_pole_real``, ``gamma`` (z∞), ``nu`` (z2; None if infinite), ``nu_tip``
+        (H2 norm of r → v_tip, m/rad).
+    """
+    P = plants.full if full else plants.reduced
+    cl = P.lft(K, nu=plants.ncon, ny=plants.nmeas)
+    poles = np.linalg.eigvals(cl.A)
+    max_re = float(poles.real.max())
+    nz_inf, nz2 = plants.nz_inf, plants.nz2
+    out = {"stable": bool(max_re < 0), "max_pole_real": max_re}
+    if max_re < 0:
+        out["gamma"] = _finite(hinf_norm(cl[:nz_inf, :]))
+        out["nu"] = _finite(h2_norm(cl[nz_inf:nz_inf + nz2, :]))
+        # r → v_tip: the tip row of z2 is c_tip·v_tip.
+        tip_row = nz_inf + P.output_labels[nz_inf:].index("tip")
+        out["nu_tip"] = _finite(h2_norm(cl[tip_row, :]) / plants.design.tip_weight_per_m)
+    else:
+        out.update(gamma=None, nu=None, nu_tip=None)
+    return out
+
+
+def _versions():
+    import clarabel
+    import cvxpy
+    import mujoco
+    import scipy
+
+    from . import __version__
+
+    return {"flexsim": __version__, "numpy": np.__version__, "scipy": scipy.__version__,
+            "control": control.__version__, "cvxpy": cvxpy.__version__,
+            "clarabel": getattr(clarabel, "__version__", "?"), "mujoco": mujoco.__version__}
+
+
+def synthesize(spec: ArmSpec, design: DesignSpec, method: str, n=None, nu0=None, plants=None,
+               options: LmiOptions | None = None, name=None) -> ArmDesign:
+    """Synthesize and verify one arm controller.
+
+    Parameters
+    ----------
+    method : {'h2', 'hinf', 'mixed'}
+    n : float
+        Mixed only: minimize γ subject to ‖T2‖₂ ≤ n·ν0 (the paper's Eq. 24).
+    nu0 : float, optional
+        Mixed only: the H2-optimal value ν0 (computed by an H2 design if not given).
+
+    Raises
+    ------
+    SynthesisError
+        If the LMI fails, or the controller does not keep the full-order FEM plant stable.
+    """
+    if method not in METHODS:
+        raise SpecError(f"method {method!r}: must be one of {', '.join(METHODS)}")
+    t0 = time.perf_counter()
+    if plants is None:
+        plants = design_plants(arm_fem(spec), design)
+    P = plants.reduced
+    zi, z2, y = _channels(plants)
+    nmeas, ncon = plants.nmeas, plants.ncon
+    if method == "hinf":
+        result = hinfsyn_lmi(P[zi + y, :], nmeas, ncon, options=options)
+    elif method == "h2":
+        result = h2syn_lmi(P[z2 + y, :], nmeas, ncon, options=options)
+    else:
+        if n is None or not n > 0:
+            raise SpecError(f"--n {n!r}: the mixed design needs a factor n > 0 on ν0")
+        if nu0 is None:
+            nu0 = _nu0(spec, design, plants, options)
+        # At n = 1 the constraint ‖T2‖₂ ≤ ν0 leaves at best the H2 optimum, and with one
+        # Lyapunov pair shared with Eq. 16 usually nothing: the solver then says so.
+        result = h2hinfsyn(P, nmeas, ncon, plants.nz2, nu_max=n * nu0, options=options)
+    K = result.controller
+    design_metrics = closed_loop_metrics(plants, K, full=False)
+    full = closed_loop_metrics(plants, K, full=True)
+    if not full["stable"]:
+        raise SynthesisError(f"{method}: the controller stabilizes the {P.nstates}-state design plant but not the "
+                             f"{plants.full.nstates}-state full-order FEM plant (largest pole real part "
+                             f"{full['max_pole_real']:.3e}); keep more flexible modes or add roll-off")
+    if name is None:
+        name = method if method != "mixed" else f"mixed_n{n:g}"
+    record = {
+        "name": name, "method": method, "n": n, "nu0": nu0,
+        "order": int(P.nstates), "full_order": int(plants.full.nstates),
+        "controller_order": int(K.nstates),
+        "inputs": list(K.input_labels), "outputs": list(K.output_labels),
+        "gamma": _finite(result.gamma), "nu": _finite(result.nu),
+        "gamma_bound": _finite(result.gamma_bound), "nu_bound": _finite(result.nu_bound),
+        "design_plant": design_metrics,
+        "gamma_full_order": full["gamma"], "nu_full_order": full["nu"], "stable_full_order": full["stable"],
+        "full_order_plant": full,
+        "reduction_error_hinf": plants.reduction_error_hinf,
+        "solver": {"name": "CLARABEL", "status": result.status, "iterations": result.iterations,
+                   "solve_time_s": result.solve_time_s, "synthesis_time_s": result.time_s},
+        "time_s": time.perf_counter() - t0,
+        "theta_rad": list(spec.initial_angles_rad),
+        "arm_spec": spec.source, "design_spec": design.to_dict(), "design_spec_source": design.source,
+        "versions": _versions(),
+        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    }
+    return ArmDesign(method, K, record)
+
+
+def _nu0(spec, design, plants, options):
+    return synthesize(spec, design, "h2", plants=plants, options=options).record["nu"]
+
+
+def paper_workflow(spec, design, ns=(1, 2, 3, 5, 7, 10, 20), options=None, progress=None):
+    """H2, H∞ and one mixed design per n (the paper's Fig. 5–7), sharing one design plant.
+
+    Returns
+    -------
+    dict
+        ``h2``, ``hinf``: ArmDesign; ``mixed``: list of (n, ArmDesign or SynthesisError);
+        ``time_s``: wall time of the whole workflow.
+    """
+    t0 = time.perf_counter()
+    plants = design_plants(arm_fem(spec), design)
+    say = progress or (lambda msg: None)
+    say("H2 design")
+    h2 = synthesize(spec, design, "h2", plants=plants, options=options)
+    say("H∞ design")
+    hinf = synthesize(spec, design, "hinf", plants=plants, options=options)
+    mixed = []
+    nu0 = h2.record["nu_bound"] or h2.record["nu"]
+    for n in ns:
+        say(f"mixed design n = {n:g}")
+        try:
+            mixed.append((n, synthesize(spec, design, "mixed", n=n, nu0=nu0, plants=plants, options=options)))
+        except SynthesisError as exc:
+            mixed.append((n, exc))
+    return {"h2": h2, "hinf": hinf, "mixed": mixed, "nu0": nu0, "plants": plants,
+            "time_s": time.perf_counter() - t0}
+
+
+# --- files ----------------------------------------------------------------------------------------
+
+def save_controller(path, design: ArmDesign):
+    """Write ``path`` (.npz: A, B, C, D, signal names, the record as JSON) and ``path``.json,
+    both atomically."""
+    path = Path(path)
+    if path.suffix != ".npz":
+        raise SpecError(f"--out {str(path)!r}: controller files end in .npz")
+    K = design.controller
+    text = json.dumps(design.record, indent=2, sort_keys=True)
+    buf = io.BytesIO()
+    np.savez(buf, A=np.asarray(K.A), B=np.asarray(K.B), C=np.asarray(K.C), D=np.asarray(K.D),
+             inputs=np.array(K.input_labels), outputs=np.array(K.output_labels), record=np.array(text))
+    with atomic_path(path) as tmp:
+        Path(tmp).write_bytes(buf.getvalue())
+    write_text_atomic(path.with_suffix(".json"), text + "\n")
+    return path
+
+
+def load_controller(path):
+    """Read a controller file: (control.StateSpace, record dict).
+
+    Raises
+    ------
+    SpecError
+        If the file is missing or is not a flexsim controller.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise SpecError(f"controller file {str(path)!r} not found; make one with flexsim synth --out {path}")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            K = control.ss(z["A"], z["B"], z["C"], z["D"], inputs=[str(s) for s in z["inputs"]],
+                           outputs=[str(s) for s in z["outputs"]], name=path.stem)
+            record = json.loads(str(z["record"]))
+    except (KeyError, ValueError, OSError) as exc:
+        raise SpecError(f"{path}: not a flexsim controller file ({exc})") from None
+    return K, record

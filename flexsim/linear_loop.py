@@ -1,0 +1,93 @@
+"""The linear closed loop of an arm controller: continuous-time (the design's own view) and
+sampled-data (what the MuJoCo runs do), both on the FEM plant, simulated exactly.
+"""
+
+from __future__ import annotations
+
+import control
+import numpy as np
+
+from .linear_sim import simulate_zoh, zoh_discretize
+
+__all__ = ["closed_loop", "step_responses", "discretize_controller", "simulate_sampled_loop"]
+
+
+def closed_loop(arm, K):
+    """r → [θ1, θ2, v_tip, τ1, τ2] for u = K(r − θ); ``arm`` has outputs (θ1, θ2, v_tip).
+
+    Controllers that also measure v_tip (three inputs) get y = [r − θ; v_tip].
+    """
+    A, B, C = (np.asarray(M, float) for M in (arm.A, arm.B, arm.C))
+    Cth = C[:2]
+    ny = K.ninputs
+    Cy = np.vstack([-Cth, C[2:3]]) if ny == 3 else -Cth
+    Dyr = np.vstack([np.eye(2), np.zeros((1, 2))]) if ny == 3 else np.eye(2)
+    Ak, Bk, Ck, Dk = (np.asarray(M, float) for M in (K.A, K.B, K.C, K.D))
+    n, nk = A.shape[0], Ak.shape[0]
+    Acl = np.block([[A + B @ Dk @ Cy, B @ Ck], [Bk @ Cy, Ak]])
+    Bcl = np.vstack([B @ Dk @ Dyr, Bk @ Dyr])
+    Ccl = np.vstack([np.hstack([C, np.zeros((3, nk))]), np.hstack([Dk @ Cy, Ck])])
+    Dcl = np.vstack([np.zeros((3, 2)), Dk @ Dyr])
+    return control.ss(Acl, Bcl, Ccl, Dcl, inputs=["r1", "r2"],
+                      outputs=["theta1", "theta2", "v_tip", "tau1", "tau2"], name="closed_loop")
+
+
+def step_responses(arm, K, duration_s=3.0, dt_s=1e-3, amplitude_rad=1.0):
+    """Each reference stepped separately (the paper's Fig. 5–8).
+
+    Returns
+    -------
+    t : (K,) ; y : (2, K, 5)
+        y[j] is the response to a step on r_j: columns θ1, θ2, v_tip, τ1, τ2 (deviations).
+    """
+    cl = closed_loop(arm, K)
+    t = np.arange(int(round(duration_s / dt_s)) + 1) * dt_s
+    ys = []
+    for j in range(2):
+        r = np.zeros((len(t), 2))
+        r[:, j] = amplitude_rad
+        _, y = simulate_zoh(cl, r, dt_s)
+        ys.append(y)
+    return t, np.array(ys)
+
+
+def discretize_controller(K, rate_hz, method="tustin"):
+    """Sampled controller x[k+1] = Ad x[k] + Bd y[k], u[k] = Cd x[k] + Dd y[k] (Tustin by default,
+    which maps every stable controller pole inside the unit circle at any rate)."""
+    Kd = control.c2d(K, 1.0 / rate_hz, method=method)
+    return tuple(np.asarray(M, float) for M in (Kd.A, Kd.B, Kd.C, Kd.D))
+
+
+def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=False):
+    """The FEM plant (exact ZOH) under a sampled controller: the linear twin of a MuJoCo run.
+
+    Parameters
+    ----------
+    fem_ss : control.StateSpace
+        Outputs (θ1, θ2, v_tip) as deviations from ``theta0``.
+    Kd : tuple
+        From :func:`discretize_controller`.
+    reference : (K, 2)
+        Absolute joint references (rad) at each sample.
+
+    Returns
+    -------
+    theta : (K, 2) absolute; v_tip : (K,); tau : (K, 2)
+    """
+    Phi, Gam = zoh_discretize(np.asarray(fem_ss.A), np.asarray(fem_ss.B), dt_s)
+    C = np.asarray(fem_ss.C)
+    Ad, Bd, Cd, Dd = Kd
+    x = np.zeros(Phi.shape[0])
+    xk = np.zeros(Ad.shape[0])
+    ref = np.asarray(reference) - np.asarray(theta0)
+    out_y = np.empty((len(ref), 3))
+    out_u = np.empty((len(ref), 2))
+    for k in range(len(ref)):
+        y = C @ x
+        e = ref[k] - y[:2]
+        meas = np.concatenate([e, y[2:3]]) if measure_v_tip else e
+        u = Cd @ xk + Dd @ meas
+        out_y[k], out_u[k] = y, u
+        xk = Ad @ xk + Bd @ meas
+        x = Phi @ x + Gam @ u
+    return out_y[:, :2] + np.asarray(theta0), out_y[:, 2], out_u
