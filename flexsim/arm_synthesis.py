@@ -162,7 +162,8 @@ def synthesize(spec: ArmSpec, design: DesignSpec, method: str, n=None, nu0=None,
 
 
 def _nu0(spec, design, plants, options):
-    return synthesize(spec, design, "h2", plants=plants, options=options).record["nu"]
+    r = synthesize(spec, design, "h2", plants=plants, options=options).record
+    return r["nu_bound"] or r["nu"]
 
 
 def paper_workflow(spec, design, ns=(1, 2, 3, 5, 7, 10, 20), options=None, progress=None):

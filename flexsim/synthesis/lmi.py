@@ -25,6 +25,7 @@ Numerics that decide speed and accuracy here:
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import control
@@ -274,8 +275,10 @@ def _solve(problem, options, what):
         try:
             # accept_unknown: a stall close to the optimum still returns its iterate (status
             # "optimal_inaccurate"), which verification then accepts or rejects on its merits.
-            problem.solve(solver=cp.CLARABEL, verbose=options.verbose, tol_gap_abs=tol, tol_gap_rel=tol,
-                          tol_feas=tol, max_iter=options.max_iter, accept_unknown=True)
+            with warnings.catch_warnings():   # "may be inaccurate": status says so, verification decides
+                warnings.simplefilter("ignore", UserWarning)
+                problem.solve(solver=cp.CLARABEL, verbose=options.verbose, tol_gap_abs=tol, tol_gap_rel=tol,
+                              tol_feas=tol, max_iter=options.max_iter, accept_unknown=True)
             break
         except cp.error.SolverError as exc:
             if i == len(ladder) - 1:
