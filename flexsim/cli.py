@@ -390,3 +390,196 @@ def _register_sweep(add):
 
 
 _EXTRA_COMMANDS.extend([_register_synth, _register_sweep])
+
+
+# --- run, paper, demo -------------------------------------------------------------------------------
+
+def _metrics_table(m, lin=None):
+    """Readable metrics, MuJoCo beside the linear FEM twin."""
+    def row(label, key_path, scale=1.0, unit=""):
+        def get(d):
+            v = d
+            for k in key_path:
+                v = None if v is None else v.get(k)
+            return v
+        a = get(m)
+        b = get(lin) if lin else None
+        f = lambda v: "—" if v is None else (f"{v * scale:.4g}" if not isinstance(v, list) else
+                                             ", ".join(f"{x * scale:.4g}" for x in v))
+        return f"  {label:<34} {f(a):>20} {f(b):>20} {unit}"
+    lines = [f"  {'':<34} {'MuJoCo':>20} {'linear FEM':>20}"]
+    for j in ("theta1", "theta2"):
+        lines += [row(f"{j} rise time (10-90%)", (j, "rise_time_s"), unit="s"),
+                  row(f"{j} settling time (2%)", (j, "settling_time_s"), unit="s"),
+                  row(f"{j} overshoot", (j, "overshoot_pct"), unit="%"),
+                  row(f"{j} steady-state error", (j, "steady_state_error_rad"), 180 / math.pi, "deg")]
+    lines += [row("tip deflection peak", ("tip", "peak_m"), 1e3, "mm"),
+              row("tip deflection RMS", ("tip", "rms_m"), 1e3, "mm"),
+              row("residual vibration RMS", ("tip", "residual_rms_m"), 1e3, "mm"),
+              row("peak torque (tau1, tau2)", ("torque", "peak_nm"), unit="N m"),
+              row("control energy", ("torque", "energy_n2m2s"), unit="N^2 m^2 s")]
+    return "\n".join(lines)
+
+
+def _run_one(spec, arm, K, record, args, reference, out):
+    from .errors import SimulationDiverged
+    from .record import record_run
+    from .sim import RunOptions, run_closed_loop
+
+    options = RunOptions(duration_s=args.duration, rate_hz=args.rate, noise_std_rad=args.noise,
+                         seed=args.seed, torque_limit_nm=args.torque_limit)
+    try:
+        result = run_closed_loop(spec, arm, K, reference, options)
+        error = None
+    except SimulationDiverged as exc:
+        result, error = exc.trace, exc
+    if out:
+        record_run(result, out, title=f"flexsim {record.get('name', 'run')}")
+    return result, error
+
+
+def _reference_from_args(spec, args):
+    from .sim import Reference
+
+    start = args.start or spec.initial_angles_rad
+    target = args.target or (start[0] + math.radians(30), start[1] + math.radians(30))
+    return Reference(tuple(start), tuple(target), args.profile, args.move_time)
+
+
+def _cmd_run(args):
+    from pathlib import Path
+
+    from .arm_synthesis import load_controller
+    from .mujoco_arm import MujocoArm
+    from .spec import load_arm_spec
+
+    if args.duration <= 0:
+        raise SpecError(f"--duration {args.duration!r}: must be > 0 s")
+    if args.move_time <= 0:
+        raise SpecError(f"--move-time {args.move_time!r}: must be > 0 s")
+    if args.rate <= 0:
+        raise SpecError(f"--rate {args.rate!r}: must be > 0 Hz")
+    K, record = load_controller(args.controller)
+    spec = load_arm_spec(args.config)
+    arm = MujocoArm.from_spec(spec, args.segments)
+    reference = _reference_from_args(spec, args)
+    out = args.out or f"runs/{Path(args.controller).stem}.rrd"
+    result, error = _run_one(spec, arm, K, record, args, reference, out)
+    summary = {"controller": args.controller, "profile": reference.profile, "start_rad": list(reference.start_rad),
+               "target_rad": list(reference.target_rad), "stable": result.stable, "recording": out,
+               **{k: result.metrics.get(k) for k in ("theta1", "theta2", "tip", "torque")},
+               "linear": result.linear_metrics}
+    if args.json:
+        _print_json(summary)
+    else:
+        print(f"{record.get('name', args.controller)} on MuJoCo ({arm.segments} segments, {args.rate:g} Hz control, "
+              f"{result.info['substeps']} physics steps per sample): {reference.profile} from "
+              f"({', '.join(f'{math.degrees(a):.1f}' for a in reference.start_rad)}) deg to "
+              f"({', '.join(f'{math.degrees(a):.1f}' for a in reference.target_rad)}) deg")
+        if result.metrics:
+            print(_metrics_table(result.metrics, result.linear_metrics))
+        print(f"recording: {out}  (open with: flexsim view {out})")
+    if error is not None:
+        print(f"flexsim run: error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _add_run_options(p, duration=3.0):
+    p.add_argument("--duration", type=float, default=duration, metavar="T", help=f"seconds simulated (default {duration:g})")
+    p.add_argument("--rate", type=float, default=1000.0, metavar="HZ", help="control sample rate (default 1000)")
+    p.add_argument("--noise", type=float, default=0.0, metavar="RAD", help="joint-angle sensor noise, std (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    p.add_argument("--torque-limit", type=float, metavar="NM", help="saturate each torque at ±NM")
+    p.add_argument("--config", metavar="F", default=str(_damped()),
+                   help="arm spec TOML (default models/two_link_damped.toml: Table I with beta = 2e-5 s; the "
+                        "undamped paper preset leaves its kHz modes marginally unstable under any feedback)")
+    p.add_argument("--segments", type=_positive_int, metavar="N", help="MuJoCo segments per link (default: spec)")
+
+
+def _damped():
+    from .spec import DAMPED_ARM_SPEC_PATH
+
+    return DAMPED_ARM_SPEC_PATH
+
+
+def _register_run(add):
+    p = add("run", "Run a controller in closed loop on the nonlinear MuJoCo arm, headless, recorded.")
+    p.add_argument("--controller", required=True, metavar="F", help="controllers/*.npz")
+    p.add_argument("--start", type=_angles, metavar="A,B", help="start angles (default: spec's initial angles)")
+    p.add_argument("--target", type=_angles, metavar="A,B", help="target angles, rad or deg suffix (default start + 30deg each)")
+    p.add_argument("--profile", choices=["step", "quintic"], default="quintic", help="reference (default quintic)")
+    p.add_argument("--move-time", type=float, default=1.0, metavar="T", help="quintic move time in s (default 1)")
+    _add_run_options(p)
+    p.add_argument("--out", metavar="FILE.rrd", help="recording (default runs/CONTROLLER.rrd)")
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
+    p.set_defaults(func=_cmd_run)
+
+
+def _cmd_paper(args):
+    from pathlib import Path
+
+    from .paper import reproduce_paper
+
+    out = Path(args.out)
+    report = reproduce_paper(args.config, out, progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True),
+                             controllers=Path(args.controllers), duration_s=args.duration)
+    print(report["table"])
+    print(f"figures and metrics.md in {out}/ ({report['time_s']:.0f} s)")
+    return 0
+
+
+def _register_paper(add):
+    p = add("paper", "Regenerate the paper's Fig. 5-8 on the linear FEM loop and on MuJoCo, with a metrics table.")
+    p.add_argument("--out", default="runs/paper", metavar="DIR", help="default runs/paper")
+    p.add_argument("--controllers", default="controllers", metavar="DIR", help="where the committed controllers are")
+    p.add_argument("--duration", type=float, default=3.0, metavar="T", help="seconds per step response (default 3)")
+    p.add_argument("--config", metavar="F", default=str(_damped()),
+                   help="arm spec TOML of the MuJoCo arm (default models/two_link_damped.toml)")
+    p.set_defaults(func=_cmd_paper)
+
+
+def _cmd_demo(args):
+    from pathlib import Path
+
+    from .arm_synthesis import load_controller, save_controller, synthesize
+    from .design import load_design_spec
+    from .mujoco_arm import MujocoArm
+    from .spec import load_arm_spec
+
+    spec = load_arm_spec(args.config)
+    path = Path(args.controller)
+    if not path.exists():
+        print(f"{path} missing: synthesizing the mixed H2/H∞ controller (n = 5) ...", file=sys.stderr, flush=True)
+        save_controller(path, synthesize(spec, load_design_spec(), "mixed", n=5.0))
+    K, record = load_controller(path)
+    arm = MujocoArm.from_spec(spec)
+    reference = _reference_from_args(spec, args)
+    out = args.out
+    result, error = _run_one(spec, arm, K, record, args, reference, out)
+    print(f"demo: {record['name']} controller (γ = {_fmt(record.get('gamma'))}, ν = {_fmt(record.get('nu'))}) moves "
+          f"the nonlinear MuJoCo arm {reference.profile} from "
+          f"({', '.join(f'{math.degrees(a):.0f}' for a in reference.start_rad)}) deg to "
+          f"({', '.join(f'{math.degrees(a):.0f}' for a in reference.target_rad)}) deg in {reference.move_time_s:g} s")
+    if result.metrics:
+        print(_metrics_table(result.metrics, result.linear_metrics))
+    print(f"recording: {out}\n  open it on a desktop with: flexsim view {out}   (or: rerun {out})")
+    if error is not None:
+        print(f"flexsim demo: error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _register_demo(add):
+    p = add("demo", "The main job: a rest-to-rest manoeuvre of the mixed controller on MuJoCo, recorded.")
+    p.add_argument("--controller", default="controllers/mixed_n5.npz", metavar="F")
+    p.add_argument("--start", type=_angles, metavar="A,B")
+    p.add_argument("--target", type=_angles, metavar="A,B", help="default: start + 30deg on each joint")
+    p.add_argument("--profile", choices=["step", "quintic"], default="quintic")
+    p.add_argument("--move-time", type=float, default=1.0, metavar="T")
+    _add_run_options(p, duration=3.0)
+    p.add_argument("--out", default="runs/demo.rrd", metavar="FILE.rrd")
+    p.set_defaults(func=_cmd_demo)
+
+
+_EXTRA_COMMANDS.extend([_register_run, _register_paper, _register_demo])

@@ -212,6 +212,18 @@ class MujocoArm:
         state, sensordata = mujoco.rollout.rollout(m, self._data, state0[None], ctrl[None])
         return self._trajectory(state[0], sensordata[0], torque, substeps, state0)
 
+    def for_sample_period(self, sample_dt_s) -> "MujocoArm":
+        """This arm with its timestep lowered (never raised) to divide ``sample_dt_s`` exactly."""
+        k = int(np.ceil(sample_dt_s / self.timestep_s - 1e-9))
+        h = sample_dt_s / k
+        if abs(h - self.timestep_s) <= 1e-12 * h:
+            return self
+        import copy
+
+        model = copy.copy(self.model)
+        model.opt.timestep = h
+        return MujocoArm(model)
+
     def substeps(self, sample_dt_s) -> int:
         h = self.timestep_s
         k = int(round(sample_dt_s / h))

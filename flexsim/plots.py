@@ -128,10 +128,15 @@ def plot_step_responses(t, responses, path, title):
     """
     fig, axes = plt.subplots(3, 2, figsize=(11, 8), sharex=True)
     rows = [("θ1 (rad)", 0, 1.0), ("θ2 (rad)", 1, 1.0), ("v_tip (mm)", 2, 1e3)]
+    colors = {}
     for label, y in responses.items():
+        # "X linear" / "X MuJoCo" pairs share a colour: solid for linear, dashed for MuJoCo.
+        base = label.rsplit(" ", 1)[0] if label.endswith((" linear", " MuJoCo")) else label
+        color = colors.setdefault(base, f"C{len(colors) % 10}")
+        style = "--" if label.endswith(" MuJoCo") else "-"
         for j in range(2):
             for i, (name, col, scale) in enumerate(rows):
-                axes[i, j].plot(t, scale * y[j][:, col], label=label, lw=1.4)
+                axes[i, j].plot(t, scale * y[j][:, col], style, color=color, label=label, lw=1.4)
     for j in range(2):
         axes[0, j].set_title(f"unit step on r{j + 1}")
         axes[-1, j].set_xlabel("time (s)")

@@ -160,3 +160,35 @@ def record_comparison(response, path, magnify=50.0):
             send_shapes(rec, "arm_magnified/fem", t, magnify_deflection(r.shape_fem, magnify), fem, 0.003)
             send_shapes(rec, "arm_magnified/mujoco", t, magnify_deflection(r.shape_mujoco, magnify), mj, 0.0015)
     return path
+
+
+def record_run(result, path, title="flexsim run", magnify=20.0):
+    """A ``.rrd`` of one closed-loop run: reference, MuJoCo and linear-twin traces per joint, tip
+    deflection, torques, and the arm's shape per frame over the rigid arm (faint)."""
+    r = result
+    t = r.time_s
+    mj, lin, ref = COLORS["mujoco"], COLORS["fem"], COLORS["reference"]
+    bp = rrb.Blueprint(rrb.Horizontal(
+        rrb.Vertical(*[rrb.TimeSeriesView(origin=f"/signals/{s}", name=s)
+                       for s in ("theta1", "theta2", "v_tip", "torque")]),
+        rrb.Vertical(rrb.Spatial2DView(origin="/arm", name="arm (true scale)"),
+                     rrb.Spatial2DView(origin="/arm_magnified", name=f"arm, deflection x{magnify:g}")),
+        column_shares=[1, 1]), collapse_panels=True)
+    with write_recording(path, title.replace(" ", "-"), bp) as rec:
+        for i, name in enumerate(("theta1", "theta2")):
+            send_scalars(rec, f"signals/{name}/reference", t, r.reference[:, i], ["reference"], [ref])
+            send_scalars(rec, f"signals/{name}/mujoco", t, r.theta[:, i], ["MuJoCo"], [mj])
+            if r.linear:
+                send_scalars(rec, f"signals/{name}/linear", t, r.linear["theta"][:, i], ["linear FEM"], [lin])
+        send_scalars(rec, "signals/v_tip/mujoco", t, r.v_tip, ["MuJoCo"], [mj])
+        send_scalars(rec, "signals/torque/mujoco", t, r.torque, ["tau1", "tau2"], [COLORS["tau1"], COLORS["tau2"]])
+        if r.linear:
+            send_scalars(rec, "signals/v_tip/linear", t, r.linear["v_tip"], ["linear FEM"], [lin])
+            send_scalars(rec, "signals/torque/linear", t, r.linear["torque"], ["tau1 linear", "tau2 linear"],
+                         [lin, lin], width=0.8)
+        if len(r.shape_time_s):
+            send_shapes(rec, "arm/rigid", r.shape_time_s, r.rigid_xy, COLORS["rigid"], 0.004)
+            send_shapes(rec, "arm/mujoco", r.shape_time_s, r.shape_xy, mj, 0.002)
+            send_shapes(rec, "arm_magnified/rigid", r.shape_time_s, r.rigid_xy, COLORS["rigid"], 0.004)
+            send_shapes(rec, "arm_magnified/mujoco", r.shape_time_s, magnify_deflection(r.shape_xy, magnify), mj, 0.002)
+    return path

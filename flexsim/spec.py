@@ -15,9 +15,12 @@ from pathlib import Path
 
 from .errors import SpecError
 
-__all__ = ["LinkSpec", "ArmSpec", "load_arm_spec", "arm_spec_from_dict", "DEFAULT_ARM_SPEC_PATH"]
+__all__ = ["LinkSpec", "ArmSpec", "load_arm_spec", "arm_spec_from_dict", "DEFAULT_ARM_SPEC_PATH",
+           "DAMPED_ARM_SPEC_PATH"]
 
 DEFAULT_ARM_SPEC_PATH = Path(__file__).resolve().parent.parent / "models" / "two_link.toml"
+#: The paper's arm with light structural damping: the default of the closed-loop commands.
+DAMPED_ARM_SPEC_PATH = DEFAULT_ARM_SPEC_PATH.with_name("two_link_damped.toml")
 
 
 @dataclass(frozen=True)
@@ -83,7 +86,8 @@ class ArmSpec:
     segments_per_link : int
         Rigid pieces per link in the MuJoCo model.
     gravity : bool
-        Gravity along −z (perpendicular to the plane of motion); off in the paper.
+        Gravity along −y, in the plane of motion (a vertical arm); off in the paper. It acts on
+        the MuJoCo model only: the FEM model is the horizontal-plane linearization.
     name : str
     """
 

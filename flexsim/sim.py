@@ -1,0 +1,229 @@
+"""Closed-loop runs of an arm controller on the nonlinear MuJoCo arm (digital control).
+
+The controller is discretized at the sample rate (Tustin); at every sample it reads the joint
+angles (and v_tip if its design measures it) from the simulation, with optional seeded sensor
+noise, and its torques are held (zero-order hold, optional limits) over the physics substeps,
+which run in C (``mj_step`` with ``nstep``). Nothing else happens in the loop: shapes, metrics,
+the linear twin and recordings are computed afterwards from the stored arrays.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import mujoco
+import numpy as np
+
+from .errors import SimulationDiverged, SpecError
+from .fem import arm_fem
+from .linear_loop import discretize_controller, simulate_sampled_loop
+from .metrics import manoeuvre_metrics
+from .mujoco_arm import RUNAWAY_DEFLECTION, MujocoArm
+
+__all__ = ["Reference", "RunOptions", "RunResult", "run_closed_loop", "rigid_shape"]
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Joint references from ``start_rad`` to ``target_rad``: a step at t = 0 (as in the paper) or
+    a quintic rest-to-rest profile of ``move_time_s`` (zero velocity and acceleration at both
+    ends)."""
+
+    start_rad: tuple
+    target_rad: tuple
+    profile: str = "quintic"
+    move_time_s: float = 1.0
+
+    def __post_init__(self):
+        if self.profile not in ("step", "quintic"):
+            raise SpecError(f"profile {self.profile!r}: must be 'step' or 'quintic'")
+        for name in ("start_rad", "target_rad"):
+            v = getattr(self, name)
+            if len(v) != 2 or not all(np.isfinite(v)) or any(abs(x) > np.pi for x in v):
+                raise SpecError(f"{name} = {v!r}: two joint angles within ±pi rad")
+        if self.profile == "quintic" and not self.move_time_s > 0:
+            raise SpecError(f"move time {self.move_time_s!r} s: must be > 0")
+
+    @property
+    def end_time_s(self):
+        """When the reference stops moving."""
+        return 0.0 if self.profile == "step" else float(self.move_time_s)
+
+    def __call__(self, t):
+        t = np.asarray(t, float)
+        a, b = np.asarray(self.start_rad), np.asarray(self.target_rad)
+        if self.profile == "step":
+            s = np.ones_like(t)
+        else:
+            x = np.clip(t / self.move_time_s, 0.0, 1.0)
+            s = x**3 * (10 - 15 * x + 6 * x**2)
+        return a + np.outer(s, b - a)
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Sampling and disturbances of a run."""
+
+    duration_s: float = 3.0
+    rate_hz: float = 1000.0
+    noise_std_rad: float = 0.0
+    seed: int = 0
+    torque_limit_nm: float | None = None
+    shape_every: int = 5            # record the arm's shape every this many samples
+
+    def __post_init__(self):
+        if not self.duration_s > 0:
+            raise SpecError(f"duration {self.duration_s!r} s: must be > 0")
+        if not self.rate_hz > 0:
+            raise SpecError(f"rate {self.rate_hz!r} Hz: must be > 0")
+        if self.noise_std_rad < 0:
+            raise SpecError(f"noise {self.noise_std_rad!r} rad: must be >= 0")
+        if self.torque_limit_nm is not None and not self.torque_limit_nm > 0:
+            raise SpecError(f"torque limit {self.torque_limit_nm!r} N·m: must be > 0")
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """A closed-loop run, time-first; ``linear`` holds the FEM twin's θ, v_tip, τ."""
+
+    time_s: np.ndarray
+    reference: np.ndarray
+    theta: np.ndarray
+    v_tip: np.ndarray
+    torque: np.ndarray
+    shape_time_s: np.ndarray
+    shape_xy: np.ndarray
+    rigid_xy: np.ndarray
+    linear: dict
+    metrics: dict
+    linear_metrics: dict
+    stable: bool
+    message: str = ""
+    reference_spec: Reference | None = None
+    options: RunOptions | None = None
+    info: dict = field(default_factory=dict)
+
+
+def rigid_shape(spec, theta):
+    """Root, elbow and tip of the rigid arm for joint angles (K, 2): (K, 1, 3, 2)."""
+    theta = np.atleast_2d(theta)
+    L1, L2 = spec.link1.length_m, spec.link2.length_m
+    e1 = np.stack([np.cos(theta[:, 0]), np.sin(theta[:, 0])], -1)
+    g = theta[:, 0] + theta[:, 1]
+    e2 = np.stack([np.cos(g), np.sin(g)], -1)
+    pts = np.stack([np.zeros_like(e1), L1 * e1, L1 * e1 + L2 * e2], axis=1)
+    return pts[:, None]
+
+
+def run_closed_loop(spec, arm: MujocoArm, K, reference: Reference, options: RunOptions = RunOptions(),
+                    measure_v_tip=None, linear_twin=True) -> RunResult:
+    """Run controller K (continuous, inputs e = r − θ [, v_tip]) on the MuJoCo arm.
+
+    Raises
+    ------
+    SimulationDiverged
+        On NaN, MuJoCo's bad-acceleration reset, or runaway tip deflection; ``exc.trace`` is the
+        :class:`RunResult` up to that sample (stable = False).
+    """
+    if measure_v_tip is None:
+        measure_v_tip = K.ninputs == 3
+    if K.ninputs != (3 if measure_v_tip else 2) or K.noutputs != 2:
+        raise SpecError(f"controller has {K.ninputs} inputs and {K.noutputs} outputs: expected (e1, e2"
+                        f"{', v_tip' if measure_v_tip else ''}) → (tau1, tau2)")
+    dt = 1.0 / options.rate_hz
+    arm = arm.for_sample_period(dt)
+    substeps = arm.substeps(dt)
+    nsamples = int(round(options.duration_s / dt))
+    t = np.arange(nsamples) * dt
+    ref = reference(t)
+    Ad, Bd, Cd, Dd = discretize_controller(K, options.rate_hz)
+    rng = np.random.default_rng(options.seed)
+    noise = rng.normal(0.0, options.noise_std_rad, (nsamples, 2)) if options.noise_std_rad else np.zeros((nsamples, 2))
+    limit = options.torque_limit_nm
+
+    m = arm.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = arm.rest_qpos(reference.start_rad)
+    mujoco.mj_forward(m, d)
+    joints = [arm.shoulder, arm.elbow]
+    v_adr = arm._v_tip + 1
+    runaway = RUNAWAY_DEFLECTION * arm.link2_length_m
+    bad_qacc = mujoco.mjtWarning.mjWARN_BADQACC
+    qpos = np.empty((nsamples, m.nq))
+    theta = np.empty((nsamples, 2))
+    v_tip = np.empty(nsamples)
+    tau = np.empty((nsamples, 2))
+    xk = np.zeros(Ad.shape[0])
+    meas = np.zeros(Bd.shape[1])
+    failed_at = None
+    # --- the loop: measure, control, hold, step in C ---------------------------------------------
+    for k in range(nsamples):
+        th = d.qpos[joints]
+        vt = d.sensordata[v_adr]
+        if not (np.isfinite(vt) and abs(vt) < runaway and d.warning[bad_qacc].number == 0):
+            failed_at = k
+            break
+        qpos[k] = d.qpos
+        theta[k] = th
+        v_tip[k] = vt
+        meas[:2] = ref[k] - th - noise[k]
+        if measure_v_tip:
+            meas[2] = vt
+        u = Cd @ xk + Dd @ meas
+        if limit is not None:
+            np.clip(u, -limit, limit, out=u)
+        tau[k] = u
+        xk = Ad @ xk + Bd @ meas
+        d.ctrl[:] = u
+        mujoco.mj_step(m, d, nstep=substeps)
+    # ----------------------------------------------------------------------------------------------
+    n = nsamples if failed_at is None else failed_at
+    result = _finish(spec, arm, K, reference, options, t[:n], ref[:n], theta[:n], v_tip[:n], tau[:n], qpos[:n],
+                     Ad, Bd, Cd, Dd, measure_v_tip, linear_twin, stable=failed_at is None)
+    if failed_at is not None:
+        raise SimulationDiverged(
+            f"closed loop diverged at t = {failed_at * dt:.4g} s (NaN, MuJoCo reset or tip deflection > "
+            f"{RUNAWAY_DEFLECTION:g}·L2): the controller destabilizes the arm, or the timestep "
+            f"{arm.timestep_s:g} s is too large for its gains; the trace up to then is kept",
+            time_s=result.time_s, trace=result)
+    return result
+
+
+def _finish(spec, arm, K, reference, options, t, ref, theta, v_tip, tau, qpos, Ad, Bd, Cd, Dd, measure_v_tip,
+            linear_twin, stable):
+    every = max(1, int(options.shape_every))
+    sel = np.arange(0, len(t), every)
+    shapes = _shapes(arm, qpos[sel])
+    linear = {}
+    lin_metrics = {}
+    if linear_twin and len(t) > 1:
+        fem = arm_fem(spec, reference.start_rad)
+        theta_l, v_l, tau_l = simulate_sampled_loop(fem.state_space(), (Ad, Bd, Cd, Dd), ref, t[1] - t[0],
+                                                    reference.start_rad, measure_v_tip)
+        linear = {"theta": theta_l, "v_tip": v_l, "torque": tau_l}
+        lin_metrics = manoeuvre_metrics(t, theta_l, v_l, tau_l, reference.start_rad, reference.target_rad,
+                                        reference.end_time_s)
+    metrics = (manoeuvre_metrics(t, theta, v_tip, tau, reference.start_rad, reference.target_rad,
+                                 reference.end_time_s) if len(t) > 1 else {})
+    return RunResult(t, ref, theta, v_tip, tau, t[sel], shapes, rigid_shape(spec, theta[sel]), linear, metrics,
+                     lin_metrics, stable, reference_spec=reference, options=options,
+                     info={"timestep_s": arm.timestep_s, "substeps": arm.substeps(1.0 / options.rate_hz),
+                           "segments": arm.segments})
+
+
+def _shapes(arm, qpos):
+    """Root, hinge and tip points of both links for each qpos row, by forward kinematics."""
+    m = arm.model
+    d = mujoco.MjData(m)
+    n = arm.segments
+    sites = np.array([[m.site(f"link{k}_s{i}").id for i in range(n + 2)] for k in (1, 2)])
+    out = np.empty((len(qpos), 2, n + 2, 2))
+    for i, q in enumerate(qpos):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        out[i] = d.site_xpos[sites][..., :2]
+    return out
+
+
+def with_options(options: RunOptions, **changes) -> RunOptions:
+    return replace(options, **changes)

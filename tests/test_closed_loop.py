@@ -1,0 +1,147 @@
+"""Committed controllers on the nonlinear MuJoCo arm; recordings; bad input."""
+
+import json
+import math
+from pathlib import Path
+
+import control
+import numpy as np
+import pytest
+
+from flexsim.arm_synthesis import load_controller
+from flexsim.cli import main
+from flexsim.errors import SimulationDiverged, SpecError
+from flexsim.mujoco_arm import MujocoArm
+from flexsim.record import read_recording, record_run
+from flexsim.sim import Reference, RunOptions, run_closed_loop
+from flexsim.spec import DAMPED_ARM_SPEC_PATH, load_arm_spec
+
+ROOT = Path(__file__).resolve().parent.parent
+NAMES = ("h2", "hinf", "mixed_n5")
+
+
+@pytest.fixture(scope="module")
+def spec():
+    return load_arm_spec(DAMPED_ARM_SPEC_PATH)
+
+
+@pytest.fixture(scope="module")
+def arm(spec):
+    return MujocoArm.from_spec(spec)
+
+
+@pytest.fixture(scope="module")
+def controllers():
+    return {n: load_controller(ROOT / "controllers" / f"{n}.npz")[0] for n in NAMES}
+
+
+def _tip_growth(r, move_end_s):
+    """RMS tip deflection over the last 0.5 s over that of the 0.5 s after the move (> 1: growing)."""
+    t, v = r.time_s, r.v_tip
+    early = v[(t > move_end_s) & (t <= move_end_s + 0.5)]
+    late = v[t > t[-1] - 0.5]
+    return np.sqrt(np.mean(late**2)) / max(np.sqrt(np.mean(early**2)), 1e-12)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_small_step_is_stable_and_matches_linear(spec, arm, controllers, name):
+    th0 = spec.initial_angles_rad
+    ref = Reference(th0, (th0[0] + math.radians(2), th0[1] + math.radians(2)), "step")
+    r = run_closed_loop(spec, arm, controllers[name], ref, RunOptions(duration_s=2.0))
+    assert r.stable
+    lin = r.linear["theta"]
+    for j in range(2):
+        err = np.sqrt(np.mean((r.theta[:, j] - lin[:, j]) ** 2))
+        scale = np.sqrt(np.mean((lin[:, j] - lin[0, j]) ** 2))
+        assert err / scale < 0.10, (name, j, err / scale)
+    assert abs(r.metrics["theta1"]["steady_state_error_rad"]) < math.radians(0.5)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_thirty_degree_quintic_on_the_shoulder(spec, arm, controllers, name):
+    """θ1 drops out of the dynamics, so this is large motion at the design's configuration."""
+    th0 = spec.initial_angles_rad
+    ref = Reference(th0, (th0[0] + math.radians(30), th0[1]), "quintic", 1.0)
+    r = run_closed_loop(spec, arm, controllers[name], ref, RunOptions(duration_s=3.0))
+    assert r.stable and _tip_growth(r, 1.0) < 1.0
+    assert abs(r.theta[-1, 0] - ref.target_rad[0]) < math.radians(2)
+
+
+def test_h2_leaves_less_tip_vibration_than_hinf(spec, arm, controllers):
+    th0 = spec.initial_angles_rad
+    ref = Reference(th0, (th0[0] + math.radians(10), th0[1] + math.radians(5)), "step")
+    tip = {n: run_closed_loop(spec, arm, controllers[n], ref, RunOptions(duration_s=2.0)).metrics["tip"]
+           for n in ("h2", "hinf")}
+    assert tip["h2"]["peak_m"] < tip["hinf"]["peak_m"]
+    assert tip["h2"]["rms_m"] < tip["hinf"]["rms_m"]
+
+
+def test_recording_holds_every_signal(spec, arm, controllers, tmp_path):
+    th0 = spec.initial_angles_rad
+    r = run_closed_loop(spec, arm, controllers["mixed_n5"], Reference(th0, (th0[0] + 0.2, th0[1] - 0.1), "quintic", 0.5),
+                        RunOptions(duration_s=1.0))
+    path = record_run(r, tmp_path / "run.rrd")
+    rec = read_recording(path)
+    n, nshape = len(r.time_s), len(r.shape_time_s)
+    for entity in ("/signals/theta1/reference", "/signals/theta1/mujoco", "/signals/theta1/linear",
+                   "/signals/theta2/mujoco", "/signals/v_tip/mujoco", "/signals/v_tip/linear", "/signals/torque/mujoco"):
+        assert rec[entity]["rows"] == n, entity
+    assert rec["/arm/mujoco"]["rows"] == nshape and rec["/arm/rigid"]["rows"] == nshape
+    assert rec["__blueprints__"] == 1
+
+
+def test_destabilizing_controller_is_stopped_with_partial_recording(spec, arm, tmp_path, capsys):
+    # Positive feedback on the joint errors: τ = −50·e.
+    bad = control.ss([], [], [], -50 * np.eye(2), inputs=["e1", "e2"], outputs=["tau1", "tau2"])
+    th0 = spec.initial_angles_rad
+    with pytest.raises(SimulationDiverged, match="diverged") as exc:
+        run_closed_loop(spec, arm, bad, Reference(th0, (th0[0] + 0.1, th0[1]), "step"), RunOptions(duration_s=2.0))
+    partial = exc.value.trace
+    assert not partial.stable and 0 < len(partial.time_s) < 2000
+    path = record_run(partial, tmp_path / "partial.rrd")
+    assert read_recording(path)["/signals/theta1/mujoco"]["rows"] == len(partial.time_s)
+
+
+def test_run_cli_json(tmp_path, capsys):
+    out = tmp_path / "r.rrd"
+    code = main(["run", "--controller", str(ROOT / "controllers" / "mixed_n5.npz"), "--target", "40deg,70deg",
+                 "--duration", "1.5", "--move-time", "0.5", "--out", str(out), "--json"])
+    assert code == 0
+    data = json.loads(capsys.readouterr().out)
+    for key in ("theta1", "theta2", "tip", "torque", "stable", "recording"):
+        assert key in data
+    assert data["stable"] is True and out.exists()
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["run", "--controller", "controllers/nope.npz"], "not found"),
+    (["run", "--controller", "controllers/h2.npz", "--duration", "-1"], "--duration"),
+])
+def test_run_cli_bad_input(argv, needle, capsys, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and err.count("\n") == 0
+
+
+def test_target_outside_pi_is_refused(capsys):
+    with pytest.raises(SystemExit):
+        main(["run", "--controller", "controllers/h2.npz", "--target", "4,0"])
+    assert "within" in capsys.readouterr().err
+
+
+def test_reference_profiles():
+    ref = Reference((0.0, 0.0), (1.0, -1.0), "quintic", 2.0)
+    y = ref(np.array([0.0, 1.0, 2.0, 3.0]))
+    np.testing.assert_allclose(y[:, 0], [0.0, 0.5, 1.0, 1.0])
+    with pytest.raises(SpecError):
+        Reference((0.0, 0.0), (4.0, 0.0))
+
+
+def test_view_without_display(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    f = tmp_path / "x.rrd"
+    f.write_bytes(b"")
+    assert main(["view", str(f)]) == 3
+    assert "rerun" in capsys.readouterr().err
