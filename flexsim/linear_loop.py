@@ -77,17 +77,20 @@ def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=Fal
     Phi, Gam = zoh_discretize(np.asarray(fem_ss.A), np.asarray(fem_ss.B), dt_s)
     C = np.asarray(fem_ss.C)
     Ad, Bd, Cd, Dd = Kd
-    x = np.zeros(Phi.shape[0])
-    xk = np.zeros(Ad.shape[0])
+    n, nk = Phi.shape[0], Ad.shape[0]
+    # The sampled loop is itself linear: y = C x, e = r − θ, meas = [e (; v_tip)],
+    # u = Cd xk + Dd meas, xk⁺ = Ad xk + Bd meas, x⁺ = Φ x + Γ u  →  one matrix per sample.
+    Cm = np.vstack([-C[:2], C[2:3]]) if measure_v_tip else -C[:2]
+    Rm = np.vstack([np.eye(2), np.zeros((1, 2))]) if measure_v_tip else np.eye(2)
+    U_x, U_k, U_r = Dd @ Cm, Cd, Dd @ Rm
+    Acl = np.block([[Phi + Gam @ U_x, Gam @ U_k], [Bd @ Cm, Ad]])
+    Bcl = np.vstack([Gam @ U_r, Bd @ Rm])
     ref = np.asarray(reference) - np.asarray(theta0)
-    out_y = np.empty((len(ref), 3))
-    out_u = np.empty((len(ref), 2))
+    xs = np.empty((len(ref), n + nk))
+    x = np.zeros(n + nk)
     for k in range(len(ref)):
-        y = C @ x
-        e = ref[k] - y[:2]
-        meas = np.concatenate([e, y[2:3]]) if measure_v_tip else e
-        u = Cd @ xk + Dd @ meas
-        out_y[k], out_u[k] = y, u
-        xk = Ad @ xk + Bd @ meas
-        x = Phi @ x + Gam @ u
-    return out_y[:, :2] + np.asarray(theta0), out_y[:, 2], out_u
+        xs[k] = x
+        x = Acl @ x + Bcl @ ref[k]
+    y = xs[:, :n] @ C.T
+    u = xs[:, :n] @ U_x.T + xs[:, n:] @ U_k.T + ref @ U_r.T
+    return y[:, :2] + np.asarray(theta0), y[:, 2], u

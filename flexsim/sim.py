@@ -145,40 +145,49 @@ def run_closed_loop(spec, arm: MujocoArm, K, reference: Reference, options: RunO
     d = mujoco.MjData(m)
     d.qpos[:] = arm.rest_qpos(reference.start_rad)
     mujoco.mj_forward(m, d)
-    joints = [arm.shoulder, arm.elbow]
-    v_adr = arm._v_tip + 1
+    i1, i2 = int(arm.shoulder), int(arm.elbow)
+    v_adr = int(arm._v_tip + 1)
     runaway = RUNAWAY_DEFLECTION * arm.link2_length_m
-    bad_qacc = mujoco.mjtWarning.mjWARN_BADQACC
+    # One matrix for the controller's whole update: [x⁺; u] = [[Ad, Bd], [Cd, Dd]] [x; y].
+    nk, ny = Ad.shape[0], Bd.shape[1]
+    step = np.block([[Ad, Bd], [Cd, Dd]])
+    z = np.zeros(nk + ny)
+    meas_ref = ref - noise                       # y = r − (θ + noise), precomputed where it can be
     qpos = np.empty((nsamples, m.nq))
-    theta = np.empty((nsamples, 2))
-    v_tip = np.empty(nsamples)
     tau = np.empty((nsamples, 2))
-    xk = np.zeros(Ad.shape[0])
-    meas = np.zeros(Bd.shape[1])
+    v_meas = np.empty(nsamples) if measure_v_tip else None
     failed_at = None
+    check_every = 10
+    time_expected = d.time
     # --- the loop: measure, control, hold, step in C ---------------------------------------------
     for k in range(nsamples):
-        th = d.qpos[joints]
-        vt = d.sensordata[v_adr]
-        if not (np.isfinite(vt) and abs(vt) < runaway and d.warning[bad_qacc].number == 0):
-            failed_at = k
-            break
-        qpos[k] = d.qpos
-        theta[k] = th
-        v_tip[k] = vt
-        meas[:2] = ref[k] - th - noise[k]
+        q = d.qpos
+        qpos[k] = q
+        z[nk] = meas_ref[k, 0] - q[i1]
+        z[nk + 1] = meas_ref[k, 1] - q[i2]
         if measure_v_tip:
-            meas[2] = vt
-        u = Cd @ xk + Dd @ meas
+            z[nk + 2] = v_meas[k] = d.sensordata[v_adr]
+        out = step @ z
+        u = out[nk:]
         if limit is not None:
             np.clip(u, -limit, limit, out=u)
         tau[k] = u
-        xk = Ad @ xk + Bd @ meas
+        z[:nk] = out[:nk]
         d.ctrl[:] = u
         mujoco.mj_step(m, d, nstep=substeps)
+        time_expected += substeps * m.opt.timestep
+        if k % check_every == 0:
+            # MuJoCo resets the state (and its clock) on a bad acceleration; NaN shows as such.
+            vt = d.sensordata[v_adr]
+            if not (abs(vt) < runaway and abs(d.time - time_expected) < 1e-6):
+                failed_at = max(k - check_every + 1, 0)
+                break
     # ----------------------------------------------------------------------------------------------
     n = nsamples if failed_at is None else failed_at
-    result = _finish(spec, arm, K, reference, options, t[:n], ref[:n], theta[:n], v_tip[:n], tau[:n], qpos[:n],
+    theta = qpos[:n][:, [i1, i2]]
+    v_tip = _v_tip(arm, qpos[:n])
+    n = nsamples if failed_at is None else failed_at
+    result = _finish(spec, arm, K, reference, options, t[:n], ref[:n], theta, v_tip, tau[:n], qpos[:n],
                      Ad, Bd, Cd, Dd, measure_v_tip, linear_twin, stable=failed_at is None)
     if failed_at is not None:
         raise SimulationDiverged(
@@ -209,6 +218,19 @@ def _finish(spec, arm, K, reference, options, t, ref, theta, v_tip, tau, qpos, A
                      lin_metrics, stable, reference_spec=reference, options=options,
                      info={"timestep_s": arm.timestep_s, "substeps": arm.substeps(1.0 / options.rate_hz),
                            "segments": arm.segments})
+
+
+def _v_tip(arm, qpos):
+    """Link 2's tip deflection in its root frame for each qpos row (the v_tip sensor)."""
+    m = arm.model
+    d = mujoco.MjData(m)
+    out = np.empty(len(qpos))
+    for i, q in enumerate(qpos):
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_sensorPos(m, d)
+        out[i] = d.sensordata[arm._v_tip + 1]
+    return out
 
 
 def _shapes(arm, qpos):
