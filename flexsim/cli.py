@@ -471,18 +471,28 @@ def _cmd_run(args):
                "linear": result.linear_metrics}
     if args.json:
         _print_json(summary)
-    else:
-        print(f"{record.get('name', args.controller)} on MuJoCo ({arm.segments} segments, {args.rate:g} Hz control, "
-              f"{result.info['substeps']} physics steps per sample): {reference.profile} from "
-              f"({', '.join(f'{math.degrees(a):.1f}' for a in reference.start_rad)}) deg to "
-              f"({', '.join(f'{math.degrees(a):.1f}' for a in reference.target_rad)}) deg")
-        if result.metrics:
-            print(_metrics_table(result.metrics, result.linear_metrics))
-        print(f"recording: {out}  (open with: flexsim view {out})")
-    if error is not None:
-        print(f"flexsim run: error: {error}", file=sys.stderr)
-        return 2
-    return 0
+        return _report_error("run", error)
+    head = (f"{record.get('name', args.controller)} on MuJoCo ({arm.segments} segments, {args.rate:g} Hz control, "
+            f"{result.info.get('substeps', '?')} physics steps per sample)")
+    return _report_run("run", head, result, reference, out, error)
+
+
+def _report_run(command, head, result, reference, out, error):
+    """The human-readable end of `run` and `demo`: what moved, the metrics, where the recording is."""
+    deg = lambda v: ", ".join(f"{math.degrees(a):.1f}" for a in v)  # noqa: E731
+    print(f"{head}: {reference.profile} from ({deg(reference.start_rad)}) deg to ({deg(reference.target_rad)}) deg"
+          + (f" in {reference.move_time_s:g} s" if reference.profile == "quintic" else ""))
+    if result.metrics:
+        print(_metrics_table(result.metrics, result.linear_metrics))
+    print(f"recording: {out}\n  open it on a desktop with: flexsim view {out}   (or: rerun {out})")
+    return _report_error(command, error)
+
+
+def _report_error(command, error):
+    if error is None:
+        return 0
+    print(f"flexsim {command}: error: {error}", file=sys.stderr)
+    return 2
 
 
 def _add_run_options(p, duration=3.0):
@@ -553,21 +563,12 @@ def _cmd_demo(args):
         print(f"{path} missing: synthesizing the mixed H2/H∞ controller (n = 5) ...", file=sys.stderr, flush=True)
         save_controller(path, synthesize(spec, load_design_spec(), "mixed", n=5.0))
     K, record = load_controller(path)
-    arm = MujocoArm.from_spec(spec)
+    arm = MujocoArm.from_spec(spec, args.segments)
     reference = _reference_from_args(spec, args)
-    out = args.out
-    result, error = _run_one(spec, arm, K, record, args, reference, out)
-    print(f"demo: {record['name']} controller (γ = {_fmt(record.get('gamma'))}, ν = {_fmt(record.get('nu'))}) moves "
-          f"the nonlinear MuJoCo arm {reference.profile} from "
-          f"({', '.join(f'{math.degrees(a):.0f}' for a in reference.start_rad)}) deg to "
-          f"({', '.join(f'{math.degrees(a):.0f}' for a in reference.target_rad)}) deg in {reference.move_time_s:g} s")
-    if result.metrics:
-        print(_metrics_table(result.metrics, result.linear_metrics))
-    print(f"recording: {out}\n  open it on a desktop with: flexsim view {out}   (or: rerun {out})")
-    if error is not None:
-        print(f"flexsim demo: error: {error}", file=sys.stderr)
-        return 2
-    return 0
+    result, error = _run_one(spec, arm, K, record, args, reference, args.out)
+    head = (f"demo: {record['name']} controller (γ = {_fmt(record.get('gamma'))}, ν = {_fmt(record.get('nu'))}) "
+            f"on the nonlinear MuJoCo arm")
+    return _report_run("demo", head, result, reference, args.out, error)
 
 
 def _register_demo(add):

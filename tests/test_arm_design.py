@@ -115,3 +115,19 @@ def test_synth_cli_json(tmp_path, capsys):
 def test_synth_cli_bad_input(capsys):
     assert main(["synth", "--method", "hinf", "--order", "13"]) == 2
     assert "even number" in capsys.readouterr().err
+
+
+def test_design_plant_can_measure_the_tip(paper_spec):
+    plants = design_plants(arm_fem(paper_spec), DesignSpec(measure_v_tip=True, flexible_modes=2))
+    assert plants.nmeas == 3 and plants.reduced.output_labels[-1] == "v_tip_meas"
+
+
+def test_design_spec_errors(tmp_path):
+    from flexsim.design import design_spec_from_dict
+
+    with pytest.raises(SpecError, match="did you mean 'w1_peak'"):
+        design_spec_from_dict({"w1_peek": 2.0})
+    with pytest.raises(SpecError, match="w2_per_nm = -1"):
+        design_spec_from_dict({"w2_per_nm": -1})
+    with pytest.raises(SpecError, match="not found"):
+        load_design_spec(tmp_path / "none.toml")

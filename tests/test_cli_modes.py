@@ -53,3 +53,20 @@ def test_help(cmd, capsys):
         main(cmd + ["--help"])
     assert exc.value.code == 0
     assert "usage" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("cmd", [["model", "build"], ["compare"], ["synth"], ["sweep"], ["run"], ["paper"],
+                                 ["demo"], ["view"]])
+def test_every_subcommand_has_help(cmd, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(cmd + ["--help"])
+    assert exc.value.code == 0 and "usage" in capsys.readouterr().out
+
+
+def test_compare_json(tmp_path, capsys):
+    assert main(["compare", "--segments", "6", "--elements", "6", "--duration", "0.3", "--out", str(tmp_path),
+                 "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert len(data["modes"]["fem_hz"]) == len(data["modes"]["mujoco_hz"]) == len(data["modes"]["rel_err"])
+    assert set(data["response"]["nrmse"]) == {"theta1", "theta2", "v_tip"}
+    assert (tmp_path / "compare.png").exists() and (tmp_path / "compare.rrd").exists()

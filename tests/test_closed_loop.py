@@ -145,3 +145,25 @@ def test_view_without_display(tmp_path, capsys, monkeypatch):
     f.write_bytes(b"")
     assert main(["view", str(f)]) == 3
     assert "rerun" in capsys.readouterr().err
+
+
+def test_torque_limit_and_seeded_noise(spec, arm, controllers):
+    th0 = spec.initial_angles_rad
+    ref = Reference(th0, (th0[0] + 0.3, th0[1]), "step")
+    limited = run_closed_loop(spec, arm, controllers["hinf"], ref, RunOptions(duration_s=0.5, torque_limit_nm=0.05))
+    assert np.abs(limited.torque).max() <= 0.05 + 1e-12
+    free = run_closed_loop(spec, arm, controllers["hinf"], ref, RunOptions(duration_s=0.5))
+    assert np.abs(free.torque).max() > 0.2      # the limit was active, and slows the move
+    assert limited.theta[-1, 0] < free.theta[-1, 0]
+    noisy = [run_closed_loop(spec, arm, controllers["h2"], ref, RunOptions(duration_s=0.3, noise_std_rad=1e-3, seed=s))
+             for s in (7, 7, 8)]
+    np.testing.assert_array_equal(noisy[0].torque, noisy[1].torque)
+    assert not np.array_equal(noisy[0].torque, noisy[2].torque)
+
+
+def test_paper_figures_and_table(tmp_path, capsys):
+    assert main(["paper", "--out", str(tmp_path), "--duration", "1.0"]) == 0
+    for name in ("fig5_h2", "fig6_hinf", "fig7_mixed_sweep", "fig8_mixed_n5"):
+        assert (tmp_path / f"{name}.png").read_bytes()[:4] == b"\x89PNG"
+    table = (tmp_path / "metrics.md").read_text()
+    assert "| hinf | r1 |" in table and "| mixed_n5 | r2 |" in table
