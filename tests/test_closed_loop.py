@@ -58,13 +58,16 @@ def test_small_step_is_stable_and_matches_linear(spec, arm, controllers, name):
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_thirty_degree_quintic_on_the_shoulder(spec, arm, controllers, name):
-    """θ1 drops out of the dynamics, so this is large motion at the design's configuration."""
+@pytest.mark.parametrize("move_deg", [(30, 0), (30, 30)], ids=["shoulder", "both"])
+def test_thirty_degree_quintic(spec, arm, controllers, name, move_deg):
+    """Large motion: the shoulder alone (θ1 drops out of the dynamics), and both joints (the
+    elbow ends at 90°, away from the design's 60°)."""
     th0 = spec.initial_angles_rad
-    ref = Reference(th0, (th0[0] + math.radians(30), th0[1]), "quintic", 1.0)
-    r = run_closed_loop(spec, arm, controllers[name], ref, RunOptions(duration_s=3.0))
+    target = (th0[0] + math.radians(move_deg[0]), th0[1] + math.radians(move_deg[1]))
+    r = run_closed_loop(spec, arm, controllers[name], Reference(th0, target, "quintic", 1.0),
+                        RunOptions(duration_s=3.0))
     assert r.stable and _tip_growth(r, 1.0) < 1.0
-    assert abs(r.theta[-1, 0] - ref.target_rad[0]) < math.radians(2)
+    assert np.all(np.abs(r.theta[-1] - target) < math.radians(3))
 
 
 def test_h2_leaves_less_tip_vibration_than_hinf(spec, arm, controllers):
