@@ -151,6 +151,8 @@ def _cmd_model_build(args):
 
 
 def _register_model(add):
+    from .mjcf import INTEGRATORS
+
     p = add("model", "Build the MuJoCo (MJCF) model of the arm from its spec.")
     sub = p.add_subparsers(dest="model_command", metavar="ACTION", required=True)
     b = sub.add_parser("build", help="write the MJCF file", description="Write the MJCF model generated from the arm spec.")
@@ -158,7 +160,8 @@ def _register_model(add):
     b.add_argument("--segments", type=_positive_int, metavar="N", help="segments per link (default: spec)")
     b.add_argument("--timestep", type=float, metavar="S",
                    help="physics timestep in s (default: half the explicit limit 2/ω_max of the chain)")
-    b.add_argument("--integrator", default="implicitfast", choices=["implicitfast", "Euler", "implicit", "RK4"])
+    b.add_argument("--integrator", default="implicitfast", choices=list(INTEGRATORS),
+                   help="MuJoCo integrator (default implicitfast: implicit in the hinge damping)")
     b.add_argument("--out", default="models/two_link.xml", metavar="FILE.xml", help="default models/two_link.xml")
     b.set_defaults(func=_cmd_model_build)
 

@@ -244,30 +244,28 @@ def design_plant(arm: control.StateSpace, design: DesignSpec) -> control.StateSp
     A[ie:, :ng] = -We.B @ Cth
     Br[ie:] = We.B
 
-    def block(rows_x, Dr, Du):
-        return rows_x, Dr, Du
-
+    # Each output block: (C rows, D from r, D from τ).
     Z = []
     # z∞: W1 e (2), W2 τ (2), W3 θ (2)
     Cz = np.zeros((2, n)); Cz[:, i1:i2] = W1.C; Cz[:, :ng] = -W1.D @ Cth
-    Z.append(block(Cz, W1.D, np.zeros((2, 2))))
+    Z.append((Cz, W1.D, np.zeros((2, 2))))
     Cz = np.zeros((2, n)); Cz[:, i2:i3] = W2.C
-    Z.append(block(Cz, np.zeros((2, 2)), W2.D))
+    Z.append((Cz, np.zeros((2, 2)), W2.D))
     Cz = np.zeros((2, n)); Cz[:, i3:ie] = W3.C; Cz[:, :ng] = W3.D @ Cth
-    Z.append(block(Cz, np.zeros((2, 2)), np.zeros((2, 2))))
+    Z.append((Cz, np.zeros((2, 2)), np.zeros((2, 2))))
     # z2: We e (2, strictly proper), c_tip v_tip (1), c_τ τ (2)
     Cz = np.zeros((2, n)); Cz[:, ie:] = We.C
-    Z.append(block(Cz, np.zeros((2, 2)), np.zeros((2, 2))))
+    Z.append((Cz, np.zeros((2, 2)), np.zeros((2, 2))))
     Cz = np.zeros((1, n)); Cz[:, :ng] = design.tip_weight_per_m * Ctip
-    Z.append(block(Cz, np.zeros((1, 2)), np.zeros((1, 2))))
-    Z.append(block(np.zeros((2, n)), np.zeros((2, 2)), design.effort_weight_per_nm * np.eye(2)))
+    Z.append((Cz, np.zeros((1, 2)), np.zeros((1, 2))))
+    Z.append((np.zeros((2, n)), np.zeros((2, 2)), design.effort_weight_per_nm * np.eye(2)))
     # y: e (2) [and v_tip]
     Cy = np.zeros((2, n)); Cy[:, :ng] = -Cth
-    Y = [block(Cy, np.eye(2), np.zeros((2, 2)))]
+    Y = [(Cy, np.eye(2), np.zeros((2, 2)))]
     ylabels = ["e1", "e2"]
     if design.measure_v_tip:
         Cy = np.zeros((1, n)); Cy[:, :ng] = Ctip
-        Y.append(block(Cy, np.zeros((1, 2)), np.zeros((1, 2))))
+        Y.append((Cy, np.zeros((1, 2)), np.zeros((1, 2))))
         ylabels.append("v_tip_meas")
     C = np.vstack([b[0] for b in Z + Y])
     D = np.vstack([np.hstack([b[1], b[2]]) for b in Z + Y])

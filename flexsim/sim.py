@@ -9,7 +9,7 @@ the linear twin and recordings are computed afterwards from the stored arrays.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -159,6 +159,7 @@ def run_closed_loop(spec, arm: MujocoArm, K, reference: Reference, options: RunO
     failed_at = None
     check_every = 10
     time_expected = d.time
+    sample_s = substeps * m.opt.timestep
     # --- the loop: measure, control, hold, step in C ---------------------------------------------
     for k in range(nsamples):
         q = d.qpos
@@ -175,7 +176,7 @@ def run_closed_loop(spec, arm: MujocoArm, K, reference: Reference, options: RunO
         z[:nk] = out[:nk]
         d.ctrl[:] = u
         mujoco.mj_step(m, d, nstep=substeps)
-        time_expected += substeps * m.opt.timestep
+        time_expected += sample_s
         if k % check_every == 0:
             # MuJoCo resets the state (and its clock) on a bad acceleration; NaN shows as such.
             vt = d.sensordata[v_adr]
@@ -246,6 +247,3 @@ def _shapes(arm, qpos):
         out[i] = d.site_xpos[sites][..., :2]
     return out
 
-
-def with_options(options: RunOptions, **changes) -> RunOptions:
-    return replace(options, **changes)
