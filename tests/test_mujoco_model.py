@@ -156,3 +156,26 @@ def test_v_tip_is_measured_in_link2_root_frame(paper_spec, arm10):
 def test_missing_model_file(tmp_path):
     with pytest.raises(SpecError, match="not found"):
         MujocoArm.from_file(tmp_path / "none.xml")
+
+
+def test_extra_inertias_map_the_same_way_in_both_models(paper_spec):
+    """Hub, motor armatures, elbow motor and payload: MuJoCo and FEM still agree (20 vs 20)."""
+    spec = paper_spec.replace(hub_inertia_kg_m2=2e-3, shoulder_armature_kg_m2=1e-3, elbow_armature_kg_m2=5e-4,
+                              elbow_motor_mass_kg=0.08, elbow_motor_inertia_kg_m2=2e-5,
+                              payload_mass_kg=0.05, payload_inertia_kg_m2=1e-5)
+    fem = arm_fem(spec, elements=20)
+    arm = MujocoArm.from_spec(spec, 20)
+    modes = compare_modes(spec, arm, fem, count=4)
+    assert np.all(np.abs(modes.rel_err) < 0.005), modes.rel_err
+    # The extra inertia really entered: frequencies moved by more than the agreement.
+    bare = arm_fem(paper_spec, elements=20).modes.frequencies_hz[:4]
+    assert np.all(np.abs(modes.fem_hz / bare - 1) > 0.02)
+    j = [arm.shoulder, arm.elbow]
+    jf = [0, fem.coordinate_names.index("theta2")]
+    np.testing.assert_allclose(arm.linearize().M[np.ix_(j, j)], fem.M[np.ix_(jf, jf)], rtol=1e-3)
+
+
+def test_gravity_option_acts_in_the_plane(paper_spec):
+    arm = MujocoArm.from_spec(paper_spec.replace(gravity=True), 4)
+    assert np.allclose(arm.model.opt.gravity, [0, -9.81, 0])
+    assert np.allclose(MujocoArm.from_spec(paper_spec, 4).model.opt.gravity, 0)
