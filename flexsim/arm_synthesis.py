@@ -162,8 +162,12 @@ def synthesize(spec: ArmSpec, design: DesignSpec, method: str, n=None, nu0=None,
 
 
 def _nu0(spec, design, plants, options):
-    r = synthesize(spec, design, "h2", plants=plants, options=options).record
-    return r["nu_bound"] or r["nu"]
+    return nu0_of(synthesize(spec, design, "h2", plants=plants, options=options))
+
+
+def nu0_of(h2: ArmDesign):
+    """ν0 of Eq. 24: the H2 design's LMI bound (what a mixed design can be held to), else its ν."""
+    return h2.record["nu_bound"] or h2.record["nu"]
 
 
 def paper_workflow(spec, design, ns=(1, 2, 3, 5, 7, 10, 20), options=None, progress=None):
@@ -183,7 +187,7 @@ def paper_workflow(spec, design, ns=(1, 2, 3, 5, 7, 10, 20), options=None, progr
     say("H∞ design")
     hinf = synthesize(spec, design, "hinf", plants=plants, options=options)
     mixed = []
-    nu0 = h2.record["nu_bound"] or h2.record["nu"]
+    nu0 = nu0_of(h2)
     for n in ns:
         say(f"mixed design n = {n:g}")
         try:

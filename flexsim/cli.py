@@ -9,6 +9,7 @@ import argparse
 import json
 import math
 import sys
+import time
 
 import numpy as np
 
@@ -333,10 +334,10 @@ def _cmd_sweep(args):
 
     spec = load_arm_spec(args.config)
     design = load_design_spec(args.design)
-    t_start = __import__("time").perf_counter()
+    t_start = time.perf_counter()
 
     def progress(msg):
-        print(f"  [{__import__('time').perf_counter() - t_start:5.1f} s] {msg}", file=sys.stderr, flush=True)
+        print(f"  [{time.perf_counter() - t_start:5.1f} s] {msg}", file=sys.stderr, flush=True)
 
     res = paper_workflow(spec, design, args.n, progress=progress)
     out = Path(args.out)
