@@ -24,10 +24,60 @@ from .spec import ArmSpec
 from .synthesis import h2_norm, h2hinfsyn, h2syn_lmi, hinf_norm, hinfsyn_lmi
 from .synthesis.lmi import LmiOptions
 
-__all__ = ["ArmDesign", "synthesize", "paper_workflow", "save_controller", "load_controller",
-           "closed_loop_metrics", "METHODS"]
+__all__ = ["ArmDesign", "synthesize", "synthesize_collocated", "paper_workflow", "save_controller",
+           "load_controller", "closed_loop_metrics", "verification_record", "portable_source", "METHODS",
+           "LMI_METHODS", "COLLOCATED_METHODS", "DEFAULT_RATE_HZ"]
 
-METHODS = ("h2", "hinf", "mixed")
+LMI_METHODS = ("h2", "hinf", "mixed")
+COLLOCATED_METHODS = ("pd", "tuned")
+METHODS = LMI_METHODS + COLLOCATED_METHODS
+#: The sample rate of the MuJoCo runs, at which every controller's sampled loop is verified.
+DEFAULT_RATE_HZ = 1000.0
+_ROOT = Path(__file__).resolve().parent.parent
+#: The committed controllers (editable source of truth in the checkout).
+CONTROLLERS_DIR = _ROOT / "controllers"
+
+
+def run_arm_spec_path(record):
+    """The arm spec a controller is run on by default: the one a collocated (pd/tuned) design was
+    made for, as its record names it; the LMI designs run on the damped paper preset."""
+    from .spec import DAMPED_ARM_SPEC_PATH
+
+    if record.get("method") in COLLOCATED_METHODS and record.get("arm_spec"):
+        p = _ROOT / record["arm_spec"]
+        if p.is_file():
+            return p
+    return DAMPED_ARM_SPEC_PATH
+
+
+def portable_source(path):
+    """A spec file named portably: relative to the project when inside it, else by name and hash."""
+    if path is None:
+        return None
+    p = Path(path).resolve()
+    try:
+        return p.relative_to(_ROOT).as_posix()
+    except ValueError:
+        import hashlib
+
+        try:
+            digest = hashlib.sha256(p.read_bytes()).hexdigest()[:16]
+        except OSError:
+            return p.name
+        return f"{p.name} (sha256 {digest})"
+
+
+def verification_record(spec: ArmSpec, K, rate_hz=DEFAULT_RATE_HZ):
+    """The honest check of a controller: plant × controller on the spec's own full-order FEM
+    (its damping, nothing added), continuous and sampled at ``rate_hz`` (exact ZOH, Tustin)."""
+    from .loop_analysis import nominal_report
+
+    out = nominal_report(spec, K, rate_hz)
+    out["arm_spec"] = portable_source(spec.source) or spec.name
+    out["plant"] = (f"full-order FEM of the spec ({2 * arm_fem(spec).ndof} states), its own damping "
+                    f"(beta = {spec.stiffness_damping_s:g} s, modal zeta = {spec.modal_damping_ratio:g}); "
+                    f"weights excluded")
+    return out
 
 
 @dataclass(frozen=True)
@@ -94,7 +144,7 @@ def _versions():
 
 
 def synthesize(spec: ArmSpec, design: DesignSpec, method: str, n=None, nu0=None, plants=None,
-               options: LmiOptions | None = None, name=None) -> ArmDesign:
+               options: LmiOptions | None = None, name=None, rate_hz=DEFAULT_RATE_HZ) -> ArmDesign:
     """Synthesize and verify one arm controller.
 
     Parameters
@@ -110,8 +160,8 @@ def synthesize(spec: ArmSpec, design: DesignSpec, method: str, n=None, nu0=None,
     SynthesisError
         If the LMI fails, or the controller does not keep the full-order FEM plant stable.
     """
-    if method not in METHODS:
-        raise SpecError(f"method {method!r}: must be one of {', '.join(METHODS)}")
+    if method not in LMI_METHODS:
+        raise SpecError(f"method {method!r}: must be one of {', '.join(LMI_METHODS)}")
     t0 = time.perf_counter()
     if plants is None:
         plants = design_plants(arm_fem(spec), design)
@@ -149,16 +199,63 @@ def synthesize(spec: ArmSpec, design: DesignSpec, method: str, n=None, nu0=None,
         "design_plant": design_metrics,
         "gamma_full_order": full["gamma"], "nu_full_order": full["nu"], "stable_full_order": full["stable"],
         "full_order_plant": full,
-        "reduction_error_hinf": plants.reduction_error_hinf,
+        "full_order_plant_note": (f"generalized plant on all FEM modes with the design's modal damping "
+                                  f"({design.modal_damping_ratio:g}) added; the spec's own loop is in 'verification'"),
+        "verification": verification_record(spec, K, rate_hz),
+        "reduction_error_hinf": _finite(plants.reduction_error_hinf),
         "solver": {"name": "CLARABEL", "status": result.status, "iterations": result.iterations,
                    "solve_time_s": result.solve_time_s, "synthesis_time_s": result.time_s},
         "time_s": time.perf_counter() - t0,
         "theta_rad": list(spec.initial_angles_rad),
-        "arm_spec": spec.source, "design_spec": design.to_dict(), "design_spec_source": design.source,
+        "arm_spec": portable_source(spec.source), "design_spec": design.to_dict(),
+        "design_spec_source": portable_source(design.source),
         "versions": _versions(),
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
     }
     return ArmDesign(method, K, record)
+
+
+def synthesize_collocated(spec: ArmSpec, method: str, rate_hz=DEFAULT_RATE_HZ, kp_nm_rad=(1.0, 1.0),
+                          kd_nms_rad=None, pole_rad_s=2000.0, max_evaluations=3000, progress=None,
+                          name=None) -> ArmDesign:
+    """The collocated baseline (``pd``) or the multi-model tuned collocated design (``tuned``).
+
+    ``pd``: τ = kp e + kd s e/(s/pole + 1) per joint; without ``kd_nms_rad``, kd is tuned for the
+    largest first-mode damping of the nominal loop sampled at ``rate_hz``.
+    ``tuned``: :func:`flexsim.collocated.tune_collocated` on the spec's full-order FEM over
+    θ2 × payload × E, sampled at ``rate_hz`` (the nominal configuration last).
+    """
+    from .collocated import PlantSet, collocated_controller, pd_controller, tune_collocated, tune_pd
+
+    if method not in COLLOCATED_METHODS:
+        raise SpecError(f"method {method!r}: must be one of {', '.join(COLLOCATED_METHODS)}")
+    t0 = time.perf_counter()
+    nominal = (float(spec.initial_angles_rad[1]), spec.payload_mass_kg, 1.0)
+    info = {}
+    if method == "pd":
+        if kd_nms_rad is None:
+            kd_nms_rad = tune_pd(PlantSet(spec, [nominal], rate_hz), kp_nm_rad, pole_rad_s)
+            info = {"kd_tuned_for": "largest first-mode damping of the nominal loop sampled at "
+                                    f"{rate_hz:g} Hz (kp and pole held)"}
+        K, gains = pd_controller(kp_nm_rad, kd_nms_rad, pole_rad_s)
+    else:
+        points = [(math.radians(a), m, e) for m in (0.0, 0.2) for e in (0.8, 1.2) for a in (-150, -90, 0, 60, 150)]
+        gains, info = tune_collocated(PlantSet(spec, points + [nominal], rate_hz), max_evaluations=max_evaluations,
+                                      progress=progress)
+        K = collocated_controller(gains)
+    name = name or method
+    record = {
+        "name": name, "method": method, "gains": gains.to_dict(), "tuning": info,
+        "controller_order": int(K.nstates), "inputs": list(K.input_labels), "outputs": list(K.output_labels),
+        "rate_hz": rate_hz,
+        "verification": verification_record(spec, K, rate_hz),
+        "time_s": time.perf_counter() - t0,
+        "theta_rad": list(spec.initial_angles_rad), "arm_spec": portable_source(spec.source),
+        "versions": _versions(),
+        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    }
+    return ArmDesign(method, control.ss(K.A, K.B, K.C, K.D, inputs=list(K.input_labels),
+                                        outputs=list(K.output_labels), name=f"K_{name}"), record)
 
 
 def _nu0(spec, design, plants, options):

@@ -267,11 +267,49 @@ def _fmt(x, spec=".4g"):
     return "—" if x is None else format(x, spec)
 
 
-def _cmd_synth(args):
-    from .arm_synthesis import save_controller, synthesize
-    from .design import load_design_spec
-    from .spec import load_arm_spec
+def _verification_lines(v):
+    """Two lines: the loop on the spec's own FEM, continuous and sampled."""
+    out = []
+    for key, label in (("continuous", "continuous"), ("sampled", f"sampled {v['sampled'].get('rate_hz', 0):g} Hz")):
+        a = v[key]
+        z = ", ".join(_fmt(x, ".3f") for x in a["zeta_flex"])
+        out.append(f"  {label:<16} stable = {a['stable']}, slowest pole Re = {_fmt(a['max_pole_real'], '.3g')} 1/s, "
+                   f"ζ near flexible modes 1-4 = {z}")
+    return out
 
+
+def _cmd_synth(args):
+    from .arm_synthesis import COLLOCATED_METHODS, save_controller, synthesize, synthesize_collocated
+    from .design import load_design_spec
+    from .spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+
+    if not (math.isfinite(args.rate) and args.rate > 0):
+        raise SpecError(f"--rate {args.rate!r}: must be a finite number > 0 Hz")
+    if args.method in COLLOCATED_METHODS:
+        if args.n is not None or args.order is not None or args.design is not None:
+            raise SpecError(f"--n, --order and --design apply to the LMI methods only, not --method {args.method}")
+        if args.method == "tuned" and (args.kd is not None or args.kp is not None):
+            raise SpecError("--kp/--kd apply to --method pd; --method tuned tunes every gain")
+        spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
+        what = ("PD (kd tuned for first-mode damping)" if args.kd is None else "PD") if args.method == "pd" else \
+            "multi-model tuned collocated controller (about a minute)"
+        print(f"{what} for {spec.name}, sampled at {args.rate:g} Hz ...", file=sys.stderr, flush=True)
+        d = synthesize_collocated(spec, args.method, rate_hz=args.rate, kp_nm_rad=args.kp or (1.0, 1.0),
+                                  kd_nms_rad=args.kd, pole_rad_s=args.derivative_pole,
+                                  progress=lambda n, s: print(f"  {n} evaluations, worst score {s:.3f}",
+                                                              file=sys.stderr, flush=True))
+        out = args.out or f"controllers/{d.name}.npz"
+        save_controller(out, d)
+        r = d.record
+        if args.json:
+            _print_json({"name": r["name"], "method": r["method"], "gains": r["gains"], "verification": r["verification"],
+                         "file": out, "time_s": r["time_s"]})
+            return 0
+        print(f"{d.name}: gains {json.dumps(r['gains'])}")
+        print(f"  on the spec's own full-order FEM ({spec.name}, nominal configuration):")
+        print("\n".join(_verification_lines(r["verification"])))
+        print(f"  {r['time_s']:.1f} s; wrote {out}; check the workspace with: flexsim robust --controller {out}")
+        return 0
     spec = load_arm_spec(args.config)
     design = load_design_spec(args.design)
     if args.order is not None:
@@ -284,32 +322,56 @@ def _cmd_synth(args):
         raise SpecError("--n applies to --method mixed only")
     print(f"synthesizing {args.method} controller (order {12 + 2 * design.flexible_modes}) ...", file=sys.stderr,
           flush=True)
-    d = synthesize(spec, design, args.method, n=args.n if args.n is not None else 5.0)
+    d = synthesize(spec, design, args.method, n=args.n if args.n is not None else 5.0, rate_hz=args.rate)
     out = args.out or f"controllers/{d.name}.npz"
     save_controller(out, d)
-    summary = _synth_summary(d) | {"file": out}
+    summary = _synth_summary(d) | {"file": out, "verification": d.record["verification"]}
     if args.json:
         _print_json(summary)
         return 0
     r = d.record
     print(f"{d.name}: γ = {_fmt(r['gamma'])} (bound {_fmt(r['gamma_bound'])}), ν = {_fmt(r['nu'])} "
           f"(bound {_fmt(r['nu_bound'])}) on the {r['order']}-state design plant")
-    print(f"  full-order FEM plant ({r['full_order']} states): stable = {r['stable_full_order']}, "
+    print(f"  all FEM modes with the design's damping ({r['full_order']} states): stable = {r['stable_full_order']}, "
           f"γ = {_fmt(r['gamma_full_order'])}, ν = {_fmt(r['nu_full_order'])}")
+    print(f"  on the spec's own full-order FEM ({spec.name}, its own damping, weights excluded):")
+    print("\n".join(_verification_lines(r["verification"])))
     print(f"  solver {r['solver']['status']}, {r['solver']['iterations']} iterations, {r['time_s']:.1f} s; wrote {out}")
     return 0
 
 
 def _register_synth(add):
-    p = add("synth", "Synthesize an H2, H∞ or mixed H2/H∞ controller for the arm by LMI, verified.")
-    p.add_argument("--method", required=True, choices=["h2", "hinf", "mixed"])
+    p = add("synth", "Synthesize an arm controller: H2, H∞ or mixed H2/H∞ by LMI, the collocated PD baseline, or "
+                     "the multi-model tuned collocated design; each verified on the spec's own full-order FEM.")
+    p.add_argument("--method", required=True, choices=["h2", "hinf", "mixed", "pd", "tuned"],
+                   help="h2 | hinf | mixed (LMI, the paper's designs), pd (collocated PD baseline), tuned "
+                        "(collocated multi-term controller tuned over θ2 × payload × E, sampled: the recommended design)")
+    p.add_argument("--rate", type=float, default=1000.0, metavar="HZ",
+                   help="sample rate of the sampled-data verification (and of the pd/tuned design); default 1000")
+    p.add_argument("--kp", type=_pair, metavar="K1,K2", help="pd: proportional gains, N·m/rad (default 1,1)")
+    p.add_argument("--kd", type=_pair, metavar="D1,D2",
+                   help="pd: derivative gains, N·m·s/rad (default: tuned for the largest first-mode damping)")
+    p.add_argument("--derivative-pole", type=float, default=2000.0, metavar="RAD_S",
+                   help="pd: derivative filter pole, rad/s (default 2000)")
     p.add_argument("--n", type=float, metavar="N", help="mixed: ‖T2‖₂ ≤ n·ν0 (default 5)")
     p.add_argument("--order", type=int, metavar="R", help="design order (even, >= 12; default from the design spec: 24)")
-    p.add_argument("--config", metavar="F", help="arm spec TOML (default models/two_link.toml)")
+    p.add_argument("--config", metavar="F", help="arm spec TOML (default models/two_link.toml for the LMI methods, "
+                                                 "models/two_link_motors.toml for pd and tuned)")
     p.add_argument("--design", metavar="F", help="design spec TOML (default models/design.toml)")
     p.add_argument("--out", metavar="FILE.npz", help="default controllers/METHOD.npz (mixed: mixed_nN.npz)")
     p.add_argument("--json", action="store_true", help="print a summary as JSON on stdout")
     p.set_defaults(func=_cmd_synth)
+
+
+def _pair(text):
+    parts = text.split(",")
+    try:
+        vals = tuple(float(x) for x in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected two numbers 'A,B'") from None
+    if len(vals) != 2 or not all(math.isfinite(v) and v > 0 for v in vals):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected two finite numbers > 0, 'A,B'")
+    return vals
 
 
 def _parse_ns(text):
@@ -393,7 +455,98 @@ def _register_sweep(add):
     p.set_defaults(func=_cmd_sweep)
 
 
-_EXTRA_COMMANDS.extend([_register_synth, _register_sweep])
+# --- robust ---------------------------------------------------------------------------------------
+
+def _grid(text):
+    """'theta2=-150:150:30deg payload=0,0.05,0.1,0.2 e=0.8,1,1.2' (any subset, ';' or spaces between)."""
+    from .loop_analysis import GridSpec
+
+    fields = {"theta2": "theta2_rad", "payload": "payload_kg", "e": "e_factor"}
+    values = {}
+    for item in text.replace(";", " ").split():
+        key, sep, rest = item.partition("=")
+        if not sep or key not in fields:
+            raise argparse.ArgumentTypeError(f"{item!r}: expected theta2=..., payload=... or e=... "
+                                             f"(e.g. 'theta2=-150:150:30deg payload=0,0.2 e=1')")
+        deg = key == "theta2" and rest.endswith("deg")
+        body = rest[:-3] if deg else rest
+        try:
+            if ":" in body:
+                a, b, c = (float(x) for x in body.split(":"))
+                if not c > 0 or b < a:
+                    raise ValueError
+                vals = list(np.arange(a, b + 0.5 * c, c))
+            else:
+                vals = [float(x) for x in body.split(",") if x]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{item!r}: values as A,B,C or START:STOP:STEP (STEP > 0)") from None
+        if not vals or len(vals) > 1000:
+            raise argparse.ArgumentTypeError(f"{item!r}: between 1 and 1000 values")
+        values[fields[key]] = tuple(math.radians(v) if deg else v for v in vals)
+    try:
+        return GridSpec(**values)
+    except SpecError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _cmd_robust(args):
+    from .arm_synthesis import load_controller
+    from .loop_analysis import GridSpec, robustness_grid
+    from .spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+
+    if args.rate is not None and not (math.isfinite(args.rate) and args.rate > 0):
+        raise SpecError(f"--rate {args.rate!r}: must be a finite number > 0 Hz")
+    K, record = load_controller(args.controller)
+    spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
+    grid = args.grid or GridSpec()
+    if grid.size > 5000:
+        raise SpecError(f"--grid has {grid.size} points: at most 5000 (about a second per 50 points)")
+    t0 = time.perf_counter()
+
+    def progress(i, n):
+        if i % 22 == 0 or i == n:
+            print(f"  {i}/{n} points", file=sys.stderr, flush=True)
+
+    rep = robustness_grid(spec, K, grid, rate_hz=args.rate, progress=progress)
+    data = rep.to_dict() | {"controller": args.controller, "time_s": time.perf_counter() - t0}
+    if args.plot:
+        from .plots import plot_robustness
+
+        plot_robustness(data, args.plot, title=f"{record.get('name', args.controller)} on {spec.name}: "
+                                               f"full-order FEM, its own damping")
+        data["plot"] = args.plot
+    if args.json:
+        _print_json(data)
+        return 0
+    print(f"{record.get('name', args.controller)} on {spec.name} (full-order FEM, its own damping, "
+          f"θ1 = {math.degrees(grid.theta1_rad):.0f}°), {grid.size} points of θ2 × payload × E:")
+    for key in ("continuous", "sampled"):
+        summ = data[key]
+        if not summ:
+            continue
+        label = key if key == "continuous" else f"sampled at {summ['rate_hz']:g} Hz"
+        extra = f", max |z| {summ['max_abs_z']:.6f}" if key == "sampled" else ""
+        print(f"  {label:<20} stable {summ['stable']}/{summ['total']}, min ζ(modes 1,2) "
+              f"{_fmt(summ['min_zeta_flex12'], '.4f')}, slowest pole Re {_fmt(summ['max_pole_real'], '.4g')} 1/s{extra}")
+    print(f"  ({data['time_s']:.1f} s)" + (f"; heat map: {args.plot}" if args.plot else ""))
+    return 0
+
+
+def _register_robust(add):
+    p = add("robust", "Closed-loop poles of a controller over θ2 × payload × E on the spec's full-order FEM, "
+                      "continuous and sampled.")
+    p.add_argument("--controller", required=True, metavar="F", help="controllers/*.npz")
+    p.add_argument("--config", metavar="F", help="arm spec TOML (default models/two_link_motors.toml)")
+    p.add_argument("--rate", type=float, default=1000.0, metavar="HZ", help="sample rate of the sampled loop "
+                                                                              "(default 1000)")
+    p.add_argument("--grid", type=_grid, metavar="'theta2=.. payload=.. e=..'",
+                   help="default 'theta2=-150:150:30deg payload=0,0.05,0.1,0.2 e=0.8,1,1.2' (132 points)")
+    p.add_argument("--plot", metavar="FILE.png", help="heat map over θ2 × payload")
+    p.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
+    p.set_defaults(func=_cmd_robust)
+
+
+_EXTRA_COMMANDS.extend([_register_synth, _register_sweep, _register_robust])
 
 
 # --- run, paper, demo -------------------------------------------------------------------------------
@@ -430,8 +583,12 @@ def _run_one(spec, arm, K, record, args, reference, out):
     from .record import record_run
     from .sim import RunOptions, run_closed_loop
 
+    from .sim import TorqueDisturbance
+
+    dist = TorqueDisturbance(args.disturbance[0], args.disturbance[1], tuple(args.disturbance[2:])) \
+        if getattr(args, "disturbance", None) else None
     options = RunOptions(duration_s=args.duration, rate_hz=args.rate, noise_std_rad=args.noise,
-                         seed=args.seed, torque_limit_nm=args.torque_limit)
+                         seed=args.seed, torque_limit_nm=args.torque_limit, disturbance=dist)
     try:
         result = run_closed_loop(spec, arm, K, reference, options)
         error = None
@@ -463,8 +620,10 @@ def _cmd_run(args):
         raise SpecError(f"--move-time {args.move_time!r}: must be > 0 s")
     if args.rate <= 0:
         raise SpecError(f"--rate {args.rate!r}: must be > 0 Hz")
+    from .arm_synthesis import run_arm_spec_path
+
     K, record = load_controller(args.controller)
-    spec = load_arm_spec(args.config)
+    spec = load_arm_spec(args.config or run_arm_spec_path(record))
     arm = MujocoArm.from_spec(spec, args.segments)
     reference = _reference_from_args(spec, args)
     out = args.out or f"runs/{Path(args.controller).stem}.rrd"
@@ -505,10 +664,31 @@ def _add_run_options(p, duration=3.0):
     p.add_argument("--noise", type=float, default=0.0, metavar="RAD", help="joint-angle sensor noise, std (default 0)")
     p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     p.add_argument("--torque-limit", type=float, metavar="NM", help="saturate each torque at ±NM")
-    p.add_argument("--config", metavar="F", default=str(_damped()),
-                   help="arm spec TOML (default models/two_link_damped.toml: Table I with beta = 2e-5 s; the "
-                        "undamped paper preset leaves its kHz modes marginally unstable under any feedback)")
+    p.add_argument("--disturbance", type=_disturbance, metavar="START,DURATION,TAU1,TAU2",
+                   help="external torque pulse at the joints (s, s, N·m, N·m), also in the linear twin")
+    p.add_argument("--config", metavar="F",
+                   help="arm spec TOML (default: the arm a pd/tuned controller was designed for, as its record says, "
+                        "else models/two_link_damped.toml: Table I with beta = 2e-5 s; the undamped paper preset "
+                        "leaves its kHz modes marginally unstable under the LMI controllers)")
     p.add_argument("--segments", type=_positive_int, metavar="N", help="MuJoCo segments per link (default: spec)")
+
+
+def _disturbance(text):
+    try:
+        vals = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected START,DURATION,TAU1,TAU2 (four numbers)") from None
+    if len(vals) != 4 or not all(math.isfinite(v) for v in vals):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected START,DURATION,TAU1,TAU2 (four finite numbers)")
+    if vals[0] < 0 or vals[1] <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: START must be >= 0 s and DURATION > 0 s")
+    return vals
+
+
+def _controllers_dir():
+    from .arm_synthesis import CONTROLLERS_DIR
+
+    return CONTROLLERS_DIR
 
 
 def _damped():
@@ -556,28 +736,24 @@ def _register_paper(add):
 def _cmd_demo(args):
     from pathlib import Path
 
-    from .arm_synthesis import load_controller, save_controller, synthesize
-    from .design import load_design_spec
+    from .arm_synthesis import load_controller, run_arm_spec_path
     from .mujoco_arm import MujocoArm
     from .spec import load_arm_spec
 
-    spec = load_arm_spec(args.config)
     path = Path(args.controller)
-    if not path.exists():
-        print(f"{path} missing: synthesizing the mixed H2/H∞ controller (n = 5) ...", file=sys.stderr, flush=True)
-        save_controller(path, synthesize(spec, load_design_spec(), "mixed", n=5.0))
     K, record = load_controller(path)
+    spec = load_arm_spec(args.config or run_arm_spec_path(record))
     arm = MujocoArm.from_spec(spec, args.segments)
     reference = _reference_from_args(spec, args)
     result, error = _run_one(spec, arm, K, record, args, reference, args.out)
-    head = (f"demo: {record['name']} controller (γ = {_fmt(record.get('gamma'))}, ν = {_fmt(record.get('nu'))}) "
-            f"on the nonlinear MuJoCo arm")
+    head = f"demo: {record['name']} controller ({record.get('method')}) on the nonlinear MuJoCo arm {spec.name}"
     return _report_run("demo", head, result, reference, args.out, error)
 
 
 def _register_demo(add):
-    p = add("demo", "The main job: a rest-to-rest manoeuvre of the mixed controller on MuJoCo, recorded.")
-    p.add_argument("--controller", default="controllers/mixed_n5.npz", metavar="F")
+    p = add("demo", "The main job: a rest-to-rest manoeuvre of the recommended controller on MuJoCo, recorded.")
+    p.add_argument("--controller", default=str(_controllers_dir() / "recommended.npz"), metavar="F",
+                   help="default controllers/recommended.npz (on the motor preset it was designed for)")
     p.add_argument("--start", type=_angles, metavar="A,B")
     p.add_argument("--target", type=_angles, metavar="A,B", help="default: start + 30deg on each joint")
     p.add_argument("--profile", choices=["step", "quintic"], default="quintic")

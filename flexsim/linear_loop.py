@@ -58,7 +58,7 @@ def discretize_controller(K, rate_hz, method="tustin"):
     return tuple(np.asarray(M, float) for M in (Kd.A, Kd.B, Kd.C, Kd.D))
 
 
-def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=False):
+def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=False, disturbance=None):
     """The FEM plant (exact ZOH) under a sampled controller: the linear twin of a MuJoCo run.
 
     Parameters
@@ -69,6 +69,8 @@ def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=Fal
         From :func:`discretize_controller`.
     reference : (K, 2)
         Absolute joint references (rad) at each sample.
+    disturbance : (K, 2), optional
+        External joint torques (N·m) held over each sample, added to the controller's.
 
     Returns
     -------
@@ -88,9 +90,14 @@ def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=Fal
     ref = np.asarray(reference) - np.asarray(theta0)
     xs = np.empty((len(ref), n + nk))
     x = np.zeros(n + nk)
+    if disturbance is not None and np.any(disturbance):
+        Bcl = np.hstack([Bcl, np.vstack([Gam, np.zeros((nk, Gam.shape[1]))])])
+        ref_in = np.hstack([ref, np.asarray(disturbance, float)])
+    else:
+        ref_in = ref
     for k in range(len(ref)):
         xs[k] = x
-        x = Acl @ x + Bcl @ ref[k]
+        x = Acl @ x + Bcl @ ref_in[k]
     y = xs[:, :n] @ C.T
     u = xs[:, :n] @ U_x.T + xs[:, n:] @ U_k.T + ref @ U_r.T
     return y[:, :2] + np.asarray(theta0), y[:, 2], u

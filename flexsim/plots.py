@@ -173,3 +173,49 @@ def plot_pareto(rows, path, nu0=None):
     ax2.grid(alpha=0.3)
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+def plot_robustness(report_dict, path, title="robustness"):
+    """Heat maps over θ2 × payload of a :func:`flexsim.loop_analysis.robustness_grid` report
+    (as ``to_dict()``): per cell, the worst over the E factors of min(ζ near modes 1, 2), red
+    hatching where any E is unstable, and the slowest pole's real part written in the cell.
+    One panel per analysis (continuous, sampled)."""
+    panels = [(k, report_dict[k]) for k in ("continuous", "sampled") if report_dict.get(k)]
+    fig, axes = plt.subplots(1, len(panels), figsize=(6.2 * len(panels), 3.6), squeeze=False)
+    for ax, (key, summ) in zip(axes[0], panels):
+        pts = summ["points"]
+        th2 = sorted({p["theta2_rad"] for p in pts})
+        pay = sorted({p["payload_kg"] for p in pts})
+        zeta = np.full((len(pay), len(th2)), np.nan)
+        slow = np.full((len(pay), len(th2)), -np.inf)
+        bad = np.zeros((len(pay), len(th2)), bool)
+        for p in pts:
+            i, j = pay.index(p["payload_kg"]), th2.index(p["theta2_rad"])
+            if not p["stable"]:
+                bad[i, j] = True
+                continue
+            z = min(x for x in p["zeta_flex"][:2] if x is not None)
+            zeta[i, j] = z if np.isnan(zeta[i, j]) else min(zeta[i, j], z)
+            slow[i, j] = max(slow[i, j], p["max_pole_real"])
+        im = ax.imshow(np.where(bad, np.nan, zeta), origin="lower", aspect="auto", cmap="viridis",
+                       vmin=0.0, vmax=max(0.15, np.nanmax(zeta) if np.any(np.isfinite(zeta)) else 0.15))
+        for i in range(len(pay)):
+            for j in range(len(th2)):
+                if bad[i, j]:
+                    ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, facecolor="#d62728", alpha=0.85,
+                                               hatch="xx", edgecolor="white"))
+                    ax.text(j, i, "unstable", ha="center", va="center", fontsize=6, color="white")
+                else:
+                    ax.text(j, i, f"{slow[i, j]:.2g}", ha="center", va="center", fontsize=7,
+                            color="white" if zeta[i, j] < 0.08 else "black")
+        ax.set_xticks(range(len(th2)), [f"{np.degrees(t):.0f}" for t in th2])
+        ax.set_yticks(range(len(pay)), [f"{m:g}" for m in pay])
+        ax.set_xlabel("θ2 (deg)")
+        ax.set_ylabel("payload (kg)")
+        rate = f" at {summ['rate_hz']:g} Hz" if key == "sampled" else ""
+        ax.set_title(f"{key}{rate}: {summ['stable']}/{summ['total']} stable\n"
+                     f"colour: min ζ(modes 1,2) over E; text: slowest pole Re (1/s)", fontsize=9)
+        fig.colorbar(im, ax=ax, label="ζ")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return save_figure(fig, path)

@@ -20,7 +20,7 @@ from .linear_loop import discretize_controller, simulate_sampled_loop
 from .metrics import manoeuvre_metrics
 from .mujoco_arm import RUNAWAY_DEFLECTION, MujocoArm
 
-__all__ = ["Reference", "RunOptions", "RunResult", "run_closed_loop", "rigid_shape"]
+__all__ = ["Reference", "RunOptions", "RunResult", "TorqueDisturbance", "run_closed_loop", "rigid_shape"]
 
 
 @dataclass(frozen=True)
@@ -70,6 +70,7 @@ class RunOptions:
     seed: int = 0
     torque_limit_nm: float | None = None
     shape_every: int = 5            # record the arm's shape every this many samples
+    disturbance: "TorqueDisturbance | None" = None
 
     def __post_init__(self):
         if not self.duration_s > 0:
@@ -80,6 +81,36 @@ class RunOptions:
             raise SpecError(f"noise {self.noise_std_rad!r} rad: must be >= 0")
         if self.torque_limit_nm is not None and not self.torque_limit_nm > 0:
             raise SpecError(f"torque limit {self.torque_limit_nm!r} N·m: must be > 0")
+
+    def disturbance_torque(self, t):
+        """External joint torques (K, 2) at the sample times ``t`` (zero without a disturbance)."""
+        if self.disturbance is None:
+            return np.zeros((len(t), 2))
+        return self.disturbance(t)
+
+
+@dataclass(frozen=True)
+class TorqueDisturbance:
+    """A rectangular torque pulse at the joints, on top of the motors' torques (N·m): from
+    ``start_s`` for ``duration_s``, held sample by sample like the motor torques. It is an
+    external torque (a bump, a load): torque limits apply to the motors only."""
+
+    start_s: float
+    duration_s: float
+    torque_nm: tuple
+
+    def __post_init__(self):
+        vals = (self.start_s, self.duration_s, *self.torque_nm)
+        if len(self.torque_nm) != 2 or not all(np.isfinite(vals)):
+            raise SpecError(f"disturbance {vals!r}: START,DURATION,TAU1,TAU2 as four finite numbers (s, s, N·m, N·m)")
+        if self.start_s < 0 or not self.duration_s > 0:
+            raise SpecError(f"disturbance start {self.start_s!r} s, duration {self.duration_s!r} s: need start >= 0 "
+                            f"and duration > 0")
+
+    def __call__(self, t):
+        t = np.asarray(t, float)
+        on = (t >= self.start_s - 1e-12) & (t < self.start_s + self.duration_s - 1e-12)
+        return on[:, None] * np.asarray(self.torque_nm, float)[None, :]
 
 
 @dataclass(frozen=True)
@@ -140,12 +171,15 @@ def run_closed_loop(spec, arm: MujocoArm, K, reference: Reference, options: RunO
     rng = np.random.default_rng(options.seed)
     noise = rng.normal(0.0, options.noise_std_rad, (nsamples, 2)) if options.noise_std_rad else np.zeros((nsamples, 2))
     limit = options.torque_limit_nm
+    dist = options.disturbance_torque(t)
+    has_dist = options.disturbance is not None
 
     m = arm.model
     d = mujoco.MjData(m)
     d.qpos[:] = arm.rest_qpos(reference.start_rad)
     mujoco.mj_forward(m, d)
     i1, i2 = int(arm.shoulder), int(arm.elbow)
+    dof1, dof2 = int(m.jnt_dofadr[m.joint("shoulder").id]), int(m.jnt_dofadr[m.joint("elbow").id])
     v_adr = int(arm._v_tip + 1)
     runaway = RUNAWAY_DEFLECTION * arm.link2_length_m
     # One matrix for the controller's whole update: [x⁺; u] = [[Ad, Bd], [Cd, Dd]] [x; y].
@@ -175,6 +209,8 @@ def run_closed_loop(spec, arm: MujocoArm, K, reference: Reference, options: RunO
         tau[k] = u
         z[:nk] = out[:nk]
         d.ctrl[:] = u
+        if has_dist:
+            d.qfrc_applied[dof1], d.qfrc_applied[dof2] = dist[k]
         mujoco.mj_step(m, d, nstep=substeps)
         time_expected += sample_s
         if k % check_every == 0:
@@ -209,7 +245,8 @@ def _finish(spec, arm, K, reference, options, t, ref, theta, v_tip, tau, qpos, A
     if linear_twin and len(t) > 1:
         fem = arm_fem(spec, reference.start_rad)
         theta_l, v_l, tau_l = simulate_sampled_loop(fem.state_space(), (Ad, Bd, Cd, Dd), ref, t[1] - t[0],
-                                                    reference.start_rad, measure_v_tip)
+                                                    reference.start_rad, measure_v_tip,
+                                                    disturbance=options.disturbance_torque(t))
         linear = {"theta": theta_l, "v_tip": v_l, "torque": tau_l}
         lin_metrics = manoeuvre_metrics(t, theta_l, v_l, tau_l, reference.start_rad, reference.target_rad,
                                         reference.end_time_s)

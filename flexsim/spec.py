@@ -16,11 +16,13 @@ from pathlib import Path
 from .errors import SpecError
 
 __all__ = ["LinkSpec", "ArmSpec", "load_arm_spec", "arm_spec_from_dict", "DEFAULT_ARM_SPEC_PATH",
-           "DAMPED_ARM_SPEC_PATH"]
+           "DAMPED_ARM_SPEC_PATH", "MOTORS_ARM_SPEC_PATH"]
 
 DEFAULT_ARM_SPEC_PATH = Path(__file__).resolve().parent.parent / "models" / "two_link.toml"
 #: The paper's arm with light structural damping: the default of the closed-loop commands.
 DAMPED_ARM_SPEC_PATH = DEFAULT_ARM_SPEC_PATH.with_name("two_link_damped.toml")
+#: The damped arm with motor rotor inertias: the arm the recommended design is made for.
+MOTORS_ARM_SPEC_PATH = DEFAULT_ARM_SPEC_PATH.with_name("two_link_motors.toml")
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,315 @@
+"""Collocated joint controllers: the PD baseline and the multi-model tuned design.
+
+Joint angle and joint torque are collocated (τ·θ̇ is power), so a controller that is positive
+real from θ to −τ keeps every mode of the continuous-time arm stable, damped or not, whatever
+the payload, configuration or stiffness. The controllers here are sums of positive-real terms,
+per joint::
+
+    τᵢ = Kᵢ(s) eᵢ,   Kᵢ(s) = kpᵢ + Σₖ kₖ s / (s/pₖ + 1)      (e = r − θ)
+
+- :func:`pd_controller` — one derivative term: the filtered PD of the paper's baseline.
+- :func:`tune_collocated` — several derivative (lead) terms per joint, their gains and poles
+  tuned together on a set of full-order FEM plants sampled at the run's rate (exact ZOH, Tustin
+  controller), to maximize the worst, over the set, of the decay rate of the slowest closed-loop
+  pole and the damping of the poles nearest flexible modes 1–2 (each against its target). The
+  model set spans θ2, payload and E: one linear controller for the whole workspace
+  (multi-model, fixed-structure synthesis, as MATLAB's ``systune`` does over model arrays).
+
+What limits such a design on the paper's arm is measured and stated in the README: with no rotor
+inertia the joints see almost no inertia at high frequency, and at 1 kHz no collocated
+controller is stable (the motor preset, ``models/two_link_motors.toml``, restores the roll-off).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import control
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+
+from .errors import SpecError, SynthesisError
+from .fem import arm_fem
+from .linear_sim import zoh_discretize
+from .loop_analysis import FLEX_MODES_REPORTED, _analyze, _variant
+from .spec import ArmSpec
+
+__all__ = ["JointGains", "CollocatedGains", "collocated_controller", "pd_controller", "PlantSet",
+           "TuningTargets", "tune_collocated", "tune_pd"]
+
+
+@dataclass(frozen=True)
+class JointGains:
+    """Kᵢ(s) = kp + Σ gains[k]·s/(s/poles[k] + 1) + Σ lowpass[k]/(s/lowpass_poles[k] + 1) for
+    one joint (N·m/rad, N·m·s/rad, rad/s). The low-pass terms add stiffness below their corner
+    only (tracking), the derivative terms damping up to theirs; every term is positive real."""
+
+    kp_nm_rad: float
+    derivative_nms_rad: tuple
+    poles_rad_s: tuple
+    lowpass_nm_rad: tuple = ()
+    lowpass_poles_rad_s: tuple = ()
+
+    def __post_init__(self):
+        if len(self.lowpass_nm_rad) != len(self.lowpass_poles_rad_s):
+            raise SpecError("low-pass gains and poles: one pole per low-pass term")
+        if any(k < 0 for k in self.lowpass_nm_rad) or any(p <= 0 for p in self.lowpass_poles_rad_s):
+            raise SpecError(f"low-pass terms {self.lowpass_nm_rad!r} N·m/rad at {self.lowpass_poles_rad_s!r} rad/s: "
+                            f"gains must be >= 0 and poles > 0")
+        vals = (self.kp_nm_rad, *self.derivative_nms_rad, *self.poles_rad_s, *self.lowpass_nm_rad,
+                *self.lowpass_poles_rad_s)
+        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals):
+            raise SpecError(f"gains {self}: every gain and pole must be a finite number")
+        if self.kp_nm_rad <= 0:
+            raise SpecError(f"kp = {self.kp_nm_rad!r} N·m/rad: must be > 0 (the rigid modes need stiffness)")
+        if len(self.derivative_nms_rad) != len(self.poles_rad_s):
+            raise SpecError("derivative gains and poles: one pole per derivative term")
+        if any(k < 0 for k in self.derivative_nms_rad):
+            raise SpecError(f"derivative gains {self.derivative_nms_rad!r}: must be >= 0 (negative damping)")
+        if any(p <= 0 for p in self.poles_rad_s):
+            raise SpecError(f"derivative poles {self.poles_rad_s!r} rad/s: must be > 0")
+
+    def to_dict(self):
+        return {"kp_nm_rad": self.kp_nm_rad, "derivative_nms_rad": list(self.derivative_nms_rad),
+                "poles_rad_s": list(self.poles_rad_s), "lowpass_nm_rad": list(self.lowpass_nm_rad),
+                "lowpass_poles_rad_s": list(self.lowpass_poles_rad_s)}
+
+    @property
+    def dc_stiffness_nm_rad(self):
+        return self.kp_nm_rad + float(sum(self.lowpass_nm_rad))
+
+
+@dataclass(frozen=True)
+class CollocatedGains:
+    shoulder: JointGains
+    elbow: JointGains
+
+    def to_dict(self):
+        return {"shoulder": self.shoulder.to_dict(), "elbow": self.elbow.to_dict()}
+
+    @classmethod
+    def from_dict(cls, d):
+        return cls(**{j: JointGains(d[j]["kp_nm_rad"], tuple(d[j]["derivative_nms_rad"]), tuple(d[j]["poles_rad_s"]),
+                                    tuple(d[j].get("lowpass_nm_rad", ())), tuple(d[j].get("lowpass_poles_rad_s", ())))
+                      for j in ("shoulder", "elbow")})
+
+
+def _joint_matrices(g: JointGains):
+    # k s/(s/p + 1) = k p − k p²/(s + p), and k/(s/b + 1) = k b/(s + b): one state per term.
+    p = np.asarray(g.poles_rad_s, float)
+    k = np.asarray(g.derivative_nms_rad, float)
+    b = np.asarray(g.lowpass_poles_rad_s, float)
+    kl = np.asarray(g.lowpass_nm_rad, float)
+    A = np.diag(np.concatenate([-p, -b]))
+    B = np.ones((len(p) + len(b), 1))
+    C = np.concatenate([-k * p * p, kl * b])[None, :]
+    D = np.array([[g.kp_nm_rad + float(np.sum(k * p))]])
+    return A, B, C, D
+
+
+def collocated_controller(gains: CollocatedGains, name="K_collocated") -> control.StateSpace:
+    """The decentralized controller (e1, e2) → (tau1, tau2) as a continuous state space."""
+    mats = [_joint_matrices(g) for g in (gains.shoulder, gains.elbow)]
+    A, B, C, D = (scipy.linalg.block_diag(*[m[i] for m in mats]) for i in range(4))
+    states = [name for j, g in (("shoulder", gains.shoulder), ("elbow", gains.elbow))
+              for name in [f"{j}_d{k + 1}" for k in range(len(g.poles_rad_s))] +
+              [f"{j}_lp{k + 1}" for k in range(len(g.lowpass_poles_rad_s))]]
+    return control.ss(A, B, C, D, inputs=["e1", "e2"], outputs=["tau1", "tau2"], states=states, name=name)
+
+
+def pd_controller(kp_nm_rad=(1.0, 1.0), kd_nms_rad=(0.05, 0.05), pole_rad_s=2000.0, name="K_pd"):
+    """τ = kp e + kd s e/(s/pole + 1) per joint (the collocated filtered PD baseline)."""
+    kp = np.broadcast_to(np.asarray(kp_nm_rad, float), (2,))
+    kd = np.broadcast_to(np.asarray(kd_nms_rad, float), (2,))
+    gains = CollocatedGains(*(JointGains(float(kp[i]), (float(kd[i]),), (float(pole_rad_s),)) for i in range(2)))
+    return collocated_controller(gains, name=name), gains
+
+
+# --- tuning on a set of sampled full-order plants ---------------------------------------------------
+
+class PlantSet:
+    """Full-order FEM plants of a spec at (θ2, payload, E) points, sampled at ``rate_hz`` once.
+
+    The exact ZOH of each plant is computed here; evaluating a controller on the set is then one
+    Tustin discretization and one eigenvalue problem per plant.
+    """
+
+    def __init__(self, spec: ArmSpec, points, rate_hz, theta1_rad=math.pi / 6):
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise SpecError(f"rate {rate_hz!r} Hz: must be a finite number > 0")
+        self.rate_hz = float(rate_hz)
+        self.points = [tuple(p) for p in points]
+        self.plants = []
+        for th2, m, e in self.points:
+            fem = arm_fem(_variant(spec, m, e), (theta1_rad, th2))
+            ss = fem.state_space()
+            A, B, C = (np.asarray(x, float) for x in (ss.A, ss.B, ss.C))
+            Phi, Gam = zoh_discretize(A, B, 1.0 / rate_hz)
+            self.plants.append((Phi, Gam, -C[:2], fem.modes.omega_rad_s[:FLEX_MODES_REPORTED]))
+
+    def analyze(self, K):
+        """LoopAnalysis of K (continuous, inputs e) on every plant, sampled."""
+        Ad, Bd, Cd, Dd = _tustin(*(np.asarray(M, float) for M in (K.A, K.B, K.C, K.D)), 1.0 / self.rate_hz)
+        return [self._one(Ad, Bd, Cd, Dd, p) for p in self.plants]
+
+    def _one(self, Ad, Bd, Cd, Dd, plant):
+        Phi, Gam, Cm, omega = plant
+        Acl = np.block([[Phi + Gam @ Dd @ Cm, Gam @ Cd], [Bd @ Cm, Ad]])
+        return _analyze(Acl, omega, self.rate_hz)
+
+
+def _tustin(A, B, C, D, T):
+    """Tustin discretization (the same map as control.c2d(..., 'tustin'), in other state coordinates)."""
+    n = A.shape[0]
+    if n == 0:
+        return A, B, C, D
+    I = np.eye(n)
+    M = np.linalg.inv(I - 0.5 * T * A)
+    return M @ (I + 0.5 * T * A), np.sqrt(T) * M @ B, np.sqrt(T) * C @ M, D + 0.5 * T * C @ M @ B
+
+
+@dataclass(frozen=True)
+class TuningTargets:
+    """What the tuned design is held to (each score is value/target; the design maximizes the
+    worst score over the plant set)."""
+
+    decay_rate_1_s: float = 1.0            # −max Re s over the whole set
+    zeta_flex12: float = 0.05              # damping of the poles nearest flexible modes 1, 2
+    nominal_decay_rate_1_s: float = 4.0    # at the nominal plant (the set's last point)
+    nominal_zeta_flex12: float = 0.10
+
+    def to_dict(self):
+        return dict(self.__dict__)
+
+
+def _scores(analyses, targets: TuningTargets):
+    out = []
+    last = len(analyses) - 1
+    for i, a in enumerate(analyses):
+        if not a.stable or not np.all(np.isfinite(a.zeta_flex[:2])):
+            margin = 1.0 - a.max_abs_z if math.isfinite(a.max_abs_z) else -1.0
+            out.append(-1.0 + 100.0 * margin)
+            continue
+        decay = targets.nominal_decay_rate_1_s if i == last else targets.decay_rate_1_s
+        zeta = targets.nominal_zeta_flex12 if i == last else targets.zeta_flex12
+        out.append(min(-a.max_pole_real / decay, min(a.zeta_flex[:2]) / zeta))
+    return np.array(out)
+
+
+def _gains_from_x(x, terms):
+    """Gains from log-parameters; ``terms`` = (derivative terms, low-pass terms) per joint."""
+    nd, nl = terms
+    v = np.exp(x)
+    joints = []
+    per = 1 + 2 * nd + 2 * nl
+    for j in range(2):
+        w = v[j * per:(j + 1) * per]
+        d, lp = w[1:1 + 2 * nd], w[1 + 2 * nd:]
+        joints.append(JointGains(float(w[0]), tuple(float(a) for a in d[0::2]), tuple(float(a) for a in d[1::2]),
+                                 tuple(float(a) for a in lp[0::2]), tuple(float(a) for a in lp[1::2])))
+    return CollocatedGains(*joints)
+
+
+def _terms(g: CollocatedGains):
+    t = (len(g.shoulder.poles_rad_s), len(g.shoulder.lowpass_poles_rad_s))
+    if t != (len(g.elbow.poles_rad_s), len(g.elbow.lowpass_poles_rad_s)):
+        raise SpecError("start gains: both joints need the same number of derivative and low-pass terms")
+    return t
+
+
+def _x_from_gains(g: CollocatedGains):
+    x = []
+    for j in (g.shoulder, g.elbow):
+        x.append(j.kp_nm_rad)
+        for k, p in zip(j.derivative_nms_rad, j.poles_rad_s):
+            x += [k, p]
+        for k, p in zip(j.lowpass_nm_rad, j.lowpass_poles_rad_s):
+            x += [k, p]
+    return np.log(np.asarray(x, float))
+
+
+#: Starting point of the tuning: a fast derivative term (damping of the flexible modes, limited by
+#: the rotor inertia at the sample rate) and a slow lead term (damping of the rigid modes with a
+#: payload, at low frequency only).
+DEFAULT_START = CollocatedGains(JointGains(1.0, (0.09, 0.18), (4000.0, 130.0)),
+                                JointGains(1.0, (0.013, 0.13), (50000.0, 10.0)))
+
+
+def tune_collocated(plants: PlantSet, targets: TuningTargets = TuningTargets(), start: CollocatedGains = None,
+                    max_evaluations=3000, restarts=2, progress=None):
+    """Tune a collocated multi-term controller on ``plants`` (its last point is the nominal one).
+
+    Nelder–Mead on the logarithms of the gains and poles (so they stay positive: every term stays
+    positive real), restarted from its own optimum; objective: the worst score over the set plus a
+    small share of the mean (to keep improving the points that are not the worst).
+
+    Returns
+    -------
+    CollocatedGains, dict
+        The gains, and how the tuning went (evaluations, worst score, time).
+    """
+    start = start or DEFAULT_START
+    terms = _terms(start)
+    t0 = time.perf_counter()
+    count = [0]
+
+    def cost(x):
+        count[0] += 1
+        try:
+            K = collocated_controller(_gains_from_x(x, terms))
+        except SpecError:
+            return 1e3
+        s = _scores(plants.analyze(K), targets)
+        if progress and count[0] % 100 == 0:
+            progress(count[0], float(s.min()))
+        return -(s.min() + 0.05 * np.mean(np.minimum(s, 3.0)))
+
+    x = _x_from_gains(start)
+    budget = max(1, max_evaluations // (restarts + 1))
+    for _ in range(restarts + 1):
+        res = scipy.optimize.minimize(cost, x, method="Nelder-Mead",
+                                      options={"maxfev": budget, "xatol": 1e-4, "fatol": 1e-5, "adaptive": True})
+        x = res.x
+    gains = _gains_from_x(x, terms)
+    scores = _scores(plants.analyze(collocated_controller(gains)), targets)
+    if scores.min() <= 0:
+        raise SynthesisError(f"collocated tuning: no stabilizing controller found on the {len(scores)}-plant set "
+                             f"at {plants.rate_hz:g} Hz (worst score {scores.min():.3g}); a faster rate or rotor "
+                             f"inertia (armature) is needed")
+    return gains, {"evaluations": count[0], "worst_score": float(scores.min()), "time_s": time.perf_counter() - t0,
+                   "targets": targets.to_dict(), "points": [list(p) for p in plants.points], "rate_hz": plants.rate_hz}
+
+
+def tune_pd(plants: PlantSet, kp_nm_rad=(1.0, 1.0), pole_rad_s=2000.0):
+    """kd per joint maximizing the first-mode damping at the nominal plant (the set's last point),
+    kp and the derivative pole held: the baseline's one-knob tuning.
+
+    Returns
+    -------
+    (kd1, kd2) in N·m·s/rad.
+    """
+    nominal = PlantSet.__new__(PlantSet)
+    nominal.rate_hz, nominal.points, nominal.plants = plants.rate_hz, plants.points[-1:], plants.plants[-1:]
+
+    def cost(x):
+        kd = np.exp(x)
+        K, _ = pd_controller(kp_nm_rad, kd, pole_rad_s)
+        a = nominal.analyze(K)[0]
+        if not a.stable:
+            return 10.0 + a.max_abs_z
+        return -min(a.zeta_flex[0], a.zeta_flex[1])
+
+    best = None
+    for kd1 in (0.005, 0.02, 0.08):
+        for kd2 in (0.002, 0.01, 0.04):
+            res = scipy.optimize.minimize(cost, np.log([kd1, kd2]), method="Nelder-Mead",
+                                          options={"maxfev": 200, "xatol": 1e-3})
+            if best is None or res.fun < best.fun:
+                best = res
+    if best.fun >= 0:
+        raise SynthesisError(f"PD tuning: no kd keeps the nominal plant stable at {plants.rate_hz:g} Hz with kp = "
+                             f"{kp_nm_rad} N·m/rad and derivative pole {pole_rad_s:g} rad/s")
+    return tuple(float(v) for v in np.exp(best.x))

@@ -1,0 +1,273 @@
+"""Closed-loop analysis of an arm controller on the FEM plant of a spec: poles, damping, robustness.
+
+This is the honest verification of a controller: the loop is the FEM plant built from the arm
+spec itself (its own damping law, nothing added) times the controller — no weights, no design
+damping, no reduction. It is analysed
+
+- in continuous time (what the design sees): poles of the plant × controller loop;
+- in sampled data at a rate (what the MuJoCo runs close): the exact zero-order hold of the
+  full-order FEM plant and the controller discretized as :func:`flexsim.sim.run_closed_loop` does
+  (Tustin), closed sample to sample.
+
+For each, :func:`analyze_loop` reports stability, the slowest pole and the damping ratio of the
+closed-loop poles nearest the arm's flexible modes 1–4; :func:`robustness_grid` repeats it over
+θ2 × payload × E. Everything is linear algebra on small dense matrices: the 132-point grid takes
+seconds. Nothing here simulates.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import SpecError
+from .fem import arm_fem
+from .linear_loop import discretize_controller
+from .linear_sim import zoh_discretize
+from .spec import ArmSpec
+
+__all__ = ["LoopAnalysis", "analyze_loop", "loop_matrices", "GridSpec", "robustness_grid",
+           "RobustnessReport", "nominal_report", "FLEX_MODES_REPORTED"]
+
+#: Flexible modes whose nearest closed-loop pole is reported.
+FLEX_MODES_REPORTED = 4
+
+
+@dataclass(frozen=True)
+class LoopAnalysis:
+    """Poles of one closed loop (plant × controller).
+
+    Attributes
+    ----------
+    stable : bool
+    max_pole_real : float
+        Largest real part of the continuous-equivalent poles (1/s): −(decay rate of the slowest
+        pole). For a sampled loop, ln|z|max / T.
+    max_abs_z : float or None
+        Spectral radius of the sampled loop (None in continuous time).
+    zeta_flex : list of float
+        Damping ratio of the closed-loop pole nearest each of flexible modes 1…4 (by frequency).
+    omega_flex_rad_s : list of float
+        Frequency of those poles.
+    rate_hz : float or None
+        Sample rate (None: continuous time).
+    """
+
+    stable: bool
+    max_pole_real: float
+    max_abs_z: float | None
+    zeta_flex: list
+    omega_flex_rad_s: list
+    rate_hz: float | None = None
+    poles: np.ndarray = field(default=None, repr=False, compare=False)
+
+    @property
+    def margin(self):
+        """Stability margin: −max Re s (continuous) or 1 − max |z| (sampled); > 0 is stable."""
+        return -self.max_pole_real if self.max_abs_z is None else 1.0 - self.max_abs_z
+
+    def to_dict(self):
+        d = {"stable": self.stable, "max_pole_real": _finite(self.max_pole_real),
+             "zeta_flex": [_finite(z) for z in self.zeta_flex],
+             "omega_flex_rad_s": [_finite(w) for w in self.omega_flex_rad_s]}
+        if self.max_abs_z is not None:
+            d["max_abs_z"] = _finite(self.max_abs_z)
+            d["rate_hz"] = self.rate_hz
+        return d
+
+
+def _finite(x):
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def _controller_matrices(K):
+    return tuple(np.asarray(M, float) for M in (K.A, K.B, K.C, K.D))
+
+
+def _measurement(C, ny):
+    """Controller input y = Cm x + Rm r with e = r − θ (and v_tip when it has three inputs)."""
+    if ny == 3:
+        return np.vstack([-C[:2], C[2:3]])
+    if ny == 2:
+        return -C[:2]
+    raise SpecError(f"controller has {ny} inputs: expected 2 (e1, e2) or 3 (e1, e2, v_tip)")
+
+
+def loop_matrices(plant, K, rate_hz=None):
+    """State matrix of the plant × controller loop (u = K(r − θ)), continuous or sampled.
+
+    Parameters
+    ----------
+    plant : control.StateSpace
+        Inputs (τ1, τ2), outputs (θ1, θ2, v_tip), continuous time.
+    K : control.StateSpace
+        Continuous controller, inputs e (and v_tip), outputs τ.
+    rate_hz : float, optional
+        Sample the loop: exact ZOH of the plant, Tustin controller (as the MuJoCo runs do).
+    """
+    A, B, C = (np.asarray(M, float) for M in (plant.A, plant.B, plant.C))
+    if K.noutputs != 2:
+        raise SpecError(f"controller has {K.noutputs} outputs: expected 2 (tau1, tau2)")
+    Cm = _measurement(C, K.ninputs)
+    if rate_hz is None:
+        Ak, Bk, Ck, Dk = _controller_matrices(K)
+        return np.block([[A + B @ Dk @ Cm, B @ Ck], [Bk @ Cm, Ak]])
+    Phi, Gam = zoh_discretize(A, B, 1.0 / rate_hz)
+    Ad, Bd, Cd, Dd = discretize_controller(K, rate_hz)
+    return np.block([[Phi + Gam @ Dd @ Cm, Gam @ Cd], [Bd @ Cm, Ad]])
+
+
+def _analyze(Acl, omega_modes, rate_hz):
+    ev = np.linalg.eigvals(Acl)
+    if not np.all(np.isfinite(ev)):
+        return LoopAnalysis(False, math.inf, math.inf if rate_hz else None, [math.nan] * len(omega_modes),
+                            [math.nan] * len(omega_modes), rate_hz, ev)
+    if rate_hz is None:
+        s = ev
+        max_abs_z = None
+        max_re = float(s.real.max()) if s.size else -math.inf
+        stable = max_re < 0
+    else:
+        T = 1.0 / rate_hz
+        z = ev
+        max_abs_z = float(np.abs(z).max()) if z.size else 0.0
+        with np.errstate(divide="ignore"):
+            s = np.log(z.astype(complex)) / T
+        max_re = math.log(max_abs_z) / T if max_abs_z > 0 else -math.inf
+        stable = max_abs_z < 1
+    # Each flexible mode takes the nearest closed-loop pole (by frequency) not yet taken by a
+    # lower mode: modes 1 and 2 of this arm are close, and must not share one pole.
+    upper = list(s[s.imag > 1e-9])
+    zetas, omegas = [], []
+    for w in omega_modes:
+        if not upper:
+            zetas.append(math.nan)
+            omegas.append(math.nan)
+            continue
+        i = int(np.argmin([abs(abs(p) - w) for p in upper]))
+        p = upper.pop(i)
+        zetas.append(float(-p.real / abs(p)))
+        omegas.append(float(abs(p)))
+    return LoopAnalysis(bool(stable), float(max_re), max_abs_z, zetas, omegas, rate_hz, ev)
+
+
+def analyze_loop(spec: ArmSpec, K, rate_hz=None, theta_rad=None, fem=None) -> LoopAnalysis:
+    """Analyse controller K on the FEM plant of ``spec`` at ``theta_rad`` (default: the spec's
+    initial angles), in continuous time or sampled at ``rate_hz``.
+
+    The plant is the spec's own full-order FEM model (its elements, its damping), no more.
+    """
+    fem = fem or arm_fem(spec, theta_rad)
+    plant = fem.state_space()
+    omega = fem.modes.omega_rad_s[:FLEX_MODES_REPORTED]
+    return _analyze(loop_matrices(plant, K, rate_hz), omega, rate_hz)
+
+
+def nominal_report(spec: ArmSpec, K, rate_hz=1000.0):
+    """Continuous and sampled analysis at the spec's configuration, as a JSON-ready dict."""
+    fem = arm_fem(spec)
+    return {"arm_spec": spec.name, "theta_rad": list(fem.theta_rad),
+            "stiffness_damping_s": spec.stiffness_damping_s, "modal_damping_ratio": spec.modal_damping_ratio,
+            "continuous": analyze_loop(spec, K, fem=fem).to_dict(),
+            "sampled": analyze_loop(spec, K, rate_hz, fem=fem).to_dict()}
+
+
+# --- robustness grid -----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class GridSpec:
+    """θ2 × payload × E-factor grid at fixed θ1 (θ1 does not change the planar linear model)."""
+
+    theta2_rad: tuple = tuple(math.radians(a) for a in range(-150, 151, 30))
+    payload_kg: tuple = (0.0, 0.05, 0.1, 0.2)
+    e_factor: tuple = (0.8, 1.0, 1.2)
+    theta1_rad: float = math.pi / 6
+
+    def __post_init__(self):
+        for name in ("theta2_rad", "payload_kg", "e_factor"):
+            values = getattr(self, name)
+            if not len(values):
+                raise SpecError(f"grid {name}: needs at least one value")
+            if not all(math.isfinite(v) for v in values):
+                raise SpecError(f"grid {name} = {values!r}: values must be finite")
+        if any(abs(a) > math.pi for a in self.theta2_rad):
+            raise SpecError(f"grid theta2 = {self.theta2_rad!r}: angles within ±pi rad")
+        if any(m < 0 for m in self.payload_kg):
+            raise SpecError(f"grid payload = {self.payload_kg!r}: masses must be >= 0 kg")
+        if any(e <= 0 for e in self.e_factor):
+            raise SpecError(f"grid E factor = {self.e_factor!r}: factors must be > 0")
+
+    @property
+    def size(self):
+        return len(self.theta2_rad) * len(self.payload_kg) * len(self.e_factor)
+
+    def points(self):
+        for m in self.payload_kg:
+            for e in self.e_factor:
+                for th2 in self.theta2_rad:
+                    yield float(th2), float(m), float(e)
+
+
+def _variant(spec: ArmSpec, payload_kg, e_factor):
+    links = {}
+    for name in ("link1", "link2"):
+        link = getattr(spec, name)
+        links[name] = type(link)(**{**link.__dict__, "youngs_modulus_pa": link.youngs_modulus_pa * e_factor})
+    return spec.replace(payload_mass_kg=payload_kg, **links)
+
+
+@dataclass(frozen=True)
+class RobustnessReport:
+    """A controller over a grid: per point, continuous and sampled analysis."""
+
+    grid: GridSpec
+    rate_hz: float | None
+    points: list            # dicts: theta2_rad, payload_kg, e_factor, continuous, sampled (LoopAnalysis)
+    arm_spec: str
+
+    def summary(self, which):
+        rows = [p[which] for p in self.points if p.get(which) is not None]
+        if not rows:
+            return None
+        zeta12 = [min(r.zeta_flex[:2]) for r in rows if r.stable]
+        out = {"stable": int(sum(r.stable for r in rows)), "total": len(rows),
+               "min_zeta_flex12": _finite(min(zeta12)) if zeta12 else None,
+               "max_pole_real": _finite(max(r.max_pole_real for r in rows))}
+        if which == "sampled":
+            out["max_abs_z"] = _finite(max(r.max_abs_z for r in rows))
+            out["rate_hz"] = self.rate_hz
+        out["points"] = [{"theta2_rad": p["theta2_rad"], "payload_kg": p["payload_kg"], "e_factor": p["e_factor"],
+                          "stable": p[which].stable, "margin": _finite(p[which].margin),
+                          "max_pole_real": _finite(p[which].max_pole_real),
+                          "zeta_flex": [_finite(z) for z in p[which].zeta_flex]} for p in self.points]
+        return out
+
+    def to_dict(self):
+        return {"arm_spec": self.arm_spec, "theta1_rad": self.grid.theta1_rad,
+                "continuous": self.summary("continuous"), "sampled": self.summary("sampled")}
+
+
+def robustness_grid(spec: ArmSpec, K, grid: GridSpec = GridSpec(), rate_hz=1000.0, continuous=True,
+                    progress=None) -> RobustnessReport:
+    """Analyse K at every grid point, continuous and (if ``rate_hz``) sampled.
+
+    Payload and E replace the spec's payload mass and scale both links' Young's modulus; every
+    other field, the damping law included, is the spec's own.
+    """
+    if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
+        raise SpecError(f"rate {rate_hz!r} Hz: must be a finite number > 0")
+    points = []
+    n = grid.size
+    for i, (th2, m, e) in enumerate(grid.points()):
+        fem = arm_fem(_variant(spec, m, e), (grid.theta1_rad, th2))
+        plant = fem.state_space()
+        omega = fem.modes.omega_rad_s[:FLEX_MODES_REPORTED]
+        row = {"theta2_rad": th2, "payload_kg": m, "e_factor": e}
+        row["continuous"] = _analyze(loop_matrices(plant, K), omega, None) if continuous else None
+        row["sampled"] = _analyze(loop_matrices(plant, K, rate_hz), omega, rate_hz) if rate_hz else None
+        points.append(row)
+        if progress:
+            progress(i + 1, n)
+    return RobustnessReport(grid, rate_hz, points, spec.name)

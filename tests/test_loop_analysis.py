@@ -1,0 +1,134 @@
+"""Loop analysis on the spec's own full-order FEM: poles against python-control's own loop
+closures, damping against beam damping theory, collocation theory for the PD baseline."""
+
+import json
+import math
+
+import control
+import numpy as np
+import pytest
+
+from flexsim.cli import main
+from flexsim.collocated import CollocatedGains, JointGains, collocated_controller, pd_controller
+from flexsim.fem import arm_fem
+from flexsim.loop_analysis import GridSpec, analyze_loop, loop_matrices, robustness_grid
+from flexsim.spec import DAMPED_ARM_SPEC_PATH, MOTORS_ARM_SPEC_PATH, load_arm_spec
+
+RATE = 1000.0
+
+
+@pytest.fixture(scope="module")
+def motors():
+    return load_arm_spec(MOTORS_ARM_SPEC_PATH)
+
+
+def _sorted(ev):
+    return ev[np.lexsort((np.round(ev.imag, 6), np.round(ev.real, 6)))]
+
+
+def _match(a, b):
+    """Every eigenvalue of a has one in b within a relative 1e-6 (and the counts agree)."""
+    assert len(a) == len(b)
+    for x in a:
+        assert np.min(np.abs(b - x)) <= 1e-6 * max(1.0, abs(x))
+
+
+def test_continuous_loop_equals_python_control_feedback(motors):
+    K, _ = pd_controller((1.0, 0.8), (0.1, 0.02), 2000.0)
+    plant = arm_fem(motors).state_space()
+    # u = K(r − θ): negative feedback of K on the joint outputs, by python-control.
+    G = plant[0:2, :]
+    cl = control.feedback(G * K, np.eye(2))
+    ours = np.linalg.eigvals(loop_matrices(plant, K))
+    _match(ours, np.linalg.eigvals(np.asarray(control.ss(cl).A)))
+
+
+def test_sampled_loop_equals_c2d_zoh_and_tustin(motors):
+    K, _ = pd_controller((1.0, 0.8), (0.1, 0.02), 2000.0)
+    plant = arm_fem(motors).state_space()[0:2, :]
+    Gd = control.c2d(plant, 1 / RATE, "zoh")
+    Kd = control.c2d(K, 1 / RATE, "tustin")
+    cl = control.feedback(Gd * Kd, np.eye(2))
+    ours = np.linalg.eigvals(loop_matrices(arm_fem(motors).state_space(), K, RATE))
+    _match(ours, np.linalg.eigvals(np.asarray(cl.A)))
+
+
+def test_zero_controller_reports_the_arms_own_damping():
+    """With K = 0 the loop is the open-loop arm: ζ of mode i is β ωᵢ / 2 (stiffness-proportional
+    damping), in continuous time and through the exact ZOH."""
+    spec = load_arm_spec(DAMPED_ARM_SPEC_PATH)
+    K0 = control.ss(np.zeros((0, 0)), np.zeros((0, 2)), np.zeros((2, 0)), np.zeros((2, 2)))
+    fem = arm_fem(spec)
+    expected = spec.stiffness_damping_s * fem.modes.omega_rad_s[:4] / 2
+    for rate in (None, RATE):
+        a = analyze_loop(spec, K0, rate)
+        np.testing.assert_allclose(a.zeta_flex, expected, rtol=1e-6)
+        np.testing.assert_allclose(a.omega_flex_rad_s, fem.modes.omega_rad_s[:4], rtol=1e-6)   # |s| = ωᵢ
+        assert not a.stable            # the rigid double integrators sit at s = 0 (z = 1)
+
+
+def test_collocated_pd_holds_every_mode_of_the_undamped_arm_in_continuous_time():
+    """τ·θ̇ is power: a positive-real joint controller keeps the undamped arm stable at every
+    configuration, payload and stiffness."""
+    K, _ = pd_controller((1.0, 1.0), (0.05, 0.05), 2000.0)
+    grid = GridSpec(theta2_rad=tuple(math.radians(a) for a in (-150, -60, 0, 90)), payload_kg=(0.0, 0.2),
+                    e_factor=(0.8, 1.2))
+    rep = robustness_grid(load_arm_spec(), K, grid, rate_hz=None)
+    s = rep.summary("continuous")
+    assert s["stable"] == s["total"] == 16
+    assert s["max_pole_real"] < 0
+
+
+def test_pd_at_1khz_without_rotor_inertia_is_unstable_and_with_it_stable(motors):
+    """DESIGN.md: with no hub or rotor inertia the joints see almost no inertia at high frequency
+    and the modes above Nyquist alias; rotor inertia restores the roll-off."""
+    K, _ = pd_controller((1.0, 1.0), (0.02, 0.02), 2000.0)
+    assert not analyze_loop(load_arm_spec(DAMPED_ARM_SPEC_PATH), K, RATE).stable
+    a = analyze_loop(motors, K, RATE)
+    assert a.stable and a.zeta_flex[0] > 0.05
+
+
+def test_lowpass_and_derivative_terms_build_the_stated_transfer_function():
+    g = CollocatedGains(JointGains(1.5, (0.1, 0.2), (3000.0, 50.0), (0.7,), (4.0,)),
+                        JointGains(0.9, (0.02,), (9000.0,)))
+    K = collocated_controller(g)
+    for w in (0.3, 7.0, 120.0, 2500.0):
+        s = 1j * w
+        k1 = 1.5 + 0.1 * s / (s / 3000 + 1) + 0.2 * s / (s / 50 + 1) + 0.7 / (s / 4 + 1)
+        k2 = 0.9 + 0.02 * s / (s / 9000 + 1)
+        H = K(s)
+        np.testing.assert_allclose([H[0, 0], H[1, 1]], [k1, k2], rtol=1e-10)
+        assert abs(H[0, 1]) < 1e-12 and abs(H[1, 0]) < 1e-12
+        assert H[0, 0].real > 0 and H[1, 1].real > 0        # positive real
+
+
+def test_robust_cli_json_keys_and_plot(tmp_path, capsys):
+    path = tmp_path / "pd.npz"
+    assert main(["synth", "--method", "pd", "--kd", "0.1,0.025", "--out", str(path), "--json"]) == 0
+    rec = json.loads(capsys.readouterr().out)
+    assert rec["verification"]["sampled"]["rate_hz"] == RATE
+    png = tmp_path / "heat.png"
+    assert main(["robust", "--controller", str(path), "--grid", "theta2=-60:60:60deg payload=0,0.2 e=1",
+                 "--json", "--plot", str(png)]) == 0
+    data = json.loads(capsys.readouterr().out)
+    for key in ("continuous", "sampled"):
+        s = data[key]
+        assert s["total"] == 6 and len(s["points"]) == 6
+        assert {"stable", "min_zeta_flex12", "max_pole_real", "points"} <= set(s)
+        assert {"theta2_rad", "payload_kg", "e_factor", "stable", "margin"} <= set(s["points"][0])
+    assert "max_abs_z" in data["sampled"]
+    assert png.stat().st_size > 10_000
+    for bad in (["--grid", "theta2=1:0:1"], ["--grid", "mass=1"], ["--rate", "-5"]):
+        with pytest.raises(SystemExit) if bad[0] == "--grid" else _returns(2):
+            assert main(["robust", "--controller", str(path), *bad]) == 2
+
+
+class _returns:
+    def __init__(self, code):
+        self.code = code
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
