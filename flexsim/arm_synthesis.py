@@ -216,16 +216,17 @@ def synthesize(spec: ArmSpec, design: DesignSpec, method: str, n=None, nu0=None,
 
 
 def synthesize_collocated(spec: ArmSpec, method: str, rate_hz=DEFAULT_RATE_HZ, kp_nm_rad=(1.0, 1.0),
-                          kd_nms_rad=None, pole_rad_s=2000.0, max_evaluations=3000, progress=None,
+                          kd_nms_rad=None, pole_rad_s=2000.0, progress=None,
                           name=None) -> ArmDesign:
     """The collocated baseline (``pd``) or the multi-model tuned collocated design (``tuned``).
 
     ``pd``: τ = kp e + kd s e/(s/pole + 1) per joint; without ``kd_nms_rad``, kd is tuned for the
     largest first-mode damping of the nominal loop sampled at ``rate_hz``.
-    ``tuned``: :func:`flexsim.collocated.tune_collocated` on the spec's full-order FEM over
-    θ2 × payload × E, sampled at ``rate_hz`` (the nominal configuration last).
+    ``tuned``: :func:`flexsim.collocated.tune_over_grid` on the spec's full-order FEM over the
+    θ2 × payload × E grid, sampled at ``rate_hz``; refused unless every grid point meets the
+    targets.
     """
-    from .collocated import PlantSet, collocated_controller, pd_controller, tune_collocated, tune_pd
+    from .collocated import PlantSet, collocated_controller, pd_controller, tune_over_grid, tune_pd
 
     if method not in COLLOCATED_METHODS:
         raise SpecError(f"method {method!r}: must be one of {', '.join(COLLOCATED_METHODS)}")
@@ -239,9 +240,12 @@ def synthesize_collocated(spec: ArmSpec, method: str, rate_hz=DEFAULT_RATE_HZ, k
                                     f"{rate_hz:g} Hz (kp and pole held)"}
         K, gains = pd_controller(kp_nm_rad, kd_nms_rad, pole_rad_s)
     else:
-        points = [(math.radians(a), m, e) for m in (0.0, 0.2) for e in (0.8, 1.2) for a in (-150, -90, 0, 60, 150)]
-        gains, info = tune_collocated(PlantSet(spec, points + [nominal], rate_hz), max_evaluations=max_evaluations,
-                                      progress=progress)
+        gains, info = tune_over_grid(spec, rate_hz, progress=progress)
+        if not info["grid_met"]:
+            misses = info["rounds"][-1]["grid_misses"]
+            raise SynthesisError(f"tuned: after {len(info['rounds'])} rounds {len(misses)} grid points still miss a "
+                                 f"target at {rate_hz:g} Hz (first: θ2 = {math.degrees(misses[0][0]):.0f}°, payload "
+                                 f"{misses[0][1]:g} kg, E × {misses[0][2]:g}); no controller was written")
         K = collocated_controller(gains)
     name = name or method
     record = {

@@ -292,12 +292,14 @@ def _cmd_synth(args):
             raise SpecError("--kp/--kd apply to --method pd; --method tuned tunes every gain")
         spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
         what = ("PD (kd tuned for first-mode damping)" if args.kd is None else "PD") if args.method == "pd" else \
-            "multi-model tuned collocated controller (about a minute)"
+            "multi-model tuned collocated controller (a few minutes)"
         print(f"{what} for {spec.name}, sampled at {args.rate:g} Hz ...", file=sys.stderr, flush=True)
+        from pathlib import Path
+
         d = synthesize_collocated(spec, args.method, rate_hz=args.rate, kp_nm_rad=args.kp or (1.0, 1.0),
                                   kd_nms_rad=args.kd, pole_rad_s=args.derivative_pole,
-                                  progress=lambda n, s: print(f"  {n} evaluations, worst score {s:.3f}",
-                                                              file=sys.stderr, flush=True))
+                                  name=Path(args.out).stem if args.out else None,
+                                  progress=lambda msg: print(msg, file=sys.stderr, flush=True))
         out = args.out or f"controllers/{d.name}.npz"
         save_controller(out, d)
         r = d.record

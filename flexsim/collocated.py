@@ -38,7 +38,7 @@ from .loop_analysis import FLEX_MODES_REPORTED, _analyze, _variant
 from .spec import ArmSpec
 
 __all__ = ["JointGains", "CollocatedGains", "collocated_controller", "pd_controller", "PlantSet",
-           "TuningTargets", "tune_collocated", "tune_pd"]
+           "TuningTargets", "tune_collocated", "tune_over_grid", "tune_pd"]
 
 
 @dataclass(frozen=True)
@@ -142,6 +142,7 @@ class PlantSet:
             raise SpecError(f"rate {rate_hz!r} Hz: must be a finite number > 0")
         self.rate_hz = float(rate_hz)
         self.points = [tuple(p) for p in points]
+        self.manoeuvres = []
         self.plants = []
         for th2, m, e in self.points:
             fem = arm_fem(_variant(spec, m, e), (theta1_rad, th2))
@@ -149,6 +150,41 @@ class PlantSet:
             A, B, C = (np.asarray(x, float) for x in (ss.A, ss.B, ss.C))
             Phi, Gam = zoh_discretize(A, B, 1.0 / rate_hz)
             self.plants.append((Phi, Gam, -C[:2], fem.modes.omega_rad_s[:FLEX_MODES_REPORTED]))
+
+    def add_manoeuvres(self, spec: ArmSpec, manoeuvres, duration_s=2.5):
+        """Rest-to-rest quintic moves ((start, target, move time), rad and s) whose residual tip
+        vibration the tuning holds down, simulated on the sampled linear FEM twin."""
+        from .sim import Reference
+
+        self.manoeuvres = []
+        t = np.arange(int(round(duration_s * self.rate_hz))) / self.rate_hz
+        for start, target, move_s in manoeuvres:
+            ss = arm_fem(spec, start).state_space()
+            A, B, C = (np.asarray(x, float) for x in (ss.A, ss.B, ss.C))
+            Phi, Gam = zoh_discretize(A, B, 1.0 / self.rate_hz)
+            ref = Reference(tuple(start), tuple(target), "quintic", move_s)(t) - np.asarray(start)
+            self.manoeuvres.append((Phi, Gam, C, ref, t > move_s))
+        return self
+
+    def residual_tip_m(self, K):
+        """Peak |v_tip| after each manoeuvre's move (m), on the sampled linear twin."""
+        Ad, Bd, Cd, Dd = _tustin(*(np.asarray(M, float) for M in (K.A, K.B, K.C, K.D)), 1.0 / self.rate_hz)
+        out = []
+        for Phi, Gam, C, ref, after in self.manoeuvres:
+            Cm = -C[:2]
+            Acl = np.block([[Phi + Gam @ Dd @ Cm, Gam @ Cd], [Bd @ Cm, Ad]])
+            Bcl = np.vstack([Gam @ Dd, Bd])
+            x = np.zeros(Acl.shape[0])
+            tip = np.empty(len(ref))
+            ctip = np.concatenate([C[2], np.zeros(Ad.shape[0])])
+            for k in range(len(ref)):
+                tip[k] = ctip @ x
+                x = Acl @ x + Bcl @ ref[k]
+                if not np.isfinite(tip[k]) or abs(tip[k]) > 1.0:
+                    tip[k:] = np.inf
+                    break
+            out.append(float(np.abs(tip[after]).max()))
+        return out
 
     def analyze(self, K):
         """LoopAnalysis of K (continuous, inputs e) on every plant, sampled."""
@@ -178,8 +214,9 @@ class TuningTargets:
 
     decay_rate_1_s: float = 1.0            # −max Re s over the whole set
     zeta_flex12: float = 0.05              # damping of the poles nearest flexible modes 1, 2
-    nominal_decay_rate_1_s: float = 4.0    # at the nominal plant (the set's last point)
+    nominal_decay_rate_1_s: float = 3.0    # at the nominal plant (the set's last point)
     nominal_zeta_flex12: float = 0.10
+    residual_tip_m: float = 7e-5           # after each manoeuvre of the set (linear twin)
 
     def to_dict(self):
         return dict(self.__dict__)
@@ -231,56 +268,74 @@ def _x_from_gains(g: CollocatedGains):
     return np.log(np.asarray(x, float))
 
 
-#: Starting point of the tuning: a fast derivative term (damping of the flexible modes, limited by
-#: the rotor inertia at the sample rate) and a slow lead term (damping of the rigid modes with a
-#: payload, at low frequency only).
-DEFAULT_START = CollocatedGains(JointGains(1.0, (0.09, 0.18), (4000.0, 130.0)),
-                                JointGains(1.0, (0.013, 0.13), (50000.0, 10.0)))
+#: Starting point of the tuning: per joint a fast derivative term (damping of the flexible
+#: modes, limited by the rotor inertia at the sample rate) and two slower lead terms (damping of
+#: the rigid modes with a payload, at low frequency only).
+DEFAULT_START = CollocatedGains(JointGains(1.0, (0.1, 0.2, 0.05), (5000.0, 150.0, 50.0)),
+                                JointGains(1.0, (0.015, 0.1, 0.01), (20000.0, 10.0, 5.0)))
+
+#: The plant set of the tuning: θ2 (the linear arm depends on cos θ2 only, so 0…150° covers the
+#: ±150° grid) × the lightest and heaviest payload × the softest and stiffest E, and the nominal
+#: configuration last.
+TUNING_THETA2_DEG = (0.0, 60.0, 90.0, 150.0)
+TUNING_PAYLOAD_KG = (0.0, 0.2)
+TUNING_E_FACTOR = (0.8, 1.2)
+
+
+def _all_scores(plants, gains, targets):
+    K = collocated_controller(gains)
+    s = _scores(plants.analyze(K), targets)
+    tips = [targets.residual_tip_m / max(v, 1e-12) for v in plants.residual_tip_m(K)]
+    return np.concatenate([s, tips])
 
 
 def tune_collocated(plants: PlantSet, targets: TuningTargets = TuningTargets(), start: CollocatedGains = None,
-                    max_evaluations=3000, restarts=2, progress=None):
+                    max_iterations=300, progress=None):
     """Tune a collocated multi-term controller on ``plants`` (its last point is the nominal one).
 
-    Nelder–Mead on the logarithms of the gains and poles (so they stay positive: every term stays
-    positive real), restarted from its own optimum; objective: the worst score over the set plus a
-    small share of the mean (to keep improving the points that are not the worst).
+    Maximizes t subject to every score ≥ t (the epigraph of the worst score: decay rate and
+    flexible-mode damping at every plant, residual tip vibration of every manoeuvre of the set,
+    each over its target), by SLSQP on the logarithms of the gains and poles — so every term stays
+    positive real and the continuous loop stays stable on any collocated arm.
 
     Returns
     -------
     CollocatedGains, dict
-        The gains, and how the tuning went (evaluations, worst score, time).
+        The gains, and how the tuning went (iterations, worst score, time).
     """
     start = start or DEFAULT_START
     terms = _terms(start)
     t0 = time.perf_counter()
-    count = [0]
 
-    def cost(x):
-        count[0] += 1
+    def scores(x):
         try:
-            K = collocated_controller(_gains_from_x(x, terms))
+            return _all_scores(plants, _gains_from_x(x, terms), targets)
         except SpecError:
-            return 1e3
-        s = _scores(plants.analyze(K), targets)
-        if progress and count[0] % 100 == 0:
-            progress(count[0], float(s.min()))
-        return -(s.min() + 0.05 * np.mean(np.minimum(s, 3.0)))
+            return np.full(len(plants.plants) + len(plants.manoeuvres), -10.0)
 
-    x = _x_from_gains(start)
-    budget = max(1, max_evaluations // (restarts + 1))
-    for _ in range(restarts + 1):
-        res = scipy.optimize.minimize(cost, x, method="Nelder-Mead",
-                                      options={"maxfev": budget, "xatol": 1e-4, "fatol": 1e-5, "adaptive": True})
-        x = res.x
-    gains = _gains_from_x(x, terms)
-    scores = _scores(plants.analyze(collocated_controller(gains)), targets)
-    if scores.min() <= 0:
-        raise SynthesisError(f"collocated tuning: no stabilizing controller found on the {len(scores)}-plant set "
-                             f"at {plants.rate_hz:g} Hz (worst score {scores.min():.3g}); a faster rate or rotor "
-                             f"inertia (armature) is needed")
-    return gains, {"evaluations": count[0], "worst_score": float(scores.min()), "time_s": time.perf_counter() - t0,
-                   "targets": targets.to_dict(), "points": [list(p) for p in plants.points], "rate_hz": plants.rate_hz}
+    x0 = _x_from_gains(start)
+    z0 = np.concatenate([x0, [scores(x0).min()]])
+    state = {"iterations": 0}
+
+    def callback(z):
+        state["iterations"] += 1
+        if progress:
+            progress(f"  iteration {state['iterations']}: worst score {float(z[-1]):.3f} (1 = on target)")
+
+    res = scipy.optimize.minimize(lambda z: -z[-1], z0, method="SLSQP",
+                                  constraints=[{"type": "ineq", "fun": lambda z: scores(z[:-1]) - z[-1]}],
+                                  bounds=[(-12.0, 12.0)] * len(x0) + [(-5.0, 5.0)], callback=callback,
+                                  options={"maxiter": max_iterations, "ftol": 1e-5})
+    gains = _gains_from_x(res.x[:-1], terms)
+    final = scores(res.x[:-1])
+    if final.min() <= 0:
+        raise SynthesisError(f"collocated tuning: no controller met every target on the {len(final)}-item set at "
+                             f"{plants.rate_hz:g} Hz (worst score {final.min():.3g}, 1 = on target); a faster rate or "
+                             f"rotor inertia (armature) is needed")
+    return gains, {"iterations": state["iterations"], "worst_score": float(final.min()),
+                   "scores": [float(v) for v in final], "time_s": time.perf_counter() - t0,
+                   "message": str(res.message), "targets": targets.to_dict(),
+                   "points": [list(p) for p in plants.points], "rate_hz": plants.rate_hz}
 
 
 def tune_pd(plants: PlantSet, kp_nm_rad=(1.0, 1.0), pole_rad_s=2000.0):
@@ -293,6 +348,7 @@ def tune_pd(plants: PlantSet, kp_nm_rad=(1.0, 1.0), pole_rad_s=2000.0):
     """
     nominal = PlantSet.__new__(PlantSet)
     nominal.rate_hz, nominal.points, nominal.plants = plants.rate_hz, plants.points[-1:], plants.plants[-1:]
+    nominal.manoeuvres = []
 
     def cost(x):
         kd = np.exp(x)
@@ -313,3 +369,62 @@ def tune_pd(plants: PlantSet, kp_nm_rad=(1.0, 1.0), pole_rad_s=2000.0):
         raise SynthesisError(f"PD tuning: no kd keeps the nominal plant stable at {plants.rate_hz:g} Hz with kp = "
                              f"{kp_nm_rad} N·m/rad and derivative pole {pole_rad_s:g} rad/s")
     return tuple(float(v) for v in np.exp(best.x))
+
+
+
+def tune_over_grid(spec: ArmSpec, rate_hz, grid=None, targets: TuningTargets = TuningTargets(),
+                   start: CollocatedGains = None, rounds=5, add_per_round=4, progress=None):
+    """Tune on a small plant set, check the whole grid, add the points that miss a target, tune
+    again from there (an active-set, or cutting-plane, multi-model design), until every grid
+    point meets its targets or ``rounds`` run out.
+
+    The set starts from θ2 ∈ :data:`TUNING_THETA2_DEG` × the lightest and heaviest payload × the
+    softest and stiffest E of the grid, with the spec's own configuration last (the nominal point).
+
+    Returns
+    -------
+    CollocatedGains, dict
+        ``rounds``: per round the set size, worst score on the set and the grid points that
+        missed a target (θ2, payload, E).
+    """
+    from .loop_analysis import GridSpec, robustness_grid
+
+    grid = grid or GridSpec()
+    nominal = (float(spec.initial_angles_rad[1]), spec.payload_mass_kg, 1.0)
+    pay = (min(grid.payload_kg), max(grid.payload_kg))
+    ef = (min(grid.e_factor), max(grid.e_factor))
+    points = [(math.radians(a), m, e) for m in sorted(set(pay)) for e in sorted(set(ef)) for a in TUNING_THETA2_DEG]
+    gains = start
+    history = []
+    t0 = time.perf_counter()
+    iterations = 0
+    for r in range(rounds):
+        gains, info = tune_collocated(PlantSet(spec, points + [nominal], rate_hz, grid.theta1_rad), targets,
+                                      start=gains, progress=progress)
+        iterations += info["iterations"]
+        rep = robustness_grid(spec, collocated_controller(gains), grid, rate_hz=rate_hz, continuous=False)
+        misses = []
+        for p in rep.points:
+            s = _scores([p["sampled"]], TuningTargets(targets.decay_rate_1_s, targets.zeta_flex12,
+                                                      targets.decay_rate_1_s, targets.zeta_flex12))[0]
+            if s < 1.0:
+                misses.append((s, (p["theta2_rad"], p["payload_kg"], p["e_factor"])))
+        history.append({"set_size": len(points) + 1, "worst_score_on_set": info["worst_score"],
+                        "grid_misses": [list(m[1]) for m in misses]})
+        if progress:
+            progress(f"round {r + 1}: {len(points) + 1} plants, worst score {info['worst_score']:.3f}, "
+                     f"{len(misses)} of {grid.size} grid points miss a target")
+        if not misses:
+            break
+        # The worst misses join the set (±θ2 are one plant: the linear arm depends on cos θ2).
+        seen = {(round(math.cos(p[0]), 9), p[1], p[2]) for p in points}
+        added = 0
+        for _, p in sorted(misses):
+            key = (round(math.cos(p[0]), 9), p[1], p[2])
+            if key not in seen and added < add_per_round:
+                points.append(p)
+                seen.add(key)
+                added += 1
+    return gains, {"iterations": iterations, "rounds": history, "time_s": time.perf_counter() - t0,
+                   "targets": targets.to_dict(), "rate_hz": float(rate_hz),
+                   "final_set": [list(p) for p in points + [nominal]], "grid_met": not history[-1]["grid_misses"]}

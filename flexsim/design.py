@@ -278,7 +278,15 @@ def design_plants(fem: FemModel, design: DesignSpec) -> DesignPlants:
     """Reduced and full-order generalized plants of the arm, and the reduction error."""
     arm_red = arm_plant(fem, design, design.flexible_modes)
     arm_full = arm_plant(fem, design, None)
-    err = control.norm(control.ss(arm_full.A, arm_full.B, arm_full.C, 0) - arm_red, "inf", print_warning=False)
+    # Modal truncation: the error system is exactly the discarded modes (the rigid and kept modes
+    # cancel, including the double integrators, which would make a difference of the two systems
+    # look infinite). Its H∞ norm is finite whenever the discarded modes are damped.
+    k = arm_red.nstates
+    if arm_full.nstates > k:
+        A, B, C = (np.asarray(M) for M in (arm_full.A, arm_full.B, arm_full.C))
+        err = control.norm(control.ss(A[k:, k:], B[k:], C[:, k:], 0), "inf", print_warning=False)
+    else:
+        err = 0.0
     P_red = design_plant(arm_red, design)
     P_full = design_plant(arm_full, design)
     nmeas = 3 if design.measure_v_tip else 2

@@ -9,7 +9,31 @@ import numpy as np
 
 from .linear_sim import simulate_zoh, zoh_discretize
 
-__all__ = ["closed_loop", "step_responses", "discretize_controller", "simulate_sampled_loop"]
+__all__ = ["closed_loop", "step_responses", "discretize_controller", "simulate_sampled_loop",
+           "controller_layout", "measurement_matrices"]
+
+
+def controller_layout(K):
+    """What a controller reads: the tracking error e = r − θ (inputs 1–2) and, with a third
+    input, link 2's tip deflection v_tip.
+
+    Returns
+    -------
+    measures_v_tip : bool
+    """
+    from .errors import SpecError
+
+    if K.ninputs not in (2, 3) or K.noutputs != 2:
+        raise SpecError(f"controller has {K.ninputs} inputs and {K.noutputs} outputs: expected inputs (e1, e2[, v_tip]) "
+                        f"and outputs (tau1, tau2)")
+    return K.ninputs == 3
+
+
+def measurement_matrices(C, measures_v_tip):
+    """Controller input y = Cm x + Rm r for a plant with outputs (θ1, θ2, v_tip) = C x."""
+    if measures_v_tip:
+        return np.vstack([-C[:2], C[2:3]]), np.vstack([np.eye(2), np.zeros((1, 2))])
+    return -C[:2], np.eye(2)
 
 
 def closed_loop(arm, K):
@@ -18,10 +42,7 @@ def closed_loop(arm, K):
     Controllers that also measure v_tip (three inputs) get y = [r − θ; v_tip].
     """
     A, B, C = (np.asarray(M, float) for M in (arm.A, arm.B, arm.C))
-    Cth = C[:2]
-    ny = K.ninputs
-    Cy = np.vstack([-Cth, C[2:3]]) if ny == 3 else -Cth
-    Dyr = np.vstack([np.eye(2), np.zeros((1, 2))]) if ny == 3 else np.eye(2)
+    Cy, Dyr = measurement_matrices(C, controller_layout(K))
     Ak, Bk, Ck, Dk = (np.asarray(M, float) for M in (K.A, K.B, K.C, K.D))
     n, nk = A.shape[0], Ak.shape[0]
     Acl = np.block([[A + B @ Dk @ Cy, B @ Ck], [Bk @ Cy, Ak]])
@@ -67,6 +88,8 @@ def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=Fal
         Outputs (θ1, θ2, v_tip) as deviations from ``theta0``.
     Kd : tuple
         From :func:`discretize_controller`.
+    measure_v_tip : bool
+        The controller's third input is v_tip (:func:`controller_layout`).
     reference : (K, 2)
         Absolute joint references (rad) at each sample.
     disturbance : (K, 2), optional
@@ -82,8 +105,7 @@ def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=Fal
     n, nk = Phi.shape[0], Ad.shape[0]
     # The sampled loop is itself linear: y = C x, e = r − θ, meas = [e (; v_tip)],
     # u = Cd xk + Dd meas, xk⁺ = Ad xk + Bd meas, x⁺ = Φ x + Γ u  →  one matrix per sample.
-    Cm = np.vstack([-C[:2], C[2:3]]) if measure_v_tip else -C[:2]
-    Rm = np.vstack([np.eye(2), np.zeros((1, 2))]) if measure_v_tip else np.eye(2)
+    Cm, Rm = measurement_matrices(C, measure_v_tip)
     U_x, U_k, U_r = Dd @ Cm, Cd, Dd @ Rm
     Acl = np.block([[Phi + Gam @ U_x, Gam @ U_k], [Bd @ Cm, Ad]])
     Bcl = np.vstack([Gam @ U_r, Bd @ Rm])
@@ -101,3 +123,4 @@ def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=Fal
     y = xs[:, :n] @ C.T
     u = xs[:, :n] @ U_x.T + xs[:, n:] @ U_k.T + ref @ U_r.T
     return y[:, :2] + np.asarray(theta0), y[:, 2], u
+

@@ -24,7 +24,7 @@ import numpy as np
 
 from .errors import SpecError
 from .fem import arm_fem
-from .linear_loop import discretize_controller
+from .linear_loop import controller_layout, discretize_controller, measurement_matrices
 from .linear_sim import zoh_discretize
 from .spec import ArmSpec
 
@@ -86,15 +86,6 @@ def _controller_matrices(K):
     return tuple(np.asarray(M, float) for M in (K.A, K.B, K.C, K.D))
 
 
-def _measurement(C, ny):
-    """Controller input y = Cm x + Rm r with e = r − θ (and v_tip when it has three inputs)."""
-    if ny == 3:
-        return np.vstack([-C[:2], C[2:3]])
-    if ny == 2:
-        return -C[:2]
-    raise SpecError(f"controller has {ny} inputs: expected 2 (e1, e2) or 3 (e1, e2, v_tip)")
-
-
 def loop_matrices(plant, K, rate_hz=None):
     """State matrix of the plant × controller loop (u = K(r − θ)), continuous or sampled.
 
@@ -108,9 +99,7 @@ def loop_matrices(plant, K, rate_hz=None):
         Sample the loop: exact ZOH of the plant, Tustin controller (as the MuJoCo runs do).
     """
     A, B, C = (np.asarray(M, float) for M in (plant.A, plant.B, plant.C))
-    if K.noutputs != 2:
-        raise SpecError(f"controller has {K.noutputs} outputs: expected 2 (tau1, tau2)")
-    Cm = _measurement(C, K.ninputs)
+    Cm, _ = measurement_matrices(C, controller_layout(K))
     if rate_hz is None:
         Ak, Bk, Ck, Dk = _controller_matrices(K)
         return np.block([[A + B @ Dk @ Cm, B @ Ck], [Bk @ Cm, Ak]])
@@ -260,13 +249,19 @@ def robustness_grid(spec: ArmSpec, K, grid: GridSpec = GridSpec(), rate_hz=1000.
         raise SpecError(f"rate {rate_hz!r} Hz: must be a finite number > 0")
     points = []
     n = grid.size
+    # The planar linear model depends on θ2 through cos θ2 only (θ1 drops out): ±θ2 share one
+    # analysis.
+    done = {}
     for i, (th2, m, e) in enumerate(grid.points()):
-        fem = arm_fem(_variant(spec, m, e), (grid.theta1_rad, th2))
-        plant = fem.state_space()
-        omega = fem.modes.omega_rad_s[:FLEX_MODES_REPORTED]
+        key = (round(math.cos(th2), 12), m, e)
+        if key not in done:
+            fem = arm_fem(_variant(spec, m, e), (grid.theta1_rad, th2))
+            plant = fem.state_space()
+            omega = fem.modes.omega_rad_s[:FLEX_MODES_REPORTED]
+            done[key] = (_analyze(loop_matrices(plant, K), omega, None) if continuous else None,
+                         _analyze(loop_matrices(plant, K, rate_hz), omega, rate_hz) if rate_hz else None)
         row = {"theta2_rad": th2, "payload_kg": m, "e_factor": e}
-        row["continuous"] = _analyze(loop_matrices(plant, K), omega, None) if continuous else None
-        row["sampled"] = _analyze(loop_matrices(plant, K, rate_hz), omega, rate_hz) if rate_hz else None
+        row["continuous"], row["sampled"] = done[key]
         points.append(row)
         if progress:
             progress(i + 1, n)

@@ -16,7 +16,7 @@ import numpy as np
 
 from .errors import SimulationDiverged, SpecError
 from .fem import arm_fem
-from .linear_loop import discretize_controller, simulate_sampled_loop
+from .linear_loop import controller_layout, discretize_controller, simulate_sampled_loop
 from .metrics import manoeuvre_metrics
 from .mujoco_arm import RUNAWAY_DEFLECTION, MujocoArm
 
@@ -147,7 +147,7 @@ def rigid_shape(spec, theta):
 
 
 def run_closed_loop(spec, arm: MujocoArm, K, reference: Reference, options: RunOptions = RunOptions(),
-                    measure_v_tip=None, linear_twin=True) -> RunResult:
+                    linear_twin=True) -> RunResult:
     """Run controller K (continuous, inputs e = r − θ [, v_tip]) on the MuJoCo arm.
 
     Raises
@@ -156,11 +156,7 @@ def run_closed_loop(spec, arm: MujocoArm, K, reference: Reference, options: RunO
         On NaN, MuJoCo's bad-acceleration reset, or runaway tip deflection; ``exc.trace`` is the
         :class:`RunResult` up to that sample (stable = False).
     """
-    if measure_v_tip is None:
-        measure_v_tip = K.ninputs == 3
-    if K.ninputs != (3 if measure_v_tip else 2) or K.noutputs != 2:
-        raise SpecError(f"controller has {K.ninputs} inputs and {K.noutputs} outputs: expected (e1, e2"
-                        f"{', v_tip' if measure_v_tip else ''}) → (tau1, tau2)")
+    measure_v_tip = controller_layout(K)
     dt = 1.0 / options.rate_hz
     arm = arm.for_sample_period(dt)
     substeps = arm.substeps(dt)

@@ -132,3 +132,12 @@ class _returns:
 
     def __exit__(self, *exc):
         return False
+
+
+def test_linear_arm_depends_on_cos_theta2_only(motors):
+    """The grid analyses ±θ2 once: check the physics that allows it."""
+    K, _ = pd_controller((1.0, 0.8), (0.1, 0.02), 2000.0)
+    for th2 in (0.4, 2.5):
+        a = np.sort_complex(np.linalg.eigvals(loop_matrices(arm_fem(motors, (0.3, th2)).state_space(), K, RATE)))
+        b = np.sort_complex(np.linalg.eigvals(loop_matrices(arm_fem(motors, (1.1, -th2)).state_space(), K, RATE)))
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
