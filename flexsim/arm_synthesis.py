@@ -31,6 +31,8 @@ __all__ = ["ArmDesign", "synthesize", "synthesize_collocated", "paper_workflow",
 LMI_METHODS = ("h2", "hinf", "mixed")
 COLLOCATED_METHODS = ("pd", "tuned")
 METHODS = LMI_METHODS + COLLOCATED_METHODS
+#: LMI settings of the arm's designs (one solve each, see :func:`synthesize`).
+ARM_LMI_OPTIONS = LmiOptions(refine=False)
 #: The sample rate of the MuJoCo runs, at which every controller's sampled loop is verified.
 DEFAULT_RATE_HZ = 1000.0
 _ROOT = Path(__file__).resolve().parent.parent
@@ -163,6 +165,9 @@ def synthesize(spec: ArmSpec, design: DesignSpec, method: str, n=None, nu0=None,
     if method not in LMI_METHODS:
         raise SpecError(f"method {method!r}: must be one of {', '.join(LMI_METHODS)}")
     t0 = time.perf_counter()
+    # The paper workflow solves once per design (no refinement): the committed designs are what
+    # this gives, and the refinement would lower γ by 0.2–0.5 % at about 3× the time.
+    options = options or ARM_LMI_OPTIONS
     if plants is None:
         plants = design_plants(arm_fem(spec), design)
     P = plants.reduced

@@ -125,12 +125,16 @@ def test_recommended_is_what_synth_tuned_makes(recommended, motors):
     """The committed design is reproducible: `flexsim synth --method tuned` (about 2 minutes)."""
     from flexsim.arm_synthesis import synthesize_collocated
 
-    d = synthesize_collocated(motors, "tuned", rate_hz=RATE)
-    for joint in ("shoulder", "elbow"):
-        a, b = d.record["gains"][joint], recommended[1]["gains"][joint]
-        np.testing.assert_allclose(a["kp_nm_rad"], b["kp_nm_rad"], rtol=1e-6)
-        np.testing.assert_allclose(a["derivative_nms_rad"], b["derivative_nms_rad"], rtol=1e-6)
-        np.testing.assert_allclose(a["poles_rad_s"], b["poles_rad_s"], rtol=1e-6)
+    d = synthesize_collocated(motors, "tuned", rate_hz=RATE)      # refuses unless every grid point meets its targets
+    assert d.record["tuning"]["grid_met"]
+    # The optimum is flat in some directions, and the path of SLSQP moves with the floating-point
+    # order of the BLAS (seen: kp 0.8 % apart with and without OPENBLAS_NUM_THREADS=1): the
+    # controllers agree as transfer functions, to a few per cent, over the loop's band.
+    K = d.controller
+    for w in np.logspace(-1, 3.5, 30):
+        a, b = K(1j * w), recommended[0](1j * w)
+        for i in range(2):
+            assert abs(a[i, i] - b[i, i]) <= 0.05 * abs(b[i, i])
 
 
 def test_pd_baseline_kd_tuned_for_first_mode_damping(motors):

@@ -99,8 +99,9 @@ def test_verification_rejects_a_destabilizing_controller():
 
 def test_infeasible_constraint_is_reported():
     P = sgc97_plant()
-    with pytest.raises(SynthesisError, match="infeasible|stalled"):
-        h2hinfsyn(P, 1, 1, 3, gamma_max=1.0)   # far below the H∞ optimum 9.51
+    # Far below the H∞ optimum 9.51: named as such, with the optimum (SLICOT: 9.5081).
+    with pytest.raises(SynthesisError, match=r"gamma_max = 1 is at or below the achievable H∞ optimum γ\* = 9\.5"):
+        h2hinfsyn(P, 1, 1, 3, gamma_max=1.0)
 
 
 def test_bad_partition():

@@ -40,7 +40,7 @@ import numpy as np
 
 from ..errors import SynthesisError
 from .plant import Partition, condition, partition
-from .verify import verify
+from .verify import BOUND_TOLERANCE, verify
 
 __all__ = ["PoleRegion", "SynthesisResult", "hinfsyn_lmi", "h2syn_lmi", "h2hinfsyn", "LmiOptions"]
 
@@ -77,6 +77,9 @@ class LmiOptions:
     eliminate : remove Â by the projection lemma where one LMI holds it (exact; smaller cones).
     tol : Clarabel's gap and feasibility tolerances (looser ones are tried if it stalls).
     time_scaling : scale time so the plant's poles sit around 1 (H∞ norms unchanged).
+    refine : when the trace penalty is more than 10 × ``penalty`` of the objective at the
+        solution (small norms, singular plants), solve again with the penalty scaled to the
+        objective found; the better verified controller is kept.
     """
 
     margin: float = 1e-7
@@ -87,6 +90,7 @@ class LmiOptions:
     tol: float = 1e-7
     max_iter: int = 200
     time_scaling: bool = True
+    refine: bool = True
     verbose: bool = False
 
 
@@ -103,7 +107,15 @@ class SynthesisResult:
     gamma, nu : float or None
         H∞ norm of w → z∞ and H2 norm of w → z2, recomputed on the closed loop.
     gamma_bound, nu_bound : float or None
-        What the LMI certified (gamma ≤ gamma_bound, nu ≤ nu_bound up to verification tolerance).
+        Certified bounds: never below the verified norms (gamma ≤ gamma_bound, nu ≤ nu_bound always);
+        the LMI's own value, or the verified norm × (1 + 1e-6) where the LMI's sits below it within
+        ``bound_tolerance``.
+    lmi_gamma_bound, lmi_nu_bound : float or None
+        The bounds as the LMI solution gives them (solver tolerance included).
+    bound_tolerance : float
+        Relative amount a verified norm may exceed the LMI's bound before the controller is refused.
+    regularity : dict
+        ``singular``: the rank tests of the standard problem that fail (empty for a regular plant).
     status : str
         Solver status of the final solve.
     iterations : int
@@ -128,6 +140,10 @@ class SynthesisResult:
     max_pole_real: float
     method: str
     solves: list = field(default_factory=list)
+    lmi_gamma_bound: float | None = None
+    lmi_nu_bound: float | None = None
+    bound_tolerance: float = 0.0
+    regularity: dict = field(default_factory=dict)
 
 
 # --- the LMIs -----------------------------------------------------------------------------------
@@ -316,39 +332,170 @@ def _synthesize(P, nmeas, ncon, nz_inf, nz2, *, objective, gamma_max=None, nu_ma
     if nz_inf + nz2 != nz:
         raise SynthesisError(f"z∞ ({nz_inf}) and z2 ({nz2}) outputs do not add up to the plant's {nz} "
                              f"performance outputs (outputs must be ordered [z∞; z2; y])")
-    _check_plant(full)
-    cond, scaling = condition(full, options.time_scaling)
+    regularity = _check_plant(full)
     solves = []
-    # The margin on [[Y, I], [I, X]] trades optimality for a well-conditioned reconstruction:
-    # start small, and grow it only if the reconstructed controller fails verification.
-    margin = options.pp_margin
-    while True:
-        f, gamma, Q, nu2_scale = _solve_problem(cond, scaling, nz_inf, nz2, objective, gamma_max, nu_max,
-                                                h2_weight, region, options, margin, method, solves)
-        gamma_bound = float(np.sqrt(max(gamma.value, 0.0))) if gamma is not None else None
-        nu_bound = float(np.sqrt(max(np.trace(Q.value), 0) / nu2_scale)) if Q is not None else None
+
+    def attempt(cond, scaling, zs, penalty_weight):
+        """One solve (and reconstruction, verification on the original plant) of the plant whose
+        z∞ rows are scaled by zs[0] and z2 rows by zs[1]; bounds returned in original units."""
+        s_inf, s_2 = zs
+        gmax = None if gamma_max is None else gamma_max * s_inf
+        nmax = None if nu_max is None else nu_max * s_2
+        weight = h2_weight * (s_inf / s_2) ** 2
+        # The margin on [[Y, I], [I, X]] trades optimality for a well-conditioned reconstruction:
+        # start small, and grow it only if the reconstructed controller fails verification.
+        margin = options.pp_margin
+        while True:
+            f, gamma, Q, nu2_scale = _solve_problem(cond, scaling, nz_inf, nz2, objective, gmax, nmax,
+                                                    weight, region, options, margin, method, solves,
+                                                    penalty_weight)
+            gamma_bound = float(np.sqrt(max(gamma.value, 0.0))) / s_inf if gamma is not None else None
+            nu_bound = float(np.sqrt(max(np.trace(Q.value), 0) / nu2_scale)) / s_2 if Q is not None else None
+            try:
+                Ak, Bk, Ck, Dk, cond_number = _reconstruct(f, cond)
+                Ak, Bk, Ck, Dk = scaling.controller_back(Ak, Bk, Ck, Dk)
+                Ak, Bk, Ck, Dk = _undo_d22(Ak, Bk, Ck, Dk, full.D22)
+                K = control.ss(Ak, Bk, Ck, Dk, inputs=list(P.output_labels[P.noutputs - nmeas:]),
+                               outputs=list(P.input_labels[P.ninputs - ncon:]), name=f"K_{method}")
+                check = verify(P, K, nmeas, ncon, nz_inf, nz2, gamma_bound=gamma_bound, nu_bound=nu_bound,
+                               what=method, reconstruction_condition=cond_number)
+                # A solve accepted at a loose tolerance can break the very bound that was asked for.
+                if nu_max is not None and check.nu > nu_max * (1 + BOUND_TOLERANCE):
+                    raise SynthesisError(f"{method}: the solver stalled: its controller has ν = {check.nu:.6g} "
+                                         f"> nu_max = {nu_max:.6g}")
+                if gamma_max is not None and check.gamma > gamma_max * (1 + BOUND_TOLERANCE):
+                    raise SynthesisError(f"{method}: the solver stalled: its controller has γ = {check.gamma:.6g} "
+                                         f"> gamma_max = {gamma_max:.6g}")
+                return K, check, gamma_bound, nu_bound
+            except SynthesisError:
+                if margin * 100 > options.max_pp_margin:
+                    raise
+                margin *= 100
+
+    def solve_scaled(zs):
+        """Solve at output scaling zs, then refine the trace penalty if it weighs on the objective."""
+        p = _scale_outputs(full, nz_inf, zs)
+        cond, scaling = condition(p, options.time_scaling)
+        # First solve: the penalty weight is absolute (the conditioned plant has norms near 1).
+        best = attempt(cond, scaling, zs, options.penalty)
+        # Refinement: if the penalty's share of the objective exceeds its nominal relative size,
+        # solve again with the weight scaled to the objective found, so small-norm and singular
+        # problems (where X, Y grow large) reach their optimum. Kept only if it verifies and is better.
+        last = solves[-1]
+        share = last["penalty_weight"] * last["trace_term"] / max(abs(last["objective"]), 1e-300)
+        if share > 1e-3 and options.refine:
+            weight = options.penalty * max(abs(last["objective"]), 1e-300) / max(last["trace_term"], 1e-300)
+            try:
+                refined = attempt(cond, scaling, zs, weight)
+                if _score(refined, objective) <= _score(best, objective):
+                    best = refined
+            except SynthesisError:
+                pass
+        return best
+
+    try:
         try:
-            Ak, Bk, Ck, Dk, cond_number = _reconstruct(f, cond)
-            Ak, Bk, Ck, Dk = scaling.controller_back(Ak, Bk, Ck, Dk)
-            Ak, Bk, Ck, Dk = _undo_d22(Ak, Bk, Ck, Dk, full.D22)
-            K = control.ss(Ak, Bk, Ck, Dk, inputs=list(P.output_labels[P.noutputs - nmeas:]),
-                           outputs=list(P.input_labels[P.ninputs - ncon:]), name=f"K_{method}")
-            check = verify(P, K, nmeas, ncon, nz_inf, nz2, gamma_bound=gamma_bound, nu_bound=nu_bound,
-                           what=method, reconstruction_condition=cond_number)
-            break
-        except SynthesisError:
-            if margin * 100 > options.max_pp_margin:
+            K, check, gamma_bound, nu_bound = solve_scaled((1.0, 1.0))
+        except SynthesisError as exc:
+            # A stall is often a badly scaled objective (norms of hundreds beside the −I of w):
+            # try the performance outputs scaled down, then up, by decades.
+            if "stalled" not in str(exc) or not options.refine:
                 raise
-            margin *= 100
+            for z in (1e-1, 1e-2, 1e-3, 1e1, 1e2):
+                try:
+                    K, check, gamma_bound, nu_bound = solve_scaled((z, z))
+                    break
+                except SynthesisError:
+                    continue
+            else:
+                raise exc from None
+        # Objective scaling: the LMIs are best conditioned when the norms sought are near 1 (the
+        # −γ²I block of Eq. 16 beside the −I of w). Far from 1, scale the performance outputs by
+        # the norms found and solve again; the better verified controller is kept.
+        zs = (1.0 / check.gamma if nz_inf and check.gamma else 1.0, 1.0 / check.nu if nz2 and check.nu else 1.0)
+        if options.refine and max(abs(np.log10(z)) for z in zs) > 1.0 and all(np.isfinite(zs)):
+            try:
+                scaled = solve_scaled(zs)
+                if _score(scaled, objective) <= _score((K, check, gamma_bound, nu_bound), objective):
+                    K, check, gamma_bound, nu_bound = scaled
+            except SynthesisError:
+                pass
+    except SynthesisError as exc:
+        raise _explain(exc, P, nmeas, ncon, nz_inf, nz2, objective, gamma_max, nu_max, regularity, options) from None
+    # Certified bounds: never below the verified norms (the verification tolerance covers the
+    # solver's and the norm computation's own; the record says which was used).
+    lmi_gamma, lmi_nu = gamma_bound, nu_bound
+    if gamma_bound is not None and check.gamma is not None:
+        gamma_bound = max(gamma_bound, check.gamma * (1 + NORM_TOLERANCE))
+    if nu_bound is not None and check.nu is not None:
+        nu_bound = max(nu_bound, check.nu * (1 + NORM_TOLERANCE))
     return SynthesisResult(
         controller=K, closed_loop=check.closed_loop, gamma=check.gamma, nu=check.nu, gamma_bound=gamma_bound,
         nu_bound=nu_bound, status=solves[-1]["status"], iterations=sum(s["iterations"] for s in solves),
         solve_time_s=sum(s["solve_time_s"] for s in solves), time_s=time.perf_counter() - t0,
-        max_pole_real=check.max_pole_real, method=method, solves=solves)
+        max_pole_real=check.max_pole_real, method=method, solves=solves, lmi_gamma_bound=lmi_gamma,
+        lmi_nu_bound=lmi_nu, bound_tolerance=BOUND_TOLERANCE, regularity=regularity)
+
+
+#: Relative accuracy of the recomputed norms (SLICOT's ab13dd at tol 1e-7; Gramian H2 norm): a
+#: certified bound is at least the verified norm times (1 + this).
+NORM_TOLERANCE = 1e-6
+
+
+def _scale_outputs(p: Partition, nz_inf, zs):
+    """The plant with its z∞ rows scaled by zs[0] and its z2 rows by zs[1] (norms scale alike)."""
+    if zs == (1.0, 1.0):
+        return p
+    d = np.concatenate([np.full(nz_inf, zs[0]), np.full(p.C1.shape[0] - nz_inf, zs[1])])[:, None]
+    return Partition(p.A, p.B1, p.B2, d * p.C1, p.C2, d * p.D11, d * p.D12, p.D21, p.D22)
+
+
+def _score(attempt, objective):
+    _, check, _, _ = attempt
+    if objective == "h2":
+        return check.nu
+    if objective == "hinf":
+        return check.gamma
+    return check.gamma + (check.nu or 0.0)
+
+
+def _explain(exc, P, nmeas, ncon, nz_inf, nz2, objective, gamma_max, nu_max, regularity, options):
+    """Say what a failed solve means: a requested bound below the achievable optimum, or a
+    singular plant, rather than only what the solver reported."""
+    msg = str(exc)
+    failed = "infeasible" in msg or "stalled" in msg
+    if failed and nu_max is not None and nz2:
+        try:
+            opt = h2syn_lmi(P[list(range(nz_inf, nz_inf + nz2)) + list(range(P.noutputs - nmeas, P.noutputs)), :],
+                            nmeas, ncon, options=options).nu
+        except SynthesisError:
+            opt = None
+        if opt is not None and nu_max <= opt * (1 + 1e-3):
+            return SynthesisError(f"nu_max = {nu_max:.6g} is at or below the achievable H2 optimum ν* = {opt:.6g} "
+                                  f"of the z2 channel (h2syn_lmi): no controller meets it; ask for nu_max > {opt:.6g}")
+        if opt is not None:
+            return SynthesisError(f"nu_max = {nu_max:.6g} is above the H2 optimum ν* = {opt:.6g}, but the mixed "
+                                  f"LMIs (one Lyapunov pair shared with the H∞ objective, which makes them "
+                                  f"conservative) found no controller: ask for a larger nu_max ({msg})")
+    if failed and gamma_max is not None and nz_inf:
+        try:
+            opt = hinfsyn_lmi(P[list(range(nz_inf)) + list(range(P.noutputs - nmeas, P.noutputs)), :], nmeas, ncon,
+                              options=options).gamma
+        except SynthesisError:
+            opt = None
+        if opt is not None and gamma_max <= opt * (1 + 1e-3):
+            return SynthesisError(f"gamma_max = {gamma_max:.6g} is at or below the achievable H∞ optimum γ* = "
+                                  f"{opt:.6g} of the z∞ channel (hinfsyn_lmi): no controller meets it; ask for "
+                                  f"gamma_max > {opt:.6g}")
+    if failed and regularity["singular"]:
+        return SynthesisError(f"{msg}; the plant is singular ({'; '.join(regularity['singular'])}): its optimum may "
+                              f"not be attained by any proper controller — regularize it (e.g. add ε·u to z or ε·w "
+                              f"to y) or relax the objective")
+    return exc
 
 
 def _solve_problem(cond, scaling, nz_inf, nz2, objective, gamma_max, nu_max, h2_weight, region, options,
-                   pp_margin, method, solves):
+                   pp_margin, method, solves, penalty_weight):
     nz = nz_inf + nz2
     p_inf = cond.rows(slice(0, nz_inf)) if nz_inf else None
     p_2 = cond.rows(slice(nz_inf, nz)) if nz2 else None
@@ -385,20 +532,52 @@ def _solve_problem(cond, scaling, nz_inf, nz2, objective, gamma_max, nu_max, h2_
         obj_expr = g + h2_weight * cp.trace(Q) / nu2_scale
     else:
         raise SynthesisError(f"objective {objective!r}: must be 'hinf', 'h2' or 'mixed'")
-    # A small trace penalty keeps X and Y bounded (as MATLAB's hinfmix does).
-    penalty = options.penalty * (cp.trace(f.X) + cp.trace(f.Y)) / f.n
-    problem = cp.Problem(cp.Minimize(obj_expr + penalty), cons)
+    # A small trace penalty keeps X and Y bounded (as MATLAB's hinfmix does); its weight is set
+    # relative to the objective by the caller (see _synthesize).
+    trace_term = (cp.trace(f.X) + cp.trace(f.Y)) / f.n
+    problem = cp.Problem(cp.Minimize(obj_expr + penalty_weight * trace_term), cons)
     solves.append(_solve(problem, options, method))
+    solves[-1].update(objective=float(obj_expr.value), trace_term=float(trace_term.value),
+                      penalty_weight=float(penalty_weight))
     return f, g, Q, nu2_scale
 
 
 def _check_plant(p: Partition):
-    """Refuse plants no LMI can make sense of, with the reason."""
+    """Refuse plants no LMI can make sense of, with the reason; return the regularity tests.
+
+    Returns
+    -------
+    dict
+        ``singular``: the standard-problem rank tests that fail (D12 full column rank, D21 full
+        row rank) — the LMIs still apply, the optimum may only be approached.
+    """
     for name in ("A", "B1", "B2", "C1", "C2", "D11", "D12", "D21", "D22"):
         if not np.all(np.isfinite(getattr(p, name))):
             raise SynthesisError(f"the plant's {name} has non-finite entries")
     if not np.any(p.B1) and not np.any(p.D21) and not np.any(p.D11):
         raise SynthesisError("the exogenous input w reaches nothing (B1 = D11 = D21 = 0): every norm is zero")
+    n = p.nx
+    ev = np.linalg.eigvals(p.A) if n else np.zeros(0)
+    scale = max(1.0, float(np.abs(ev).max(initial=0.0)))
+    for lam in ev[ev.real >= -1e-9 * scale]:
+        # PBH: an unstable (or marginal) mode u must reach, and y must see.
+        Mb = np.hstack([p.A - lam * np.eye(n), p.B2])
+        Mc = np.vstack([p.A - lam * np.eye(n), p.C2])
+        tol = 1e-9 * max(1.0, np.abs(Mb).max(), np.abs(Mc).max()) * n
+        if np.linalg.svd(Mb, compute_uv=False)[-1] <= tol:
+            raise SynthesisError(f"(A, B2) is not stabilizable: the mode at s = {lam:.6g} cannot be moved by the "
+                                 f"control inputs (PBH rank test), so no controller stabilizes the plant")
+        if np.linalg.svd(Mc, compute_uv=False)[-1] <= tol:
+            raise SynthesisError(f"(C2, A) is not detectable: the mode at s = {lam:.6g} is invisible to the "
+                                 f"measurements (PBH rank test), so no controller stabilizes the plant")
+    singular = []
+    nz, nu = p.D12.shape
+    ny, nw = p.D21.shape
+    if np.linalg.matrix_rank(p.D12) < nu:
+        singular.append(f"D12 ({nz}×{nu}) has rank {np.linalg.matrix_rank(p.D12)} < {nu} columns")
+    if np.linalg.matrix_rank(p.D21) < ny:
+        singular.append(f"D21 ({ny}×{nw}) has rank {np.linalg.matrix_rank(p.D21)} < {ny} rows")
+    return {"singular": singular}
 
 
 def _undo_d22(Ak, Bk, Ck, Dk, D22):
@@ -456,7 +635,7 @@ def h2hinfsyn(P, nmeas, ncon, nz2, *, nu_max=None, gamma_max=None, weights=None,
     gamma_max : float, optional
         Minimize ν subject to γ ≤ gamma_max.
     weights : (float, float), optional
-        Without bounds: minimize a·γ + b·ν² (MATLAB's ``[a b]`` weighting; default (1, 1)).
+        Without bounds: minimize a·γ² + b·ν² (default (1, 1)); implemented as γ² + (b/a)·ν².
 
     Returns
     -------
@@ -482,6 +661,6 @@ def h2hinfsyn(P, nmeas, ncon, nz2, *, nu_max=None, gamma_max=None, weights=None,
     a, b = weights or (1.0, 1.0)
     if a <= 0 or b < 0:
         raise SynthesisError(f"weights = {weights!r}: need a > 0 and b >= 0")
-    # a·γ + b·ν²: scale the objective so γ carries weight 1.
+    # a·γ² + b·ν²: divided by a, so γ² carries weight 1.
     return _synthesize(P, nmeas, ncon, nz_inf, nz2, objective="mixed", h2_weight=b / a, region=region,
                        options=options, method="mixed")
