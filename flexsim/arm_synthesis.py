@@ -19,6 +19,7 @@ import numpy as np
 from .atomic import atomic_path, write_text_atomic
 from .design import DesignPlants, DesignSpec, design_plants
 from .errors import SpecError, SynthesisError
+from .resources import CONTROLLERS_DIR, PROJECT_ROOT
 from .fem import arm_fem
 from .spec import ArmSpec
 from .synthesis import h2_norm, h2hinfsyn, h2syn_lmi, hinf_norm, hinfsyn_lmi
@@ -35,9 +36,7 @@ METHODS = LMI_METHODS + COLLOCATED_METHODS
 ARM_LMI_OPTIONS = LmiOptions(refine=False)
 #: The sample rate of the MuJoCo runs, at which every controller's sampled loop is verified.
 DEFAULT_RATE_HZ = 1000.0
-_ROOT = Path(__file__).resolve().parent.parent
-#: The committed controllers (editable source of truth in the checkout).
-CONTROLLERS_DIR = _ROOT / "controllers"
+_ROOT = PROJECT_ROOT
 
 
 def run_arm_spec_path(record):
@@ -313,7 +312,9 @@ def save_controller(path, design: ArmDesign):
     if path.suffix != ".npz":
         raise SpecError(f"--out {str(path)!r}: controller files end in .npz")
     K = design.controller
-    text = json.dumps(design.record, indent=2, sort_keys=True)
+    from .strict_json import dumps
+
+    text = dumps(design.record, indent=2, sort_keys=True)
     buf = io.BytesIO()
     np.savez(buf, A=np.asarray(K.A), B=np.asarray(K.B), C=np.asarray(K.C), D=np.asarray(K.D),
              inputs=np.array(K.input_labels), outputs=np.array(K.output_labels), record=np.array(text))
@@ -331,14 +332,30 @@ def load_controller(path):
     SpecError
         If the file is missing or is not a flexsim controller.
     """
+    import zipfile
+
     path = Path(path)
+    if path.is_dir():
+        raise SpecError(f"controller {str(path)!r} is a directory; pass a file such as controllers/recommended.npz")
     if not path.is_file():
         raise SpecError(f"controller file {str(path)!r} not found; make one with flexsim synth --out {path}")
+    if not zipfile.is_zipfile(path):
+        raise SpecError(f"{path}: not a flexsim controller file (not an .npz archive; truncated or another kind "
+                        f"of file); make one with flexsim synth --out {path}")
     try:
         with np.load(path, allow_pickle=False) as z:
-            K = control.ss(z["A"], z["B"], z["C"], z["D"], inputs=[str(s) for s in z["inputs"]],
-                           outputs=[str(s) for s in z["outputs"]], name=path.stem)
+            mats = {k: np.asarray(z[k], dtype=float) for k in "ABCD"}
+            inputs, outputs = [str(s) for s in z["inputs"]], [str(s) for s in z["outputs"]]
             record = json.loads(str(z["record"]))
-    except (KeyError, ValueError, OSError) as exc:
-        raise SpecError(f"{path}: not a flexsim controller file ({exc})") from None
+    except (KeyError, ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
+        raise SpecError(f"{path}: not a flexsim controller file ({type(exc).__name__}: {exc}); make one with "
+                        f"flexsim synth --out {path}") from None
+    bad = [k for k, M in mats.items() if not np.all(np.isfinite(M))]
+    if bad:
+        raise SpecError(f"{path}: controller matrices {', '.join(bad)} hold NaN or infinite entries; synthesize it "
+                        f"again (flexsim synth)")
+    try:
+        K = control.ss(mats["A"], mats["B"], mats["C"], mats["D"], inputs=inputs, outputs=outputs, name=path.stem)
+    except ValueError as exc:
+        raise SpecError(f"{path}: controller matrices do not fit together ({exc})") from None
     return K, record

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 import time
 
@@ -36,6 +37,36 @@ def _angles(text):
     return tuple(out)
 
 
+def _bounded(kind, low=None, high=None, low_open=False, unit="", hint=""):
+    """An argparse type: a finite number in [low, high] (``low_open``: > low), with a message
+    naming the bound and what to do."""
+    def parse(text):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected {'a whole number' if kind is int else 'a number'}"
+                                             f"{' in ' + unit if unit else ''}") from None
+        if kind is float and not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{text!r}: must be a finite number")
+        if low is not None and (value <= low if low_open else value < low):
+            raise argparse.ArgumentTypeError(f"{text!r}: must be {'>' if low_open else '>='} {low:g}{unit}{hint}")
+        if high is not None and value > high:
+            raise argparse.ArgumentTypeError(f"{text!r}: at most {high:g}{unit}{hint}")
+        return value
+    return parse
+
+
+_elements = _bounded(int, 2, 200, hint=" (the FEM is dense: 200 elements per link take minutes; 10 is accurate to "
+                                       "0.2 % on the first modes)")
+_segments = _bounded(int, 2, 60, hint=" (cost per simulated second grows as segments^3.3; 10 is the default)")
+_duration = _bounded(float, 0, 3600, low_open=True, unit=" s")
+_rate = _bounded(float, 0, 1e5, low_open=True, unit=" Hz")
+_noise = _bounded(float, 0, 0.1, unit=" rad", hint=" (sensor noise std; 0.1 rad is already 6°)")
+_seed = _bounded(int, 0, 2**32 - 1, hint=" (seeds are 0 … 2^32-1)")
+_torque = _bounded(float, 0, 1e3, low_open=True, unit=" N·m")
+_move_time = _bounded(float, 0, 3600, low_open=True, unit=" s")
+
+
 def _positive_int(text):
     try:
         value = int(text)
@@ -47,7 +78,9 @@ def _positive_int(text):
 
 
 def _print_json(data):
-    print(json.dumps(data, indent=2, default=lambda o: o.tolist() if isinstance(o, np.ndarray) else float(o)))
+    from .strict_json import dumps
+
+    print(dumps(data, indent=2))
 
 
 # --- modes --------------------------------------------------------------------------------------
@@ -89,8 +122,15 @@ def _cmd_modes(args):
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """One line on stderr and exit status 2 for a bad command line (``--help`` shows the usage)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def _build_parser():
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="flexsim",
         description="Robust control testbed for flexible-link robot arms.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -100,7 +140,7 @@ def _build_parser():
 
     p = add("modes", "Natural frequencies (and mode shapes) of the FEM model at a configuration.")
     p.add_argument("--config", metavar="F", help="arm spec TOML (default models/two_link.toml)")
-    p.add_argument("--elements", type=_positive_int, metavar="N", help="elements per link (default: spec)")
+    p.add_argument("--elements", type=_elements, metavar="N", help="elements per link, 2-200 (default: spec)")
     p.add_argument("--theta", type=_angles, metavar="A,B",
                    help="configuration θ1,θ2 in rad, or with 'deg' suffix (default: spec's initial angles)")
     p.add_argument("--count", type=_positive_int, default=8, metavar="K", help="modes to list (default 8)")
@@ -117,8 +157,24 @@ def _build_parser():
 _EXTRA_COMMANDS = []
 
 
+def _join_negative_values(argv):
+    """``--target -30deg,0`` → ``--target=-30deg,0``: argparse would take the value for an option."""
+    out = []
+    i = 0
+    while i < len(argv):
+        a = argv[i]
+        if a.startswith("--") and "=" not in a and i + 1 < len(argv) and re.match(r"^-(\d|\.\d)", argv[i + 1]):
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
 def main(argv=None):
     parser = _build_parser()
+    argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
     args = parser.parse_args(argv)
     try:
         return args.func(args)
@@ -158,7 +214,7 @@ def _register_model(add):
     sub = p.add_subparsers(dest="model_command", metavar="ACTION", required=True)
     b = sub.add_parser("build", help="write the MJCF file", description="Write the MJCF model generated from the arm spec.")
     b.add_argument("--config", metavar="F", help="arm spec TOML (default models/two_link.toml)")
-    b.add_argument("--segments", type=_positive_int, metavar="N", help="segments per link (default: spec)")
+    b.add_argument("--segments", type=_segments, metavar="N", help="segments per link, 2-60 (default: spec)")
     b.add_argument("--timestep", type=float, metavar="S",
                    help="physics timestep in s (default: half the explicit limit 2/ω_max of the chain)")
     b.add_argument("--integrator", default="implicitfast", choices=list(INTEGRATORS),
@@ -228,11 +284,11 @@ def _register_compare(add):
 
     p = add("compare", "Check the MuJoCo model against the FEM model: frequencies and pulse responses.")
     p.add_argument("--config", metavar="F", help="arm spec TOML (default models/two_link.toml)")
-    p.add_argument("--segments", type=_positive_int, metavar="N", help="MuJoCo segments per link (default: spec)")
-    p.add_argument("--elements", type=_positive_int, metavar="N", help="FEM elements per link (default: spec)")
+    p.add_argument("--segments", type=_segments, metavar="N", help="MuJoCo segments per link, 2-60 (default: spec)")
+    p.add_argument("--elements", type=_elements, metavar="N", help="FEM elements per link, 2-200 (default: spec)")
     p.add_argument("--amplitude", type=float, default=DEFAULT_AMPLITUDE_DEG, metavar="DEG",
                    help=f"rigid joint excursion of the pulse, degrees per joint (default {DEFAULT_AMPLITUDE_DEG})")
-    p.add_argument("--duration", type=float, default=1.0, metavar="T", help="seconds simulated (default 1)")
+    p.add_argument("--duration", type=_duration, default=1.0, metavar="T", help="seconds simulated (default 1)")
     p.add_argument("--sweep", action="store_true", help="also sweep the amplitude from 0.01 to 30 deg")
     p.add_argument("--out", default="runs/compare", metavar="DIR", help="where the PNG and .rrd go (default runs/compare)")
     p.add_argument("--json", action="store_true", help="print a summary as JSON on stdout")
@@ -278,6 +334,21 @@ def _verification_lines(v):
     return out
 
 
+def _synth_out(args, name):
+    """Where the controller goes, checked before any solving. The default is under runs/, so the
+    committed controllers/ are replaced only when asked for by name."""
+    from pathlib import Path
+
+    from .atomic import check_destination
+
+    out = Path(args.out or f"runs/controllers/{name}.npz")
+    if out.suffix != ".npz":
+        raise SpecError(f"--out {str(out)!r}: controller files end in .npz")
+    check_destination(out)
+    check_destination(out.with_suffix(".json"))
+    return str(out)
+
+
 def _cmd_synth(args):
     from .arm_synthesis import COLLOCATED_METHODS, save_controller, synthesize, synthesize_collocated
     from .design import load_design_spec
@@ -291,6 +362,7 @@ def _cmd_synth(args):
         if args.method == "tuned" and (args.kd is not None or args.kp is not None):
             raise SpecError("--kp/--kd apply to --method pd; --method tuned tunes every gain")
         spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
+        out = _synth_out(args, args.method)
         what = ("PD (kd tuned for first-mode damping)" if args.kd is None else "PD") if args.method == "pd" else \
             "multi-model tuned collocated controller (a few minutes)"
         print(f"{what} for {spec.name}, sampled at {args.rate:g} Hz ...", file=sys.stderr, flush=True)
@@ -298,9 +370,8 @@ def _cmd_synth(args):
 
         d = synthesize_collocated(spec, args.method, rate_hz=args.rate, kp_nm_rad=args.kp or (1.0, 1.0),
                                   kd_nms_rad=args.kd, pole_rad_s=args.derivative_pole,
-                                  name=Path(args.out).stem if args.out else None,
+                                  name=Path(out).stem,
                                   progress=lambda msg: print(msg, file=sys.stderr, flush=True))
-        out = args.out or f"controllers/{d.name}.npz"
         save_controller(out, d)
         r = d.record
         if args.json:
@@ -322,10 +393,11 @@ def _cmd_synth(args):
         design = type(design)(**{**design.to_dict(), "flexible_modes": flex}, source=design.source)
     if args.method != "mixed" and args.n is not None:
         raise SpecError("--n applies to --method mixed only")
+    n = args.n if args.n is not None else 5.0
+    out = _synth_out(args, args.method if args.method != "mixed" else f"mixed_n{n:g}")
     print(f"synthesizing {args.method} controller (order {12 + 2 * design.flexible_modes}) ...", file=sys.stderr,
           flush=True)
-    d = synthesize(spec, design, args.method, n=args.n if args.n is not None else 5.0, rate_hz=args.rate)
-    out = args.out or f"controllers/{d.name}.npz"
+    d = synthesize(spec, design, args.method, n=n, rate_hz=args.rate)
     save_controller(out, d)
     summary = _synth_summary(d) | {"file": out, "verification": d.record["verification"]}
     if args.json:
@@ -348,19 +420,22 @@ def _register_synth(add):
     p.add_argument("--method", required=True, choices=["h2", "hinf", "mixed", "pd", "tuned"],
                    help="h2 | hinf | mixed (LMI, the paper's designs), pd (collocated PD baseline), tuned "
                         "(collocated multi-term controller tuned over θ2 × payload × E, sampled: the recommended design)")
-    p.add_argument("--rate", type=float, default=1000.0, metavar="HZ",
+    p.add_argument("--rate", type=_rate, default=1000.0, metavar="HZ",
                    help="sample rate of the sampled-data verification (and of the pd/tuned design); default 1000")
     p.add_argument("--kp", type=_pair, metavar="K1,K2", help="pd: proportional gains, N·m/rad (default 1,1)")
     p.add_argument("--kd", type=_pair, metavar="D1,D2",
                    help="pd: derivative gains, N·m·s/rad (default: tuned for the largest first-mode damping)")
-    p.add_argument("--derivative-pole", type=float, default=2000.0, metavar="RAD_S",
+    p.add_argument("--derivative-pole", type=_bounded(float, 0, 1e7, low_open=True, unit=" rad/s"), default=2000.0,
+                   metavar="RAD_S",
                    help="pd: derivative filter pole, rad/s (default 2000)")
-    p.add_argument("--n", type=float, metavar="N", help="mixed: ‖T2‖₂ ≤ n·ν0 (default 5)")
-    p.add_argument("--order", type=int, metavar="R", help="design order (even, >= 12; default from the design spec: 24)")
+    p.add_argument("--n", type=_bounded(float, 0, 1e4, low_open=True), metavar="N", help="mixed: ‖T2‖₂ ≤ n·ν0 (default 5)")
+    p.add_argument("--order", type=_bounded(int, 12, 60, hint=" (the LMI cost grows like order^4: 40 takes ~30 s)"),
+                   metavar="R", help="design order (even, 12-60; default from the design spec: 24)")
     p.add_argument("--config", metavar="F", help="arm spec TOML (default models/two_link.toml for the LMI methods, "
                                                  "models/two_link_motors.toml for pd and tuned)")
     p.add_argument("--design", metavar="F", help="design spec TOML (default models/design.toml)")
-    p.add_argument("--out", metavar="FILE.npz", help="default controllers/METHOD.npz (mixed: mixed_nN.npz)")
+    p.add_argument("--out", metavar="FILE.npz", help="default runs/controllers/METHOD.npz (mixed: mixed_nN.npz); "
+                                                   "--out controllers/NAME.npz replaces a committed one")
     p.add_argument("--json", action="store_true", help="print a summary as JSON on stdout")
     p.set_defaults(func=_cmd_synth)
 
@@ -539,7 +614,7 @@ def _register_robust(add):
                       "continuous and sampled.")
     p.add_argument("--controller", required=True, metavar="F", help="controllers/*.npz")
     p.add_argument("--config", metavar="F", help="arm spec TOML (default models/two_link_motors.toml)")
-    p.add_argument("--rate", type=float, default=1000.0, metavar="HZ", help="sample rate of the sampled loop "
+    p.add_argument("--rate", type=_rate, default=1000.0, metavar="HZ", help="sample rate of the sampled loop "
                                                                               "(default 1000)")
     p.add_argument("--grid", type=_grid, metavar="'theta2=.. payload=.. e=..'",
                    help="default 'theta2=-150:150:30deg payload=0,0.05,0.1,0.2 e=0.8,1,1.2' (132 points)")
@@ -629,6 +704,9 @@ def _cmd_run(args):
     arm = MujocoArm.from_spec(spec, args.segments)
     reference = _reference_from_args(spec, args)
     out = args.out or f"runs/{Path(args.controller).stem}.rrd"
+    from .atomic import check_destination
+
+    check_destination(out)
     result, error = _run_one(spec, arm, K, record, args, reference, out)
     summary = {"controller": args.controller, "profile": reference.profile, "start_rad": list(reference.start_rad),
                "target_rad": list(reference.target_rad), "stable": result.stable, "recording": out,
@@ -661,18 +739,18 @@ def _report_error(command, error):
 
 
 def _add_run_options(p, duration=3.0):
-    p.add_argument("--duration", type=float, default=duration, metavar="T", help=f"seconds simulated (default {duration:g})")
-    p.add_argument("--rate", type=float, default=1000.0, metavar="HZ", help="control sample rate (default 1000)")
-    p.add_argument("--noise", type=float, default=0.0, metavar="RAD", help="joint-angle sensor noise, std (default 0)")
-    p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
-    p.add_argument("--torque-limit", type=float, metavar="NM", help="saturate each torque at ±NM")
+    p.add_argument("--duration", type=_duration, default=duration, metavar="T", help=f"seconds simulated (default {duration:g})")
+    p.add_argument("--rate", type=_rate, default=1000.0, metavar="HZ", help="control sample rate (default 1000)")
+    p.add_argument("--noise", type=_noise, default=0.0, metavar="RAD", help="joint-angle sensor noise, std (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help="noise seed, 0 … 2^32-1 (default 0)")
+    p.add_argument("--torque-limit", type=_torque, metavar="NM", help="saturate each torque at ±NM")
     p.add_argument("--disturbance", type=_disturbance, metavar="START,DURATION,TAU1,TAU2",
                    help="external torque pulse at the joints (s, s, N·m, N·m), also in the linear twin")
     p.add_argument("--config", metavar="F",
                    help="arm spec TOML (default: the arm a pd/tuned controller was designed for, as its record says, "
                         "else models/two_link_damped.toml: Table I with beta = 2e-5 s; the undamped paper preset "
                         "leaves its kHz modes marginally unstable under the LMI controllers)")
-    p.add_argument("--segments", type=_positive_int, metavar="N", help="MuJoCo segments per link (default: spec)")
+    p.add_argument("--segments", type=_segments, metavar="N", help="MuJoCo segments per link, 2-60 (default: spec)")
 
 
 def _disturbance(text):
@@ -705,7 +783,7 @@ def _register_run(add):
     p.add_argument("--start", type=_angles, metavar="A,B", help="start angles (default: spec's initial angles)")
     p.add_argument("--target", type=_angles, metavar="A,B", help="target angles, rad or deg suffix (default start + 30deg each)")
     p.add_argument("--profile", choices=["step", "quintic"], default="quintic", help="reference (default quintic)")
-    p.add_argument("--move-time", type=float, default=1.0, metavar="T", help="quintic move time in s (default 1)")
+    p.add_argument("--move-time", type=_move_time, default=1.0, metavar="T", help="quintic move time in s (default 1)")
     _add_run_options(p)
     p.add_argument("--out", metavar="FILE.rrd", help="recording (default runs/CONTROLLER.rrd)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
@@ -729,7 +807,8 @@ def _register_paper(add):
     p = add("paper", "Regenerate the paper's Fig. 5-8 on the linear FEM loop and on MuJoCo, with a metrics table.")
     p.add_argument("--out", default="runs/paper", metavar="DIR", help="default runs/paper")
     p.add_argument("--controllers", default="controllers", metavar="DIR", help="where the committed controllers are")
-    p.add_argument("--duration", type=float, default=3.0, metavar="T", help="seconds per step response (default 3)")
+    p.add_argument("--duration", type=_bounded(float, 0.1, 60, unit=" s"), default=3.0, metavar="T",
+                   help="seconds per step response, 0.1-60 (default 3)")
     p.add_argument("--config", metavar="F", default=str(_damped()),
                    help="arm spec TOML of the MuJoCo arm (default models/two_link_damped.toml)")
     p.set_defaults(func=_cmd_paper)
@@ -747,6 +826,9 @@ def _cmd_demo(args):
     spec = load_arm_spec(args.config or run_arm_spec_path(record))
     arm = MujocoArm.from_spec(spec, args.segments)
     reference = _reference_from_args(spec, args)
+    from .atomic import check_destination
+
+    check_destination(args.out)
     result, error = _run_one(spec, arm, K, record, args, reference, args.out)
     head = f"demo: {record['name']} controller ({record.get('method')}) on the nonlinear MuJoCo arm {spec.name}"
     return _report_run("demo", head, result, reference, args.out, error)
@@ -759,7 +841,7 @@ def _register_demo(add):
     p.add_argument("--start", type=_angles, metavar="A,B")
     p.add_argument("--target", type=_angles, metavar="A,B", help="default: start + 30deg on each joint")
     p.add_argument("--profile", choices=["step", "quintic"], default="quintic")
-    p.add_argument("--move-time", type=float, default=1.0, metavar="T")
+    p.add_argument("--move-time", type=_move_time, default=1.0, metavar="T")
     _add_run_options(p, duration=3.0)
     p.add_argument("--out", default="runs/demo.rrd", metavar="FILE.rrd")
     p.set_defaults(func=_cmd_demo)

@@ -36,12 +36,13 @@ import control
 import numpy as np
 
 from .errors import SpecError
+from .resources import MODELS_DIR
 from .fem import FemModel
 
 __all__ = ["DesignSpec", "load_design_spec", "design_spec_from_dict", "design_plant", "design_plants", "arm_plant",
            "weights", "DesignPlants", "DEFAULT_DESIGN_PATH"]
 
-DEFAULT_DESIGN_PATH = Path(__file__).resolve().parent.parent / "models" / "design.toml"
+DEFAULT_DESIGN_PATH = MODELS_DIR / "design.toml"
 
 
 @dataclass(frozen=True)
@@ -91,6 +92,14 @@ def load_design_spec(path=None) -> DesignSpec:
                         f"models/design.toml") from None
     except tomllib.TOMLDecodeError as exc:
         raise SpecError(f"{path}: not valid TOML ({exc})") from None
+    except IsADirectoryError:
+        raise SpecError(f"design spec {str(path)!r} is a directory; pass --design with a TOML file such as "
+                        f"models/design.toml") from None
+    except UnicodeDecodeError:
+        raise SpecError(f"design spec {str(path)!r} is not a text (UTF-8 TOML) file; pass --design with a TOML "
+                        f"file such as models/design.toml") from None
+    except OSError as exc:
+        raise SpecError(f"design spec {str(path)!r} cannot be read: {exc.strerror}") from None
     return design_spec_from_dict(data, source=str(path))
 
 
@@ -110,8 +119,9 @@ def design_spec_from_dict(data, source=None) -> DesignSpec:
             if not isinstance(value, bool):
                 raise SpecError(f"{where}measure_v_tip = {value!r}: must be true or false")
         elif key == "flexible_modes":
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise SpecError(f"{where}flexible_modes = {value!r}: must be a whole number >= 0")
+            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 24:
+                raise SpecError(f"{where}flexible_modes = {value!r}: must be a whole number 0 … 24 (the design order "
+                                f"is 12 + 2 per mode and the LMI cost grows like order^4; 6 is the default)")
         else:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
                 raise SpecError(f"{where}{key} = {value!r}: expected a finite number")

@@ -8,6 +8,7 @@ through ``mujoco.rollout``. Closed-loop runs live in :mod:`flexsim.sim`.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,6 +20,15 @@ import scipy.linalg
 from .errors import SimulationDiverged, SpecError
 
 __all__ = ["MujocoArm", "MujocoLinearization", "Trajectory", "RUNAWAY_DEFLECTION"]
+
+def _mujoco_warning(message):
+    # MuJoCo's default handler appends to MUJOCO_LOG.TXT in the working directory; flexsim detects
+    # divergence itself (NaN, reset, runaway), so the message goes to logging instead.
+    logging.getLogger("flexsim.mujoco").warning("MuJoCo: %s", message.strip())
+
+
+if mujoco.get_mju_user_warning() is None:
+    mujoco.set_mju_user_warning(_mujoco_warning)
 
 #: A tip deflection beyond this fraction of link 2's length is treated as divergence.
 RUNAWAY_DEFLECTION = 0.5

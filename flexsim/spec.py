@@ -14,11 +14,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import SpecError
+from .resources import MODELS_DIR
 
 __all__ = ["LinkSpec", "ArmSpec", "load_arm_spec", "arm_spec_from_dict", "DEFAULT_ARM_SPEC_PATH",
            "DAMPED_ARM_SPEC_PATH", "MOTORS_ARM_SPEC_PATH"]
 
-DEFAULT_ARM_SPEC_PATH = Path(__file__).resolve().parent.parent / "models" / "two_link.toml"
+DEFAULT_ARM_SPEC_PATH = MODELS_DIR / "two_link.toml"
 #: The paper's arm with light structural damping: the default of the closed-loop commands.
 DAMPED_ARM_SPEC_PATH = DEFAULT_ARM_SPEC_PATH.with_name("two_link_damped.toml")
 #: The damped arm with motor rotor inertias: the arm the recommended design is made for.
@@ -235,9 +236,16 @@ def arm_spec_from_dict(data: dict, source: str | None = None) -> ArmSpec:
     for key in _DAMPING_KEYS:
         if key in data.get("damping", {}):
             kwargs[key] = _number(f"{where}damping.{key}", data["damping"][key], nonnegative=True)
+    limits = {"elements_per_link": (2, 200, "the FEM is dense: 200 elements per link take minutes"),
+              "segments_per_link": (2, 60, "MuJoCo's cost per simulated second grows as segments^3.3")}
     for key in _MODEL_KEYS:
         if key in data.get("discretization", {}):
-            kwargs[key] = _count(f"{where}discretization.{key}", data["discretization"][key])
+            value = _count(f"{where}discretization.{key}", data["discretization"][key])
+            low, high, why = limits[key]
+            if not low <= value <= high:
+                raise SpecError(f"{where}discretization.{key} = {value!r}: must be {low} … {high} ({why}; 10 is "
+                                f"the default)")
+            kwargs[key] = value
     return ArmSpec(link1=links[0], link2=links[1], source=source, **kwargs)
 
 
@@ -256,6 +264,12 @@ def load_arm_spec(path: str | Path | None = None) -> ArmSpec:
     except FileNotFoundError:
         raise SpecError(f"arm spec file {str(path)!r} not found; pass --config with an existing "
                         f"TOML file such as models/two_link.toml") from None
+    except IsADirectoryError:
+        raise SpecError(f"arm spec {str(path)!r} is a directory; pass --config with a TOML file such as "
+                        f"models/two_link.toml") from None
+    except UnicodeDecodeError:
+        raise SpecError(f"arm spec file {str(path)!r} is not a text (UTF-8 TOML) file; pass --config with a TOML "
+                        f"file such as models/two_link.toml") from None
     except OSError as exc:
         raise SpecError(f"arm spec file {str(path)!r} cannot be read: {exc.strerror}") from None
     try:

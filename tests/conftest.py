@@ -1,6 +1,37 @@
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
 import pytest
 
 from flexsim.spec import load_arm_spec
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _git_status():
+    if not shutil.which("git") or not (ROOT / ".git").exists():
+        return None
+    out = subprocess.run(["git", "status", "--porcelain", "--untracked-files=all"], cwd=ROOT, capture_output=True,
+                         text=True)
+    return out.stdout if out.returncode == 0 else None
+
+
+def pytest_sessionstart(session):
+    session.config._flexsim_git_status = _git_status()
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """The suite must leave the checkout as it found it (no stray logs, no rewritten files)."""
+    before = getattr(session.config, "_flexsim_git_status", None)
+    after = _git_status()
+    if before is None or after is None or os.environ.get("FLEXSIM_SKIP_GIT_CHECK"):
+        return
+    new = sorted(set(after.splitlines()) - set(before.splitlines()))
+    if new:
+        print("\nflexsim: the test suite changed the checkout (git status --porcelain):\n  " + "\n  ".join(new))
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
 
 @pytest.fixture(scope="session")

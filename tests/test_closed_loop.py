@@ -122,7 +122,11 @@ def test_run_cli_json(tmp_path, capsys):
 ])
 def test_run_cli_bad_input(argv, needle, capsys, monkeypatch):
     monkeypatch.chdir(ROOT)
-    assert main(argv) == 2
+    try:
+        code = main(argv)
+    except SystemExit as exc:          # argparse refuses the value itself
+        code = exc.code
+    assert code == 2
     err = capsys.readouterr().err.strip()
     assert needle in err and err.count("\n") == 0
 

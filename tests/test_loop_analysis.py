@@ -118,20 +118,11 @@ def test_robust_cli_json_keys_and_plot(tmp_path, capsys):
         assert {"theta2_rad", "payload_kg", "e_factor", "stable", "margin"} <= set(s["points"][0])
     assert "max_abs_z" in data["sampled"]
     assert png.stat().st_size > 10_000
-    for bad in (["--grid", "theta2=1:0:1"], ["--grid", "mass=1"], ["--rate", "-5"]):
-        with pytest.raises(SystemExit) if bad[0] == "--grid" else _returns(2):
-            assert main(["robust", "--controller", str(path), *bad]) == 2
-
-
-class _returns:
-    def __init__(self, code):
-        self.code = code
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
+    for bad in (["--grid", "theta2=1:0:1"], ["--grid", "mass=1"], ["--rate", "-5"], ["--rate", "nan"]):
+        with pytest.raises(SystemExit) as exc:
+            main(["robust", "--controller", str(path), *bad])
+        assert exc.value.code == 2
+        assert capsys.readouterr().err.count("\n") == 1          # one line
 
 
 def test_linear_arm_depends_on_cos_theta2_only(motors):
