@@ -52,7 +52,9 @@ def _slicot(P, ny, nu):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--max-states", type=int, default=40, help="skip larger plants (LMI cost grows like n⁴)")
+    ap.add_argument("--max-states", type=int, default=40, help="skip plants with more states (LMI cost grows like n⁴)")
+    ap.add_argument("--max-block", type=int, default=64,
+                    help="skip plants whose H∞ LMI block n + nw + nz is larger (default 64)")
     ap.add_argument("--only", help="comma-separated plant names")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
@@ -65,8 +67,10 @@ def main():
         plant = load_compleib(name)
         row = {"name": name, "nx": plant.nx, "regular": plant.regular, "hinf_opt": plant.hinf_opt,
                "h2_opt": plant.h2_opt}
-        if plant.nx > args.max_states:
-            row["skipped"] = f"size: {plant.nx} states > --max-states {args.max_states}"
+        block = plant.nx + plant.nw + plant.nz
+        if plant.nx > args.max_states or block > args.max_block:
+            row["skipped"] = (f"size: {plant.nx} states > --max-states {args.max_states}" if plant.nx > args.max_states
+                              else f"size: LMI block n + nw + nz = {block} > --max-block {args.max_block}")
             rows.append(row)
             continue
         P, ny, nu = plant.system, plant.ny, plant.nu

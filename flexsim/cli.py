@@ -638,10 +638,11 @@ def _metrics_table(m, lin=None):
             return v
         a = get(m)
         b = get(lin) if lin else None
-        f = lambda v: "—" if v is None else (f"{v * scale:.4g}" if not isinstance(v, list) else
-                                             ", ".join(f"{x * scale:.4g}" for x in v))
-        return f"  {label:<34} {f(a):>20} {f(b):>20} {unit}"
-    lines = [f"  {'':<34} {'MuJoCo':>20} {'linear FEM':>20}"]
+        u = f" {unit}" if unit else ""
+        f = lambda v: "—" if v is None else (f"{v * scale:.4g}{u}" if not isinstance(v, list) else  # noqa: E731
+                                             ", ".join(f"{x * scale:.4g}" for x in v) + u)
+        return f"  {label:<34} {f(a):>24} {f(b):>24}"
+    lines = [f"  {'':<34} {'MuJoCo':>24} {'linear FEM':>24}"]
     for j in ("theta1", "theta2"):
         lines += [row(f"{j} rise time (10-90%)", (j, "rise_time_s"), unit="s"),
                   row(f"{j} settling time (2%)", (j, "settling_time_s"), unit="s"),

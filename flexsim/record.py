@@ -16,7 +16,7 @@ import rerun.blueprint as rrb
 
 from .atomic import atomic_path
 
-__all__ = ["write_recording", "send_scalars", "send_shapes", "read_recording", "view", "rrb"]
+__all__ = ["write_recording", "send_scalars", "send_shapes", "to_view_xy", "arm_view", "read_recording", "view", "rrb"]
 
 #: Colours per model/role, RGB 0–255.
 COLORS = {
@@ -61,13 +61,30 @@ def send_scalars(rec, entity, time_s, values, names=None, colors=None, width=1.5
     rec.log(entity, rr.SeriesLines(**style), static=True)
 
 
-def send_shapes(rec, entity, time_s, strips, color, radius=0.002):
-    """Line strips per frame: ``strips`` has shape (samples, nstrips, npoints, 2)."""
-    strips = np.asarray(strips, dtype=np.float32)
+def to_view_xy(xy):
+    """World (x, y), y up, to rerun's 2D view coordinates, y down: the arm is drawn the right way up."""
+    out = np.array(xy, dtype=np.float32)
+    out[..., 1] *= -1.0
+    return out
+
+
+def send_shapes(rec, entity, time_s, strips, color, radius=0.002, draw_order=0.0):
+    """Line strips per frame: ``strips`` has shape (samples, nstrips, npoints, 2), world
+    coordinates (y up); drawn in rerun's 2D view (y down) by :func:`to_view_xy`. A higher
+    ``draw_order`` is drawn on top."""
+    strips = to_view_xy(strips)
     k, s = strips.shape[:2]
     cols = rr.LineStrips2D.columns(strips=strips.reshape(k * s, *strips.shape[2:])).partition([s] * k)
     rec.send_columns(entity, indexes=_time(time_s), columns=cols)
-    rec.log(entity, rr.LineStrips2D.from_fields(colors=[list(color)], radii=[radius]), static=True)
+    rec.log(entity, rr.LineStrips2D.from_fields(colors=[list(color)], radii=[radius], draw_order=draw_order),
+            static=True)
+
+
+def arm_view(origin, name, reach_m):
+    """A 2D view of the arm framed on its whole workspace (a disc of radius ``reach_m``)."""
+    r = 1.08 * float(reach_m)
+    return rrb.Spatial2DView(origin=origin, name=name,
+                             visual_bounds=rrb.VisualBounds2D(x_range=[-r, r], y_range=[-r, r]))
 
 
 def read_recording(path):
@@ -106,8 +123,9 @@ def view(path):
         print(f"flexsim view: error: {path!r} not found", file=sys.stderr)
         return 2
     if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        print(f"flexsim view: no display on this machine; on a desktop run: rerun {path}", file=sys.stderr)
-        return 3
+        print(f"flexsim view: error: no display on this machine; on a desktop run: rerun {path} (or here: "
+              f"rerun {path} --serve-web, then open the address it prints)", file=sys.stderr)
+        return 2
     exe = shutil.which("rerun")
     cmd = [exe, str(path)] if exe else [sys.executable, "-m", "rerun", str(path)]
     return subprocess.call(cmd)
@@ -135,6 +153,13 @@ def magnify_deflection(shape_xy, scale):
     return out
 
 
+def _reach(shapes):
+    """Largest distance from the shoulder of any point of a (samples, …, 2) shape array (m)."""
+    if shapes is None or not np.size(shapes):
+        return 0.6
+    return float(np.nanmax(np.linalg.norm(np.asarray(shapes, float), axis=-1)))
+
+
 def record_comparison(response, path, magnify=50.0):
     """A ``.rrd`` of one FEM-vs-MuJoCo pulse: traces overlaid, both arms' shapes over time (true
     and with deflection magnified)."""
@@ -144,8 +169,8 @@ def record_comparison(response, path, magnify=50.0):
     bp = rrb.Blueprint(rrb.Horizontal(
         rrb.Vertical(*[rrb.TimeSeriesView(origin=f"/signals/{s}", name=s)
                        for s in ("theta1", "theta2", "v_tip", "torque")]),
-        rrb.Vertical(rrb.Spatial2DView(origin="/arm", name="arm shape (true scale)"),
-                     rrb.Spatial2DView(origin="/arm_magnified", name=f"deflection x{magnify:g}")),
+        rrb.Vertical(arm_view("/arm", "arm shape (true scale)", _reach(r.shape_fem)),
+                     arm_view("/arm_magnified", f"deflection x{magnify:g}", _reach(r.shape_fem))),
         column_shares=[1, 1]))
     with write_recording(path, "flexsim-compare", bp) as rec:
         for i, name in enumerate(("theta1", "theta2")):
@@ -155,10 +180,10 @@ def record_comparison(response, path, magnify=50.0):
         send_scalars(rec, "signals/v_tip/mujoco", t, r.v_tip_mujoco, ["MuJoCo"], [mj])
         send_scalars(rec, "signals/torque", t, r.torque, ["tau1", "tau2"], [COLORS["tau1"], COLORS["tau2"]])
         if r.shape_fem is not None:
-            send_shapes(rec, "arm/fem", t, r.shape_fem, fem, 0.003)
-            send_shapes(rec, "arm/mujoco", t, r.shape_mujoco, mj, 0.0015)
-            send_shapes(rec, "arm_magnified/fem", t, magnify_deflection(r.shape_fem, magnify), fem, 0.003)
-            send_shapes(rec, "arm_magnified/mujoco", t, magnify_deflection(r.shape_mujoco, magnify), mj, 0.0015)
+            send_shapes(rec, "arm/fem", t, r.shape_fem, fem, 0.003, draw_order=1.0)
+            send_shapes(rec, "arm/mujoco", t, r.shape_mujoco, mj, 0.0015, draw_order=2.0)
+            send_shapes(rec, "arm_magnified/fem", t, magnify_deflection(r.shape_fem, magnify), fem, 0.003, 1.0)
+            send_shapes(rec, "arm_magnified/mujoco", t, magnify_deflection(r.shape_mujoco, magnify), mj, 0.0015, 2.0)
     return path
 
 
@@ -171,8 +196,8 @@ def record_run(result, path, title="flexsim run", magnify=20.0):
     bp = rrb.Blueprint(rrb.Horizontal(
         rrb.Vertical(*[rrb.TimeSeriesView(origin=f"/signals/{s}", name=s)
                        for s in ("theta1", "theta2", "v_tip", "torque")]),
-        rrb.Vertical(rrb.Spatial2DView(origin="/arm", name="arm (true scale)"),
-                     rrb.Spatial2DView(origin="/arm_magnified", name=f"arm, deflection x{magnify:g}")),
+        rrb.Vertical(arm_view("/arm", "arm (true scale)", _reach(r.rigid_xy)),
+                     arm_view("/arm_magnified", f"arm, deflection x{magnify:g}", _reach(r.rigid_xy))),
         column_shares=[1, 1]), collapse_panels=True)
     with write_recording(path, title.replace(" ", "-"), bp) as rec:
         for i, name in enumerate(("theta1", "theta2")):
@@ -187,8 +212,10 @@ def record_run(result, path, title="flexsim run", magnify=20.0):
             send_scalars(rec, "signals/torque/linear", t, r.linear["torque"], ["tau1 linear", "tau2 linear"],
                          [lin, lin], width=0.8)
         if len(r.shape_time_s):
-            send_shapes(rec, "arm/rigid", r.shape_time_s, r.rigid_xy, COLORS["rigid"], 0.004)
-            send_shapes(rec, "arm/mujoco", r.shape_time_s, r.shape_xy, mj, 0.002)
-            send_shapes(rec, "arm_magnified/rigid", r.shape_time_s, r.rigid_xy, COLORS["rigid"], 0.004)
-            send_shapes(rec, "arm_magnified/mujoco", r.shape_time_s, magnify_deflection(r.shape_xy, magnify), mj, 0.002)
+            # The rigid arm is faint and wide, underneath; the MuJoCo arm on top of it.
+            send_shapes(rec, "arm/rigid", r.shape_time_s, r.rigid_xy, COLORS["rigid"], 0.004, draw_order=1.0)
+            send_shapes(rec, "arm/mujoco", r.shape_time_s, r.shape_xy, mj, 0.002, draw_order=2.0)
+            send_shapes(rec, "arm_magnified/rigid", r.shape_time_s, r.rigid_xy, COLORS["rigid"], 0.004, draw_order=1.0)
+            send_shapes(rec, "arm_magnified/mujoco", r.shape_time_s, magnify_deflection(r.shape_xy, magnify), mj,
+                        0.002, draw_order=2.0)
     return path

@@ -150,7 +150,7 @@ def test_view_without_display(tmp_path, capsys, monkeypatch):
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     f = tmp_path / "x.rrd"
     f.write_bytes(b"")
-    assert main(["view", str(f)]) == 3
+    assert main(["view", str(f)]) == 2
     assert "rerun" in capsys.readouterr().err
 
 

@@ -394,14 +394,15 @@ def _synthesize(P, nmeas, ncon, nz_inf, nz2, *, objective, gamma_max=None, nu_ma
         return best
 
     try:
+        t_first = time.perf_counter()
         try:
             K, check, gamma_bound, nu_bound = solve_scaled((1.0, 1.0))
         except SynthesisError as exc:
             # A stall is often a badly scaled objective (norms of hundreds beside the −I of w):
-            # try the performance outputs scaled down, then up, by decades.
-            if "stalled" not in str(exc) or not options.refine:
+            # where a solve is cheap, try the performance outputs scaled down by decades.
+            if "stalled" not in str(exc) or not options.refine or time.perf_counter() - t_first > 5.0:
                 raise
-            for z in (1e-1, 1e-2, 1e-3, 1e1, 1e2):
+            for z in (1e-1, 1e-2, 1e-3):
                 try:
                     K, check, gamma_bound, nu_bound = solve_scaled((z, z))
                     break
