@@ -280,7 +280,7 @@ def _cmd_compare(args):
 
 
 def _register_compare(add):
-    from .compare import DEFAULT_AMPLITUDE_DEG
+    DEFAULT_AMPLITUDE_DEG = 0.02     # flexsim.compare.DEFAULT_AMPLITUDE_DEG (not imported: --help stays fast)
 
     p = add("compare", "Check the MuJoCo model against the FEM model: frequencies and pulse responses.")
     p.add_argument("--config", metavar="F", help="arm spec TOML (default models/two_link.toml)")
@@ -567,7 +567,7 @@ def _grid(text):
 
 
 def _cmd_robust(args):
-    from .arm_synthesis import load_controller
+    from .controller_files import load_controller
     from .loop_analysis import GridSpec, robustness_grid
     from .spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
@@ -688,7 +688,7 @@ def _reference_from_args(spec, args):
 def _cmd_run(args):
     from pathlib import Path
 
-    from .arm_synthesis import load_controller
+    from .controller_files import load_controller
     from .mujoco_arm import MujocoArm
     from .spec import load_arm_spec
 
@@ -698,7 +698,7 @@ def _cmd_run(args):
         raise SpecError(f"--move-time {args.move_time!r}: must be > 0 s")
     if args.rate <= 0:
         raise SpecError(f"--rate {args.rate!r}: must be > 0 Hz")
-    from .arm_synthesis import run_arm_spec_path
+    from .controller_files import run_arm_spec_path
 
     K, record = load_controller(args.controller)
     spec = load_arm_spec(args.config or run_arm_spec_path(record))
@@ -767,7 +767,7 @@ def _disturbance(text):
 
 
 def _controllers_dir():
-    from .arm_synthesis import CONTROLLERS_DIR
+    from .resources import CONTROLLERS_DIR
 
     return CONTROLLERS_DIR
 
@@ -818,7 +818,7 @@ def _register_paper(add):
 def _cmd_demo(args):
     from pathlib import Path
 
-    from .arm_synthesis import load_controller, run_arm_spec_path
+    from .controller_files import load_controller, run_arm_spec_path
     from .mujoco_arm import MujocoArm
     from .spec import load_arm_spec
 

@@ -1,0 +1,110 @@
+"""Controller files: ``controllers/*.npz`` (state-space matrices, signal names, the record as
+JSON) with a ``.json`` record beside them, and how a record names its inputs portably.
+
+Light on purpose (numpy and python-control only): reading a controller to run it never loads
+the synthesis stack (cvxpy).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import control
+import numpy as np
+
+from .atomic import atomic_path, write_text_atomic
+from .errors import SpecError
+from .resources import CONTROLLERS_DIR, PROJECT_ROOT
+
+__all__ = ["save_controller", "load_controller", "portable_source", "run_arm_spec_path", "CONTROLLERS_DIR",
+           "COLLOCATED_METHODS"]
+
+COLLOCATED_METHODS = ("pd", "tuned")
+_ROOT = PROJECT_ROOT
+
+
+def run_arm_spec_path(record):
+    """The arm spec a controller is run on by default: the one a collocated (pd/tuned) design was
+    made for, as its record names it; the LMI designs run on the damped paper preset."""
+    from .spec import DAMPED_ARM_SPEC_PATH
+
+    if record.get("method") in COLLOCATED_METHODS and record.get("arm_spec"):
+        p = _ROOT / record["arm_spec"]
+        if p.is_file():
+            return p
+    return DAMPED_ARM_SPEC_PATH
+
+
+def portable_source(path):
+    """A spec file named portably: relative to the project when inside it, else by name and hash."""
+    if path is None:
+        return None
+    p = Path(path).resolve()
+    try:
+        return p.relative_to(_ROOT).as_posix()
+    except ValueError:
+        import hashlib
+
+        try:
+            digest = hashlib.sha256(p.read_bytes()).hexdigest()[:16]
+        except OSError:
+            return p.name
+        return f"{p.name} (sha256 {digest})"
+
+
+def save_controller(path, design):
+    """Write ``path`` (.npz: A, B, C, D, signal names, the record as JSON) and ``path``.json,
+    both atomically."""
+    path = Path(path)
+    if path.suffix != ".npz":
+        raise SpecError(f"--out {str(path)!r}: controller files end in .npz")
+    K = design.controller
+    from .strict_json import dumps
+
+    text = dumps(design.record, indent=2, sort_keys=True)
+    buf = io.BytesIO()
+    np.savez(buf, A=np.asarray(K.A), B=np.asarray(K.B), C=np.asarray(K.C), D=np.asarray(K.D),
+             inputs=np.array(K.input_labels), outputs=np.array(K.output_labels), record=np.array(text))
+    with atomic_path(path) as tmp:
+        Path(tmp).write_bytes(buf.getvalue())
+    write_text_atomic(path.with_suffix(".json"), text + "\n")
+    return path
+
+
+def load_controller(path):
+    """Read a controller file: (control.StateSpace, record dict).
+
+    Raises
+    ------
+    SpecError
+        If the file is missing or is not a flexsim controller.
+    """
+    import zipfile
+
+    path = Path(path)
+    if path.is_dir():
+        raise SpecError(f"controller {str(path)!r} is a directory; pass a file such as controllers/recommended.npz")
+    if not path.is_file():
+        raise SpecError(f"controller file {str(path)!r} not found; make one with flexsim synth --out {path}")
+    if not zipfile.is_zipfile(path):
+        raise SpecError(f"{path}: not a flexsim controller file (not an .npz archive; truncated or another kind "
+                        f"of file); make one with flexsim synth --out {path}")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            mats = {k: np.asarray(z[k], dtype=float) for k in "ABCD"}
+            inputs, outputs = [str(s) for s in z["inputs"]], [str(s) for s in z["outputs"]]
+            record = json.loads(str(z["record"]))
+    except (KeyError, ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
+        raise SpecError(f"{path}: not a flexsim controller file ({type(exc).__name__}: {exc}); make one with "
+                        f"flexsim synth --out {path}") from None
+    bad = [k for k, M in mats.items() if not np.all(np.isfinite(M))]
+    if bad:
+        raise SpecError(f"{path}: controller matrices {', '.join(bad)} hold NaN or infinite entries; synthesize it "
+                        f"again (flexsim synth)")
+    try:
+        K = control.ss(mats["A"], mats["B"], mats["C"], mats["D"], inputs=inputs, outputs=outputs, name=path.stem)
+    except ValueError as exc:
+        raise SpecError(f"{path}: controller matrices do not fit together ({exc})") from None
+    return K, record
