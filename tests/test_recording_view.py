@@ -4,7 +4,9 @@ arm views are not empty (the arm's colour is on screen in the right-hand panels)
 import asyncio
 import base64
 import json
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -32,7 +34,8 @@ def _screenshot(url, out, wait_s, tmp):
         [shutil.which("chromium"), "--headless=new", "--no-sandbox", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
          f"--user-data-dir={tmp / 'chromium'}", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
-         f"--remote-debugging-port={port}", "about:blank"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+         f"--remote-debugging-port={port}", "about:blank"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        start_new_session=True)
     try:
         for _ in range(100):
             try:
@@ -63,7 +66,8 @@ def _screenshot(url, out, wait_s, tmp):
 
         asyncio.run(run())
     finally:
-        chrome.kill()
+        os.killpg(chrome.pid, signal.SIGKILL)
+        chrome.wait()
 
 
 @pytest.mark.slow
@@ -82,14 +86,17 @@ def test_demo_recording_shows_the_arm_in_the_web_viewer(tmp_path):
     r = run_closed_loop(spec, MujocoArm.from_spec(spec), K, Reference((0.5, 1.0), (0.9, 1.4)), RunOptions(duration_s=1.2))
     rrd = record_run(r, tmp_path / "demo.rrd")
     web, grpc = _free_port(), _free_port()
+    # `python -m rerun` starts the viewer binary as a child: its own process group, killed whole.
     viewer = subprocess.Popen([sys.executable, "-m", "rerun", str(rrd), "--serve-web", "--web-viewer-port", str(web),
-                               "--port", str(grpc)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                               "--port", str(grpc)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              start_new_session=True)
     try:
         time.sleep(3)
         png = tmp_path / "shot.png"
         _screenshot(f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2Flocalhost%3A{grpc}%2Fproxy", png, 40, tmp_path)
     finally:
-        viewer.kill()
+        os.killpg(viewer.pid, signal.SIGKILL)
+        viewer.wait()
     img = np.asarray(Image.open(png).convert("RGB")).astype(int)
     h, w, _ = img.shape
     blue = np.all(np.abs(img - np.array(COLORS["mujoco"])) < 40, axis=-1)

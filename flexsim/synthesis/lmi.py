@@ -564,7 +564,7 @@ def _check_plant(p: Partition):
         # PBH: an unstable (or marginal) mode u must reach, and y must see.
         Mb = np.hstack([p.A - lam * np.eye(n), p.B2])
         Mc = np.vstack([p.A - lam * np.eye(n), p.C2])
-        tol = 1e-9 * max(1.0, np.abs(Mb).max(), np.abs(Mc).max()) * n
+        tol = 1e-12 * max(1.0, np.abs(Mb).max(), np.abs(Mc).max()) * n
         if np.linalg.svd(Mb, compute_uv=False)[-1] <= tol:
             raise SynthesisError(f"(A, B2) is not stabilizable: the mode at s = {lam:.6g} cannot be moved by the "
                                  f"control inputs (PBH rank test), so no controller stabilizes the plant")
