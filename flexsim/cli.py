@@ -656,6 +656,15 @@ def _metrics_table(m, lin=None):
     return "\n".join(lines)
 
 
+def _unfinished_warning(reference, duration_s):
+    """One line when the run ends before the reference stops moving (the metrics then describe an
+    unfinished move)."""
+    if duration_s <= reference.end_time_s:
+        return (f"warning: --duration {duration_s:g} s ends before the move does ({reference.end_time_s:g} s): "
+                f"settling, residual vibration and final error describe an unfinished move")
+    return None
+
+
 def _run_one(spec, arm, K, record, args, reference, out):
     from .errors import SimulationDiverged
     from .record import record_run
@@ -708,11 +717,14 @@ def _cmd_run(args):
     from .atomic import check_destination
 
     check_destination(out)
+    warning = _unfinished_warning(reference, args.duration)
+    if warning:
+        print(f"flexsim run: {warning}", file=sys.stderr)
     result, error = _run_one(spec, arm, K, record, args, reference, out)
     summary = {"controller": args.controller, "profile": reference.profile, "start_rad": list(reference.start_rad),
                "target_rad": list(reference.target_rad), "stable": result.stable, "recording": out,
                **{k: result.metrics.get(k) for k in ("theta1", "theta2", "tip", "torque")},
-               "linear": result.linear_metrics}
+               "linear": result.linear_metrics, "warning": warning}
     if args.json:
         _print_json(summary)
         return _report_error("run", error)

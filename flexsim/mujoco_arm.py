@@ -254,7 +254,7 @@ class MujocoArm:
         times = prev[:, 0]
         qpos = prev[:, 1:1 + nq]
         qvel = prev[:, 1 + nq:1 + nq + nv]
-        traj = Trajectory(times[keep] - state0[0], theta, v_tip, shape, torque[:len(keep)], qpos, qvel)
+        traj = Trajectory(times - state0[0], theta, v_tip, shape, torque[:len(keep)], qpos, qvel)
         if first_bad is not None:
             t_bad = first_bad * self.timestep_s
             raise SimulationDiverged(

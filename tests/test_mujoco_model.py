@@ -179,3 +179,18 @@ def test_gravity_option_acts_in_the_plane(paper_spec):
     arm = MujocoArm.from_spec(paper_spec.replace(gravity=True), 4)
     assert np.allclose(arm.model.opt.gravity, [0, -9.81, 0])
     assert np.allclose(MujocoArm.from_spec(paper_spec, 4).model.opt.gravity, 0)
+
+
+def test_simulate_with_several_physics_steps_per_sample(paper_spec):
+    """A sample period spanning several physics steps: one row per sample, at the sample times,
+    and the same motion as one step per sample with the torque repeated."""
+    from flexsim.mujoco_arm import MujocoArm
+
+    arm = MujocoArm.from_spec(paper_spec)
+    h = arm.timestep_s
+    tau = np.zeros((50, 2))
+    tau[:10, 0] = 1e-3
+    coarse = arm.simulate(tau, 4 * h)
+    np.testing.assert_allclose(coarse.time_s, np.arange(50) * 4 * h, rtol=0, atol=1e-12)
+    fine = arm.simulate(np.repeat(tau, 4, axis=0), h)
+    np.testing.assert_allclose(coarse.theta, fine.theta[::4], rtol=0, atol=1e-12)

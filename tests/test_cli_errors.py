@@ -1,0 +1,100 @@
+"""Careless input, table-driven: exit status 2, one line on stderr naming the input, no traceback,
+and the destination untouched."""
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexsim.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+REC = str(ROOT / "controllers" / "recommended.npz")
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("bad")
+    (d / "binary.toml").write_bytes(bytes(range(256)) * 4)
+    good = (ROOT / "controllers" / "h2.npz").read_bytes()
+    (d / "truncated.npz").write_bytes(good[:3000])
+    (d / "text.npz").write_text("not a controller\n")
+    z = dict(np.load(ROOT / "controllers" / "pd.npz"))
+    z["A"] = z["A"].copy()
+    z["A"][0, 0] = np.nan
+    np.savez(d / "nan.npz", **z)
+    big = (ROOT / "models" / "two_link.toml").read_text().replace("elements_per_link = 10", "elements_per_link = 10000")
+    (d / "big.toml").write_text(big)
+    segs = (ROOT / "models" / "two_link.toml").read_text().replace("segments_per_link = 10", "segments_per_link = 10000")
+    (d / "segs.toml").write_text(segs)
+    (d / "modes.toml").write_text("flexible_modes = 100\n")
+    (d / "a_file").write_text("x")
+    (d / "a_dir.rrd").mkdir()
+    os.symlink(d / "elsewhere.rrd", d / "link.rrd")
+    return d
+
+
+CASES = [
+    # (argv with {d} for the folder of bad files, text the message must contain)
+    (["modes", "--config", "{d}/binary.toml"], "not a text"),
+    (["synth", "--method", "h2", "--design", "{d}/binary.toml"], "not a text"),
+    (["run", "--controller", "{d}/truncated.npz"], "not a flexsim controller"),
+    (["run", "--controller", "{d}/text.npz"], "not a flexsim controller"),
+    (["run", "--controller", "{d}/nan.npz"], "NaN"),
+    (["run", "--controller", str(ROOT / "controllers")], "is a directory"),
+    (["run", "--controller", REC, "--duration", "inf"], "--duration"),
+    (["run", "--controller", REC, "--duration", "nan"], "--duration"),
+    (["run", "--controller", REC, "--seed", "-1"], "--seed"),
+    (["run", "--controller", REC, "--noise", "nan"], "--noise"),
+    (["run", "--controller", REC, "--noise", "10"], "--noise"),
+    (["run", "--controller", REC, "--rate", "0"], "--rate"),
+    (["run", "--controller", REC, "--disturbance", "1,2"], "--disturbance"),
+    (["paper", "--duration", "-1"], "--duration"),
+    (["paper", "--duration", "nan"], "--duration"),
+    (["paper", "--duration", "0.0001"], "--duration"),
+    (["model", "build", "--segments", "500"], "--segments"),
+    (["compare", "--segments", "1"], "--segments"),
+    (["compare", "--elements", "1"], "--elements"),
+    (["modes", "--elements", "10000"], "--elements"),
+    (["modes", "--config", "{d}/big.toml"], "elements_per_link"),
+    (["model", "build", "--config", "{d}/segs.toml", "--out", "{d}/m.xml"], "segments_per_link"),
+    (["synth", "--method", "h2", "--order", "200"], "--order"),
+    (["synth", "--method", "h2", "--design", "{d}/modes.toml"], "flexible_modes"),
+    (["synth", "--method", "h2", "--out", "/proc/h2.npz"], "/proc/h2.npz"),
+    (["synth", "--method", "pd", "--out", "{d}/a_file/pd.npz"], "a_file"),
+    (["run", "--controller", REC, "--out", "{d}/link.rrd"], "symbolic link"),
+    (["run", "--controller", REC, "--out", "{d}/a_dir.rrd"], "directory"),
+    (["run", "--controller", REC, "--out", "/dev/null"], "device"),
+    (["run", "--controller", REC, "--out", "/proc/x.rrd"], "/proc/x.rrd"),
+    (["robust", "--controller", REC, "--grid", "theta2=0:1:0"], "--grid"),
+]
+
+
+@pytest.mark.parametrize("argv,needle", CASES, ids=[" ".join(c[0][:4]) for c in CASES])
+def test_bad_input_one_line_exit_2(argv, needle, files, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    argv = [a.replace("{d}", str(files)) for a in argv]
+    before = {p: (p.stat().st_mtime_ns if p.exists() else None) for p in files.iterdir()}
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert err and "Traceback" not in "\n".join(err)
+    assert needle in err[-1]
+    assert len([line for line in err if "error" in line]) == 1
+    after = {p: (p.stat().st_mtime_ns if p.exists() else None) for p in files.iterdir()}
+    assert after == before                                   # nothing touched, nothing new
+    assert not any(tmp_path.iterdir())                       # nor in the working directory
+    assert (files / "link.rrd").is_symlink() and (files / "a_dir.rrd").is_dir()
+
+
+def test_negative_values_need_no_equals(tmp_path, capsys):
+    out = tmp_path / "r.rrd"
+    assert main(["run", "--controller", REC, "--start", "0,0", "--target", "-10deg,-5deg", "--duration", "0.3",
+                 "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "unfinished move" in err                          # 0.3 s < the 1 s move: said so
+    assert out.stat().st_size > 0
