@@ -34,8 +34,10 @@ from .spec import ArmSpec
 
 __all__ = ["build_mjcf", "INTEGRATORS", "DEFAULT_TIMESTEP_MARGIN"]
 
-#: MuJoCo integrators accepted by :func:`build_mjcf`.
-INTEGRATORS = ("implicitfast", "Euler", "implicit", "RK4")
+#: MuJoCo integrators accepted by :func:`build_mjcf`. `implicit` is not offered: with the hinge
+#: modes strongly excited it gained energy ×8.7 in 2 s at the automatic timestep (its Coriolis
+#: linearization does not tame the spring chain), and no timestep rule was found that holds.
+INTEGRATORS = ("implicitfast", "Euler", "RK4")
 
 #: Fraction of the explicit stability limit 2/ω_max used when the timestep is chosen automatically.
 DEFAULT_TIMESTEP_MARGIN = 0.5

@@ -1,0 +1,97 @@
+"""Tests aimed at the bugs that matter and that a suite can miss: each fails if the code is wrong
+in a plausible way (a swapped channel, a profile that does not come to rest, a shape at the wrong
+angle, a synthesis that skips its verification)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from flexsim.errors import SynthesisError
+from flexsim.fem import arm_shape
+from flexsim.record import record_run, to_view_xy
+from flexsim.sim import Reference, rigid_shape
+
+
+def test_quintic_comes_to_rest_at_both_ends():
+    ref = Reference((0.1, -0.4), (0.9, 0.6), "quintic", 1.3)
+    h = 1e-5
+    for t in (0.0, 1.3):
+        y = ref(np.array([t - 2 * h, t - h, t, t + h, t + 2 * h]))
+        vel = (y[3] - y[1]) / (2 * h)
+        acc = (y[3] - 2 * y[2] + y[1]) / h**2
+        np.testing.assert_allclose(vel, 0.0, atol=1e-6)
+        np.testing.assert_allclose(acc, 0.0, atol=1e-3)
+    np.testing.assert_allclose(ref(np.array([0.0, 0.65, 1.3, 2.0])),
+                               [[0.1, -0.4], [0.5, 0.1], [0.9, 0.6], [0.9, 0.6]], atol=1e-12)
+    # Peak speed of a quintic is 15/8 of the mean speed, at mid-move.
+    t = np.linspace(0, 1.3, 13001)
+    v = np.gradient(ref(t)[:, 0], t)
+    np.testing.assert_allclose(v.max(), 15 / 8 * 0.8 / 1.3, rtol=1e-4)
+
+
+def test_rigid_and_fem_shapes_at_hand_computed_points(paper_spec):
+    L1, L2 = paper_spec.link1.length_m, paper_spec.link2.length_m
+    th1, th2 = math.radians(30), math.radians(60)
+    pts = rigid_shape(paper_spec, np.array([[th1, th2]]))[0, 0]
+    np.testing.assert_allclose(pts[0], [0, 0], atol=1e-15)
+    np.testing.assert_allclose(pts[1], [L1 * math.cos(th1), L1 * math.sin(th1)], atol=1e-15)
+    np.testing.assert_allclose(pts[2], [L1 * math.cos(th1) + L2 * math.cos(th1 + th2),
+                                        L1 * math.sin(th1) + L2 * math.sin(th1 + th2)], atol=1e-15)
+    n = paper_spec.elements_per_link
+    q = np.zeros(2 * (2 * n + 1))
+    q[0], q[2 * n + 1] = th1, th2
+    fem = arm_shape(paper_spec, q)
+    np.testing.assert_allclose(fem[1][-1], pts[2], atol=1e-12)      # undeformed FEM arm: same tip
+    # rerun's 2D views have +y down: a point above the shoulder is drawn above it.
+    np.testing.assert_allclose(to_view_xy(np.array([[0.3, 0.2]])), [[0.3, -0.2]])
+
+
+def test_recording_reads_back_channel_by_channel(tmp_path):
+    """θ1 ≠ θ2 and τ1 ≠ τ2 in the run: a swapped channel in the recording is caught."""
+    from rerun.chunk import RrdReader
+
+    from flexsim.sim import RunResult
+
+    k = 200
+    t = np.arange(k) * 1e-3
+    theta = np.column_stack([0.1 + 0.5 * t, -0.3 + 2.0 * t**2])
+    tau = np.column_stack([np.sin(9 * t), 0.2 * np.cos(5 * t)])
+    line = np.stack([np.linspace(0, 0.3, 4), np.zeros(4)], axis=-1)          # a straight link along x
+    shape = np.broadcast_to(np.stack([line, line + [0.3, 0.0]]), (k // 5, 2, 4, 2)).copy()
+    rigid = np.broadcast_to(np.array([[[0, 0], [0.3, 0], [0.6, 0]]]), (k // 5, 1, 3, 2)).astype(float)
+    r = RunResult(t, theta + 0.01, theta, 1e-3 * np.sin(40 * t), tau, t[::5], shape, rigid, {}, {}, {}, True)
+    path = record_run(r, tmp_path / "r.rrd")
+    got = {}
+    for chunk in RrdReader(str(path)).stream().to_chunks():
+        if chunk.is_static:
+            continue
+        b = chunk.to_record_batch()
+        if "Scalars:scalars" in b.schema.names:
+            vals = np.array(b.column("Scalars:scalars").to_pylist(), float)
+            got.setdefault(chunk.entity_path, []).append(vals)
+    got = {e: np.concatenate(v) for e, v in got.items()}
+    np.testing.assert_allclose(got["/signals/theta1/mujoco"][:, 0], theta[:, 0])
+    np.testing.assert_allclose(got["/signals/theta2/mujoco"][:, 0], theta[:, 1])
+    np.testing.assert_allclose(got["/signals/theta1/reference"][:, 0], theta[:, 0] + 0.01)
+    np.testing.assert_allclose(got["/signals/torque/mujoco"], tau)          # columns τ1, τ2 in order
+
+
+def test_synthesis_calls_its_verification_and_obeys_it(monkeypatch):
+    """A synthesis that skipped verification would return this controller; it must refuse it."""
+    import control
+
+    from flexsim.synthesis import hinfsyn_lmi, lmi
+
+    A = np.array([[0.0, 1.0], [-1.0, -0.2]])
+    P = control.ss(A, np.array([[0, 0], [1, 1.0]]), np.array([[1.0, 0], [1.0, 0]]), np.array([[0, 0.1], [0.1, 0]]))
+    calls = []
+
+    def refuse(*args, **kwargs):
+        calls.append(1)
+        raise SynthesisError("planted: verification refuses")
+
+    monkeypatch.setattr(lmi, "verify", refuse)
+    with pytest.raises(SynthesisError, match="planted"):
+        hinfsyn_lmi(P, 1, 1)
+    assert calls
