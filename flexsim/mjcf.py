@@ -35,8 +35,8 @@ from .spec import ArmSpec
 __all__ = ["build_mjcf", "INTEGRATORS", "DEFAULT_TIMESTEP_MARGIN"]
 
 #: MuJoCo integrators accepted by :func:`build_mjcf`. `implicit` is not offered: with the hinge
-#: modes strongly excited it gained energy ×8.7 in 2 s at the automatic timestep (its Coriolis
-#: linearization does not tame the spring chain), and no timestep rule was found that holds.
+#: modes strongly excited it gained energy ×8.7 in 2 s at the automatic timestep (measured in
+#: issue 10); it is withdrawn rather than given a timestep rule of its own, which nobody has derived.
 INTEGRATORS = ("implicitfast", "Euler", "RK4")
 
 #: Fraction of the explicit stability limit 2/ω_max used when the timestep is chosen automatically.
