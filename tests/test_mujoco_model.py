@@ -194,3 +194,18 @@ def test_simulate_with_several_physics_steps_per_sample(paper_spec):
     np.testing.assert_allclose(coarse.time_s, np.arange(50) * 4 * h, rtol=0, atol=1e-12)
     fine = arm.simulate(np.repeat(tau, 4, axis=0), h)
     np.testing.assert_allclose(coarse.theta, fine.theta[::4], rtol=0, atol=1e-12)
+
+
+def test_ten_segment_chain_with_a_payload(paper_spec):
+    """With a 0.1 kg payload the 10-segment chain keeps the first four modes within 0.2 % of the
+    FEM and is 0.6 % / 1.5 % off on modes 5 and 6 (README); 20 segments cut the error 3-4×."""
+    from flexsim.compare import compare_modes
+    from flexsim.fem import arm_fem
+    from flexsim.mujoco_arm import MujocoArm
+
+    spec = paper_spec.replace(payload_mass_kg=0.1, payload_inertia_kg_m2=1e-5)
+    errs = {n: np.abs(compare_modes(spec, MujocoArm.from_spec(spec, n), arm_fem(spec, elements=n)).rel_err)
+            for n in (10, 20)}
+    assert np.all(errs[10][:4] < 2e-3)
+    assert np.all(errs[10][4:6] < 2e-2) and errs[10][5] > 1e-2       # the stated 1.5 %, not hidden
+    assert np.all(errs[20][4:6] < errs[10][4:6] / 3)
