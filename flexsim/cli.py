@@ -12,8 +12,6 @@ import re
 import sys
 import time
 
-import numpy as np
-
 from .errors import FlexsimError, SpecError
 
 __all__ = ["main"]
@@ -109,7 +107,7 @@ def _cmd_modes(args):
             "plot": args.plot,
         })
         return 0
-    th = np.degrees(model.theta_rad)
+    th = [math.degrees(a) for a in model.theta_rad]
     print(f"{spec.name}: {model.elements_per_link} elements per link, θ = ({th[0]:.2f}°, {th[1]:.2f}°), "
           f"{model.ndof} coordinates, {model.nrigid} rigid joint modes at 0 Hz")
     print(f"{'mode':>4}  {'f (Hz)':>11}  {'ω (rad/s)':>11}  {'ζ':>8}")
@@ -173,9 +171,13 @@ def _join_negative_values(argv):
 
 
 def main(argv=None):
-    parser = _build_parser()
-    argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
-    args = parser.parse_args(argv)
+    try:
+        parser = _build_parser()
+        argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt:
+        print("flexsim: interrupted", file=sys.stderr)
+        return 130
     try:
         return args.func(args)
     except FlexsimError as exc:
@@ -552,7 +554,7 @@ def _grid(text):
                 a, b, c = (float(x) for x in body.split(":"))
                 if not c > 0 or b < a:
                     raise ValueError
-                vals = list(np.arange(a, b + 0.5 * c, c))
+                vals = [a + i * c for i in range(int(math.floor((b - a) / c + 1e-9)) + 1)]
             else:
                 vals = [float(x) for x in body.split(",") if x]
         except ValueError:
