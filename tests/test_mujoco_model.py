@@ -48,7 +48,8 @@ def test_masses_and_geometry_match_the_spec(paper_spec, arm10):
     assert m.jnt_stiffness[m.joint("link1_h3").id] == pytest.approx(paper_spec.link1.flexural_rigidity_n_m2 / 0.03)
 
 
-@pytest.mark.parametrize("segments,tolerance", [(10, 0.02), (20, 0.005)])
+# Measured: within 0.04 % (10 segments) and 0.006 % (20); the tolerances are 2-3× that.
+@pytest.mark.parametrize("segments,tolerance", [(10, 1e-3), (20, 2e-4)])
 def test_first_four_frequencies_agree_with_fem(paper_spec, fem10, segments, tolerance):
     arm = MujocoArm.from_spec(paper_spec, segments)
     # Reference: a converged FEM model, so the check measures the chain, not the FEM's own error.
@@ -112,7 +113,8 @@ def test_damping_beta_gives_beta_omega_over_two(paper_spec):
     t_p, a_p = traj.time_s[peaks], eta[peaks]
     slope = np.polyfit(t_p, np.log(a_p), 1)[0]
     zeta = -slope / omega1
-    assert zeta == pytest.approx(beta * omega1 / 2, rel=0.10)
+    # Measured: 0.02 % off; 1 % still catches a hinge damping law off by a few per cent.
+    assert zeta == pytest.approx(beta * omega1 / 2, rel=0.01)
 
 
 def test_too_large_timestep_reports_divergence(paper_spec):
