@@ -170,7 +170,18 @@ def _join_negative_values(argv):
     return out
 
 
+def _pin_blas_threads():
+    """One BLAS thread unless the user chose otherwise: on 2 cores the default threads
+    oversubscribe, and SLICOT, numpy and Clarabel ran 3-20× slower under load (README). Takes
+    effect only if numpy is not loaded yet, which `import flexsim.cli` guarantees."""
+    import os
+
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
 def main(argv=None):
+    _pin_blas_threads()
     try:
         parser = _build_parser()
         argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
