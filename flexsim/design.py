@@ -28,7 +28,6 @@ controller is verified on the full-order FEM plant too.
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,6 +36,7 @@ import numpy as np
 
 from .errors import SpecError
 from .resources import MODELS_DIR
+from .spec import read_toml
 from .fem import FemModel
 
 __all__ = ["DesignSpec", "load_design_spec", "design_spec_from_dict", "design_plant", "design_plants", "arm_plant",
@@ -85,21 +85,7 @@ _POSITIVE = {f.name for f in dataclasses.fields(DesignSpec)} - {"measure_v_tip",
 def load_design_spec(path=None) -> DesignSpec:
     """Read a design spec TOML (flat keys, all optional; default ``models/design.toml``)."""
     path = Path(path) if path is not None else DEFAULT_DESIGN_PATH
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SpecError(f"design spec {str(path)!r} not found; pass --design with a TOML file such as "
-                        f"models/design.toml") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(f"{path}: not valid TOML ({exc})") from None
-    except IsADirectoryError:
-        raise SpecError(f"design spec {str(path)!r} is a directory; pass --design with a TOML file such as "
-                        f"models/design.toml") from None
-    except UnicodeDecodeError:
-        raise SpecError(f"design spec {str(path)!r} is not a text (UTF-8 TOML) file; pass --design with a TOML "
-                        f"file such as models/design.toml") from None
-    except OSError as exc:
-        raise SpecError(f"design spec {str(path)!r} cannot be read: {exc.strerror}") from None
+    data = read_toml(path, "design spec", "--design", "models/design.toml")
     return design_spec_from_dict(data, source=str(path))
 
 

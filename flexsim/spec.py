@@ -249,6 +249,25 @@ def arm_spec_from_dict(data: dict, source: str | None = None) -> ArmSpec:
     return ArmSpec(link1=links[0], link2=links[1], source=source, **kwargs)
 
 
+def read_toml(path, what, option, example):
+    """Parse a TOML file, or raise a one-line :class:`SpecError` naming the file, what is wrong with
+    it and the option that takes a good one (``what``: "arm spec file", ``option``: "--config")."""
+    path = Path(path)
+    fix = f"pass {option} with a TOML file such as {example}"
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SpecError(f"{what} {str(path)!r} not found; {fix}") from None
+    except IsADirectoryError:
+        raise SpecError(f"{what} {str(path)!r} is a directory; {fix}") from None
+    except UnicodeDecodeError:
+        raise SpecError(f"{what} {str(path)!r} is not a text (UTF-8 TOML) file; {fix}") from None
+    except OSError as exc:
+        raise SpecError(f"{what} {str(path)!r} cannot be read: {exc.strerror}; {fix}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"{path}: not valid TOML ({exc})") from None
+
+
 def load_arm_spec(path: str | Path | None = None) -> ArmSpec:
     """Load an arm specification from a TOML file (default: ``models/two_link.toml``).
 
@@ -259,21 +278,5 @@ def load_arm_spec(path: str | Path | None = None) -> ArmSpec:
         :func:`arm_spec_from_dict`).
     """
     path = Path(path) if path is not None else DEFAULT_ARM_SPEC_PATH
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise SpecError(f"arm spec file {str(path)!r} not found; pass --config with an existing "
-                        f"TOML file such as models/two_link.toml") from None
-    except IsADirectoryError:
-        raise SpecError(f"arm spec {str(path)!r} is a directory; pass --config with a TOML file such as "
-                        f"models/two_link.toml") from None
-    except UnicodeDecodeError:
-        raise SpecError(f"arm spec file {str(path)!r} is not a text (UTF-8 TOML) file; pass --config with a TOML "
-                        f"file such as models/two_link.toml") from None
-    except OSError as exc:
-        raise SpecError(f"arm spec file {str(path)!r} cannot be read: {exc.strerror}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SpecError(f"{path}: not valid TOML ({exc})") from None
+    data = read_toml(path, "arm spec file", "--config", "models/two_link.toml")
     return arm_spec_from_dict(data, source=str(path))

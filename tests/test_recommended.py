@@ -82,27 +82,29 @@ def _check_move(result, move_end_s):
     return float(np.abs(result.v_tip[result.time_s > move_end_s]).max())
 
 
-@pytest.mark.parametrize("start,target", [((0.0, 0.0), (30 * DEG, 30 * DEG)),
-                                          ((math.pi / 6, math.pi / 3), (math.pi / 6 + 60 * DEG, -60 * DEG))],
-                         ids=["0-to-30-30", "workspace-crossing"])
-def test_mujoco_rest_to_rest_final_error_and_torque(motors, arm, recommended, start, target):
-    r = run_closed_loop(motors, arm, recommended[0], Reference(start, target, "quintic", 1.0),
-                        RunOptions(duration_s=2.5, rate_hz=RATE))
-    _check_move(r, 1.0)
+MOVES = {"0-to-30-30": ((0.0, 0.0), (30 * DEG, 30 * DEG)),
+         "workspace-crossing": ((math.pi / 6, math.pi / 3), (math.pi / 6 + 60 * DEG, -60 * DEG))}
+
+
+@pytest.fixture(scope="module", params=list(MOVES))
+def move(request, motors, arm, recommended):
+    """A 1 s quintic rest-to-rest move on MuJoCo, 2.5 s simulated, run once for the tests below."""
+    start, target = MOVES[request.param]
+    return run_closed_loop(motors, arm, recommended[0], Reference(start, target, "quintic", 1.0),
+                           RunOptions(duration_s=2.5, rate_hz=RATE))
+
+
+def test_mujoco_rest_to_rest_final_error_and_torque(move):
+    _check_move(move, 1.0)
     # The linear twin agrees with MuJoCo at the end of the move (same sampled controller).
-    assert np.abs(r.linear["theta"][-1] - r.theta[-1]).max() < TOL_RAD
+    assert np.abs(move.linear["theta"][-1] - move.theta[-1]).max() < TOL_RAD
 
 
 @pytest.mark.xfail(strict=True, reason="issue 8's residual tip target (< 0.1 mm after the move) is not reached: "
                                        "0.35 mm / 0.12 mm on these moves, see README (closed-loop rigid modes of a "
                                        "collocated controller ring at 20-25 rad/s)")
-@pytest.mark.parametrize("start,target", [((0.0, 0.0), (30 * DEG, 30 * DEG)),
-                                          ((math.pi / 6, math.pi / 3), (math.pi / 6 + 60 * DEG, -60 * DEG))],
-                         ids=["0-to-30-30", "workspace-crossing"])
-def test_mujoco_residual_tip_target(motors, arm, recommended, start, target):
-    r = run_closed_loop(motors, arm, recommended[0], Reference(start, target, "quintic", 1.0),
-                        RunOptions(duration_s=2.5, rate_hz=RATE))
-    assert _check_move(r, 1.0) < 1e-4
+def test_mujoco_residual_tip_target(move):
+    assert _check_move(move, 1.0) < 1e-4
 
 
 def test_mujoco_torque_disturbance_recovers(motors, arm, recommended):
