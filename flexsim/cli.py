@@ -832,7 +832,8 @@ def _cmd_paper(args):
 def _register_paper(add):
     p = add("paper", "Regenerate the paper's Fig. 5-8 on the linear FEM loop and on MuJoCo, with a metrics table.")
     p.add_argument("--out", default="runs/paper", metavar="DIR", help="default runs/paper")
-    p.add_argument("--controllers", default="controllers", metavar="DIR", help="where the committed controllers are")
+    p.add_argument("--controllers", default=str(_controllers_dir()), metavar="DIR",
+                   help="where the committed controllers are (default: the project's controllers/)")
     p.add_argument("--duration", type=_bounded(float, 0.1, 60, unit=" s"), default=3.0, metavar="T",
                    help="seconds per step response, 0.1-60 (default 3)")
     p.add_argument("--config", metavar="F", default=str(_damped()),

@@ -98,3 +98,19 @@ def test_negative_values_need_no_equals(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "unfinished move" in err                          # 0.3 s < the 1 s move: said so
     assert out.stat().st_size > 0
+
+
+def test_sigterm_mid_write_leaves_no_file(tmp_path):
+    """A process terminated while writing leaves neither the target nor a hidden temporary."""
+    import subprocess
+    import sys
+
+    target = tmp_path / "out.rrd"
+    code = ("import os, signal, sys\n"
+            "from flexsim.atomic import atomic_path\n"
+            f"with atomic_path({str(target)!r}) as tmp:\n"
+            "    tmp.write_bytes(b'half')\n"
+            "    os.kill(os.getpid(), signal.SIGTERM)\n")
+    rc = subprocess.run([sys.executable, "-c", code], capture_output=True).returncode
+    assert rc == 128 + 15
+    assert list(tmp_path.iterdir()) == []

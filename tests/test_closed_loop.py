@@ -168,7 +168,8 @@ def test_torque_limit_and_seeded_noise(spec, arm, controllers):
     assert not np.array_equal(noisy[0].torque, noisy[2].torque)
 
 
-def test_paper_figures_and_table(tmp_path, capsys):
+def test_paper_figures_and_table(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)                  # from anywhere: the controllers come from the project
     assert main(["paper", "--out", str(tmp_path), "--duration", "1.0"]) == 0
     for name in ("fig5_h2", "fig6_hinf", "fig7_mixed_sweep", "fig8_mixed_n5"):
         assert (tmp_path / f"{name}.png").read_bytes()[:4] == b"\x89PNG"

@@ -70,7 +70,8 @@ def test_small_pulse_matches_linear_fem(paper_spec, arm10, fem10):
     r = compare_response(paper_spec, arm10, fem10, amplitude_deg=0.02, duration_s=1.0, shapes=False)
     assert r.joint_excursion_deg.max() < 1.0
     nr = r.nrmse
-    assert nr["v_tip"] < 0.05 and nr["theta1"] < 0.02 and nr["theta2"] < 0.02, nr
+    # Measured: v_tip 0.41 %, θ1 0.20 %, θ2 0.80 %; the bounds are 3× that.
+    assert nr["v_tip"] < 0.012 and nr["theta1"] < 0.006 and nr["theta2"] < 0.024, nr
 
 
 def test_nonlinearity_grows_with_amplitude(paper_spec, arm10, fem10):
