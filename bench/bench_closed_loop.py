@@ -9,6 +9,12 @@ and with its post-processing (shapes, linear FEM twin, metrics) and its .rrd rec
 are of the best of ``--repeat`` runs, all measured in this one process.
 """
 
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # before numpy loads: 2 cores oversubscribe
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
 import argparse
 import math
 import tempfile

@@ -7,6 +7,12 @@ simulated seconds per wall second, stepping in C through mujoco.rollout (bare, a
 MujocoArm.simulate keeping every step's signals) and, for reference, a plain Python loop of mj_step. Ratios come from one run, so a noisy machine affects both alike.
 """
 
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # before numpy loads: 2 cores oversubscribe
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
 import argparse
 import time
 

@@ -8,6 +8,12 @@ rows use the design plant with rigid_shift_rad_s = 0.3 (where SLICOT's closed lo
 the workflow row uses models/design.toml as committed.
 """
 
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # before numpy loads: 2 cores oversubscribe
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
 import argparse
 import time
 import warnings
