@@ -95,3 +95,21 @@ def test_synthesis_calls_its_verification_and_obeys_it(monkeypatch):
     with pytest.raises(SynthesisError, match="planted"):
         hinfsyn_lmi(P, 1, 1)
     assert calls
+
+
+def test_mujoco_arm_shape_at_rest_is_the_rigid_arm(paper_spec):
+    """The shapes a run records (MuJoCo sites) at rest, at a configuration, against the rigid arm
+    computed by hand: root, elbow and tip where trigonometry puts them."""
+    from flexsim.mujoco_arm import MujocoArm
+    from flexsim.sim import _shapes
+
+    arm = MujocoArm.from_spec(paper_spec)
+    th1, th2 = math.radians(-40), math.radians(110)
+    xy = _shapes(arm, arm.rest_qpos((th1, th2))[None])[0]          # (2 links, points, 2)
+    L1, L2 = paper_spec.link1.length_m, paper_spec.link2.length_m
+    elbow = np.array([L1 * math.cos(th1), L1 * math.sin(th1)])
+    tip = elbow + L2 * np.array([math.cos(th1 + th2), math.sin(th1 + th2)])
+    np.testing.assert_allclose(xy[0, 0], [0, 0], atol=1e-12)
+    np.testing.assert_allclose(xy[0, -1], elbow, atol=1e-9)
+    np.testing.assert_allclose(xy[1, 0], elbow, atol=1e-9)
+    np.testing.assert_allclose(xy[1, -1], tip, atol=1e-9)
