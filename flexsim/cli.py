@@ -874,4 +874,50 @@ def _register_demo(add):
     p.set_defaults(func=_cmd_demo)
 
 
-_EXTRA_COMMANDS.extend([_register_run, _register_paper, _register_demo])
+# --- evaluate -------------------------------------------------------------------------------------
+
+def _cmd_evaluate(args):
+    from pathlib import Path
+
+    from .atomic import write_text_atomic
+    from .evaluation import evaluate, load_suite, report_markdown
+    from .evaluation.runner import _check_controllers, print_progress
+
+    controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if not controllers:
+        raise SpecError("--controllers: give one or more controller files, comma-separated")
+    _check_controllers(controllers)
+    if len({Path(c).stem for c in controllers}) != len(controllers):
+        raise SpecError("--controllers: two files share a name; rows are stored by file name")
+    suite = load_suite(args.suite)
+    if args.samples is not None:
+        suite = type(suite)(suite.name, suite.arm_spec, suite.cases[:args.samples], suite.source)
+    out = Path(args.out)
+    print(f"evaluating {len(controllers)} controller(s) × {len(suite.cases)} cases of {suite.name!r} on "
+          f"{suite.arm_spec.name} with {args.workers} worker(s); rows in {out / 'rows'}", file=sys.stderr, flush=True)
+    rows = evaluate(controllers, suite, out, workers=args.workers, progress=print_progress)
+    text = report_markdown(rows, suite)
+    write_text_atomic(out / "report.md", text)
+    if args.json:
+        _print_json({"suite": suite.name, "rows": rows, "report": str(out / "report.md"),
+                     "results": str(out / "results.parquet")})
+        return 0
+    print(text)
+    print(f"report: {out / 'report.md'}; table: {out / 'results.parquet'}")
+    return 0
+
+
+def _register_evaluate(add):
+    p = add("evaluate", "Run controllers over a scenario suite on the nonlinear MuJoCo arm: success, settling, "
+                        "residual vibration, torque; resumable.")
+    p.add_argument("--controllers", required=True, metavar="F1,F2,...", help="controller files, comma-separated")
+    p.add_argument("--suite", metavar="FILE", help="scenario suite TOML (default models/scenarios/standard.toml)")
+    p.add_argument("--samples", type=_bounded(int, 1, 100000), metavar="N", help="only the first N cases")
+    p.add_argument("--workers", type=_bounded(int, 1, 64), default=1, metavar="N",
+                   help="processes (default 1; rows are identical whatever the number)")
+    p.add_argument("--out", default="runs/evaluate", metavar="DIR", help="rows, results.parquet, report.md")
+    p.add_argument("--json", action="store_true", help="print the rows as JSON on stdout")
+    p.set_defaults(func=_cmd_evaluate)
+
+
+_EXTRA_COMMANDS.extend([_register_run, _register_paper, _register_demo, _register_evaluate])

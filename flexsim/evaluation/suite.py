@@ -1,0 +1,182 @@
+"""Scenario suites: TOML files (``models/scenarios/*.toml``) that expand into closed-loop cases.
+
+A suite is a list of families; each family expands into cases (moves, steps, disturbance pulses
+at rest, seeded parameter draws). A :class:`Case` is fully determined by the suite file and its
+seed: the draws of a family use ``numpy.random.default_rng([suite seed, family index])``, so a case
+is the same whatever else the suite holds after it and whoever runs it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import SpecError
+from ..resources import PROJECT_ROOT
+from ..spec import read_toml
+
+__all__ = ["Case", "Suite", "load_suite", "suite_from_dict", "STANDARD_SUITE_PATH"]
+
+STANDARD_SUITE_PATH = PROJECT_ROOT / "models" / "scenarios" / "standard.toml"
+
+_SUITE_KEYS = {"name", "seed", "arm_spec", "rate_hz", "duration_s"}
+_FAMILY_KEYS = {"name", "kind", "profile", "move_time_s", "moves_deg", "at_deg", "pulse", "duration_s", "draws",
+                "payload_kg", "e_factor", "stiffness_damping_s", "noise_std_rad", "torque_limit_nm"}
+_RANGES = ("payload_kg", "e_factor", "stiffness_damping_s")
+
+
+@dataclass(frozen=True)
+class Case:
+    """One closed-loop run: what the arm does and how it differs from the suite's arm spec."""
+
+    case_id: str
+    family: str
+    start_rad: tuple
+    target_rad: tuple
+    profile: str = "quintic"
+    move_time_s: float = 1.0
+    duration_s: float = 2.5
+    rate_hz: float = 1000.0
+    disturbance: tuple | None = None            # (start s, duration s, τ1, τ2)
+    payload_kg: float | None = None             # None: the spec's own
+    e_factor: float = 1.0
+    stiffness_damping_s: float | None = None
+    noise_std_rad: float = 0.0
+    torque_limit_nm: float | None = None
+    seed: int = 0
+
+    def to_dict(self):
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Suite:
+    name: str
+    arm_spec: Path
+    cases: list = field(default_factory=list)
+    source: str | None = None
+
+
+def _where(src, fam, key):
+    return f"{src + ': ' if src else ''}{'[[family]] ' + repr(fam) + ' ' if fam else '[suite] '}{key}"
+
+
+def _num(w, v, low=None, high=None, low_open=False):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise SpecError(f"{w} = {v!r}: expected a finite number")
+    if low is not None and (v <= low if low_open else v < low):
+        raise SpecError(f"{w} = {v!r}: must be {'>' if low_open else '>='} {low:g}")
+    if high is not None and v > high:
+        raise SpecError(f"{w} = {v!r}: at most {high:g}")
+    return float(v)
+
+
+def _angle_pair(w, v):
+    if not (isinstance(v, list) and len(v) == 2):
+        raise SpecError(f"{w} = {v!r}: expected [theta1_deg, theta2_deg]")
+    out = tuple(math.radians(_num(w, a, -180, 180)) for a in v)
+    return out
+
+
+def suite_from_dict(data, source=None, root=PROJECT_ROOT) -> Suite:
+    """Validate and expand a suite (the TOML layout as a dict)."""
+    for key in data:
+        if key not in ("suite", "family"):
+            raise SpecError(f"{source + ': ' if source else ''}unknown section [{key}]; allowed: [suite], [[family]]")
+    head = data.get("suite", {})
+    for key in head:
+        if key not in _SUITE_KEYS:
+            raise SpecError(f"{_where(source, None, key)}: unknown key; allowed: {', '.join(sorted(_SUITE_KEYS))}")
+    name = head.get("name", "suite")
+    seed = head.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
+        raise SpecError(f"{_where(source, None, 'seed')} = {seed!r}: a whole number 0 … 2^32-1")
+    rate = _num(_where(source, None, "rate_hz"), head.get("rate_hz", 1000.0), 0, 1e5, low_open=True)
+    duration = _num(_where(source, None, "duration_s"), head.get("duration_s", 2.5), 0, 600, low_open=True)
+    arm = head.get("arm_spec", "models/two_link_motors.toml")
+    if not isinstance(arm, str):
+        raise SpecError(f"{_where(source, None, 'arm_spec')} = {arm!r}: a path to an arm spec TOML")
+    arm_path = Path(arm) if Path(arm).is_absolute() else Path(root) / arm
+    families = data.get("family", [])
+    if not isinstance(families, list) or not families:
+        raise SpecError(f"{source + ': ' if source else ''}no [[family]] tables: a suite needs at least one")
+    cases = []
+    for fi, fam in enumerate(families):
+        fname = fam.get("name", f"family{fi + 1}")
+        for key in fam:
+            if key not in _FAMILY_KEYS:
+                raise SpecError(f"{_where(source, fname, key)}: unknown key; allowed: {', '.join(sorted(_FAMILY_KEYS))}")
+        kind = fam.get("kind", "move")
+        if kind not in ("move", "disturbance"):
+            raise SpecError(f"{_where(source, fname, 'kind')} = {kind!r}: 'move' or 'disturbance'")
+        profile = fam.get("profile", "quintic")
+        if profile not in ("quintic", "step"):
+            raise SpecError(f"{_where(source, fname, 'profile')} = {profile!r}: 'quintic' or 'step'")
+        move_time = _num(_where(source, fname, "move_time_s"), fam.get("move_time_s", 1.0), 0, 600, low_open=True)
+        fdur = _num(_where(source, fname, "duration_s"), fam.get("duration_s", duration), 0, 600, low_open=True)
+        noise = _num(_where(source, fname, "noise_std_rad"), fam.get("noise_std_rad", 0.0), 0, 0.1)
+        limit = fam.get("torque_limit_nm")
+        limit = None if limit is None else _num(_where(source, fname, "torque_limit_nm"), limit, 0, 1e3, low_open=True)
+        if kind == "move":
+            moves = fam.get("moves_deg")
+            if not isinstance(moves, list) or not moves:
+                raise SpecError(f"{_where(source, fname, 'moves_deg')}: a list of [[start θ1, θ2], [target θ1, θ2]]")
+            pairs = []
+            for i, m in enumerate(moves):
+                w = _where(source, fname, f"moves_deg[{i}]")
+                if not (isinstance(m, list) and len(m) == 2):
+                    raise SpecError(f"{w} = {m!r}: expected [[start θ1, θ2], [target θ1, θ2]] in degrees")
+                pairs.append((_angle_pair(w, m[0]), _angle_pair(w, m[1])))
+            disturbance = None
+        else:
+            at = fam.get("at_deg")
+            if not isinstance(at, list) or not at:
+                raise SpecError(f"{_where(source, fname, 'at_deg')}: a list of [θ1, θ2] rest configurations")
+            pairs = [(p, p) for p in (_angle_pair(_where(source, fname, f"at_deg[{i}]"), a) for i, a in enumerate(at))]
+            pulse = fam.get("pulse")
+            w = _where(source, fname, "pulse")
+            if not (isinstance(pulse, list) and len(pulse) == 4):
+                raise SpecError(f"{w} = {pulse!r}: expected [start s, duration s, τ1 N·m, τ2 N·m]")
+            disturbance = (_num(w, pulse[0], 0), _num(w, pulse[1], 0, low_open=True), _num(w, pulse[2], -10, 10),
+                           _num(w, pulse[3], -10, 10))
+        draws = fam.get("draws", 1)
+        if isinstance(draws, bool) or not isinstance(draws, int) or not 1 <= draws <= 10000:
+            raise SpecError(f"{_where(source, fname, 'draws')} = {draws!r}: a whole number 1 … 10000")
+        ranges = {}
+        for key in _RANGES:
+            if key in fam:
+                r = fam[key]
+                w = _where(source, fname, key)
+                if not (isinstance(r, list) and len(r) == 2):
+                    raise SpecError(f"{w} = {r!r}: expected [low, high] for a uniform draw")
+                lo, hi = (_num(w, x, 0) for x in r)
+                if hi < lo or (key == "e_factor" and lo <= 0):
+                    raise SpecError(f"{w} = {r!r}: need 0 {'<' if key == 'e_factor' else '<='} low <= high")
+                ranges[key] = (lo, hi)
+        rng = np.random.default_rng([seed, fi])
+        k = 0
+        for start, target in pairs:
+            for _ in range(draws):
+                drawn = {key: float(rng.uniform(*ranges[key])) for key in _RANGES if key in ranges}
+                case_seed = int(rng.integers(0, 2**31 - 1))
+                cases.append(Case(
+                    case_id=f"{fname}-{k:03d}", family=fname, start_rad=start, target_rad=target, profile=profile,
+                    move_time_s=move_time, duration_s=fdur, rate_hz=rate, disturbance=disturbance,
+                    payload_kg=drawn.get("payload_kg"), e_factor=drawn.get("e_factor", 1.0),
+                    stiffness_damping_s=drawn.get("stiffness_damping_s"), noise_std_rad=noise,
+                    torque_limit_nm=limit, seed=case_seed))
+                k += 1
+    ids = [c.case_id for c in cases]
+    if len(set(ids)) != len(ids):
+        raise SpecError(f"{source + ': ' if source else ''}two families share a name: case ids must be unique")
+    return Suite(name=str(name), arm_spec=arm_path, cases=cases, source=source)
+
+
+def load_suite(path=None) -> Suite:
+    """Read and expand a suite file (default ``models/scenarios/standard.toml``)."""
+    path = Path(path) if path is not None else STANDARD_SUITE_PATH
+    return suite_from_dict(read_toml(path, "suite file", "--suite", "models/scenarios/standard.toml"),
+                           source=str(path))

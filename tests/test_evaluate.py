@@ -1,0 +1,135 @@
+"""Scenario suites and `flexsim evaluate`: the same rows serially and over processes, resume
+without repeating finished cases, divergence recorded as a failure, one-line suite errors."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexsim.cli import main
+from flexsim.collocated import pd_controller
+from flexsim.controller_files import save_controller
+from flexsim.errors import SpecError
+from flexsim.evaluation import evaluate, load_suite
+from flexsim.evaluation.suite import suite_from_dict
+
+ROOT = Path(__file__).resolve().parent.parent
+REC = str(ROOT / "controllers" / "recommended.npz")
+PD = str(ROOT / "controllers" / "pd.npz")
+
+SMALL = """
+[suite]
+name = "small"
+seed = 7
+arm_spec = "models/two_link_motors.toml"
+duration_s = 0.4
+
+[[family]]
+name = "moves"
+kind = "move"
+move_time_s = 0.2
+moves_deg = [[[30, 60], [35, 62]], [[0, -120], [-3, -118]]]
+
+[[family]]
+name = "bump"
+kind = "disturbance"
+at_deg = [[10, 40]]
+pulse = [0.05, 0.02, 0.02, -0.01]
+
+[[family]]
+name = "spread"
+kind = "move"
+move_time_s = 0.2
+moves_deg = [[[20, 50], [22, 52]]]
+draws = 2
+payload_kg = [0.0, 0.1]
+e_factor = [0.9, 1.1]
+noise_std_rad = 1e-5
+"""
+
+
+@pytest.fixture()
+def suite_file(tmp_path):
+    p = tmp_path / "small.toml"
+    p.write_text(SMALL)
+    return p
+
+
+def _strip(rows):
+    return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+
+
+def test_suite_expands_deterministically(suite_file):
+    a, b = load_suite(suite_file), load_suite(suite_file)
+    assert [c.case_id for c in a.cases] == ["moves-000", "moves-001", "bump-000", "spread-000", "spread-001"]
+    assert a.cases == b.cases
+    draws = [c.payload_kg for c in a.cases if c.family == "spread"]
+    assert len(set(draws)) == 2 and all(0.0 <= d <= 0.1 for d in draws)
+    assert load_suite().cases                                   # the standard suite loads
+
+
+def test_serial_and_two_processes_give_the_same_rows(suite_file, tmp_path):
+    suite = load_suite(suite_file)
+    serial = evaluate([REC, PD], suite, tmp_path / "serial", workers=1)
+    pooled = evaluate([REC, PD], suite, tmp_path / "pooled", workers=2)
+    assert len(serial) == 10
+    assert _strip(serial) == _strip(pooled)
+    assert (tmp_path / "serial" / "results.parquet").stat().st_size > 0
+
+
+def test_resume_repeats_nothing_finished(suite_file, tmp_path):
+    suite = load_suite(suite_file)
+    out = tmp_path / "run"
+    first = evaluate([REC], suite, out)
+    rows = sorted((out / "rows" / "recommended").glob("*.json"))
+    stamps = {p: p.stat().st_mtime_ns for p in rows}
+    rows[1].unlink()                                            # as if interrupted before that case
+    again = evaluate([REC], suite, out)
+    assert _strip(again) == _strip(first)
+    for p in rows:
+        if p != rows[1]:
+            assert p.stat().st_mtime_ns == stamps[p]            # not recomputed
+
+
+def test_a_diverging_case_is_a_failure_not_a_crash(suite_file, tmp_path):
+    K, _ = pd_controller((500.0, 500.0), (5.0, 5.0), 1e5)       # far beyond what 1 kHz can hold
+    from flexsim.arm_synthesis import ArmDesign
+
+    bad = tmp_path / "wild.npz"
+    save_controller(bad, ArmDesign("pd", K, {"name": "wild", "method": "pd"}))
+    rows = evaluate([str(bad)], load_suite(suite_file), tmp_path / "out")
+    assert rows and not any(r["success"] for r in rows)
+    assert all(r["stable"] is False and "diverged" in r["error"] for r in rows)
+
+
+@pytest.mark.parametrize("text,needle", [
+    ("[suite]\nname='x'\n", "no [[family]]"),
+    ("[suite]\nsped = 1\n[[family]]\nmoves_deg=[[[0,0],[1,1]]]\n", "sped"),
+    ("[[family]]\nname='m'\nkind='jump'\nmoves_deg=[[[0,0],[1,1]]]\n", "kind"),
+    ("[[family]]\nname='m'\nmoves_deg=[[[0,0],[1,400]]]\n", "moves_deg[0]"),
+    ("[[family]]\nname='m'\nmoves_deg=[[[0,0],[1,1]]]\ndraws=0\n", "draws"),
+    ("[[family]]\nname='m'\nmoves_deg=[[[0,0],[1,1]]]\ne_factor=[1.2, 0.8]\n", "e_factor"),
+    ("[[family]]\nname='d'\nkind='disturbance'\nat_deg=[[0,0]]\npulse=[0,0.1]\n", "pulse"),
+])
+def test_bad_suite_files_name_the_field(text, needle, tmp_path, capsys):
+    import tomllib
+
+    with pytest.raises(SpecError, match=None) as exc:
+        suite_from_dict(tomllib.loads(text), source="s.toml")
+    assert needle in str(exc.value) and "\n" not in str(exc.value)
+    f = tmp_path / "s.toml"
+    f.write_text(text)
+    assert main(["evaluate", "--controllers", REC, "--suite", str(f), "--out", str(tmp_path / "o")]) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_evaluate_cli_writes_report(suite_file, tmp_path, capsys):
+    out = tmp_path / "cli"
+    assert main(["evaluate", "--controllers", f"{REC},{PD}", "--suite", str(suite_file), "--samples", "2",
+                 "--out", str(out), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert len(data["rows"]) == 4
+    report = (out / "report.md").read_text()
+    assert "| recommended | **all** |" in report and "| pd | moves |" in report
+    assert np.isfinite([r["final_error_rad"] for r in data["rows"]]).all()
