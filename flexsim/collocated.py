@@ -151,6 +151,14 @@ class PlantSet:
             Phi, Gam = zoh_discretize(A, B, 1.0 / rate_hz)
             self.plants.append((Phi, Gam, -C[:2], fem.modes.omega_rad_s[:FLEX_MODES_REPORTED]))
 
+    def subset(self, indices):
+        """A plant set of some of these plants (no manoeuvres), sharing their discretizations."""
+        out = PlantSet.__new__(PlantSet)
+        out.rate_hz, out.manoeuvres = self.rate_hz, []
+        out.points = [self.points[i] for i in indices]
+        out.plants = [self.plants[i] for i in indices]
+        return out
+
     def add_manoeuvres(self, spec: ArmSpec, manoeuvres, duration_s=2.5):
         """Rest-to-rest quintic moves ((start, target, move time), rad and s) whose residual tip
         vibration the tuning holds down, simulated on the sampled linear FEM twin."""
@@ -346,9 +354,7 @@ def tune_pd(plants: PlantSet, kp_nm_rad=(1.0, 1.0), pole_rad_s=2000.0):
     -------
     (kd1, kd2) in N·m·s/rad.
     """
-    nominal = PlantSet.__new__(PlantSet)
-    nominal.rate_hz, nominal.points, nominal.plants = plants.rate_hz, plants.points[-1:], plants.plants[-1:]
-    nominal.manoeuvres = []
+    nominal = plants.subset([-1])
 
     def cost(x):
         kd = np.exp(x)
