@@ -34,7 +34,7 @@ import scipy.optimize
 from .errors import SpecError, SynthesisError
 from .fem import arm_fem
 from .linear_sim import zoh_discretize
-from .loop_analysis import FLEX_MODES_REPORTED, _analyze, _variant
+from .loop_analysis import FLEX_MODES_REPORTED, _analyze, arm_variant
 from .spec import ArmSpec
 
 __all__ = ["JointGains", "CollocatedGains", "collocated_controller", "pd_controller", "PlantSet",
@@ -145,7 +145,7 @@ class PlantSet:
         self.manoeuvres = []
         self.plants = []
         for th2, m, e in self.points:
-            fem = arm_fem(_variant(spec, m, e), (theta1_rad, th2))
+            fem = arm_fem(arm_variant(spec, m, e), (theta1_rad, th2))
             ss = fem.state_space()
             A, B, C = (np.asarray(x, float) for x in (ss.A, ss.B, ss.C))
             Phi, Gam = zoh_discretize(A, B, 1.0 / rate_hz)

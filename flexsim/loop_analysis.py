@@ -28,7 +28,7 @@ from .linear_loop import controller_layout, discretize_controller, measurement_m
 from .linear_sim import zoh_discretize
 from .spec import ArmSpec
 
-__all__ = ["LoopAnalysis", "analyze_loop", "loop_matrices", "GridSpec", "robustness_grid",
+__all__ = ["LoopAnalysis", "analyze_loop", "loop_matrices", "GridSpec", "robustness_grid", "arm_variant",
            "RobustnessReport", "nominal_report", "FLEX_MODES_REPORTED"]
 
 #: Flexible modes whose nearest closed-loop pole is reported.
@@ -199,7 +199,8 @@ class GridSpec:
                     yield float(th2), float(m), float(e)
 
 
-def _variant(spec: ArmSpec, payload_kg, e_factor):
+def arm_variant(spec: ArmSpec, payload_kg, e_factor):
+    """The spec with its payload mass replaced and both links' Young's modulus scaled (a grid point)."""
     links = {}
     for name in ("link1", "link2"):
         link = getattr(spec, name)
@@ -255,7 +256,7 @@ def robustness_grid(spec: ArmSpec, K, grid: GridSpec = GridSpec(), rate_hz=1000.
     for i, (th2, m, e) in enumerate(grid.points()):
         key = (round(math.cos(th2), 12), m, e)
         if key not in done:
-            fem = arm_fem(_variant(spec, m, e), (grid.theta1_rad, th2))
+            fem = arm_fem(arm_variant(spec, m, e), (grid.theta1_rad, th2))
             plant = fem.state_space()
             omega = fem.modes.omega_rad_s[:FLEX_MODES_REPORTED]
             done[key] = (_analyze(loop_matrices(plant, K), omega, None) if continuous else None,

@@ -32,12 +32,12 @@ SETTLE_TOL_RAD = 1.7e-4
 
 @functools.lru_cache(maxsize=16)
 def _arm(spec_path, payload_kg, e_factor, beta):
-    from ..loop_analysis import _variant
+    from ..loop_analysis import arm_variant
     from ..mujoco_arm import MujocoArm
     from ..spec import load_arm_spec
 
     spec = load_arm_spec(spec_path)
-    spec = _variant(spec, spec.payload_mass_kg if payload_kg is None else payload_kg, e_factor)
+    spec = arm_variant(spec, spec.payload_mass_kg if payload_kg is None else payload_kg, e_factor)
     if beta is not None:
         spec = spec.replace(stiffness_damping_s=beta)
     return spec, MujocoArm.from_spec(spec)
