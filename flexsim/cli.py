@@ -895,7 +895,7 @@ def _cmd_evaluate(args):
     out = Path(args.out)
     print(f"evaluating {len(controllers)} controller(s) × {len(suite.cases)} cases of {suite.name!r} on "
           f"{suite.arm_spec.name} with {args.workers} worker(s); rows in {out / 'rows'}", file=sys.stderr, flush=True)
-    rows = evaluate(controllers, suite, out, workers=args.workers, progress=print_progress)
+    rows = evaluate(controllers, suite, out, workers=args.workers, progress=print_progress, scheduler=args.scheduler)
     text = report_markdown(rows, suite)
     write_text_atomic(out / "report.md", text)
     if args.json:
@@ -915,6 +915,8 @@ def _register_evaluate(add):
     p.add_argument("--samples", type=_bounded(int, 1, 100000), metavar="N", help="only the first N cases")
     p.add_argument("--workers", type=_bounded(int, 1, 64), default=1, metavar="N",
                    help="processes (default 1; rows are identical whatever the number)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="submit the cases to a running Dask cluster, e.g. tcp://HOST:8786 (pip install -e \".[cluster]\")")
     p.add_argument("--out", default="runs/evaluate", metavar="DIR", help="rows, results.parquet, report.md")
     p.add_argument("--json", action="store_true", help="print the rows as JSON on stdout")
     p.set_defaults(func=_cmd_evaluate)

@@ -133,3 +133,26 @@ def test_evaluate_cli_writes_report(suite_file, tmp_path, capsys):
     report = (out / "report.md").read_text()
     assert "| recommended | **all** |" in report and "| pd | moves |" in report
     assert np.isfinite([r["final_error_rad"] for r in data["rows"]]).all()
+
+
+def test_dask_local_cluster_gives_the_same_rows_even_when_a_worker_dies(suite_file, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    suite = load_suite(suite_file)
+    serial = evaluate([REC], suite, tmp_path / "serial")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        import os
+        import signal
+
+        pids = client.run(os.getpid)                          # worker address → process id
+        killed = []
+
+        def progress(done, total, rate, eta):
+            if done == 1 and not killed:                     # mid-evaluation: lose a worker, hard
+                addr, pid = next(iter(pids.items()))
+                os.kill(pid, signal.SIGKILL)
+                killed.append(addr)
+
+        rows = evaluate([REC], suite, tmp_path / "dask", scheduler=client, progress=progress)
+    assert killed
+    assert _strip(rows) == _strip(serial)

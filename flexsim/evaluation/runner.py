@@ -105,11 +105,14 @@ def _row_path(out, controller_stem, case_id):
     return Path(out) / "rows" / controller_stem / f"{case_id}.json"
 
 
-def evaluate(controllers, suite: Suite, out, workers=1, progress=None):
+def evaluate(controllers, suite: Suite, out, workers=1, progress=None, scheduler=None):
     """Every case of ``suite`` for every controller; rows written as they finish, cases with a row
     already on disk skipped (resume). Returns the rows, in suite order.
 
-    ``workers`` > 1 spreads cases over processes (``concurrent.futures``); the rows are the same.
+    ``workers`` > 1 spreads cases over local processes (``concurrent.futures``); ``scheduler``
+    (``tcp://HOST:PORT``, or a ``distributed.Client``) submits them to a running Dask cluster
+    (``pip install -e ".[cluster]"``); a case lost with a worker is recomputed by Dask. The rows
+    are the same whichever runs them: each case carries its own seed, and nothing is shared.
     """
     out = Path(out)
     todo, done = [], 0
@@ -131,7 +134,9 @@ def evaluate(controllers, suite: Suite, out, workers=1, progress=None):
             eta = (total - count[0]) / rate if rate > 0 else math.inf
             progress(count[0], total, rate, eta)
 
-    if workers <= 1:
+    if scheduler is not None:
+        _on_dask(scheduler, todo, suite.arm_spec, finished)
+    elif workers <= 1:
         for c, case in todo:
             finished(c, case, run_case(c, case, suite.arm_spec))
     else:
@@ -143,6 +148,30 @@ def evaluate(controllers, suite: Suite, out, workers=1, progress=None):
     rows = load_rows(controllers, suite, out)
     _write_parquet(rows, out / "results.parquet")
     return rows
+
+
+def _on_dask(scheduler, todo, arm_spec, finished):
+    """The same cases through Dask distributed: a thin adapter over :func:`run_case`."""
+    try:
+        from distributed import Client, as_completed as dask_completed
+    except ImportError:
+        raise SpecError("--scheduler needs Dask distributed: pip install -e \".[cluster]\"") from None
+    own = not hasattr(scheduler, "submit")
+    try:
+        client = Client(scheduler, timeout="10s") if own else scheduler
+    except OSError as exc:
+        raise SpecError(f"--scheduler {scheduler!r}: no Dask scheduler reachable ({exc})") from None
+    try:
+        # Controller and spec files must be readable by the workers (a shared filesystem or the
+        # same checkout); pure=False: every case runs, even two that look alike.
+        futures = {client.submit(run_case, c, case, str(arm_spec), pure=False, retries=2): (c, case)
+                   for c, case in todo}
+        for fut in dask_completed(futures):
+            c, case = futures[fut]
+            finished(c, case, fut.result())
+    finally:
+        if own:
+            client.close()
 
 
 def load_rows(controllers, suite, out):
