@@ -42,7 +42,8 @@ def verification_record(spec: ArmSpec, K, rate_hz=DEFAULT_RATE_HZ):
 
     out = nominal_report(spec, K, rate_hz)
     out["arm_spec"] = portable_source(spec.source) or spec.name
-    out["plant"] = (f"full-order FEM of the spec ({2 * arm_fem(spec).ndof} states), its own damping "
+    states = out.pop("plant_states")       # said in words below, as the committed records do
+    out["plant"] = (f"full-order FEM of the spec ({states} states), its own damping "
                     f"(beta = {spec.stiffness_damping_s:g} s, modal zeta = {spec.modal_damping_ratio:g}); "
                     f"weights excluded")
     return out

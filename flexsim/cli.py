@@ -367,8 +367,6 @@ def _cmd_synth(args):
     from .design import load_design_spec
     from .spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
-    if not (math.isfinite(args.rate) and args.rate > 0):
-        raise SpecError(f"--rate {args.rate!r}: must be a finite number > 0 Hz")
     if args.method in COLLOCATED_METHODS:
         if args.n is not None or args.order is not None or args.design is not None:
             raise SpecError(f"--n, --order and --design apply to the LMI methods only, not --method {args.method}")
@@ -584,8 +582,6 @@ def _cmd_robust(args):
     from .loop_analysis import GridSpec, robustness_grid
     from .spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
-    if args.rate is not None and not (math.isfinite(args.rate) and args.rate > 0):
-        raise SpecError(f"--rate {args.rate!r}: must be a finite number > 0 Hz")
     K, record = load_controller(args.controller)
     spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
     grid = args.grid or GridSpec()

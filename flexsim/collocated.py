@@ -142,7 +142,6 @@ class PlantSet:
             raise SpecError(f"rate {rate_hz!r} Hz: must be a finite number > 0")
         self.rate_hz = float(rate_hz)
         self.points = [tuple(p) for p in points]
-        self.manoeuvres = []
         self.plants = []
         for th2, m, e in self.points:
             fem = arm_fem(arm_variant(spec, m, e), (theta1_rad, th2))
@@ -152,46 +151,11 @@ class PlantSet:
             self.plants.append((Phi, Gam, -C[:2], fem.modes.omega_rad_s[:FLEX_MODES_REPORTED]))
 
     def subset(self, indices):
-        """A plant set of some of these plants (no manoeuvres), sharing their discretizations."""
+        """A plant set of some of these plants, sharing their discretizations."""
         out = PlantSet.__new__(PlantSet)
-        out.rate_hz, out.manoeuvres = self.rate_hz, []
+        out.rate_hz = self.rate_hz
         out.points = [self.points[i] for i in indices]
         out.plants = [self.plants[i] for i in indices]
-        return out
-
-    def add_manoeuvres(self, spec: ArmSpec, manoeuvres, duration_s=2.5):
-        """Rest-to-rest quintic moves ((start, target, move time), rad and s) whose residual tip
-        vibration the tuning holds down, simulated on the sampled linear FEM twin."""
-        from .sim import Reference
-
-        self.manoeuvres = []
-        t = np.arange(int(round(duration_s * self.rate_hz))) / self.rate_hz
-        for start, target, move_s in manoeuvres:
-            ss = arm_fem(spec, start).state_space()
-            A, B, C = (np.asarray(x, float) for x in (ss.A, ss.B, ss.C))
-            Phi, Gam = zoh_discretize(A, B, 1.0 / self.rate_hz)
-            ref = Reference(tuple(start), tuple(target), "quintic", move_s)(t) - np.asarray(start)
-            self.manoeuvres.append((Phi, Gam, C, ref, t > move_s))
-        return self
-
-    def residual_tip_m(self, K):
-        """Peak |v_tip| after each manoeuvre's move (m), on the sampled linear twin."""
-        Ad, Bd, Cd, Dd = _tustin(*(np.asarray(M, float) for M in (K.A, K.B, K.C, K.D)), 1.0 / self.rate_hz)
-        out = []
-        for Phi, Gam, C, ref, after in self.manoeuvres:
-            Cm = -C[:2]
-            Acl = np.block([[Phi + Gam @ Dd @ Cm, Gam @ Cd], [Bd @ Cm, Ad]])
-            Bcl = np.vstack([Gam @ Dd, Bd])
-            x = np.zeros(Acl.shape[0])
-            tip = np.empty(len(ref))
-            ctip = np.concatenate([C[2], np.zeros(Ad.shape[0])])
-            for k in range(len(ref)):
-                tip[k] = ctip @ x
-                x = Acl @ x + Bcl @ ref[k]
-                if not np.isfinite(tip[k]) or abs(tip[k]) > 1.0:
-                    tip[k:] = np.inf
-                    break
-            out.append(float(np.abs(tip[after]).max()))
         return out
 
     def analyze(self, K):
@@ -224,7 +188,6 @@ class TuningTargets:
     zeta_flex12: float = 0.05              # damping of the poles nearest flexible modes 1, 2
     nominal_decay_rate_1_s: float = 3.0    # at the nominal plant (the set's last point)
     nominal_zeta_flex12: float = 0.10
-    residual_tip_m: float = 7e-5           # after each manoeuvre of the set (linear twin)
 
     def to_dict(self):
         return dict(self.__dict__)
@@ -291,10 +254,7 @@ TUNING_E_FACTOR = (0.8, 1.2)
 
 
 def _all_scores(plants, gains, targets):
-    K = collocated_controller(gains)
-    s = _scores(plants.analyze(K), targets)
-    tips = [targets.residual_tip_m / max(v, 1e-12) for v in plants.residual_tip_m(K)]
-    return np.concatenate([s, tips])
+    return _scores(plants.analyze(collocated_controller(gains)), targets)
 
 
 def tune_collocated(plants: PlantSet, targets: TuningTargets = TuningTargets(), start: CollocatedGains = None,
@@ -302,8 +262,7 @@ def tune_collocated(plants: PlantSet, targets: TuningTargets = TuningTargets(), 
     """Tune a collocated multi-term controller on ``plants`` (its last point is the nominal one).
 
     Maximizes t subject to every score ≥ t (the epigraph of the worst score: decay rate and
-    flexible-mode damping at every plant, residual tip vibration of every manoeuvre of the set,
-    each over its target), by SLSQP on the logarithms of the gains and poles — so every term stays
+    flexible-mode damping at every plant, each over its target), by SLSQP on the logarithms of the gains and poles — so every term stays
     positive real and the continuous loop stays stable on any collocated arm.
 
     Returns
@@ -319,7 +278,7 @@ def tune_collocated(plants: PlantSet, targets: TuningTargets = TuningTargets(), 
         try:
             return _all_scores(plants, _gains_from_x(x, terms), targets)
         except SpecError:
-            return np.full(len(plants.plants) + len(plants.manoeuvres), -10.0)
+            return np.full(len(plants.plants), -10.0)
 
     x0 = _x_from_gains(start)
     z0 = np.concatenate([x0, [scores(x0).min()]])

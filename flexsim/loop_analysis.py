@@ -157,7 +157,7 @@ def analyze_loop(spec: ArmSpec, K, rate_hz=None, theta_rad=None, fem=None) -> Lo
 def nominal_report(spec: ArmSpec, K, rate_hz=1000.0):
     """Continuous and sampled analysis at the spec's configuration, as a JSON-ready dict."""
     fem = arm_fem(spec)
-    return {"arm_spec": spec.name, "theta_rad": list(fem.theta_rad),
+    return {"arm_spec": spec.name, "theta_rad": list(fem.theta_rad), "plant_states": 2 * fem.ndof,
             "stiffness_damping_s": spec.stiffness_damping_s, "modal_damping_ratio": spec.modal_damping_ratio,
             "continuous": analyze_loop(spec, K, fem=fem).to_dict(),
             "sampled": analyze_loop(spec, K, rate_hz, fem=fem).to_dict()}
