@@ -79,7 +79,8 @@ def discretize_controller(K, rate_hz, method="tustin"):
     return tuple(np.asarray(M, float) for M in (Kd.A, Kd.B, Kd.C, Kd.D))
 
 
-def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=False, disturbance=None):
+def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=False, disturbance=None,
+                          delay_samples=0):
     """The FEM plant (exact ZOH) under a sampled controller: the linear twin of a MuJoCo run.
 
     Parameters
@@ -94,26 +95,35 @@ def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=Fal
         Absolute joint references (rad) at each sample.
     disturbance : (K, 2), optional
         External joint torques (N·m) held over each sample, added to the controller's.
+    delay_samples : {0, 1}
+        1: the torque computed at sample k is applied over [t_k+1, t_k+2) (zero over the first).
 
     Returns
     -------
-    theta : (K, 2) absolute; v_tip : (K,); tau : (K, 2)
+    theta : (K, 2) absolute; v_tip : (K,); tau : (K, 2) applied
     """
     Phi, Gam = zoh_discretize(np.asarray(fem_ss.A), np.asarray(fem_ss.B), dt_s)
     C = np.asarray(fem_ss.C)
     Ad, Bd, Cd, Dd = Kd
-    n, nk = Phi.shape[0], Ad.shape[0]
+    n, nk, nu = Phi.shape[0], Ad.shape[0], Gam.shape[1]
     # The sampled loop is itself linear: y = C x, e = r − θ, meas = [e (; v_tip)],
     # u = Cd xk + Dd meas, xk⁺ = Ad xk + Bd meas, x⁺ = Φ x + Γ u  →  one matrix per sample.
+    # With a one-sample delay the applied torque w is a state: w⁺ = u, x⁺ = Φ x + Γ w.
     Cm, Rm = measurement_matrices(C, measure_v_tip)
     U_x, U_k, U_r = Dd @ Cm, Cd, Dd @ Rm
-    Acl = np.block([[Phi + Gam @ U_x, Gam @ U_k], [Bd @ Cm, Ad]])
-    Bcl = np.vstack([Gam @ U_r, Bd @ Rm])
+    if delay_samples:
+        Acl = np.block([[Phi, np.zeros((n, nk)), Gam], [Bd @ Cm, Ad, np.zeros((nk, nu))],
+                        [U_x, U_k, np.zeros((nu, nu))]])
+        Bcl = np.vstack([np.zeros((n, 2)), Bd @ Rm, U_r])
+    else:
+        Acl = np.block([[Phi + Gam @ U_x, Gam @ U_k], [Bd @ Cm, Ad]])
+        Bcl = np.vstack([Gam @ U_r, Bd @ Rm])
+    nx = Acl.shape[0]
     ref = np.asarray(reference) - np.asarray(theta0)
-    xs = np.empty((len(ref), n + nk))
-    x = np.zeros(n + nk)
+    xs = np.empty((len(ref), nx))
+    x = np.zeros(nx)
     if disturbance is not None and np.any(disturbance):
-        Bcl = np.hstack([Bcl, np.vstack([Gam, np.zeros((nk, Gam.shape[1]))])])
+        Bcl = np.hstack([Bcl, np.vstack([Gam, np.zeros((nx - n, nu))])])
         ref_in = np.hstack([ref, np.asarray(disturbance, float)])
     else:
         ref_in = ref
@@ -121,6 +131,8 @@ def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=Fal
         xs[k] = x
         x = Acl @ x + Bcl @ ref_in[k]
     y = xs[:, :n] @ C.T
-    u = xs[:, :n] @ U_x.T + xs[:, n:] @ U_k.T + ref @ U_r.T
+    if delay_samples:
+        u = xs[:, n + nk:]
+    else:
+        u = xs[:, :n] @ U_x.T + xs[:, n:] @ U_k.T + ref @ U_r.T
     return y[:, :2] + np.asarray(theta0), y[:, 2], u
-

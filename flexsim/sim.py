@@ -2,9 +2,14 @@
 
 The controller is discretized at the sample rate (Tustin); at every sample it reads the joint
 angles (and v_tip if its design measures it) from the simulation, with optional seeded sensor
-noise, and its torques are held (zero-order hold, optional limits) over the physics substeps,
-which run in C (``mj_step`` with ``nstep``). Nothing else happens in the loop: shapes, metrics,
-the linear twin and recordings are computed afterwards from the stored arrays.
+noise, and its torques are held (zero-order hold, optional limits, optional one-sample
+computation delay) over the physics substeps, which run in C. The loop itself is
+:mod:`flexsim.lockstep` (many arms at once; one run is a batch of one). Nothing else happens in the
+loop: shapes, metrics, the linear twin and recordings are computed afterwards from the stored
+arrays.
+
+v_tip as the controller reads it at sample k is the sensor of the last physics substep before
+it (one substep, ``1/(rate·substeps)`` s, old); v_tip as recorded is the sensor at the sample.
 """
 
 from __future__ import annotations
@@ -17,10 +22,12 @@ import numpy as np
 from .errors import SimulationDiverged, SpecError
 from .fem import arm_fem
 from .linear_loop import controller_layout, discretize_controller, simulate_sampled_loop
+from .lockstep import LoopInputs, run_lockstep
 from .metrics import manoeuvre_metrics
 from .mujoco_arm import RUNAWAY_DEFLECTION, MujocoArm
 
-__all__ = ["Reference", "RunOptions", "RunResult", "TorqueDisturbance", "run_closed_loop", "rigid_shape"]
+__all__ = ["Reference", "RunOptions", "RunResult", "TorqueDisturbance", "ClosedLoopRun", "run_closed_loop",
+           "run_closed_loops", "prepare_run", "rigid_shape"]
 
 
 @dataclass(frozen=True)
@@ -71,6 +78,7 @@ class RunOptions:
     torque_limit_nm: float | None = None
     shape_every: int = 5            # record the arm's shape every this many samples
     disturbance: "TorqueDisturbance | None" = None
+    delay_samples: int = 0          # 1: a torque computed at sample k is applied from sample k + 1
 
     def __post_init__(self):
         if not self.duration_s > 0:
@@ -81,6 +89,9 @@ class RunOptions:
             raise SpecError(f"noise {self.noise_std_rad!r} rad: must be >= 0")
         if self.torque_limit_nm is not None and not self.torque_limit_nm > 0:
             raise SpecError(f"torque limit {self.torque_limit_nm!r} N·m: must be > 0")
+        if self.delay_samples not in (0, 1) or isinstance(self.delay_samples, bool):
+            raise SpecError(f"delay {self.delay_samples!r} samples: 0 (torque applied at its own sample) or 1 "
+                            f"(a one-sample computation delay)")
 
     def disturbance_torque(self, t):
         """External joint torques (K, 2) at the sample times ``t`` (zero without a disturbance)."""
@@ -146,9 +157,49 @@ def rigid_shape(spec, theta):
     return pts[:, None]
 
 
+@dataclass(frozen=True)
+class ClosedLoopRun:
+    """One closed-loop run to do: the arm's spec and MuJoCo model, the controller (continuous,
+    inputs e = r − θ [, v_tip]), the reference and the options."""
+
+    spec: object
+    arm: MujocoArm
+    controller: object
+    reference: Reference
+    options: RunOptions = RunOptions()
+
+
+def prepare_run(run: ClosedLoopRun) -> LoopInputs:
+    """The arrays the engine needs for one run (:class:`flexsim.lockstep.LoopInputs`)."""
+    options = run.options
+    dt = 1.0 / options.rate_hz
+    arm = run.arm.for_sample_period(dt)
+    nsamples = int(round(options.duration_s / dt))
+    t = np.arange(nsamples) * dt
+    ref = run.reference(t)
+    rng = np.random.default_rng(options.seed)
+    noise = rng.normal(0.0, options.noise_std_rad, (nsamples, 2)) if options.noise_std_rad else 0.0
+    return LoopInputs(arm=arm, substeps=arm.substeps(dt), controller=discretize_controller(run.controller, options.rate_hz),
+                      measures_v_tip=controller_layout(run.controller), measured_reference=ref - noise,
+                      start_qpos=arm.rest_qpos(run.reference.start_rad),
+                      disturbance=options.disturbance_torque(t) if options.disturbance is not None else None,
+                      torque_limit_nm=options.torque_limit_nm, delay_samples=options.delay_samples,
+                      shape_every=options.shape_every)
+
+
+def run_closed_loops(runs, linear_twin=True, nthread=1) -> list:
+    """Run many :class:`ClosedLoopRun` in lock-step (:mod:`flexsim.lockstep`); a
+    :class:`RunResult` for each, in order. A run that diverged has ``stable = False``, its trace up
+    to then and the reason in ``message``: one arm's divergence never stops the others."""
+    inputs = [prepare_run(r) for r in runs]
+    traces = run_lockstep(inputs, nthread=nthread)
+    return [_finish(r, i, tr, linear_twin) for r, i, tr in zip(runs, inputs, traces)]
+
+
 def run_closed_loop(spec, arm: MujocoArm, K, reference: Reference, options: RunOptions = RunOptions(),
                     linear_twin=True) -> RunResult:
-    """Run controller K (continuous, inputs e = r − θ [, v_tip]) on the MuJoCo arm.
+    """Run controller K (continuous, inputs e = r − θ [, v_tip]) on the MuJoCo arm: a lock-step
+    batch of one (:func:`run_closed_loops`).
 
     Raises
     ------
@@ -156,115 +207,44 @@ def run_closed_loop(spec, arm: MujocoArm, K, reference: Reference, options: RunO
         On NaN, MuJoCo's bad-acceleration reset, or runaway tip deflection; ``exc.trace`` is the
         :class:`RunResult` up to that sample (stable = False).
     """
-    measure_v_tip = controller_layout(K)
-    dt = 1.0 / options.rate_hz
-    arm = arm.for_sample_period(dt)
-    substeps = arm.substeps(dt)
-    nsamples = int(round(options.duration_s / dt))
-    t = np.arange(nsamples) * dt
-    ref = reference(t)
-    Ad, Bd, Cd, Dd = discretize_controller(K, options.rate_hz)
-    rng = np.random.default_rng(options.seed)
-    noise = rng.normal(0.0, options.noise_std_rad, (nsamples, 2)) if options.noise_std_rad else np.zeros((nsamples, 2))
-    limit = options.torque_limit_nm
-    dist = options.disturbance_torque(t)
-    has_dist = options.disturbance is not None
-
-    m = arm.model
-    d = mujoco.MjData(m)
-    d.qpos[:] = arm.rest_qpos(reference.start_rad)
-    mujoco.mj_forward(m, d)
-    i1, i2 = int(arm.shoulder), int(arm.elbow)
-    dof1, dof2 = int(m.jnt_dofadr[m.joint("shoulder").id]), int(m.jnt_dofadr[m.joint("elbow").id])
-    v_adr = int(arm._v_tip + 1)
-    runaway = RUNAWAY_DEFLECTION * arm.link2_length_m
-    # One matrix for the controller's whole update: [x⁺; u] = [[Ad, Bd], [Cd, Dd]] [x; y].
-    nk, ny = Ad.shape[0], Bd.shape[1]
-    step = np.block([[Ad, Bd], [Cd, Dd]])
-    z = np.zeros(nk + ny)
-    meas_ref = ref - noise                       # y = r − (θ + noise), precomputed where it can be
-    qpos = np.empty((nsamples, m.nq))
-    tau = np.empty((nsamples, 2))
-    v_meas = np.empty(nsamples) if measure_v_tip else None
-    failed_at = None
-    check_every = 10
-    time_expected = d.time
-    sample_s = substeps * m.opt.timestep
-    # --- the loop: measure, control, hold, step in C ---------------------------------------------
-    for k in range(nsamples):
-        q = d.qpos
-        qpos[k] = q
-        z[nk] = meas_ref[k, 0] - q[i1]
-        z[nk + 1] = meas_ref[k, 1] - q[i2]
-        if measure_v_tip:
-            z[nk + 2] = v_meas[k] = d.sensordata[v_adr]
-        out = step @ z
-        u = out[nk:]
-        if limit is not None:
-            np.clip(u, -limit, limit, out=u)
-        tau[k] = u
-        z[:nk] = out[:nk]
-        d.ctrl[:] = u
-        if has_dist:
-            d.qfrc_applied[dof1], d.qfrc_applied[dof2] = dist[k]
-        mujoco.mj_step(m, d, nstep=substeps)
-        time_expected += sample_s
-        if k % check_every == 0:
-            # MuJoCo resets the state (and its clock) on a bad acceleration; NaN shows as such.
-            vt = d.sensordata[v_adr]
-            if not (abs(vt) < runaway and abs(d.time - time_expected) < 1e-6):
-                failed_at = max(k - check_every + 1, 0)
-                break
-    # ----------------------------------------------------------------------------------------------
-    n = nsamples if failed_at is None else failed_at
-    theta = qpos[:n][:, [i1, i2]]
-    v_tip = _v_tip(arm, qpos[:n])
-    n = nsamples if failed_at is None else failed_at
-    result = _finish(spec, arm, K, reference, options, t[:n], ref[:n], theta, v_tip, tau[:n], qpos[:n],
-                     Ad, Bd, Cd, Dd, measure_v_tip, linear_twin, stable=failed_at is None)
-    if failed_at is not None:
-        raise SimulationDiverged(
-            f"closed loop diverged at t = {failed_at * dt:.4g} s (NaN, MuJoCo reset or tip deflection > "
-            f"{RUNAWAY_DEFLECTION:g}·L2): the controller destabilizes the arm, or the timestep "
-            f"{arm.timestep_s:g} s is too large for its gains; the trace up to then is kept",
-            time_s=result.time_s, trace=result)
+    result = run_closed_loops([ClosedLoopRun(spec, arm, K, reference, options)], linear_twin)[0]
+    if not result.stable:
+        raise SimulationDiverged(result.message, time_s=result.time_s, trace=result)
     return result
 
 
-def _finish(spec, arm, K, reference, options, t, ref, theta, v_tip, tau, qpos, Ad, Bd, Cd, Dd, measure_v_tip,
-            linear_twin, stable):
+def _finish(run, inputs, trace, linear_twin):
+    spec, arm, reference, options = run.spec, inputs.arm, run.reference, run.options
+    dt = 1.0 / options.rate_hz
+    n = trace.nsamples
+    t = np.arange(n) * dt
+    ref = reference(t)
+    theta, v_tip, tau = trace.theta, trace.v_tip, trace.torque
     every = max(1, int(options.shape_every))
-    sel = np.arange(0, len(t), every)
-    shapes = _shapes(arm, qpos[sel])
+    sel = np.arange(0, n, every)
+    shapes = _shapes(arm, trace.shape_qpos)
     linear = {}
     lin_metrics = {}
-    if linear_twin and len(t) > 1:
+    if linear_twin and n > 1:
         fem = arm_fem(spec, reference.start_rad)
-        theta_l, v_l, tau_l = simulate_sampled_loop(fem.state_space(), (Ad, Bd, Cd, Dd), ref, t[1] - t[0],
-                                                    reference.start_rad, measure_v_tip,
-                                                    disturbance=options.disturbance_torque(t))
+        theta_l, v_l, tau_l = simulate_sampled_loop(fem.state_space(), inputs.controller, ref, dt,
+                                                    reference.start_rad, inputs.measures_v_tip,
+                                                    disturbance=options.disturbance_torque(t),
+                                                    delay_samples=options.delay_samples)
         linear = {"theta": theta_l, "v_tip": v_l, "torque": tau_l}
         lin_metrics = manoeuvre_metrics(t, theta_l, v_l, tau_l, reference.start_rad, reference.target_rad,
                                         reference.end_time_s)
     metrics = (manoeuvre_metrics(t, theta, v_tip, tau, reference.start_rad, reference.target_rad,
-                                 reference.end_time_s) if len(t) > 1 else {})
+                                 reference.end_time_s) if n > 1 else {})
+    stable = trace.failed_at is None
+    message = "" if stable else (
+        f"closed loop diverged at t = {trace.failed_at * dt:.4g} s (NaN, MuJoCo reset or tip deflection > "
+        f"{RUNAWAY_DEFLECTION:g}·L2): the controller destabilizes the arm, or the timestep "
+        f"{arm.timestep_s:g} s is too large for its gains; the trace up to then is kept")
     return RunResult(t, ref, theta, v_tip, tau, t[sel], shapes, rigid_shape(spec, theta[sel]), linear, metrics,
-                     lin_metrics, stable, reference_spec=reference, options=options,
-                     info={"timestep_s": arm.timestep_s, "substeps": arm.substeps(1.0 / options.rate_hz),
-                           "segments": arm.segments})
-
-
-def _v_tip(arm, qpos):
-    """Link 2's tip deflection in its root frame for each qpos row (the v_tip sensor)."""
-    m = arm.model
-    d = mujoco.MjData(m)
-    out = np.empty(len(qpos))
-    for i, q in enumerate(qpos):
-        d.qpos[:] = q
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_sensorPos(m, d)
-        out[i] = d.sensordata[arm._v_tip + 1]
-    return out
+                     lin_metrics, stable, message=message, reference_spec=reference, options=options,
+                     info={"timestep_s": arm.timestep_s, "substeps": inputs.substeps, "segments": arm.segments,
+                           "integrator": mujoco.mjtIntegrator(arm.model.opt.integrator).name[6:].lower()})
 
 
 def _shapes(arm, qpos):

@@ -1,0 +1,210 @@
+"""The closed-loop engine: K arms advanced together, sample by sample (lock-step).
+
+At every sample each arm's sampled controller is updated — one ``numpy.einsum`` per distinct
+controller for all the arms that use it — and one ``mujoco.rollout`` call then holds the torques
+over the physics substeps of every arm, in C (over threads if asked). ``einsum`` computes each
+row on its own, and a rollout steps each arm exactly as ``mj_step`` would, so an arm's numbers do
+not depend on which other arms share its batch: a case run alone, in a batch of 64, in another
+process or on a Dask worker gives the same bits (tested).
+
+This module knows MuJoCo and arrays only. :mod:`flexsim.sim` prepares the runs (references,
+noise, discretized controllers), and turns the traces into results (linear twin, metrics, shapes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import mujoco.rollout
+import numpy as np
+
+from .mujoco_arm import RUNAWAY_DEFLECTION, MujocoArm
+
+__all__ = ["LoopInputs", "LoopTrace", "run_lockstep", "CHECK_EVERY"]
+
+#: Samples between divergence checks (NaN, MuJoCo's bad-acceleration reset, runaway deflection).
+CHECK_EVERY = 10
+
+_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+_CONTROL = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED
+
+
+@dataclass(frozen=True)
+class LoopInputs:
+    """Everything one arm's loop needs, prepared by :func:`flexsim.sim.prepare_run`.
+
+    ``arm`` has a timestep dividing the sample period (``substeps`` physics steps per sample);
+    ``controller`` is the sampled controller (Ad, Bd, Cd, Dd); ``measured_reference`` is r − noise
+    at every sample (K, 2) so the measurement is y = measured_reference − θ; ``disturbance`` the
+    external joint torques (K, 2) or None; ``delay_samples`` 0 or 1 (a torque computed at sample k
+    is applied from sample k + delay; zero before the first one arrives).
+    """
+
+    arm: MujocoArm
+    substeps: int
+    controller: tuple
+    measures_v_tip: bool
+    measured_reference: np.ndarray
+    start_qpos: np.ndarray
+    disturbance: np.ndarray | None = None
+    torque_limit_nm: float | None = None
+    delay_samples: int = 0
+    shape_every: int = 10**9
+
+    @property
+    def nsamples(self):
+        return len(self.measured_reference)
+
+
+@dataclass
+class LoopTrace:
+    """What the loop stored for one arm: ``nsamples`` samples (fewer if it diverged at
+    ``failed_at``); ``shape_qpos`` holds qpos at samples 0, shape_every, 2·shape_every, …"""
+
+    theta: np.ndarray
+    v_tip: np.ndarray
+    torque: np.ndarray
+    shape_qpos: np.ndarray
+    failed_at: int | None
+
+    @property
+    def nsamples(self):
+        return len(self.theta)
+
+
+def run_lockstep(runs, nthread=1):
+    """Run every :class:`LoopInputs` of ``runs`` to its end or its divergence; a list of
+    :class:`LoopTrace` in the same order. Runs with different physics steps per sample go in
+    separate lock-step groups; runs of different lengths leave the batch as they finish."""
+    groups = {}
+    for i, r in enumerate(runs):
+        groups.setdefault((r.substeps, float(r.arm.timestep_s)), []).append(i)
+    traces = [None] * len(runs)
+    for idx in groups.values():
+        for i, trace in zip(idx, _run_group([runs[i] for i in idx], nthread)):
+            traces[i] = trace
+    return traces
+
+
+def _run_group(runs, nthread):
+    arms = [r.arm for r in runs]
+    m0 = arms[0].model
+    for a in arms[1:]:
+        if (a.model.nq, a.model.nv, a.model.nu, a.model.nsensordata) != (m0.nq, m0.nv, m0.nu, m0.nsensordata):
+            raise ValueError("lock-step arms must share one layout (segments per link)")
+    nb, substeps = len(runs), runs[0].substeps
+    nq, nv, nu = m0.nq, m0.nv, m0.nu
+    i1, i2 = int(arms[0].shoulder), int(arms[0].elbow)
+    dof1, dof2 = (int(m0.jnt_dofadr[m0.joint(j).id]) for j in ("shoulder", "elbow"))
+    v_adr = int(arms[0]._v_tip + 1)
+    nstate = mujoco.mj_stateSize(m0, _STATE)
+    q_off = mujoco.mj_stateSize(m0, mujoco.mjtState.mjSTATE_TIME)     # state = [time, qpos, qvel, …]
+    h = float(m0.opt.timestep)
+
+    # Initial states and the first v_tip reading (mj_forward at rest).
+    X = np.empty((nb, nstate))
+    v_meas = np.empty(nb)
+    for j, r in enumerate(runs):
+        d = mujoco.MjData(r.arm.model)
+        d.qpos[:] = r.start_qpos
+        mujoco.mj_forward(r.arm.model, d)
+        mujoco.mj_getState(r.arm.model, d, X[j], _STATE)
+        v_meas[j] = d.sensordata[v_adr]
+
+    # Controllers: one contraction per distinct sampled controller; z = [x_k; y] per arm.
+    ctrl_groups = {}
+    for j, r in enumerate(runs):
+        Ad, Bd, Cd, Dd = r.controller
+        key = (Ad.shape, Bd.shape, Ad.tobytes(), Bd.tobytes(), Cd.tobytes(), Dd.tobytes())
+        ctrl_groups.setdefault(key, []).append(j)
+    ctrl = []
+    for rows in ctrl_groups.values():
+        Ad, Bd, Cd, Dd = runs[rows[0]].controller
+        step = np.block([[Ad, Bd], [Cd, Dd]])
+        ctrl.append((np.asarray(rows), step, Ad.shape[0], runs[rows[0]].measures_v_tip,
+                     np.zeros((len(rows), step.shape[1]))))
+
+    nmax = max(r.nsamples for r in runs)
+    lengths = np.array([r.nsamples for r in runs])
+    meas_ref = np.zeros((nb, nmax, 2))
+    dist = np.zeros((nb, nmax, 2))
+    for j, r in enumerate(runs):
+        meas_ref[j, :r.nsamples] = r.measured_reference
+        if r.disturbance is not None:
+            dist[j, :r.nsamples] = r.disturbance
+    limit = np.array([np.inf if r.torque_limit_nm is None else r.torque_limit_nm for r in runs])[:, None]
+    delayed = np.array([r.delay_samples for r in runs]) == 1
+    every = np.array([max(1, int(r.shape_every)) for r in runs])
+
+    theta = np.zeros((nb, nmax, 2))
+    v_tip = np.zeros((nb, nmax))
+    torque = np.zeros((nb, nmax, 2))
+    shape_qpos = [[] for _ in runs]
+    failed_at = [None] * nb
+    u = np.zeros((nb, nu))
+    held = np.zeros((nb, nu))                    # the torque waiting one sample (delay_samples = 1)
+    control = np.zeros((nb, 1, nu + nv))
+    runaway = RUNAWAY_DEFLECTION * np.array([a.link2_length_m for a in arms])
+
+    active = np.arange(nb)
+    models = [a.model for a in arms]
+    datas = [mujoco.MjData(m0) for _ in range(max(1, nthread))]
+    pool = mujoco.rollout.Rollout(nthread=nthread) if nthread > 1 else None
+    st = np.empty((nb, substeps, nstate))
+    sd = np.empty((nb, substeps, m0.nsensordata))
+    try:
+        for k in range(nmax):
+            q = X[:, q_off:q_off + nq]
+            theta[:, k, 0], theta[:, k, 1] = q[:, i1], q[:, i2]
+            for j in active:
+                if k % every[j] == 0:
+                    shape_qpos[j].append(q[j].copy())
+            # --- measure, control (one einsum per controller) ----------------------------------
+            for rows, step, nk, with_v, z in ctrl:
+                z[:, nk:nk + 2] = meas_ref[rows, k] - theta[rows, k]
+                if with_v:
+                    z[:, nk + 2] = v_meas[rows]
+                out = np.einsum("kj,ij->ki", z, step)
+                z[:, :nk] = out[:, :nk]
+                u[rows] = out[:, nk:]
+            np.clip(u, -limit, limit, out=u)
+            applied = np.where(delayed[:, None], held, u)
+            held[:] = u
+            torque[:, k] = applied
+            control[:, 0, :nu] = applied
+            control[:, 0, nu + dof1] = dist[:, k, 0]
+            control[:, 0, nu + dof2] = dist[:, k, 1]
+            # --- hold the torques over the substeps of every active arm, in C ------------------
+            na = len(active)
+            args = ([models[j] for j in active], datas, X[active], control[active])
+            kwargs = dict(control_spec=_CONTROL, nstep=substeps, state=st[:na], sensordata=sd[:na])
+            if pool is not None:
+                pool.rollout(*args, **kwargs)
+            else:
+                mujoco.rollout.rollout(*args, **kwargs)
+            X[active] = st[:na, -1]
+            v_tip[active, k] = sd[:na, 0, v_adr]          # sensors of the first substep: at sample k
+            v_meas[active] = sd[:na, -1, v_adr]           # what the controller reads at k + 1
+            # --- divergence and completion ------------------------------------------------------
+            done = lengths[active] == k + 1
+            if k % CHECK_EVERY == 0:
+                expected = (k + 1) * substeps * h
+                bad = ~(np.abs(v_meas[active]) < runaway[active]) | ~(np.abs(X[active, 0] - expected) < 1e-6)
+                for j in active[bad]:
+                    failed_at[j] = max(k - CHECK_EVERY + 1, 0)
+                done |= bad
+            if done.any():
+                active = active[~done]
+                if not len(active):
+                    break
+    finally:
+        if pool is not None:
+            pool.close()
+    traces = []
+    for j, r in enumerate(runs):
+        n = r.nsamples if failed_at[j] is None else failed_at[j]
+        rows = shape_qpos[j][:(n + every[j] - 1) // every[j]]
+        traces.append(LoopTrace(theta[j, :n].copy(), v_tip[j, :n].copy(), torque[j, :n].copy(),
+                                np.array(rows).reshape(len(rows), nq), failed_at[j]))
+    return traces
