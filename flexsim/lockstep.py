@@ -21,7 +21,7 @@ import numpy as np
 
 from .mujoco_arm import RUNAWAY_DEFLECTION, MujocoArm
 
-__all__ = ["LoopInputs", "LoopTrace", "run_lockstep", "CHECK_EVERY"]
+__all__ = ["LoopInputs", "LoopTrace", "run_lockstep", "size_signature", "CHECK_EVERY"]
 
 #: Samples between divergence checks (NaN, MuJoCo's bad-acceleration reset, runaway deflection).
 CHECK_EVERY = 10
@@ -73,13 +73,24 @@ class LoopTrace:
         return len(self.theta)
 
 
+def size_signature(model):
+    """Every ``n…`` size of an ``MjModel``: models that share it can share ``MjData`` scratch in one
+    ``mujoco.rollout`` call. (Arms of one layout can still differ: a payload of zero mass has no
+    body; stepping with another model's data then gives wrong numbers silently.)"""
+    return tuple((k, getattr(model, k)) for k in sorted(dir(model))
+                 if k.startswith("n") and isinstance(getattr(model, k, None), int))
+
+
 def run_lockstep(runs, nthread=1):
     """Run every :class:`LoopInputs` of ``runs`` to its end or its divergence; a list of
-    :class:`LoopTrace` in the same order. Runs with different physics steps per sample go in
-    separate lock-step groups; runs of different lengths leave the batch as they finish."""
-    groups = {}
+    :class:`LoopTrace` in the same order. Runs with different physics steps per sample, or with
+    models of different sizes, go in separate lock-step groups; runs of different lengths leave the
+    batch as they finish."""
+    groups, signatures = {}, {}
     for i, r in enumerate(runs):
-        groups.setdefault((r.substeps, float(r.arm.timestep_s)), []).append(i)
+        m = r.arm.model
+        sig = signatures.setdefault(id(m), size_signature(m))
+        groups.setdefault((r.substeps, float(r.arm.timestep_s), sig), []).append(i)
     traces = [None] * len(runs)
     for idx in groups.values():
         for i, trace in zip(idx, _run_group([runs[i] for i in idx], nthread)):
@@ -90,9 +101,6 @@ def run_lockstep(runs, nthread=1):
 def _run_group(runs, nthread):
     arms = [r.arm for r in runs]
     m0 = arms[0].model
-    for a in arms[1:]:
-        if (a.model.nq, a.model.nv, a.model.nu, a.model.nsensordata) != (m0.nq, m0.nv, m0.nu, m0.nsensordata):
-            raise ValueError("lock-step arms must share one layout (segments per link)")
     nb, substeps = len(runs), runs[0].substeps
     nq, nv, nu = m0.nq, m0.nv, m0.nu
     i1, i2 = int(arms[0].shoulder), int(arms[0].elbow)

@@ -37,7 +37,10 @@ __all__ = ["build_mjcf", "INTEGRATORS", "DEFAULT_TIMESTEP_MARGIN"]
 #: MuJoCo integrators accepted by :func:`build_mjcf`. `implicit` is not offered: with the hinge
 #: modes strongly excited it gained energy ×8.7 in 2 s at the automatic timestep (measured in
 #: issue 10); it is withdrawn rather than given a timestep rule of its own, which nobody has derived.
-INTEGRATORS = ("implicitfast", "Euler", "RK4")
+#: ``discrete`` (implicit in position, MuJoCo 4) stays stable at 1 ms steps but adds numerical damping
+#: ζ ≈ hω/2 to every mode: it is the fast path of ``flexsim evaluate --fast`` (closed-loop statistics,
+#: its error measured and printed), never a model for free vibration or ``compare``.
+INTEGRATORS = ("implicitfast", "Euler", "RK4", "discrete")
 
 #: Fraction of the explicit stability limit 2/ω_max used when the timestep is chosen automatically.
 DEFAULT_TIMESTEP_MARGIN = 0.5
@@ -126,9 +129,10 @@ def build_mjcf(spec: ArmSpec, segments: int | None = None, timestep_s: float | N
         Physics timestep. By default it is ``timestep_margin · 2/ω_max`` with ω_max the highest
         natural frequency of this very chain (linearized in MuJoCo at the spec's angles): the
         springs are integrated explicitly by every integrator but RK4, and need h < 2/ω_max.
-    integrator : {'implicitfast', 'Euler', 'implicit', 'RK4'}
+    integrator : {'implicitfast', 'Euler', 'RK4', 'discrete'}
         ``implicitfast`` (default) treats the hinge damping implicitly and costs no more than
-        Euler.
+        Euler. ``discrete`` is implicit in position too (stable at large steps, numerically
+        damped): for closed-loop statistics only, see :data:`INTEGRATORS`.
 
     Returns
     -------

@@ -1,8 +1,11 @@
 """Evaluation of controllers over a scenario suite on the nonlinear MuJoCo arm (``flexsim
-evaluate``): :mod:`.suite` expands a suite file into cases, :mod:`.runner` runs a case into a
-result row, stores rows as they finish and writes the report."""
+evaluate``): :mod:`.suite` expands a suite file into cases, :mod:`.runner` runs cases in lock-step
+batches into result rows and stores them as they finish, :mod:`.report` writes the report, the
+plots and the worst cases' recordings."""
 
-from .runner import evaluate, report_markdown, run_case
+from .report import report_markdown
+from .runner import evaluate, fast_path_error, run_case, run_cases
 from .suite import Case, Suite, load_suite
 
-__all__ = ["Case", "Suite", "load_suite", "run_case", "evaluate", "report_markdown"]
+__all__ = ["Case", "Suite", "load_suite", "run_case", "run_cases", "evaluate", "fast_path_error",
+           "report_markdown"]

@@ -1,9 +1,16 @@
-"""Run a scenario suite: one case in, one result row out (:func:`run_case`, nothing shared), rows
-stored as they finish so an interrupted evaluation resumes where it stopped (:func:`evaluate`),
-and a report over controllers and families (:func:`report_markdown`).
+"""Run a scenario suite: cases in, result rows out (:func:`run_cases`, nothing shared between
+calls), rows stored as they finish so an interrupted evaluation resumes where it stopped
+(:func:`evaluate`).
 
-Serial and process-pool runs call the same :func:`run_case` on the same cases, whose seeds come
-from the suite: the rows cannot differ with the number of workers.
+Cases run in lock-step batches (:mod:`flexsim.lockstep`): one controller update for all the arms
+of a batch, one ``mujoco.rollout`` per sample. Batches go to local processes (``workers``) or to a
+Dask cluster (``scheduler``); a case's numbers do not depend on its batch, its process or its
+machine (each case carries its own seed), so the rows are the same whichever runs them.
+
+``fast=True`` runs MuJoCo's ``discrete`` integrator at :data:`FAST_TIMESTEP_S` instead of the
+accurate explicit-spring step: many times cheaper, but it adds numerical damping ζ ≈ hω/2 to every
+mode, so it is for closed-loop statistics only (never free vibration or ``compare``), and
+:func:`fast_path_error` measures what it costs on the cases at hand.
 """
 
 from __future__ import annotations
@@ -11,7 +18,6 @@ from __future__ import annotations
 import functools
 import json
 import math
-import statistics
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -20,27 +26,43 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import write_text_atomic
-from ..errors import FlexsimError, SimulationDiverged, SpecError
+from ..errors import FlexsimError, SpecError
 from ..strict_json import dumps
 from .suite import Case, Suite
 
-__all__ = ["run_case", "evaluate", "load_rows", "report_markdown", "SETTLE_TOL_RAD"]
+__all__ = ["run_case", "run_cases", "evaluate", "load_rows", "fast_path_error", "SETTLE_TOL_RAD",
+           "FAST_TIMESTEP_S", "DEFAULT_BATCH"]
 
 #: A joint is settled when its error stays below this (0.01°).
 SETTLE_TOL_RAD = 1.7e-4
 
+#: Physics timestep of the fast path (MuJoCo ``discrete`` integrator; lowered to divide the sample period).
+FAST_TIMESTEP_S = 1e-3
 
-@functools.lru_cache(maxsize=16)
-def _arm(spec_path, payload_kg, e_factor, beta):
+#: Cases per lock-step batch (a batch is also the unit of work sent to a process or a Dask worker).
+DEFAULT_BATCH = 16
+
+
+@functools.lru_cache(maxsize=32)
+def _arm(spec_path, payload_kg, e_factor, beta, hub, armature_factor, fast):
     from ..loop_analysis import arm_variant
     from ..mujoco_arm import MujocoArm
     from ..spec import load_arm_spec
 
     spec = load_arm_spec(spec_path)
     spec = arm_variant(spec, spec.payload_mass_kg if payload_kg is None else payload_kg, e_factor)
+    changes = {}
     if beta is not None:
-        spec = spec.replace(stiffness_damping_s=beta)
-    return spec, MujocoArm.from_spec(spec)
+        changes["stiffness_damping_s"] = beta
+    if hub is not None:
+        changes["hub_inertia_kg_m2"] = hub
+    if armature_factor != 1.0:
+        changes["shoulder_armature_kg_m2"] = spec.shoulder_armature_kg_m2 * armature_factor
+        changes["elbow_armature_kg_m2"] = spec.elbow_armature_kg_m2 * armature_factor
+    if changes:
+        spec = spec.replace(**changes)
+    options = {"integrator": "discrete", "timestep_s": FAST_TIMESTEP_S} if fast else {}
+    return spec, MujocoArm.from_spec(spec, **options)
 
 
 @functools.lru_cache(maxsize=8)
@@ -58,34 +80,62 @@ def _settle_time(t, err, after_s):
     return None if bad[-1] == len(t) - 1 else float(t[bad[-1] + 1])
 
 
-def run_case(controller_path, case: Case, arm_spec_path) -> dict:
-    """One case on the nonlinear MuJoCo arm (and its linear twin): a result row (strict JSON)."""
-    from ..sim import Reference, RunOptions, TorqueDisturbance, run_closed_loop
+def case_run(controller_path, case: Case, arm_spec_path, fast=False):
+    """The :class:`flexsim.sim.ClosedLoopRun` of one case (its arm variant, controller, reference
+    and options)."""
+    from ..sim import ClosedLoopRun, Reference, RunOptions, TorqueDisturbance
 
-    K, record = _controller(str(controller_path))
-    spec, arm = _arm(str(arm_spec_path), case.payload_kg, case.e_factor, case.stiffness_damping_s)
+    K, _ = _controller(str(controller_path))
+    spec, arm = _arm(str(arm_spec_path), case.payload_kg, case.e_factor, case.stiffness_damping_s,
+                     case.hub_inertia_kg_m2, case.armature_factor, bool(fast))
     dist = TorqueDisturbance(case.disturbance[0], case.disturbance[1], tuple(case.disturbance[2:])) \
         if case.disturbance else None
     options = RunOptions(duration_s=case.duration_s, rate_hz=case.rate_hz, noise_std_rad=case.noise_std_rad,
-                         seed=case.seed, torque_limit_nm=case.torque_limit_nm, disturbance=dist, shape_every=10**9)
+                         seed=case.seed, torque_limit_nm=case.torque_limit_nm, disturbance=dist,
+                         delay_samples=case.delay_samples, shape_every=10**9)
     ref = Reference(tuple(case.start_rad), tuple(case.target_rad), case.profile, case.move_time_s)
-    row = {"controller": record.get("name", Path(controller_path).stem), "case_id": case.case_id,
-           "family": case.family, "error": None}
+    return ClosedLoopRun(spec, arm, K, ref, options)
+
+
+def run_cases(items, arm_spec_path, fast=False, nthread=1) -> list:
+    """Cases ``items`` = [(controller path, :class:`Case`), …] in one lock-step batch on the
+    nonlinear MuJoCo arm (and its linear twin): a result row (strict JSON) for each, in order."""
+    from ..sim import run_closed_loops
+
     t0 = time.perf_counter()
-    try:
-        r = run_closed_loop(spec, arm, K, ref, options)
-    except SimulationDiverged as exc:
-        r = exc.trace
-        row["error"] = str(exc)
-    except FlexsimError as exc:
-        row.update(stable=False, success=False, error=str(exc), wall_s=time.perf_counter() - t0)
-        return row
+    rows, runs, where = [None] * len(items), [], []
+    for i, (c, case) in enumerate(items):
+        row = {"controller": _controller(str(c))[1].get("name", Path(c).stem), "case_id": case.case_id,
+               "family": case.family, "fast": bool(fast), "error": None}
+        rows[i] = row
+        try:
+            runs.append(case_run(c, case, arm_spec_path, fast))
+            where.append(i)
+        except FlexsimError as exc:
+            row.update(stable=False, success=False, error=str(exc))
+    results = run_closed_loops(runs, linear_twin=True, nthread=nthread) if runs else []
+    for i, r in zip(where, results):
+        rows[i].update(_row_values(items[i][1], r))
+    wall = (time.perf_counter() - t0) / max(len(items), 1)
+    for row in rows:
+        row["wall_s"] = wall
+    return rows
+
+
+def run_case(controller_path, case: Case, arm_spec_path, fast=False) -> dict:
+    """One case alone (a batch of one): its result row."""
+    return run_cases([(controller_path, case)], arm_spec_path, fast)[0]
+
+
+def _row_values(case, r):
+    ref, dist = r.reference_spec, r.options.disturbance
     err = np.abs(r.reference - r.theta)
     end = ref.end_time_s if dist is None else dist.start_s + dist.duration_s
     settle = _settle_time(r.time_s, err, end) if len(r.time_s) else None
     limit = case.torque_limit_nm
     peak = float(np.abs(r.torque).max()) if len(r.torque) else math.nan
-    row.update(
+    row = dict(
+        error=None if r.stable else r.message,
         stable=bool(r.stable),
         within_limits=bool(limit is None or peak < 0.999 * limit),
         settled=settle is not None,
@@ -95,8 +145,7 @@ def run_case(controller_path, case: Case, arm_spec_path) -> dict:
         peak_torque_nm=peak,
         energy_n2m2s=float(np.sum(r.torque**2) / case.rate_hz),
         linear_final_error_rad=(float(np.abs(r.reference[-1] - r.linear["theta"][-1]).max())
-                                if r.linear else None),
-        wall_s=time.perf_counter() - t0)
+                                if r.linear else None))
     row["success"] = bool(row["stable"] and row["within_limits"] and row["settled"])
     return row
 
@@ -105,16 +154,44 @@ def _row_path(out, controller_stem, case_id):
     return Path(out) / "rows" / controller_stem / f"{case_id}.json"
 
 
-def evaluate(controllers, suite: Suite, out, workers=1, progress=None, scheduler=None):
-    """Every case of ``suite`` for every controller; rows written as they finish, cases with a row
-    already on disk skipped (resume). Returns the rows, in suite order.
+def _describe(m):
+    return f"suite {m.get('suite')!r}, {'fast' if m.get('fast') else 'accurate'} path"
 
-    ``workers`` > 1 spreads cases over local processes (``concurrent.futures``); ``scheduler``
-    (``tcp://HOST:PORT``, or a ``distributed.Client``) submits them to a running Dask cluster
-    (``pip install -e ".[cluster]"``); a case lost with a worker is recomputed by Dask. The rows
-    are the same whichever runs them: each case carries its own seed, and nothing is shared.
+
+def _check_manifest(out, suite, fast):
+    """An output directory holds one suite on one path: resuming must not mix fast and accurate rows."""
+    path = out / "evaluation.json"
+    mine = {"suite": suite.name, "fast": bool(fast), "arm_spec": suite.arm_spec.name}
+    if path.is_file():
+        try:
+            theirs = json.loads(path.read_text())
+        except ValueError:
+            theirs = {}
+        if (theirs.get("suite"), theirs.get("fast"), theirs.get("arm_spec")) != (mine["suite"], mine["fast"],
+                                                                                 mine["arm_spec"]):
+            raise SpecError(f"--out {str(out)!r} holds rows of {_describe(theirs)}; this evaluation is "
+                            f"{_describe(mine)}: use another --out, or delete that directory")
+    else:
+        write_text_atomic(path, dumps(mine, sort_keys=True) + "\n")
+
+
+def _chunks(todo, size):
+    return [todo[i:i + size] for i in range(0, len(todo), size)]
+
+
+def evaluate(controllers, suite: Suite, out, workers=1, progress=None, scheduler=None, fast=False,
+             batch=DEFAULT_BATCH):
+    """Every case of ``suite`` for every controller; rows written as their batch finishes, cases
+    with a row already on disk skipped (resume). Returns the rows, in suite order.
+
+    Cases run in lock-step batches of up to ``batch`` (``batch=1``: one case at a time).
+    ``workers`` > 1 spreads the batches over local processes (``concurrent.futures``);
+    ``scheduler`` (``tcp://HOST:PORT``, or a ``distributed.Client``) submits them to a running Dask
+    cluster (``pip install -e ".[cluster]"``); a batch lost with a worker is recomputed by Dask.
+    The rows are the same whichever runs them.
     """
     out = Path(out)
+    _check_manifest(out, suite, fast)
     todo, done = [], 0
     for c in controllers:
         for case in suite.cases:
@@ -126,32 +203,35 @@ def evaluate(controllers, suite: Suite, out, workers=1, progress=None, scheduler
     t0 = time.perf_counter()
     count = [done]
 
-    def finished(c, case, row):
-        write_text_atomic(_row_path(out, Path(c).stem, case.case_id), dumps(row, sort_keys=True) + "\n")
-        count[0] += 1
+    def finished(items, rows):
+        for (c, case), row in zip(items, rows):
+            write_text_atomic(_row_path(out, Path(c).stem, case.case_id), dumps(row, sort_keys=True) + "\n")
+        count[0] += len(items)
         if progress:
             rate = (count[0] - done) / max(time.perf_counter() - t0, 1e-9)
             eta = (total - count[0]) / rate if rate > 0 else math.inf
             progress(count[0], total, rate, eta)
 
     if scheduler is not None:
-        _on_dask(scheduler, todo, suite.arm_spec, finished)
+        _on_dask(scheduler, todo, suite.arm_spec, finished, fast, batch)
     elif workers <= 1:
-        for c, case in todo:
-            finished(c, case, run_case(c, case, suite.arm_spec))
+        for items in _chunks(todo, max(1, batch)):
+            finished(items, run_cases(items, suite.arm_spec, fast))
     else:
+        # Enough batches to keep every process busy to the end (4 per worker at least).
+        size = max(1, min(batch, math.ceil(len(todo) / (4 * workers))))
+        # Processes fork from this one and share its BLAS setting (one thread, set by the CLI).
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(run_case, c, case, suite.arm_spec): (c, case) for c, case in todo}
+            futures = {pool.submit(run_cases, items, suite.arm_spec, fast): items for items in _chunks(todo, size)}
             for fut in as_completed(futures):
-                c, case = futures[fut]
-                finished(c, case, fut.result())
+                finished(futures[fut], fut.result())
     rows = load_rows(controllers, suite, out)
     _write_parquet(rows, out / "results.parquet")
     return rows
 
 
-def _on_dask(scheduler, todo, arm_spec, finished):
-    """The same cases through Dask distributed: a thin adapter over :func:`run_case`."""
+def _on_dask(scheduler, todo, arm_spec, finished, fast, batch):
+    """The same batches through Dask distributed: a thin adapter over :func:`run_cases`."""
     try:
         from distributed import Client, as_completed as dask_completed
     except ImportError:
@@ -162,16 +242,42 @@ def _on_dask(scheduler, todo, arm_spec, finished):
     except OSError as exc:
         raise SpecError(f"--scheduler {scheduler!r}: no Dask scheduler reachable ({exc})") from None
     try:
+        nworkers = max(1, sum(client.nthreads().values()))
+        size = max(1, min(batch, math.ceil(len(todo) / (4 * nworkers))))
         # Controller and spec files must be readable by the workers (a shared filesystem or the
-        # same checkout); pure=False: every case runs, even two that look alike.
-        futures = {client.submit(run_case, c, case, str(arm_spec), pure=False, retries=2): (c, case)
-                   for c, case in todo}
+        # same checkout); pure=False: every batch runs, even two that look alike.
+        futures = {client.submit(run_cases, items, str(arm_spec), fast, pure=False, retries=2): items
+                   for items in _chunks(todo, size)}
         for fut in dask_completed(futures):
-            c, case = futures[fut]
-            finished(c, case, fut.result())
+            finished(futures[fut], fut.result())
     finally:
         if own:
             client.close()
+
+
+def fast_path_error(controller, suite: Suite, ncases=3):
+    """What ``--fast`` costs: ``ncases`` cases spread over the suite, run on both paths with
+    ``controller``. Returns a dict: the largest joint-angle difference (rad), the largest tip
+    deflection difference over the largest tip deflection, and the largest settling-time
+    difference (s), with the cases used."""
+    from ..sim import run_closed_loops
+
+    cases = suite.cases[::max(1, len(suite.cases) // ncases)][:ncases]
+    acc = run_closed_loops([case_run(controller, c, suite.arm_spec, False) for c in cases])
+    fst = run_closed_loops([case_run(controller, c, suite.arm_spec, True) for c in cases])
+    dth, dtip, dsettle = 0.0, 0.0, 0.0
+    for c, a, f in zip(cases, acc, fst):
+        n = min(len(a.theta), len(f.theta))
+        dth = max(dth, float(np.abs(a.theta[:n] - f.theta[:n]).max()))
+        dtip = max(dtip, float(np.abs(a.v_tip[:n] - f.v_tip[:n]).max() / max(np.abs(a.v_tip).max(), 1e-12)))
+        sa, sf = _row_values(c, a)["settling_time_s"], _row_values(c, f)["settling_time_s"]
+        if (sa is None) != (sf is None):
+            dsettle = math.inf
+        elif sa is not None:
+            dsettle = max(dsettle, abs(sa - sf))
+    h = fst[0].info["timestep_s"]
+    return {"cases": [c.case_id for c in cases], "controller": Path(controller).stem, "timestep_s": h,
+            "max_theta_diff_rad": dth, "max_tip_diff_rel": dtip, "max_settling_diff_s": dsettle}
 
 
 def load_rows(controllers, suite, out):
@@ -192,34 +298,6 @@ def _write_parquet(rows, path):
 
     with atomic_path(path) as tmp:
         pq.write_table(pa.Table.from_pylist(rows), str(tmp))
-
-
-def report_markdown(rows, suite: Suite) -> str:
-    """Per controller and scenario family: success rate, settling (median, worst), final error,
-    residual tip vibration, peak torque, control energy."""
-    def f(x, spec=".3g"):
-        return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
-
-    lines = [f"# Evaluation of suite {suite.name!r} ({len(suite.cases)} cases per controller)", "",
-             "| controller | family | success | settling median (s) | settling worst (s) | final error worst (rad) "
-             "| residual tip worst (mm) | peak torque (N·m) | energy median (N²·m²·s) |",
-             "|---|---|---|---|---|---|---|---|---|"]
-    keys = sorted({(r["controller"], r["family"]) for r in rows}, key=lambda k: (k[0], k[1]))
-    for ctrl, fam in [(c, None) for c in sorted({r["controller"] for r in rows})] + keys:
-        sel = [r for r in rows if r["controller"] == ctrl and (fam is None or r["family"] == fam)]
-        settle = [r["settling_time_s"] for r in sel if r.get("settling_time_s") is not None]
-        unsettled = any(r.get("settling_time_s") is None for r in sel)
-        fe = [r["final_error_rad"] for r in sel if r.get("final_error_rad") is not None]
-        tip = [r["residual_tip_m"] for r in sel if r.get("residual_tip_m") is not None]
-        pk = [r["peak_torque_nm"] for r in sel if r.get("peak_torque_nm") is not None]
-        en = [r["energy_n2m2s"] for r in sel if r.get("energy_n2m2s") is not None]
-        lines.append(
-            f"| {ctrl} | {fam or '**all**'} | {sum(r['success'] for r in sel)}/{len(sel)} | "
-            f"{f(statistics.median(settle)) if settle else '—'} | "
-            f"{'not settled' if unsettled else f(max(settle)) if settle else '—'} | {f(max(fe)) if fe else '—'} | "
-            f"{f(1e3 * max(tip)) if tip else '—'} | {f(max(pk)) if pk else '—'} | "
-            f"{f(statistics.median(en)) if en else '—'} |")
-    return "\n".join(lines) + "\n"
 
 
 def print_progress(done, total, rate, eta):

@@ -1,7 +1,11 @@
 """Scenario suites: TOML files (``models/scenarios/*.toml``) that expand into closed-loop cases.
 
-A suite is a list of families; each family expands into cases (moves, steps, disturbance pulses
-at rest, seeded parameter draws). A :class:`Case` is fully determined by the suite file and its
+A suite is a list of families; each family expands into cases: moves between given
+configurations (``kind = "move"``, quintic or step), a sweep of moves across the workspace
+(``kind = "workspace"``: every θ2 of a list, every move size of a list), torque pulses at rest
+(``kind = "disturbance"``); any family may set its own sample rate, sensor noise, torque limit and
+one-sample computation delay, and draw payload, E, stiffness damping, hub inertia and motor
+armature uniformly (``draws`` per configuration). A :class:`Case` is fully determined by the suite file and its
 seed: the draws of a family use ``numpy.random.default_rng([suite seed, family index])``, so a case
 is the same whatever else the suite holds after it and whoever runs it.
 """
@@ -24,8 +28,11 @@ STANDARD_SUITE_PATH = PROJECT_ROOT / "models" / "scenarios" / "standard.toml"
 
 _SUITE_KEYS = {"name", "seed", "arm_spec", "rate_hz", "duration_s"}
 _FAMILY_KEYS = {"name", "kind", "profile", "move_time_s", "moves_deg", "at_deg", "pulse", "duration_s", "draws",
-                "payload_kg", "e_factor", "stiffness_damping_s", "noise_std_rad", "torque_limit_nm"}
-_RANGES = ("payload_kg", "e_factor", "stiffness_damping_s")
+                "payload_kg", "e_factor", "stiffness_damping_s", "hub_inertia_kg_m2", "armature_factor",
+                "noise_std_rad", "torque_limit_nm", "rate_hz", "delay_samples", "theta1_deg", "theta2_deg",
+                "steps_deg"}
+_RANGES = ("payload_kg", "e_factor", "stiffness_damping_s", "hub_inertia_kg_m2", "armature_factor")
+_KINDS = ("move", "workspace", "disturbance")
 
 
 @dataclass(frozen=True)
@@ -44,8 +51,11 @@ class Case:
     payload_kg: float | None = None             # None: the spec's own
     e_factor: float = 1.0
     stiffness_damping_s: float | None = None
+    hub_inertia_kg_m2: float | None = None      # None: the spec's own
+    armature_factor: float = 1.0                # both motors' armature scaled by this
     noise_std_rad: float = 0.0
     torque_limit_nm: float | None = None
+    delay_samples: int = 0
     seed: int = 0
 
     def to_dict(self):
@@ -58,6 +68,11 @@ class Suite:
     arm_spec: Path
     cases: list = field(default_factory=list)
     source: str | None = None
+    kinds: dict = field(default_factory=dict)      # family name → kind
+
+    def head(self, n):
+        """The suite's first ``n`` cases (``--samples``)."""
+        return Suite(self.name, self.arm_spec, self.cases[:n], self.source, self.kinds)
 
 
 def _where(src, fam, key):
@@ -103,15 +118,16 @@ def suite_from_dict(data, source=None, root=PROJECT_ROOT) -> Suite:
     families = data.get("family", [])
     if not isinstance(families, list) or not families:
         raise SpecError(f"{source + ': ' if source else ''}no [[family]] tables: a suite needs at least one")
-    cases = []
+    cases, kinds = [], {}
     for fi, fam in enumerate(families):
         fname = fam.get("name", f"family{fi + 1}")
         for key in fam:
             if key not in _FAMILY_KEYS:
                 raise SpecError(f"{_where(source, fname, key)}: unknown key; allowed: {', '.join(sorted(_FAMILY_KEYS))}")
         kind = fam.get("kind", "move")
-        if kind not in ("move", "disturbance"):
-            raise SpecError(f"{_where(source, fname, 'kind')} = {kind!r}: 'move' or 'disturbance'")
+        if kind not in _KINDS:
+            raise SpecError(f"{_where(source, fname, 'kind')} = {kind!r}: one of {', '.join(map(repr, _KINDS))}")
+        kinds[fname] = kind
         profile = fam.get("profile", "quintic")
         if profile not in ("quintic", "step"):
             raise SpecError(f"{_where(source, fname, 'profile')} = {profile!r}: 'quintic' or 'step'")
@@ -120,7 +136,33 @@ def suite_from_dict(data, source=None, root=PROJECT_ROOT) -> Suite:
         noise = _num(_where(source, fname, "noise_std_rad"), fam.get("noise_std_rad", 0.0), 0, 0.1)
         limit = fam.get("torque_limit_nm")
         limit = None if limit is None else _num(_where(source, fname, "torque_limit_nm"), limit, 0, 1e3, low_open=True)
-        if kind == "move":
+        frate = _num(_where(source, fname, "rate_hz"), fam.get("rate_hz", rate), 0, 1e5, low_open=True)
+        delay = fam.get("delay_samples", 0)
+        if delay not in (0, 1) or isinstance(delay, bool):
+            raise SpecError(f"{_where(source, fname, 'delay_samples')} = {delay!r}: 0, or 1 for a one-sample "
+                            f"computation delay")
+        disturbance = None
+        if kind == "workspace":
+            w1 = _where(source, fname, "theta1_deg")
+            th1 = _num(w1, fam.get("theta1_deg", 0.0), -180, 180)
+            th2s, steps = fam.get("theta2_deg"), fam.get("steps_deg")
+            if not isinstance(th2s, list) or not th2s:
+                raise SpecError(f"{_where(source, fname, 'theta2_deg')}: a list of start θ2 (degrees), e.g. "
+                                f"[-150, -120, …, 150]")
+            if not isinstance(steps, list) or not steps:
+                raise SpecError(f"{_where(source, fname, 'steps_deg')}: a list of move sizes [Δθ1, Δθ2] (degrees)")
+            pairs = []
+            for i, th2 in enumerate(th2s):
+                th2 = _num(_where(source, fname, f"theta2_deg[{i}]"), th2, -170, 170)
+                for j, st in enumerate(steps):
+                    w = _where(source, fname, f"steps_deg[{j}]")
+                    if not (isinstance(st, list) and len(st) == 2):
+                        raise SpecError(f"{w} = {st!r}: expected [Δθ1, Δθ2] in degrees")
+                    d1, d2 = (_num(w, x, -90, 90) for x in st)
+                    # θ2 moves towards the straight arm, so every target stays within the start's range.
+                    target = (th1 + d1, th2 - d2 if th2 > 0 else th2 + d2)
+                    pairs.append((_angle_pair(w, [th1, th2]), _angle_pair(w, list(target))))
+        elif kind == "move":
             moves = fam.get("moves_deg")
             if not isinstance(moves, list) or not moves:
                 raise SpecError(f"{_where(source, fname, 'moves_deg')}: a list of [[start θ1, θ2], [target θ1, θ2]]")
@@ -130,7 +172,6 @@ def suite_from_dict(data, source=None, root=PROJECT_ROOT) -> Suite:
                 if not (isinstance(m, list) and len(m) == 2):
                     raise SpecError(f"{w} = {m!r}: expected [[start θ1, θ2], [target θ1, θ2]] in degrees")
                 pairs.append((_angle_pair(w, m[0]), _angle_pair(w, m[1])))
-            disturbance = None
         else:
             at = fam.get("at_deg")
             if not isinstance(at, list) or not at:
@@ -153,8 +194,9 @@ def suite_from_dict(data, source=None, root=PROJECT_ROOT) -> Suite:
                 if not (isinstance(r, list) and len(r) == 2):
                     raise SpecError(f"{w} = {r!r}: expected [low, high] for a uniform draw")
                 lo, hi = (_num(w, x, 0) for x in r)
-                if hi < lo or (key == "e_factor" and lo <= 0):
-                    raise SpecError(f"{w} = {r!r}: need 0 {'<' if key == 'e_factor' else '<='} low <= high")
+                positive = key in ("e_factor", "armature_factor")
+                if hi < lo or (positive and lo <= 0):
+                    raise SpecError(f"{w} = {r!r}: need 0 {'<' if positive else '<='} low <= high")
                 ranges[key] = (lo, hi)
         rng = np.random.default_rng([seed, fi])
         k = 0
@@ -164,15 +206,16 @@ def suite_from_dict(data, source=None, root=PROJECT_ROOT) -> Suite:
                 case_seed = int(rng.integers(0, 2**31 - 1))
                 cases.append(Case(
                     case_id=f"{fname}-{k:03d}", family=fname, start_rad=start, target_rad=target, profile=profile,
-                    move_time_s=move_time, duration_s=fdur, rate_hz=rate, disturbance=disturbance,
+                    move_time_s=move_time, duration_s=fdur, rate_hz=frate, disturbance=disturbance,
                     payload_kg=drawn.get("payload_kg"), e_factor=drawn.get("e_factor", 1.0),
-                    stiffness_damping_s=drawn.get("stiffness_damping_s"), noise_std_rad=noise,
-                    torque_limit_nm=limit, seed=case_seed))
+                    stiffness_damping_s=drawn.get("stiffness_damping_s"),
+                    hub_inertia_kg_m2=drawn.get("hub_inertia_kg_m2"), armature_factor=drawn.get("armature_factor", 1.0),
+                    noise_std_rad=noise, torque_limit_nm=limit, delay_samples=delay, seed=case_seed))
                 k += 1
     ids = [c.case_id for c in cases]
     if len(set(ids)) != len(ids):
         raise SpecError(f"{source + ': ' if source else ''}two families share a name: case ids must be unique")
-    return Suite(name=str(name), arm_spec=arm_path, cases=cases, source=source)
+    return Suite(name=str(name), arm_spec=arm_path, cases=cases, source=source, kinds=kinds)
 
 
 def load_suite(path=None) -> Suite:

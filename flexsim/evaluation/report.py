@@ -1,0 +1,196 @@
+"""What an evaluation leaves behind, drawn from its finished rows: ``report.md`` (per controller
+and family), box plots per controller, a workspace heat map (PNG), and the ``.rrd`` of each
+controller's worst case, re-run alone with its shapes (the same numbers: a case does not depend on
+its batch). Nothing here runs inside a physics loop.
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+from pathlib import Path
+
+import numpy as np
+
+from .suite import Suite
+
+__all__ = ["report_markdown", "plot_boxes", "plot_workspace", "worst_case", "record_worst_cases"]
+
+#: Box-plot panels: row key, label, scale to the plotted unit.
+_BOX_METRICS = (("settling_time_s", "settling time (s)", 1.0), ("final_error_rad", "final error (rad)", 1.0),
+                ("residual_tip_m", "residual tip vibration (mm)", 1e3), ("peak_torque_nm", "peak torque (N·m)", 1.0))
+
+
+def _fmt(x, spec=".3g"):
+    return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
+
+
+def summary_rows(rows):
+    """Per controller (family None = all) and per (controller, family): the report's numbers."""
+    keys = sorted({(r["controller"], r["family"]) for r in rows})
+    out = []
+    for ctrl, fam in [(c, None) for c in sorted({r["controller"] for r in rows})] + keys:
+        sel = [r for r in rows if r["controller"] == ctrl and (fam is None or r["family"] == fam)]
+
+        def vals(k):
+            return [r[k] for r in sel if r.get(k) is not None]
+        settle = vals("settling_time_s")
+        out.append({"controller": ctrl, "family": fam, "success": sum(r["success"] for r in sel), "cases": len(sel),
+                    "settling_median_s": statistics.median(settle) if settle else None,
+                    "settling_worst_s": (None if any(r.get("settling_time_s") is None for r in sel)
+                                         else max(settle) if settle else None),
+                    "unsettled": sum(r.get("settling_time_s") is None for r in sel),
+                    "final_error_worst_rad": max(vals("final_error_rad"), default=None),
+                    "residual_tip_worst_m": max(vals("residual_tip_m"), default=None),
+                    "peak_torque_nm": max(vals("peak_torque_nm"), default=None),
+                    "energy_median": statistics.median(vals("energy_n2m2s")) if vals("energy_n2m2s") else None})
+    return out
+
+
+def report_markdown(rows, suite: Suite, fast=None, files=()) -> str:
+    """Per controller and scenario family: success rate, settling (median, worst), final error,
+    residual tip vibration, peak torque, control energy; the ``--fast`` error if measured."""
+    lines = [f"# Evaluation of suite {suite.name!r} ({len(suite.cases)} cases per controller)", ""]
+    if fast:
+        lines += [f"Fast path (MuJoCo `discrete`, {fast['timestep_s']:g} s steps), measured against the accurate "
+                  f"path on {', '.join(fast['cases'])} with {fast['controller']}: joint angles within "
+                  f"{fast['max_theta_diff_rad']:.2g} rad, tip deflection within {100 * fast['max_tip_diff_rel']:.2g} % "
+                  f"of its peak, settling times within {_fmt(fast['max_settling_diff_s'], '.2g')} s. Not for free "
+                  f"vibration: the integrator adds damping ζ ≈ hω/2 to every mode.", ""]
+    lines += ["| controller | family | success | settling median (s) | settling worst (s) | final error worst (rad) "
+              "| residual tip worst (mm) | peak torque (N·m) | energy median (N²·m²·s) |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for s in summary_rows(rows):
+        worst = f"{s['unsettled']} not settled" if s["unsettled"] else _fmt(s["settling_worst_s"])
+        tip = None if s["residual_tip_worst_m"] is None else 1e3 * s["residual_tip_worst_m"]
+        lines.append(f"| {s['controller']} | {s['family'] or '**all**'} | {s['success']}/{s['cases']} | "
+                     f"{_fmt(s['settling_median_s'])} | {worst} | {_fmt(s['final_error_worst_rad'])} | {_fmt(tip)} | "
+                     f"{_fmt(s['peak_torque_nm'])} | {_fmt(s['energy_median'])} |")
+    if files:
+        lines += ["", "Files: " + ", ".join(f"[{Path(f).name}]({Path(f).as_posix()})" for f in files)]
+    return "\n".join(lines) + "\n"
+
+
+def plot_boxes(rows, path):
+    """One panel per metric, one box per controller (successful and failed cases alike; cases
+    that never settled are counted under the settling panel's title)."""
+    from ..plots import plt, save_figure
+
+    ctrls = sorted({r["controller"] for r in rows})
+    fig, axes = plt.subplots(1, len(_BOX_METRICS), figsize=(4.2 * len(_BOX_METRICS), 4.2), layout="constrained")
+    for ax, (key, label, scale) in zip(axes, _BOX_METRICS):
+        data = [[scale * r[key] for r in rows if r["controller"] == c and r.get(key) is not None
+                 and math.isfinite(r[key])] for c in ctrls]
+        ax.boxplot([d if d else [math.nan] for d in data], tick_labels=ctrls, showfliers=True)
+        ax.set_yscale("log" if key != "settling_time_s" else "linear")
+        ax.set_title(label, fontsize=10)
+        ax.tick_params(axis="x", rotation=30, labelsize=8)
+        if key == "settling_time_s":
+            missing = [sum(1 for r in rows if r["controller"] == c and r.get(key) is None) for c in ctrls]
+            ax.set_title(f"{label}\nnot settled: " + ", ".join(f"{c} {m}" for c, m in zip(ctrls, missing) if m)
+                         if any(missing) else label, fontsize=9)
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(f"{len(rows)} cases: spread per controller (whiskers 1.5 IQR, points beyond)")
+    save_figure(fig, path)
+
+
+def plot_workspace(rows, suite: Suite, path):
+    """Heat map over the workspace: for each controller (a row of panels) and each workspace
+    family, settling time per start θ2 (columns) and move size (rows); ✗ = failed."""
+    from ..plots import plt, save_figure
+
+    present = {c.family for c in suite.cases}
+    fams = [f for f, kind in suite.kinds.items() if kind == "workspace" and f in present]
+    ctrls = sorted({r["controller"] for r in rows})
+    if not fams or not ctrls:
+        return False
+    by = {(r["controller"], r["case_id"]): r for r in rows}
+    fig, axes = plt.subplots(len(ctrls), len(fams), figsize=(6.5 * len(fams), 1.4 + 1.7 * len(ctrls)),
+                             squeeze=False, layout="constrained")
+    vmax = max([r["settling_time_s"] for r in rows if r.get("settling_time_s") is not None] + [0.1])
+    image = None
+    for j, fam in enumerate(fams):
+        cases = [c for c in suite.cases if c.family == fam]
+        th2 = sorted({round(math.degrees(c.start_rad[1])) for c in cases})
+        sizes = []
+        for c in cases:
+            s = _size_label(c)
+            if s not in sizes:
+                sizes.append(s)
+        for i, ctrl in enumerate(ctrls):
+            ax = axes[i][j]
+            grid = np.full((len(sizes), len(th2)), np.nan)
+            failed = []
+            for c in cases:
+                r = by.get((ctrl, c.case_id))
+                if r is None:
+                    continue
+                a, b = sizes.index(_size_label(c)), th2.index(round(math.degrees(c.start_rad[1])))
+                if r["success"] and r.get("settling_time_s") is not None:
+                    grid[a, b] = r["settling_time_s"]
+                else:
+                    why = ("✗" if not r.get("stable") else "limit" if not r.get("within_limits", True)
+                           else "unsettled")
+                    failed.append((a, b, why))
+            image = ax.imshow(grid, aspect="auto", cmap="viridis", vmin=0, vmax=vmax,
+                              extent=(-0.5, len(th2) - 0.5, len(sizes) - 0.5, -0.5))
+            for a, b, why in failed:
+                ax.add_patch(plt.Rectangle((b - 0.5, a - 0.5), 1, 1, color="#d62728" if why == "✗" else "#ff9896"))
+                ax.text(b, a, why, ha="center", va="center", color="white" if why == "✗" else "black",
+                        fontsize=10 if why == "✗" else 6)
+            ax.set_xticks(range(len(th2)), [str(t) for t in th2], fontsize=7)
+            ax.set_yticks(range(len(sizes)), sizes, fontsize=7)
+            ax.set_title(f"{ctrl} — {fam}", fontsize=9)
+            if i == len(ctrls) - 1:
+                ax.set_xlabel("start θ2 (deg)")
+    fig.colorbar(image, ax=axes, label="settling time after the move (s)", shrink=0.8)
+    fig.suptitle("Workspace: settling time of each move (θ1 from 0°; θ2 moves towards the straight arm);\n"
+                 "red ✗ diverged, pink: not settled or over the torque limit", fontsize=10)
+    save_figure(fig, path)
+    return True
+
+
+def _size_label(c):
+    d1 = round(math.degrees(c.target_rad[0] - c.start_rad[0]))
+    d2 = round(abs(math.degrees(c.target_rad[1] - c.start_rad[1])))
+    return f"{c.profile} Δ({d1}°, {d2}°)"
+
+
+def worst_case(rows, controller):
+    """The controller's worst row: unstable, then over limits, then unsettled (largest final error
+    first), then the longest settling time."""
+    sel = [r for r in rows if r["controller"] == controller]
+    if not sel:
+        return None
+
+    def badness(r):
+        fe = r.get("final_error_rad")
+        fe = math.inf if fe is None or not math.isfinite(fe) else fe
+        st = r.get("settling_time_s")
+        return (not r.get("stable", False), not r.get("within_limits", True), not r.get("settled", False),
+                fe if not r.get("settled", False) else (st if st is not None else 0.0))
+    return max(sel, key=badness)
+
+
+def record_worst_cases(controllers, rows, suite: Suite, out_dir, fast=False):
+    """Re-run each controller's worst case alone with shapes and write ``worst-<stem>.rrd``;
+    returns {controller stem: (case id, path)}."""
+    from ..record import record_run
+    from ..sim import run_closed_loops
+    from .runner import _controller, case_run
+
+    written = {}
+    cases = {c.case_id: c for c in suite.cases}
+    for c in controllers:
+        name = _controller(str(c))[1].get("name", Path(c).stem)
+        w = worst_case(rows, name)
+        if w is None or w["case_id"] not in cases:
+            continue
+        run = case_run(c, cases[w["case_id"]], suite.arm_spec, fast)
+        run = type(run)(run.spec, run.arm, run.controller, run.reference,
+                        type(run.options)(**{**run.options.__dict__, "shape_every": 5}))
+        result = run_closed_loops([run])[0]
+        path = Path(out_dir) / f"worst-{Path(c).stem}.rrd"
+        record_run(result, path, title=f"flexsim evaluate worst {name} {w['case_id']}")
+        written[Path(c).stem] = (w["case_id"], str(path))
+    return written
