@@ -900,15 +900,27 @@ def _cmd_evaluate(args):
     print(f"evaluating {len(controllers)} controller(s) × {len(suite.cases)} cases of {suite.name!r} on "
           f"{suite.arm_spec.name} ({'FAST: discrete integrator' if args.fast else 'accurate physics'}), "
           f"lock-step batches of up to {args.batch} on {where}; rows in {out / 'rows'}", file=sys.stderr, flush=True)
-    rows = evaluate(controllers, suite, out, workers=workers, progress=print_progress, scheduler=args.scheduler,
-                    fast=args.fast, batch=args.batch)
     fast = None
     if args.fast:
-        print("measuring the fast path against the accurate one on 3 cases …", file=sys.stderr, flush=True)
-        fast = fast_path_error(controllers[0], suite)
-        print(f"--fast error ({', '.join(fast['cases'])}, {fast['controller']}): joint angles "
-              f"{fast['max_theta_diff_rad']:.2g} rad, tip deflection {100 * fast['max_tip_diff_rel']:.2g} % of its "
-              f"peak, settling time {fast['max_settling_diff_s']:.2g} s", file=sys.stderr)
+        # The fast path must earn its place: per controller, a few cases on both paths first.
+        print("--fast: checking the discrete integrator against the accurate path on 3 cases per controller …",
+              file=sys.stderr, flush=True)
+        fast, refused = [], []
+        for c in controllers:
+            e = fast_path_error(c, suite)
+            fast.append(e)
+            print(f"  {e['controller']}: joint angles within {e['max_theta_diff_rad']:.2g} rad, tip deflection within "
+                  f"{100 * e['max_tip_diff_rel']:.2g} % of its peak, settling times within "
+                  f"{e['max_settling_diff_s']:.2g} s ({', '.join(e['cases'])})"
+                  + ("" if e["agree"] else f"; OUTCOME DIFFERS on {', '.join(e['disagree'])}"), file=sys.stderr)
+            if not e["agree"]:
+                refused.append(e)
+        if refused:
+            raise SpecError("--fast is not a valid stand-in for " + ", ".join(e["controller"] for e in refused)
+                            + ": on the discrete integrator a case ends differently from the accurate path "
+                            "(stable/settled); evaluate it without --fast")
+    rows = evaluate(controllers, suite, out, workers=workers, progress=print_progress, scheduler=args.scheduler,
+                    fast=args.fast, batch=args.batch)
     files = []
     if plot_boxes(rows, out / "boxplots.png") is not False:
         files.append(out / "boxplots.png")

@@ -223,17 +223,7 @@ def _finish(run, inputs, trace, linear_twin):
     every = max(1, int(options.shape_every))
     sel = np.arange(0, n, every)
     shapes = _shapes(arm, trace.shape_qpos)
-    linear = {}
-    lin_metrics = {}
-    if linear_twin and n > 1:
-        fem = arm_fem(spec, reference.start_rad)
-        theta_l, v_l, tau_l = simulate_sampled_loop(fem.state_space(), inputs.controller, ref, dt,
-                                                    reference.start_rad, inputs.measures_v_tip,
-                                                    disturbance=options.disturbance_torque(t),
-                                                    delay_samples=options.delay_samples)
-        linear = {"theta": theta_l, "v_tip": v_l, "torque": tau_l}
-        lin_metrics = manoeuvre_metrics(t, theta_l, v_l, tau_l, reference.start_rad, reference.target_rad,
-                                        reference.end_time_s)
+    linear, lin_metrics = _linear_twin(spec, inputs, reference, options, t, ref) if linear_twin and n > 1 else ({}, {})
     metrics = (manoeuvre_metrics(t, theta, v_tip, tau, reference.start_rad, reference.target_rad,
                                  reference.end_time_s) if n > 1 else {})
     stable = trace.failed_at is None
@@ -245,6 +235,19 @@ def _finish(run, inputs, trace, linear_twin):
                      lin_metrics, stable, message=message, reference_spec=reference, options=options,
                      info={"timestep_s": arm.timestep_s, "substeps": inputs.substeps, "segments": arm.segments,
                            "integrator": mujoco.mjtIntegrator(arm.model.opt.integrator).name[6:].lower()})
+
+
+def _linear_twin(spec, inputs, reference, options, t, ref):
+    """The FEM plant under the same sampled controller, reference, disturbance and delay."""
+    with np.errstate(over="ignore", invalid="ignore"):           # an unstable twin grows to inf: reported
+        fem = arm_fem(spec, reference.start_rad)
+        theta_l, v_l, tau_l = simulate_sampled_loop(fem.state_space(), inputs.controller, ref, t[1] - t[0],
+                                                    reference.start_rad, inputs.measures_v_tip,
+                                                    disturbance=options.disturbance_torque(t),
+                                                    delay_samples=options.delay_samples)
+        metrics = manoeuvre_metrics(t, theta_l, v_l, tau_l, reference.start_rad, reference.target_rad,
+                                    reference.end_time_s)
+    return {"theta": theta_l, "v_tip": v_l, "torque": tau_l}, metrics
 
 
 def _shapes(arm, qpos):

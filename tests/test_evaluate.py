@@ -1,5 +1,7 @@
-"""Scenario suites and `flexsim evaluate`: the same rows serially and over processes, resume
-without repeating finished cases, divergence recorded as a failure, one-line suite errors."""
+"""Scenario suites and `flexsim evaluate`: the same rows one case at a time, in lock-step batches,
+over processes and on a Dask cluster that loses a worker; resume without repeating finished
+cases; divergence recorded as a failure; the fast path checked against the accurate one; one-line
+suite errors."""
 
 import json
 from pathlib import Path
@@ -46,6 +48,14 @@ draws = 2
 payload_kg = [0.0, 0.1]
 e_factor = [0.9, 1.1]
 noise_std_rad = 1e-5
+
+[[family]]
+name = "ws"
+kind = "workspace"
+move_time_s = 0.2
+theta2_deg = [-120, 0, 120]
+steps_deg = [[3, 3]]
+delay_samples = 1
 """
 
 
@@ -62,20 +72,27 @@ def _strip(rows):
 
 def test_suite_expands_deterministically(suite_file):
     a, b = load_suite(suite_file), load_suite(suite_file)
-    assert [c.case_id for c in a.cases] == ["moves-000", "moves-001", "bump-000", "spread-000", "spread-001"]
+    assert [c.case_id for c in a.cases] == ["moves-000", "moves-001", "bump-000", "spread-000", "spread-001",
+                                            "ws-000", "ws-001", "ws-002"]
     assert a.cases == b.cases
+    ws = [c for c in a.cases if c.family == "ws"]
+    # θ2 moves towards the straight arm: from −120° up, from 0° up, from 120° down.
+    assert [round(np.degrees(c.target_rad[1] - c.start_rad[1])) for c in ws] == [3, 3, -3]
+    assert all(c.delay_samples == 1 for c in ws) and a.kinds["ws"] == "workspace"
     draws = [c.payload_kg for c in a.cases if c.family == "spread"]
     assert len(set(draws)) == 2 and all(0.0 <= d <= 0.1 for d in draws)
     assert load_suite().cases                                   # the standard suite loads
 
 
-def test_serial_and_two_processes_give_the_same_rows(suite_file, tmp_path):
+def test_one_at_a_time_batched_and_two_processes_give_the_same_rows(suite_file, tmp_path):
     suite = load_suite(suite_file)
-    serial = evaluate([REC, PD], suite, tmp_path / "serial", workers=1)
-    pooled = evaluate([REC, PD], suite, tmp_path / "pooled", workers=2)
-    assert len(serial) == 10
-    assert _strip(serial) == _strip(pooled)
-    assert (tmp_path / "serial" / "results.parquet").stat().st_size > 0
+    alone = evaluate([REC, PD], suite, tmp_path / "alone", workers=1, batch=1)
+    batched = evaluate([REC, PD], suite, tmp_path / "batched", workers=1, batch=16)
+    pooled = evaluate([REC, PD], suite, tmp_path / "pooled", workers=2, batch=3)
+    assert len(alone) == 16
+    assert _strip(alone) == _strip(batched) == _strip(pooled)      # bit for bit, not within a tolerance
+    assert len({r["final_error_rad"] for r in alone}) > 8           # the cases really differ
+    assert (tmp_path / "alone" / "results.parquet").stat().st_size > 0
 
 
 def test_resume_repeats_nothing_finished(suite_file, tmp_path):
@@ -111,6 +128,11 @@ def test_a_diverging_case_is_a_failure_not_a_crash(suite_file, tmp_path):
     ("[[family]]\nname='m'\nmoves_deg=[[[0,0],[1,1]]]\ndraws=0\n", "draws"),
     ("[[family]]\nname='m'\nmoves_deg=[[[0,0],[1,1]]]\ne_factor=[1.2, 0.8]\n", "e_factor"),
     ("[[family]]\nname='d'\nkind='disturbance'\nat_deg=[[0,0]]\npulse=[0,0.1]\n", "pulse"),
+    ("[[family]]\nname='w'\nkind='workspace'\ntheta2_deg=[0]\nsteps_deg=[[1]]\n", "steps_deg[0]"),
+    ("[[family]]\nname='w'\nkind='workspace'\nsteps_deg=[[1, 1]]\n", "theta2_deg"),
+    ("[[family]]\nname='m'\nmoves_deg=[[[0,0],[1,1]]]\ndelay_samples=2\n", "delay_samples"),
+    ("[[family]]\nname='m'\nmoves_deg=[[[0,0],[1,1]]]\nrate_hz=0\n", "rate_hz"),
+    ("[[family]]\nname='m'\nmoves_deg=[[[0,0],[1,1]]]\narmature_factor=[0, 1]\n", "armature_factor"),
 ])
 def test_bad_suite_files_name_the_field(text, needle, tmp_path, capsys):
     import tomllib
@@ -133,12 +155,44 @@ def test_evaluate_cli_writes_report(suite_file, tmp_path, capsys):
     report = (out / "report.md").read_text()
     assert "| recommended | **all** |" in report and "| pd | moves |" in report
     assert np.isfinite([r["final_error_rad"] for r in data["rows"]]).all()
+    assert (out / "boxplots.png").stat().st_size > 10_000
+    for stem in ("recommended", "pd"):                              # each controller's worst case, replayable
+        w = data["worst_cases"][stem]
+        assert Path(w["recording"]).stat().st_size > 10_000 and w["case_id"] in ("moves-000", "moves-001")
+
+
+def test_workspace_heat_map_and_its_cases(suite_file, tmp_path, capsys):
+    out = tmp_path / "ws"
+    assert main(["evaluate", "--controllers", PD, "--suite", str(suite_file), "--out", str(out), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert str(out / "workspace.png") in data["figures"]
+    assert [r["case_id"] for r in data["rows"] if r["family"] == "ws"] == ["ws-000", "ws-001", "ws-002"]
+
+
+def test_fast_path_is_measured_and_refused_where_it_changes_outcomes(suite_file, tmp_path, capsys):
+    from flexsim.evaluation import fast_path_error
+
+    suite = load_suite(suite_file)
+    pd = fast_path_error(PD, suite)
+    assert pd["agree"] and pd["timestep_s"] == pytest.approx(1e-3)
+    assert 0 < pd["max_theta_diff_rad"] < 0.05                  # different physics numerics, same outcomes
+    # The recommended design's fast collocated loop diverges on the discrete integrator at 1 ms
+    # (measured: at every step from 1.25e-4 s up), where the accurate path holds it.
+    rec = fast_path_error(REC, suite)
+    assert not rec["agree"]
+    assert main(["evaluate", "--controllers", f"{PD},{REC}", "--suite", str(suite_file), "--fast",
+                 "--out", str(tmp_path / "f")]) == 2
+    assert "not a valid stand-in for recommended" in capsys.readouterr().err
+    fast = evaluate([PD], suite, tmp_path / "fast", fast=True)
+    assert all(r["fast"] for r in fast)
+    with pytest.raises(SpecError, match="fast path"):           # an accurate resume must not mix in fast rows
+        evaluate([PD], suite, tmp_path / "fast", fast=False)
 
 
 def test_dask_local_cluster_gives_the_same_rows_even_when_a_worker_dies(suite_file, tmp_path):
     distributed = pytest.importorskip("distributed")
     suite = load_suite(suite_file)
-    serial = evaluate([REC], suite, tmp_path / "serial")
+    serial = evaluate([REC, PD], suite, tmp_path / "serial")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
                                   dashboard_address=None) as cluster, distributed.Client(cluster) as client:
         import os
@@ -148,11 +202,11 @@ def test_dask_local_cluster_gives_the_same_rows_even_when_a_worker_dies(suite_fi
         killed = []
 
         def progress(done, total, rate, eta):
-            if done == 1 and not killed:                     # mid-evaluation: lose a worker, hard
+            if done < total and not killed:                  # mid-evaluation: lose a worker, hard
                 addr, pid = next(iter(pids.items()))
                 os.kill(pid, signal.SIGKILL)
                 killed.append(addr)
 
-        rows = evaluate([REC], suite, tmp_path / "dask", scheduler=client, progress=progress)
+        rows = evaluate([REC, PD], suite, tmp_path / "dask", scheduler=client, progress=progress, batch=2)
     assert killed
     assert _strip(rows) == _strip(serial)

@@ -49,14 +49,16 @@ def summary_rows(rows):
 
 def report_markdown(rows, suite: Suite, fast=None, files=()) -> str:
     """Per controller and scenario family: success rate, settling (median, worst), final error,
-    residual tip vibration, peak torque, control energy; the ``--fast`` error if measured."""
+    residual tip vibration, peak torque, control energy; ``fast``: the list of
+    :func:`~flexsim.evaluation.runner.fast_path_error` results, if measured."""
     lines = [f"# Evaluation of suite {suite.name!r} ({len(suite.cases)} cases per controller)", ""]
+    for e in fast or ():
+        lines += [f"Fast path for {e['controller']} (MuJoCo `discrete`, {e['timestep_s']:g} s steps) against the "
+                  f"accurate path on {', '.join(e['cases'])}: joint angles within {e['max_theta_diff_rad']:.2g} rad, "
+                  f"tip deflection within {100 * e['max_tip_diff_rel']:.2g} % of its peak, settling times within "
+                  f"{_fmt(e['max_settling_diff_s'], '.2g')} s, same outcomes: {'yes' if e['agree'] else 'NO'}.", ""]
     if fast:
-        lines += [f"Fast path (MuJoCo `discrete`, {fast['timestep_s']:g} s steps), measured against the accurate "
-                  f"path on {', '.join(fast['cases'])} with {fast['controller']}: joint angles within "
-                  f"{fast['max_theta_diff_rad']:.2g} rad, tip deflection within {100 * fast['max_tip_diff_rel']:.2g} % "
-                  f"of its peak, settling times within {_fmt(fast['max_settling_diff_s'], '.2g')} s. Not for free "
-                  f"vibration: the integrator adds damping ζ ≈ hω/2 to every mode.", ""]
+        lines += ["The fast path adds numerical damping ζ ≈ hω/2 to every mode: not for free vibration.", ""]
     lines += ["| controller | family | success | settling median (s) | settling worst (s) | final error worst (rad) "
               "| residual tip worst (mm) | peak torque (N·m) | energy median (N²·m²·s) |",
               "|---|---|---|---|---|---|---|---|---|"]

@@ -256,28 +256,29 @@ def _on_dask(scheduler, todo, arm_spec, finished, fast, batch):
 
 
 def fast_path_error(controller, suite: Suite, ncases=3):
-    """What ``--fast`` costs: ``ncases`` cases spread over the suite, run on both paths with
-    ``controller``. Returns a dict: the largest joint-angle difference (rad), the largest tip
-    deflection difference over the largest tip deflection, and the largest settling-time
-    difference (s), with the cases used."""
+    """What ``--fast`` costs for ``controller``: ``ncases`` cases spread over the suite, run on
+    both paths. Returns a dict: the largest joint-angle difference (rad), the largest tip
+    deflection difference over the largest tip deflection, the largest settling-time difference
+    (s), and ``agree``: whether every case has the same outcome (stable, settled, success) on both
+    paths — the fast path is only a valid stand-in where it does."""
     from ..sim import run_closed_loops
 
     cases = suite.cases[::max(1, len(suite.cases) // ncases)][:ncases]
     acc = run_closed_loops([case_run(controller, c, suite.arm_spec, False) for c in cases])
     fst = run_closed_loops([case_run(controller, c, suite.arm_spec, True) for c in cases])
-    dth, dtip, dsettle = 0.0, 0.0, 0.0
+    dth, dtip, dsettle, disagree = 0.0, 0.0, 0.0, []
     for c, a, f in zip(cases, acc, fst):
         n = min(len(a.theta), len(f.theta))
         dth = max(dth, float(np.abs(a.theta[:n] - f.theta[:n]).max()))
         dtip = max(dtip, float(np.abs(a.v_tip[:n] - f.v_tip[:n]).max() / max(np.abs(a.v_tip).max(), 1e-12)))
-        sa, sf = _row_values(c, a)["settling_time_s"], _row_values(c, f)["settling_time_s"]
-        if (sa is None) != (sf is None):
-            dsettle = math.inf
-        elif sa is not None:
-            dsettle = max(dsettle, abs(sa - sf))
-    h = fst[0].info["timestep_s"]
-    return {"cases": [c.case_id for c in cases], "controller": Path(controller).stem, "timestep_s": h,
-            "max_theta_diff_rad": dth, "max_tip_diff_rel": dtip, "max_settling_diff_s": dsettle}
+        ra, rf = _row_values(c, a), _row_values(c, f)
+        if any(ra[k] != rf[k] for k in ("stable", "settled", "success")):
+            disagree.append(c.case_id)
+        if ra["settling_time_s"] is not None and rf["settling_time_s"] is not None:
+            dsettle = max(dsettle, abs(ra["settling_time_s"] - rf["settling_time_s"]))
+    return {"cases": [c.case_id for c in cases], "controller": Path(controller).stem,
+            "timestep_s": fst[0].info["timestep_s"], "max_theta_diff_rad": dth, "max_tip_diff_rel": dtip,
+            "max_settling_diff_s": dsettle, "agree": not disagree, "disagree": disagree}
 
 
 def load_rows(controllers, suite, out):
