@@ -173,11 +173,14 @@ def _join_negative_values(argv):
 def _pin_blas_threads():
     """One BLAS thread unless the user chose otherwise: on 2 cores the default threads
     oversubscribe, and SLICOT, numpy and Clarabel ran 3-20× slower under load (README). Takes
-    effect only if numpy is not loaded yet, which `import flexsim.cli` guarantees."""
+    effect only if numpy is not loaded yet, which `import flexsim.cli` guarantees. flexsim never
+    renders with MuJoCo (recordings go to rerun), so MuJoCo's OpenGL probing is skipped too
+    (0.1 s of every command's start-up), unless MUJOCO_GL is set."""
     import os
 
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
+    os.environ.setdefault("MUJOCO_GL", "disable")
 
 
 def main(argv=None):
@@ -198,9 +201,6 @@ def main(argv=None):
         print(f"flexsim {args.command}: interrupted", file=sys.stderr)
         return 130
 
-
-if __name__ == "__main__":
-    sys.exit(main())
 
 
 # --- model build --------------------------------------------------------------------------------
@@ -707,7 +707,7 @@ def _reference_from_args(spec, args):
 def _cmd_run(args):
     from pathlib import Path
 
-    from .controller_files import load_controller
+    from .controller_files import read_controller
     from .mujoco_arm import MujocoArm
     from .spec import load_arm_spec
 
@@ -719,7 +719,7 @@ def _cmd_run(args):
         raise SpecError(f"--rate {args.rate!r}: must be > 0 Hz")
     from .controller_files import run_arm_spec_path
 
-    K, record = load_controller(args.controller)
+    K, record = read_controller(args.controller)
     spec = load_arm_spec(args.config or run_arm_spec_path(record))
     arm = MujocoArm.from_spec(spec, args.segments)
     reference = _reference_from_args(spec, args)
@@ -841,12 +841,12 @@ def _register_paper(add):
 def _cmd_demo(args):
     from pathlib import Path
 
-    from .controller_files import load_controller, run_arm_spec_path
+    from .controller_files import read_controller, run_arm_spec_path
     from .mujoco_arm import MujocoArm
     from .spec import load_arm_spec
 
     path = Path(args.controller)
-    K, record = load_controller(path)
+    K, record = read_controller(path)
     spec = load_arm_spec(args.config or run_arm_spec_path(record))
     arm = MujocoArm.from_spec(spec, args.segments)
     reference = _reference_from_args(spec, args)
@@ -972,3 +972,7 @@ def _register_evaluate(add):
 
 
 _EXTRA_COMMANDS.extend([_register_run, _register_paper, _register_demo, _register_evaluate])
+
+
+if __name__ == "__main__":
+    sys.exit(main())

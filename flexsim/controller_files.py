@@ -11,7 +11,8 @@ import io
 import json
 from pathlib import Path
 
-import control
+from dataclasses import dataclass
+
 import numpy as np
 
 from .atomic import atomic_path, write_text_atomic
@@ -73,8 +74,41 @@ def save_controller(path, design):
     return path
 
 
-def load_controller(path):
-    """Read a controller file: (control.StateSpace, record dict).
+@dataclass(frozen=True)
+class ControllerMatrices:
+    """A controller as stored: x' = A x + B y, u = C x + D y with signal names — what a run
+    needs, without importing python-control (about 1.6 s of start-up: it loads scipy.signal,
+    scipy.stats and matplotlib). :meth:`to_statespace` gives the ``control.StateSpace``."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    inputs: tuple
+    outputs: tuple
+    name: str = "controller"
+
+    @property
+    def ninputs(self):
+        return self.B.shape[1]
+
+    @property
+    def noutputs(self):
+        return self.C.shape[0]
+
+    @property
+    def nstates(self):
+        return self.A.shape[0]
+
+    def to_statespace(self):
+        import control
+
+        return control.ss(self.A, self.B, self.C, self.D, inputs=list(self.inputs), outputs=list(self.outputs),
+                          name=self.name)
+
+
+def read_controller(path):
+    """Read a controller file without python-control: (:class:`ControllerMatrices`, record dict).
 
     Raises
     ------
@@ -93,7 +127,7 @@ def load_controller(path):
                         f"of file); make one with flexsim synth --out {path}")
     try:
         with np.load(path, allow_pickle=False) as z:
-            mats = {k: np.asarray(z[k], dtype=float) for k in "ABCD"}
+            mats = {k: np.atleast_2d(np.asarray(z[k], dtype=float)) for k in "ABCD"}
             inputs, outputs = [str(s) for s in z["inputs"]], [str(s) for s in z["outputs"]]
             record = json.loads(str(z["record"]))
     except (KeyError, ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
@@ -103,8 +137,30 @@ def load_controller(path):
     if bad:
         raise SpecError(f"{path}: controller matrices {', '.join(bad)} hold NaN or infinite entries; synthesize it "
                         f"again (flexsim synth)")
+    A, B, C, D = (mats[k] for k in "ABCD")
+    if A.size == 0:                                  # a static gain: no states
+        A = np.zeros((0, 0))
+        B = np.zeros((0, D.shape[1])) if B.size == 0 else B
+        C = np.zeros((D.shape[0], 0)) if C.size == 0 else C
+    n = A.shape[0]
+    shapes_fit = (A.shape == (n, n) and B.shape[0] == n and C.shape[1] == n and D.shape == (C.shape[0], B.shape[1])
+                  and len(inputs) == B.shape[1] and len(outputs) == C.shape[0])
+    if not shapes_fit:
+        raise SpecError(f"{path}: controller matrices do not fit together (A {A.shape}, B {B.shape}, C {C.shape}, "
+                        f"D {D.shape}, {len(inputs)} input and {len(outputs)} output names)")
+    return ControllerMatrices(A, B, C, D, tuple(inputs), tuple(outputs), path.stem), record
+
+
+def load_controller(path):
+    """Read a controller file: (control.StateSpace, record dict).
+
+    Raises
+    ------
+    SpecError
+        If the file is missing or is not a flexsim controller.
+    """
+    K, record = read_controller(path)
     try:
-        K = control.ss(mats["A"], mats["B"], mats["C"], mats["D"], inputs=inputs, outputs=outputs, name=path.stem)
+        return K.to_statespace(), record
     except ValueError as exc:
         raise SpecError(f"{path}: controller matrices do not fit together ({exc})") from None
-    return K, record

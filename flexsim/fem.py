@@ -19,7 +19,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
-import control
+from typing import NamedTuple
+
 import numpy as np
 import scipy.linalg
 
@@ -177,14 +178,8 @@ class FemModel:
     def modes(self) -> ModalAnalysis:
         return _modes(self.M, self.K, self.D, self.nrigid, self.coordinate_names)
 
-    def state_space(self, outputs=("theta1", "theta2", "v_tip"), name="arm_fem") -> control.StateSpace:
-        """The state space of Eq. 10, x = [q; q̇], with named signals.
-
-        Parameters
-        ----------
-        outputs : sequence of str
-            Any of :data:`OUTPUTS` (for this model), in the order wanted.
-        """
+    def state_matrices(self, outputs=("theta1", "theta2", "v_tip")) -> "PlantMatrices":
+        """A, B, C of :meth:`state_space` without python-control (what a run's linear twin needs)."""
         unknown = [o for o in outputs if o not in self.output_rows]
         if unknown:
             raise SpecError(f"unknown FEM output(s) {unknown}; available: {', '.join(self.output_rows)}")
@@ -195,6 +190,19 @@ class FemModel:
         A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv_K, -Minv_D]])
         B = np.vstack([np.zeros_like(self.F), Minv_F])
         C = np.hstack([np.array([self.output_rows[o] for o in outputs]), np.zeros((len(outputs), n))])
+        return PlantMatrices(A, B, C)
+
+    def state_space(self, outputs=("theta1", "theta2", "v_tip"), name="arm_fem") -> "control.StateSpace":
+        """The state space of Eq. 10, x = [q; q̇], with named signals.
+
+        Parameters
+        ----------
+        outputs : sequence of str
+            Any of :data:`OUTPUTS` (for this model), in the order wanted.
+        """
+        import control
+
+        A, B, C = self.state_matrices(outputs)
         states = list(self.coordinate_names) + [f"d{c}" for c in self.coordinate_names]
         return control.ss(A, B, C, np.zeros((len(outputs), self.F.shape[1])),
                           inputs=list(self.input_names), outputs=list(outputs), states=states,
@@ -206,6 +214,14 @@ class FemModel:
         q = np.zeros(self.ndof)
         q[free] = np.linalg.solve(self.K[np.ix_(free, free)], np.asarray(load)[free])
         return q
+
+
+class PlantMatrices(NamedTuple):
+    """x' = A x + B u, y = C x (no feedthrough): the FEM state space as arrays."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
 
 
 def _names(prefix, elements):

@@ -4,7 +4,6 @@ sampled-data (what the MuJoCo runs do), both on the FEM plant, simulated exactly
 
 from __future__ import annotations
 
-import control
 import numpy as np
 
 from .linear_sim import simulate_zoh, zoh_discretize
@@ -49,6 +48,8 @@ def closed_loop(arm, K):
     Bcl = np.vstack([B @ Dk @ Dyr, Bk @ Dyr])
     Ccl = np.vstack([np.hstack([C, np.zeros((3, nk))]), np.hstack([Dk @ Cy, Ck])])
     Dcl = np.vstack([np.zeros((3, 2)), Dk @ Dyr])
+    import control
+
     return control.ss(Acl, Bcl, Ccl, Dcl, inputs=["r1", "r2"],
                       outputs=["theta1", "theta2", "v_tip", "tau1", "tau2"], name="closed_loop")
 
@@ -74,9 +75,31 @@ def step_responses(arm, K, duration_s=3.0, dt_s=1e-3, amplitude_rad=1.0):
 
 def discretize_controller(K, rate_hz, method="tustin"):
     """Sampled controller x[k+1] = Ad x[k] + Bd y[k], u[k] = Cd x[k] + Dd y[k] (Tustin by default,
-    which maps every stable controller pole inside the unit circle at any rate)."""
-    Kd = control.c2d(K, 1.0 / rate_hz, method=method)
-    return tuple(np.asarray(M, float) for M in (Kd.A, Kd.B, Kd.C, Kd.D))
+    which maps every stable controller pole inside the unit circle at any rate).
+
+    ``K`` is anything with A, B, C, D (a ``control.StateSpace`` or a
+    :class:`~flexsim.controller_files.ControllerMatrices`). Tustin is computed here, as
+    ``scipy.signal.cont2discrete`` does it (the bilinear transform, α = 1/2), so a run need not
+    import python-control; other methods go through ``control.c2d``.
+    """
+    A, B, C, D = (np.atleast_2d(np.asarray(M, float)) for M in (K.A, K.B, K.C, K.D))
+    dt = 1.0 / rate_hz
+    if method != "tustin":
+        import control
+
+        Kd = control.c2d(control.ss(A, B, C, D), dt, method=method)
+        return tuple(np.asarray(M, float) for M in (Kd.A, Kd.B, Kd.C, Kd.D))
+    if A.size == 0:
+        return np.zeros((0, 0)), np.zeros((0, D.shape[1])), np.zeros((D.shape[0], 0)), D.copy()
+    import scipy.linalg
+
+    n = A.shape[0]
+    ima = np.eye(n) - 0.5 * dt * A
+    Ad = scipy.linalg.solve(ima, np.eye(n) + 0.5 * dt * A)
+    Bd = scipy.linalg.solve(ima, dt * B)
+    Cd = scipy.linalg.solve(ima.T, C.T).T
+    Dd = D + 0.5 * (C @ Bd)
+    return Ad, Bd, Cd, Dd
 
 
 def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=False, disturbance=None,
@@ -85,8 +108,8 @@ def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=Fal
 
     Parameters
     ----------
-    fem_ss : control.StateSpace
-        Outputs (θ1, θ2, v_tip) as deviations from ``theta0``.
+    fem_ss : control.StateSpace or :class:`~flexsim.fem.PlantMatrices`
+        Outputs (θ1, θ2, v_tip) as deviations from ``theta0`` (A, B, C are used).
     Kd : tuple
         From :func:`discretize_controller`.
     measure_v_tip : bool

@@ -157,10 +157,14 @@ def _run_group(runs, nthread):
 
     active = np.arange(nb)
     models = [a.model for a in arms]
+    models_active = models
     datas = [mujoco.MjData(m0) for _ in range(max(1, nthread))]
-    pool = mujoco.rollout.Rollout(nthread=nthread) if nthread > 1 else None
+    # One rollout object for the whole group (nthread = 0: no pool, the calling thread), called with
+    # skip_checks: every array below is already of the exact shape and contiguous.
+    pool = mujoco.rollout.Rollout(nthread=nthread if nthread > 1 else 0)
     st = np.empty((nb, substeps, nstate))
     sd = np.empty((nb, substeps, m0.nsensordata))
+    held_control = np.zeros((nb, substeps, nu + nv))
     try:
         for k in range(nmax):
             q = X[:, q_off:q_off + nq]
@@ -185,12 +189,14 @@ def _run_group(runs, nthread):
             control[:, 0, nu + dof2] = dist[:, k, 1]
             # --- hold the torques over the substeps of every active arm, in C ------------------
             na = len(active)
-            args = ([models[j] for j in active], datas, X[active], control[active])
-            kwargs = dict(control_spec=_CONTROL, nstep=substeps, state=st[:na], sensordata=sd[:na])
-            if pool is not None:
-                pool.rollout(*args, **kwargs)
+            if na == nb:
+                x0, held_control[:] = X, control
+                c0 = held_control
             else:
-                mujoco.rollout.rollout(*args, **kwargs)
+                x0 = np.ascontiguousarray(X[active])
+                c0 = np.ascontiguousarray(np.broadcast_to(control[active], (na, substeps, nu + nv)))
+            pool.rollout(models_active, datas, x0, c0, control_spec=_CONTROL, nstep=substeps, state=st[:na],
+                         sensordata=sd[:na], skip_checks=True)
             X[active] = st[:na, -1]
             v_tip[active, k] = sd[:na, 0, v_adr]          # sensors of the first substep: at sample k
             v_meas[active] = sd[:na, -1, v_adr]           # what the controller reads at k + 1
@@ -204,11 +210,11 @@ def _run_group(runs, nthread):
                 done |= bad
             if done.any():
                 active = active[~done]
+                models_active = [models[j] for j in active]
                 if not len(active):
                     break
     finally:
-        if pool is not None:
-            pool.close()
+        pool.close()
     traces = []
     for j, r in enumerate(runs):
         n = r.nsamples if failed_at[j] is None else failed_at[j]

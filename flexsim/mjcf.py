@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
 
 from .errors import SpecError
 from .spec import ArmSpec
@@ -103,6 +102,13 @@ def _link_xml(spec: ArmSpec, k: int, n: int, inner: str, indent: str, root_x: fl
             lines.insert(0, f'{pad}  <joint name="{joint}" class="motor_joint" armature="{_f(armature)}"/>')
         body = "\n".join([head] + lines + [f"{pad}</body>"])
     return body
+
+
+def quoteattr(text):
+    """``text`` as a double-quoted XML attribute value (what ``xml.sax.saxutils.quoteattr`` does for
+    names; that module pulls in urllib and http, 30 ms of every run's start-up)."""
+    text = str(text).replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace('"', "&quot;")
+    return '"' + text.replace("\n", "&#10;").replace("\r", "&#13;").replace("\t", "&#9;") + '"'
 
 
 def _point_body(name, pos_x, mass, inertia, pad):

@@ -241,7 +241,7 @@ def _linear_twin(spec, inputs, reference, options, t, ref):
     """The FEM plant under the same sampled controller, reference, disturbance and delay."""
     with np.errstate(over="ignore", invalid="ignore"):           # an unstable twin grows to inf: reported
         fem = arm_fem(spec, reference.start_rad)
-        theta_l, v_l, tau_l = simulate_sampled_loop(fem.state_space(), inputs.controller, ref, t[1] - t[0],
+        theta_l, v_l, tau_l = simulate_sampled_loop(fem.state_matrices(), inputs.controller, ref, t[1] - t[0],
                                                     reference.start_rad, inputs.measures_v_tip,
                                                     disturbance=options.disturbance_torque(t),
                                                     delay_samples=options.delay_samples)

@@ -67,9 +67,9 @@ def _arm(spec_path, payload_kg, e_factor, beta, hub, armature_factor, fast):
 
 @functools.lru_cache(maxsize=8)
 def _controller(path):
-    from ..controller_files import load_controller
+    from ..controller_files import read_controller
 
-    return load_controller(path)
+    return read_controller(path)
 
 
 def _settle_time(t, err, after_s):
