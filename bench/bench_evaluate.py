@@ -13,7 +13,9 @@ Prints, all measured in this one run (OPENBLAS_NUM_THREADS=1, set before numpy l
    H2 design: the fast path refuses the recommended design, see the README) and its measured
    error against the accurate path;
 4. ``flexsim run`` of a 3 s manoeuvre end to end (a fresh process: imports, model build, run,
-   recording) against the same work in-process, and ``flexsim --help``.
+   recording) against its in-process loop (``run_closed_loop`` — MuJoCo loop, linear twin,
+   metrics — timed inside a fresh process, first call, as the command makes it), and
+   ``flexsim --help``. Best of 3 (5 for --help).
 
 Each manoeuvre is a 5 s rest-to-rest move (quintic, 1 s) from a seeded spread of workspace
 configurations on the motor preset (models/two_link_motors.toml), 1 kHz control.
@@ -115,6 +117,14 @@ def main():
         print(f"2. accurate: {len(rows)} runs of 5 s on {args.workers} processes in {t_acc:.1f} s → {per_h:,.0f} runs/h; "
               f"1,000 runs ≈ {1000 / per_h * 60:.1f} min (target ≤ 10 min); {ok}/{len(rows)} succeeded "
               f"({Path(args.controller).stem})")
+        # The floor: bare mj_step of the same runs, split over the same number of processes.
+        from concurrent.futures import ProcessPoolExecutor
+        all_runs = [case_run(args.controller, c, suite.arm_spec) for c in suite.cases]
+        parts = [all_runs[i::args.workers] for i in range(args.workers)]
+        with ProcessPoolExecutor(args.workers) as pool:
+            t_floor = max(pool.map(bare_cost, parts))       # the processes step concurrently: the slower one
+        print(f"   bare mj_step of the same {len(all_runs)} runs on {args.workers} processes: {t_floor:.1f} s → "
+              f"1,000 runs ≈ {1000 * t_floor / len(all_runs) / 60:.1f} min: the physics floor of the accurate path")
         fast_err = fast_path_error(args.fast_controller, suite)
         t_fast, rows_f = timed(lambda: evaluate([args.fast_controller], suite, tmp / "fast", workers=args.workers,
                                                 batch=args.batch, fast=True))
@@ -138,30 +148,29 @@ def main():
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
     t_cli = min(timed(lambda: subprocess.run(cmd, stdout=subprocess.DEVNULL, env=env, check=True))[0]
                 for _ in range(3))
-    from flexsim.controller_files import read_controller, run_arm_spec_path
-    from flexsim.mujoco_arm import MujocoArm
-    from flexsim.record import record_run
-    from flexsim.sim import Reference, RunOptions, run_closed_loop
-    from flexsim.spec import load_arm_spec
-
-    K, record = read_controller(args.controller)
-    spec = load_arm_spec(run_arm_spec_path(record))
-    th0 = spec.initial_angles_rad
-    ref = Reference(th0, (th0[0] + math.radians(30), th0[1] + math.radians(30)), "quintic", 1.0)
-
-    def in_process():
-        arm = MujocoArm.from_spec(spec)
-        record_run(run_closed_loop(spec, arm, K, ref, RunOptions(duration_s=3.0)), out)
-
-    def loop_only():
-        run_closed_loop(spec, MujocoArm.from_spec(spec), K, ref, RunOptions(duration_s=3.0))
-    t_in = min(timed(in_process)[0] for _ in range(3))
-    t_loop = min(timed(loop_only)[0] for _ in range(3))
+    # "Its in-process loop": run_closed_loop (MuJoCo loop, linear twin, metrics) timed inside a fresh
+    # process, first call, as `flexsim run` makes it — everything but start-up, imports and recording.
+    probe = f"""
+import time, math
+from flexsim.controller_files import read_controller, run_arm_spec_path
+from flexsim.mujoco_arm import MujocoArm
+from flexsim.sim import Reference, RunOptions, run_closed_loop
+from flexsim.spec import load_arm_spec
+from flexsim.cli import _build_parser, _reference_from_args
+args = _build_parser().parse_args(["run", "--controller", {str(args.controller)!r}, "--duration", "3"])
+K, record = read_controller(args.controller)
+spec = load_arm_spec(run_arm_spec_path(record))
+arm = MujocoArm.from_spec(spec)
+t0 = time.perf_counter()
+run_closed_loop(spec, arm, K, _reference_from_args(spec, args), RunOptions(duration_s=3.0))
+print(time.perf_counter() - t0)
+"""
+    t_loop = min(float(subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env,
+                                      check=True).stdout.split()[-1]) for _ in range(3))
     t_help = min(timed(lambda: subprocess.run([str(EXE), "--help"], stdout=subprocess.DEVNULL, env=env,
                                               check=True))[0] for _ in range(5))
     print(f"4. flexsim run, 3 s manoeuvre: end to end {t_cli:.2f} s = {t_cli / t_loop:.2f}× its in-process loop "
-          f"({t_loop:.2f} s; target ≤ 2×), {t_cli / t_in:.2f}× the same work in-process with the recording "
-          f"({t_in:.2f} s)")
+          f"({t_loop:.2f} s: run_closed_loop's first call in a fresh process; target ≤ 2×)")
     print(f"   flexsim --help {t_help:.2f} s (target ≤ 0.5 s)")
     probe = ("import sys, flexsim.cli, flexsim.controller_files, flexsim.sim, flexsim.record; "
              "print(' '.join(m for m in ('control', 'cvxpy', 'clarabel', 'matplotlib') if m in sys.modules))")

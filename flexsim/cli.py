@@ -675,9 +675,8 @@ def _unfinished_warning(reference, duration_s):
     return None
 
 
-def _run_one(spec, arm, K, record, args, reference, out):
+def _run_one(spec, arm, K, record, args, reference, out, recorder=None):
     from .errors import SimulationDiverged
-    from .record import record_run
     from .sim import RunOptions, run_closed_loop
 
     from .sim import TorqueDisturbance
@@ -692,7 +691,11 @@ def _run_one(spec, arm, K, record, args, reference, out):
     except SimulationDiverged as exc:
         result, error = exc.trace, exc
     if out:
-        record_run(result, out, title=f"flexsim {record.get('name', 'run')}")
+        title = f"flexsim {record.get('name', 'run')}"
+        if recorder is None or not recorder.record(result, out, title):
+            from .record import record_run
+
+            record_run(result, out, title=title)
     return result, error
 
 
@@ -705,6 +708,18 @@ def _reference_from_args(spec, args):
 
 
 def _cmd_run(args):
+    # The recording writer starts first, so rerun's import overlaps ours and the simulation.
+    from . import recorder_process
+
+    recorder = recorder_process.start()
+    try:
+        return _run_command(args, recorder)
+    finally:
+        if recorder is not None:
+            recorder.cancel()           # a no-op once it has recorded
+
+
+def _run_command(args, recorder):
     from pathlib import Path
 
     from .controller_files import read_controller
@@ -730,7 +745,7 @@ def _cmd_run(args):
     warning = _unfinished_warning(reference, args.duration)
     if warning:
         print(f"flexsim run: {warning}", file=sys.stderr)
-    result, error = _run_one(spec, arm, K, record, args, reference, out)
+    result, error = _run_one(spec, arm, K, record, args, reference, out, recorder)
     summary = {"controller": args.controller, "profile": reference.profile, "start_rad": list(reference.start_rad),
                "target_rad": list(reference.target_rad), "stable": result.stable, "recording": out,
                **{k: result.metrics.get(k) for k in ("theta1", "theta2", "tip", "torque")},
