@@ -107,6 +107,15 @@ def test_resume_repeats_nothing_finished(suite_file, tmp_path):
     for p in rows:
         if p != rows[1]:
             assert p.stat().st_mtime_ns == stamps[p]            # not recomputed
+    # Editing a case in the suite makes its stored row stale: recomputed, the others kept.
+    edited = suite_file.read_text().replace("pulse = [0.05, 0.02, 0.02, -0.01]", "pulse = [0.05, 0.02, 0.03, -0.01]")
+    suite_file.write_text(edited)
+    stamps = {p: p.stat().st_mtime_ns for p in rows}
+    third = evaluate([REC], load_suite(suite_file), out)
+    bump = out / "rows" / "recommended" / "bump-000.json"
+    assert bump.stat().st_mtime_ns != stamps[bump]
+    assert [p for p in rows if p.stat().st_mtime_ns != stamps[p]] == [bump]
+    assert _strip(third) != _strip(first)
 
 
 def test_a_diverging_case_is_a_failure_not_a_crash(suite_file, tmp_path):

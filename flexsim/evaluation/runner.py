@@ -154,6 +154,35 @@ def _row_path(out, controller_stem, case_id):
     return Path(out) / "rows" / controller_stem / f"{case_id}.json"
 
 
+@functools.lru_cache(maxsize=64)
+def _file_digest(path):
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
+def case_key(controller_path, case: Case, arm_spec_path, fast=False):
+    """What a stored row was computed from: the case as the suite defines it, the controller
+    file's and the arm spec's contents, and the path (fast or accurate). A row whose key differs
+    (the suite, the controller or the spec was edited) is recomputed on resume, never reused."""
+    import hashlib
+
+    text = json.dumps([case.to_dict(), _file_digest(str(controller_path)), _file_digest(str(arm_spec_path)),
+                       bool(fast)], sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def _stored_row(out, controller_path, case, key):
+    p = _row_path(out, Path(controller_path).stem, case.case_id)
+    if not p.is_file():
+        return None
+    try:
+        row = json.loads(p.read_text())
+    except ValueError:                                  # not ours, or damaged: computed again
+        return None
+    return row if row.get("case_key") == key else None
+
+
 def _describe(m):
     return f"suite {m.get('suite')!r}, {'fast' if m.get('fast') else 'accurate'} path"
 
@@ -192,10 +221,11 @@ def evaluate(controllers, suite: Suite, out, workers=1, progress=None, scheduler
     """
     out = Path(out)
     _check_manifest(out, suite, fast)
-    todo, done = [], 0
+    todo, done, keys = [], 0, {}
     for c in controllers:
         for case in suite.cases:
-            if _row_path(out, Path(c).stem, case.case_id).is_file():
+            keys[(str(c), case.case_id)] = key = case_key(c, case, suite.arm_spec, fast)
+            if _stored_row(out, c, case, key) is not None:
                 done += 1
             else:
                 todo.append((str(c), case))
@@ -205,6 +235,7 @@ def evaluate(controllers, suite: Suite, out, workers=1, progress=None, scheduler
 
     def finished(items, rows):
         for (c, case), row in zip(items, rows):
+            row["case_key"] = keys[(c, case.case_id)]
             write_text_atomic(_row_path(out, Path(c).stem, case.case_id), dumps(row, sort_keys=True) + "\n")
         count[0] += len(items)
         if progress:
@@ -225,7 +256,7 @@ def evaluate(controllers, suite: Suite, out, workers=1, progress=None, scheduler
             futures = {pool.submit(run_cases, items, suite.arm_spec, fast): items for items in _chunks(todo, size)}
             for fut in as_completed(futures):
                 finished(futures[fut], fut.result())
-    rows = load_rows(controllers, suite, out)
+    rows = load_rows(controllers, suite, out, fast)
     _write_parquet(rows, out / "results.parquet")
     return rows
 
@@ -281,13 +312,14 @@ def fast_path_error(controller, suite: Suite, ncases=3):
             "max_settling_diff_s": dsettle, "agree": not disagree, "disagree": disagree}
 
 
-def load_rows(controllers, suite, out):
+def load_rows(controllers, suite, out, fast=False):
+    """The stored rows of ``suite`` × ``controllers`` that are current (see :func:`case_key`)."""
     rows = []
     for c in controllers:
         for case in suite.cases:
-            p = _row_path(out, Path(c).stem, case.case_id)
-            if p.is_file():
-                rows.append(json.loads(p.read_text()))
+            row = _stored_row(out, c, case, case_key(c, case, suite.arm_spec, fast))
+            if row is not None:
+                rows.append(row)
     return rows
 
 
