@@ -197,6 +197,12 @@ def main(argv=None):
     except FlexsimError as exc:
         print(f"flexsim {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # stdout closed early (`flexsim … --json | head`): not an error of ours, and no traceback.
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except KeyboardInterrupt:
         print(f"flexsim {args.command}: interrupted", file=sys.stderr)
         return 130
@@ -684,7 +690,8 @@ def _run_one(spec, arm, K, record, args, reference, out, recorder=None):
     dist = TorqueDisturbance(args.disturbance[0], args.disturbance[1], tuple(args.disturbance[2:])) \
         if getattr(args, "disturbance", None) else None
     options = RunOptions(duration_s=args.duration, rate_hz=args.rate, noise_std_rad=args.noise,
-                         seed=args.seed, torque_limit_nm=args.torque_limit, disturbance=dist)
+                         seed=args.seed, torque_limit_nm=args.torque_limit, disturbance=dist,
+                         delay_samples=getattr(args, "delay_samples", 0))
     try:
         result = run_closed_loop(spec, arm, K, reference, options)
         error = None
@@ -784,6 +791,9 @@ def _add_run_options(p, duration=3.0):
     p.add_argument("--torque-limit", type=_torque, metavar="NM", help="saturate each torque at ±NM")
     p.add_argument("--disturbance", type=_disturbance, metavar="START,DURATION,TAU1,TAU2",
                    help="external torque pulse at the joints (s, s, N·m, N·m), also in the linear twin")
+    p.add_argument("--delay-samples", type=int, choices=(0, 1), default=0, metavar="0|1",
+                   help="1: a one-sample computation delay (the torque computed at a sample is applied from the next; "
+                        "also in the linear twin)")
     p.add_argument("--config", metavar="F",
                    help="arm spec TOML (default: the arm a pd/tuned controller was designed for, as its record says, "
                         "else models/two_link_damped.toml: Table I with beta = 2e-5 s; the undamped paper preset "

@@ -130,8 +130,9 @@ def _run_group(runs, nthread):
     for rows in ctrl_groups.values():
         Ad, Bd, Cd, Dd = runs[rows[0]].controller
         step = np.block([[Ad, Bd], [Cd, Dd]])
-        ctrl.append((np.asarray(rows), step, Ad.shape[0], runs[rows[0]].measures_v_tip,
-                     np.zeros((len(rows), step.shape[1]))))
+        # Contiguous rows as a slice: views instead of fancy-index copies every sample.
+        index = slice(rows[0], rows[-1] + 1) if rows == list(range(rows[0], rows[-1] + 1)) else np.asarray(rows)
+        ctrl.append((index, step, Ad.shape[0], runs[rows[0]].measures_v_tip, np.zeros((len(rows), step.shape[1]))))
 
     nmax = max(r.nsamples for r in runs)
     lengths = np.array([r.nsamples for r in runs])
@@ -152,10 +153,10 @@ def _run_group(runs, nthread):
     failed_at = [None] * nb
     u = np.zeros((nb, nu))
     held = np.zeros((nb, nu))                    # the torque waiting one sample (delay_samples = 1)
-    control = np.zeros((nb, 1, nu + nv))
     runaway = RUNAWAY_DEFLECTION * np.array([a.link2_length_m for a in arms])
 
     active = np.arange(nb)
+    everyone = True                              # all arms still running: plain slices below
     models = [a.model for a in arms]
     models_active = models
     datas = [mujoco.MjData(m0) for _ in range(max(1, nthread))]
@@ -164,45 +165,65 @@ def _run_group(runs, nthread):
     pool = mujoco.rollout.Rollout(nthread=nthread if nthread > 1 else 0)
     st = np.empty((nb, substeps, nstate))
     sd = np.empty((nb, substeps, m0.nsensordata))
-    held_control = np.zeros((nb, substeps, nu + nv))
+    control = np.zeros((nb, substeps, nu + nv))  # torques and disturbance, held over the substeps
+    any_delay, all_delay = bool(delayed.any()), bool(delayed.all())
+    shape_every = int(every.min())
+    joint_columns = [q_off + i1, q_off + i2]
+    has_limit = bool(np.isfinite(limit).any())
+    has_dist = any(r.disturbance is not None for r in runs)
+    next_end = int(lengths.min())
     try:
         for k in range(nmax):
-            q = X[:, q_off:q_off + nq]
-            theta[:, k, 0], theta[:, k, 1] = q[:, i1], q[:, i2]
-            for j in active:
-                if k % every[j] == 0:
-                    shape_qpos[j].append(q[j].copy())
+            theta[:, k] = X[:, joint_columns]
+            if k % shape_every == 0:
+                q = X[:, q_off:q_off + nq]
+                for j in active:
+                    if k % every[j] == 0:
+                        shape_qpos[j].append(q[j].copy())
             # --- measure, control (one einsum per controller) ----------------------------------
             for rows, step, nk, with_v, z in ctrl:
-                z[:, nk:nk + 2] = meas_ref[rows, k] - theta[rows, k]
+                np.subtract(meas_ref[rows, k], theta[rows, k], out=z[:, nk:nk + 2])
                 if with_v:
                     z[:, nk + 2] = v_meas[rows]
                 out = np.einsum("kj,ij->ki", z, step)
                 z[:, :nk] = out[:, :nk]
                 u[rows] = out[:, nk:]
-            np.clip(u, -limit, limit, out=u)
-            applied = np.where(delayed[:, None], held, u)
-            held[:] = u
+            if has_limit:
+                np.clip(u, -limit, limit, out=u)
+            if not any_delay:
+                applied = u
+            elif all_delay:
+                applied = held.copy()
+                held[:] = u
+            else:
+                applied = np.where(delayed[:, None], held, u)
+                held[:] = u
             torque[:, k] = applied
-            control[:, 0, :nu] = applied
-            control[:, 0, nu + dof1] = dist[:, k, 0]
-            control[:, 0, nu + dof2] = dist[:, k, 1]
+            control[:, :, :nu] = applied[:, None, :]
+            if has_dist:
+                control[:, :, nu + dof1] = dist[:, k, 0:1]
+                control[:, :, nu + dof2] = dist[:, k, 1:2]
             # --- hold the torques over the substeps of every active arm, in C ------------------
             na = len(active)
-            if na == nb:
-                x0, held_control[:] = X, control
-                c0 = held_control
+            if everyone:
+                pool.rollout(models, datas, X, control, control_spec=_CONTROL, nstep=substeps, state=st,
+                             sensordata=sd, skip_checks=True)
+                X[:] = st[:, -1]
+                v_tip[:, k] = sd[:, 0, v_adr]             # sensors of the first substep: at sample k
+                v_meas[:] = sd[:, -1, v_adr]              # what the controller reads at k + 1
             else:
-                x0 = np.ascontiguousarray(X[active])
-                c0 = np.ascontiguousarray(np.broadcast_to(control[active], (na, substeps, nu + nv)))
-            pool.rollout(models_active, datas, x0, c0, control_spec=_CONTROL, nstep=substeps, state=st[:na],
-                         sensordata=sd[:na], skip_checks=True)
-            X[active] = st[:na, -1]
-            v_tip[active, k] = sd[:na, 0, v_adr]          # sensors of the first substep: at sample k
-            v_meas[active] = sd[:na, -1, v_adr]           # what the controller reads at k + 1
+                pool.rollout(models_active, datas, np.ascontiguousarray(X[active]),
+                             np.ascontiguousarray(control[active]), control_spec=_CONTROL, nstep=substeps,
+                             state=st[:na], sensordata=sd[:na], skip_checks=True)
+                X[active] = st[:na, -1]
+                v_tip[active, k] = sd[:na, 0, v_adr]
+                v_meas[active] = sd[:na, -1, v_adr]
             # --- divergence and completion ------------------------------------------------------
+            check = k % CHECK_EVERY == 0
+            if not check and k + 1 < next_end:
+                continue
             done = lengths[active] == k + 1
-            if k % CHECK_EVERY == 0:
+            if check:
                 expected = (k + 1) * substeps * h
                 bad = ~(np.abs(v_meas[active]) < runaway[active]) | ~(np.abs(X[active, 0] - expected) < 1e-6)
                 for j in active[bad]:
@@ -210,9 +231,11 @@ def _run_group(runs, nthread):
                 done |= bad
             if done.any():
                 active = active[~done]
-                models_active = [models[j] for j in active]
                 if not len(active):
                     break
+                everyone = False
+                models_active = [models[j] for j in active]
+                next_end = int(lengths[active].min())
     finally:
         pool.close()
     traces = []
