@@ -89,12 +89,25 @@ def _regularized(p, eps):
     return control.ss(q.A, B, C, D)
 
 
-@pytest.mark.xfail(strict=True, reason="singular HE1: the LMI stops at γ = 0.0791, 7 % above SLICOT on the "
-                                       "ε = 1e-4 regularized plant (0.0737); see README")
 def test_singular_plant_within_one_percent_of_the_regularized_reference():
+    """HE1 (D21 = 0): its optimum lies at Y → ∞; the balanced re-solves get within 1 % of SLICOT on
+    the ε = 1e-4 regularized plant (which only adds channels: its optimum is at or above the
+    singular plant's infimum). Before them the LMI stopped at 0.0791, 7 % above."""
     p = load_compleib("HE1")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         _, cl, _, _ = control.hinfsyn(_regularized(p, 1e-4), p.ny, p.nu)
     reference = hinf_norm(cl)
     assert hinfsyn_lmi(p.system, p.ny, p.nu).gamma <= reference * 1.01
+
+
+def test_singular_plant_h2_within_one_percent_of_the_regularized_reference():
+    p = load_compleib("HE1")
+    reg = _regularized(p, 1e-4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        K = control.h2syn(reg, p.ny, p.nu)
+    cl = reg.lft(K, p.nu, p.ny)
+    W = control.gram(control.ss(cl.A, cl.B, cl.C, 0 * cl.D), "c")
+    reference = float(np.sqrt(np.trace(np.asarray(cl.C) @ W @ np.asarray(cl.C).T)))
+    assert h2syn_lmi(p.system, p.ny, p.nu).nu <= reference * 1.01

@@ -80,6 +80,10 @@ class LmiOptions:
     refine : when the trace penalty is more than 10 × ``penalty`` of the objective at the
         solution (small norms, singular plants), solve again with the penalty scaled to the
         objective found; the better verified controller is kept.
+    balance_rounds : with ``refine``, when the solution's X or Y spreads over more than
+        ``balance_spread`` (singular plants, whose optimum lies at X or Y → ∞), solve again in
+        the plant state coordinates that make X and Y equal and diagonal, up to this many times
+        while the verified norm improves by more than 0.01 %.
     """
 
     margin: float = 1e-7
@@ -91,6 +95,8 @@ class LmiOptions:
     max_iter: int = 200
     time_scaling: bool = True
     refine: bool = True
+    balance_rounds: int = 6
+    balance_spread: float = 1e4
     verbose: bool = False
 
 
@@ -349,6 +355,9 @@ def _synthesize(P, nmeas, ncon, nz_inf, nz2, *, objective, gamma_max=None, nu_ma
             f, gamma, Q, nu2_scale = _solve_problem(cond, scaling, nz_inf, nz2, objective, gmax, nmax,
                                                     weight, region, options, margin, method, solves,
                                                     penalty_weight)
+            solution = {"X": np.array(f.X.value), "Y": np.array(f.Y.value), "cond": cond, "scaling": scaling,
+                        "zs": zs, "penalty_weight": solves[-1]["penalty_weight"],
+                        "objective": solves[-1]["objective"], "trace_term": solves[-1]["trace_term"]}
             gamma_bound = float(np.sqrt(max(gamma.value, 0.0))) / s_inf if gamma is not None else None
             nu_bound = float(np.sqrt(max(np.trace(Q.value), 0) / nu2_scale)) / s_2 if Q is not None else None
             try:
@@ -366,7 +375,7 @@ def _synthesize(P, nmeas, ncon, nz_inf, nz2, *, objective, gamma_max=None, nu_ma
                 if gamma_max is not None and check.gamma > gamma_max * (1 + BOUND_TOLERANCE):
                     raise SynthesisError(f"{method}: the solver stalled: its controller has γ = {check.gamma:.6g} "
                                          f"> gamma_max = {gamma_max:.6g}")
-                return K, check, gamma_bound, nu_bound
+                return K, check, gamma_bound, nu_bound, solution
             except SynthesisError:
                 if margin * 100 > options.max_pp_margin:
                     raise
@@ -391,12 +400,40 @@ def _synthesize(P, nmeas, ncon, nz_inf, nz2, *, objective, gamma_max=None, nu_ma
                     best = refined
             except SynthesisError:
                 pass
+        return balance(best) if options.refine else best
+
+    def balance(best):
+        """Singular plants: their optimum lies at X or Y → ∞, where the interior-point solve
+        stalls in the given coordinates. Re-solve in the state coordinates that balance the
+        solution found (T⁻¹ Y T⁻ᵀ = Tᵀ X T = Σ), while the verified norm improves."""
+        for _ in range(options.balance_rounds):
+            sol = best[4]
+            spread = max(_spread(sol["X"]), _spread(sol["Y"]))
+            if not spread > options.balance_spread:
+                break
+            T = _balancing_transform(sol["X"], sol["Y"])
+            if T is None:
+                break
+            weight = sol["penalty_weight"]
+            if weight > 0:   # the penalty keeps its share of the objective in the new coordinates
+                weight = options.penalty * max(abs(sol["objective"]), 1e-300) / max(
+                    float(np.trace(T.T @ sol["X"] @ T) + np.trace(np.linalg.solve(T, np.linalg.solve(T, sol["Y"]).T)))
+                    / len(T), 1e-300)
+            try:
+                candidate = attempt(_transform_states(sol["cond"], T), sol["scaling"], sol["zs"], weight)
+            except SynthesisError:
+                break
+            if not _score(candidate, objective) < _score(best, objective) * (1 - 1e-4):
+                if _score(candidate, objective) <= _score(best, objective):
+                    best = candidate
+                break
+            best = candidate
         return best
 
     try:
         t_first = time.perf_counter()
         try:
-            K, check, gamma_bound, nu_bound = solve_scaled((1.0, 1.0))
+            K, check, gamma_bound, nu_bound, _ = solve_scaled((1.0, 1.0))
         except SynthesisError as exc:
             # A stall is often a badly scaled objective (norms of hundreds beside the −I of w):
             # where a solve is cheap, try the performance outputs scaled down by decades.
@@ -404,7 +441,7 @@ def _synthesize(P, nmeas, ncon, nz_inf, nz2, *, objective, gamma_max=None, nu_ma
                 raise
             for z in (1e-1, 1e-2, 1e-3):
                 try:
-                    K, check, gamma_bound, nu_bound = solve_scaled((z, z))
+                    K, check, gamma_bound, nu_bound, _ = solve_scaled((z, z))
                     break
                 except SynthesisError:
                     continue
@@ -417,8 +454,8 @@ def _synthesize(P, nmeas, ncon, nz_inf, nz2, *, objective, gamma_max=None, nu_ma
         if options.refine and max(abs(np.log10(z)) for z in zs) > 1.0 and all(np.isfinite(zs)):
             try:
                 scaled = solve_scaled(zs)
-                if _score(scaled, objective) <= _score((K, check, gamma_bound, nu_bound), objective):
-                    K, check, gamma_bound, nu_bound = scaled
+                if _score(scaled, objective) <= _score((K, check, gamma_bound, nu_bound, None), objective):
+                    K, check, gamma_bound, nu_bound, _ = scaled
             except SynthesisError:
                 pass
     except SynthesisError as exc:
@@ -451,8 +488,34 @@ def _scale_outputs(p: Partition, nz_inf, zs):
     return Partition(p.A, p.B1, p.B2, d * p.C1, p.C2, d * p.D11, d * p.D12, p.D21, p.D22)
 
 
+def _spread(M):
+    e = np.linalg.eigvalsh(0.5 * (M + M.T))
+    return np.inf if e[0] <= 0 else e[-1] / e[0]
+
+
+def _balancing_transform(X, Y):
+    """T with T⁻¹ Y T⁻ᵀ = Tᵀ X T = Σ (diagonal): Y enters the LMIs as A Y (it transforms like a
+    controllability Gramian), X as X A (like an observability one). None if X or Y is not
+    positive definite."""
+    try:
+        Ly = np.linalg.cholesky(0.5 * (Y + Y.T))
+        Lx = np.linalg.cholesky(0.5 * (X + X.T))
+    except np.linalg.LinAlgError:
+        return None
+    _, sv, Vt = np.linalg.svd(Lx.T @ Ly)
+    if not sv.min() > 0:
+        return None
+    return Ly @ Vt.T @ np.diag(sv ** -0.5)
+
+
+def _transform_states(p: Partition, T):
+    """The plant in state coordinates x = T x̃ (the controller, an I/O object, is unchanged)."""
+    Ti = np.linalg.inv(T)
+    return Partition(Ti @ p.A @ T, Ti @ p.B1, Ti @ p.B2, p.C1 @ T, p.C2 @ T, p.D11, p.D12, p.D21, p.D22)
+
+
 def _score(attempt, objective):
-    _, check, _, _ = attempt
+    _, check, _, _, _ = attempt
     if objective == "h2":
         return check.nu
     if objective == "hinf":
