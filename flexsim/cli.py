@@ -692,17 +692,25 @@ def _run_one(spec, arm, K, record, args, reference, out, recorder=None):
     options = RunOptions(duration_s=args.duration, rate_hz=args.rate, noise_std_rad=args.noise,
                          seed=args.seed, torque_limit_nm=args.torque_limit, disturbance=dist,
                          delay_samples=getattr(args, "delay_samples", 0))
+    # With a recording process, the linear twin is computed there, beside the recording.
+    twin_there = recorder is not None and bool(out)
     try:
-        result = run_closed_loop(spec, arm, K, reference, options)
+        result = run_closed_loop(spec, arm, K, reference, options, linear_twin=not twin_there)
         error = None
     except SimulationDiverged as exc:
         result, error = exc.trace, exc
     if out:
         title = f"flexsim {record.get('name', 'run')}"
-        if recorder is None or not recorder.record(result, out, title):
+        recorded = recorder.record(result, out, title, twin=(spec, K) if twin_there else None) if recorder else None
+        if recorded is None:
             from .record import record_run
+            from .sim import with_linear_twin
 
+            if twin_there:
+                result = with_linear_twin(result, spec, K)
             record_run(result, out, title=title)
+        else:
+            result = recorded
     return result, error
 
 

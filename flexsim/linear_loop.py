@@ -79,8 +79,8 @@ def discretize_controller(K, rate_hz, method="tustin"):
 
     ``K`` is anything with A, B, C, D (a ``control.StateSpace`` or a
     :class:`~flexsim.controller_files.ControllerMatrices`). Tustin is computed here, as
-    ``scipy.signal.cont2discrete`` does it (the bilinear transform, α = 1/2), so a run need not
-    import python-control; other methods go through ``control.c2d``.
+    ``scipy.signal.cont2discrete`` does it (the bilinear transform, α = 1/2), with numpy only, so a
+    run need not import python-control or scipy; other methods go through ``control.c2d``.
     """
     A, B, C, D = (np.atleast_2d(np.asarray(M, float)) for M in (K.A, K.B, K.C, K.D))
     dt = 1.0 / rate_hz
@@ -91,13 +91,11 @@ def discretize_controller(K, rate_hz, method="tustin"):
         return tuple(np.asarray(M, float) for M in (Kd.A, Kd.B, Kd.C, Kd.D))
     if A.size == 0:
         return np.zeros((0, 0)), np.zeros((0, D.shape[1])), np.zeros((D.shape[0], 0)), D.copy()
-    import scipy.linalg
-
     n = A.shape[0]
     ima = np.eye(n) - 0.5 * dt * A
-    Ad = scipy.linalg.solve(ima, np.eye(n) + 0.5 * dt * A)
-    Bd = scipy.linalg.solve(ima, dt * B)
-    Cd = scipy.linalg.solve(ima.T, C.T).T
+    Ad = np.linalg.solve(ima, np.eye(n) + 0.5 * dt * A)
+    Bd = np.linalg.solve(ima, dt * B)
+    Cd = np.linalg.solve(ima.T, C.T).T
     Dd = D + 0.5 * (C @ Bd)
     return Ad, Bd, Cd, Dd
 

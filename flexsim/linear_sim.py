@@ -7,7 +7,6 @@ while the matrix exponential of [[A, B], [0, 0]]·dt gives the exact ZOH discret
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg
 
 __all__ = ["zoh_discretize", "simulate_zoh"]
 
@@ -18,6 +17,8 @@ def zoh_discretize(A, B, dt_s):
     E = np.zeros((n + m, n + m))
     E[:n, :n] = A
     E[:n, n:] = B
+    import scipy.linalg      # here, not at import: a run's parent process never needs it
+
     F = scipy.linalg.expm(E * dt_s)
     return F[:n, :n], F[:n, n:]
 

@@ -15,7 +15,6 @@ from pathlib import Path
 import mujoco
 import mujoco.rollout
 import numpy as np
-import scipy.linalg
 
 from .errors import SimulationDiverged, SpecError
 
@@ -165,7 +164,11 @@ class MujocoArm:
             K[:, j] = -(forces(q0 + dq, 0 * dq) - forces(q0 - dq, 0 * dq)) / (2 * eps)
             D[:, j] = -(forces(q0, dq) - forces(q0, -dq)) / (2 * eps)
         K = 0.5 * (K + K.T)
-        w2, phi = scipy.linalg.eigh(K, M)
+        # K φ = ω² M φ through M = L Lᵀ (what LAPACK's sygv does; numpy only: a run's model
+        # build calls this, and scipy.linalg costs 0.15 s of start-up).
+        L_inv = np.linalg.inv(np.linalg.cholesky(M))
+        w2, v = np.linalg.eigh(L_inv @ K @ L_inv.T)
+        phi = L_inv.T @ v
         omega = np.sqrt(np.clip(w2[2:], 0, None))
         return MujocoLinearization(q0, M, K, D, omega, phi[:, 2:])
 

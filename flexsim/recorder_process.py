@@ -1,8 +1,10 @@
 """A recording writer forked at the start of ``flexsim run``, so that importing the recording
-library (rerun-sdk: about 0.35 s, more than a third of a short run's start-up) happens on the
-second core while this process imports MuJoCo and simulates. The finished :class:`RunResult`
-goes to it through a pipe; it writes the ``.rrd`` with :func:`flexsim.record.record_run` (atomic,
-as always) and answers with ``None`` or the error.
+library (rerun-sdk: about 0.35 s, more than a third of a short run's start-up) and the FEM stack
+(scipy) happens on the second core while this process imports MuJoCo and simulates. The finished
+:class:`RunResult` goes to it through a pipe; it adds the linear FEM twin if asked
+(:func:`flexsim.sim.with_linear_twin`), writes the ``.rrd`` with
+:func:`flexsim.record.record_run` (atomic, as always) and answers with the error or None and the
+twin.
 
 POSIX only (``os.fork``); :func:`start` returns None elsewhere, or if the fork fails, and the
 caller writes the recording itself. Fork happens before numpy, MuJoCo or any thread exists.
@@ -22,23 +24,26 @@ class RecorderProcess:
     def __init__(self, pid, to_child, from_child):
         self.pid, self._to_child, self._from_child = pid, to_child, from_child
 
-    def record(self, result, path, title):
-        """Have the child write ``path``; returns True when written, False if the child is gone
-        (the caller then records in-process, which reports any real error itself)."""
+    def record(self, result, path, title, twin=None):
+        """Have the child write ``path`` — after adding the linear twin of ``twin = (spec,
+        controller)`` if given. Returns the result as recorded (with its twin), or None if the
+        child is gone (the caller then does it all in-process, which reports any real error)."""
         try:
             with os.fdopen(self._to_child, "wb") as f:
-                pickle.dump((result, str(path), title), f, protocol=pickle.HIGHEST_PROTOCOL)
+                pickle.dump((result, str(path), title, twin), f, protocol=pickle.HIGHEST_PROTOCOL)
             with os.fdopen(self._from_child, "rb") as f:
-                reply = pickle.load(f)
-        except (EOFError, BrokenPipeError, OSError, pickle.UnpicklingError):
-            return False
+                error, linear, linear_metrics = pickle.load(f)
+        except (EOFError, BrokenPipeError, OSError, pickle.UnpicklingError, ValueError, TypeError):
+            return None
         finally:
             self._reap()
-        if reply is not None:
+        if error is not None:
             from .errors import FlexsimError
 
-            raise FlexsimError(f"writing the recording {path}: {reply}")
-        return True
+            raise FlexsimError(f"writing the recording {path}: {error}")
+        import dataclasses
+
+        return dataclasses.replace(result, linear=linear, linear_metrics=linear_metrics)
 
     def cancel(self):
         """No recording after all: the child sees the pipe close and exits without writing."""
@@ -78,18 +83,20 @@ def start():
         os.close(to_child_w)
         os.close(from_child_r)
         from . import record                            # the import this process exists to overlap
-        from . import sim                               # noqa: F401 - what unpickling the result needs
+        from . import fem, sim                          # noqa: F401 - unpickling the result, the twin
 
         with os.fdopen(to_child_r, "rb") as f:
             try:
-                result, path, title = pickle.load(f)
+                result, path, title, twin = pickle.load(f)
             except EOFError:                            # cancelled, or the parent is gone
                 os._exit(0)
         try:
+            if twin is not None:
+                result = sim.with_linear_twin(result, *twin)
             record.record_run(result, path, title=title)
-            reply = None
+            reply = (None, result.linear, result.linear_metrics)
         except Exception as exc:                        # noqa: BLE001 - sent to the parent, which reports it
-            reply = f"{type(exc).__name__}: {exc}"
+            reply = (f"{type(exc).__name__}: {exc}", None, None)
         with os.fdopen(from_child_w, "wb") as f:
             pickle.dump(reply, f)
         status = 0

@@ -20,14 +20,13 @@ import mujoco
 import numpy as np
 
 from .errors import SimulationDiverged, SpecError
-from .fem import arm_fem
 from .linear_loop import controller_layout, discretize_controller, simulate_sampled_loop
 from .lockstep import LoopInputs, run_lockstep
 from .metrics import manoeuvre_metrics
 from .mujoco_arm import RUNAWAY_DEFLECTION, MujocoArm
 
 __all__ = ["Reference", "RunOptions", "RunResult", "TorqueDisturbance", "ClosedLoopRun", "run_closed_loop",
-           "run_closed_loops", "prepare_run", "rigid_shape"]
+           "run_closed_loops", "prepare_run", "with_linear_twin", "rigid_shape"]
 
 
 @dataclass(frozen=True)
@@ -223,7 +222,8 @@ def _finish(run, inputs, trace, linear_twin):
     every = max(1, int(options.shape_every))
     sel = np.arange(0, n, every)
     shapes = _shapes(arm, trace.shape_qpos)
-    linear, lin_metrics = _linear_twin(spec, inputs, reference, options, t, ref) if linear_twin and n > 1 else ({}, {})
+    linear, lin_metrics = (_linear_twin(spec, inputs.controller, inputs.measures_v_tip, reference, options, t, ref)
+                           if linear_twin and n > 1 else ({}, {}))
     metrics = (manoeuvre_metrics(t, theta, v_tip, tau, reference.start_rad, reference.target_rad,
                                  reference.end_time_s) if n > 1 else {})
     stable = trace.failed_at is None
@@ -237,12 +237,27 @@ def _finish(run, inputs, trace, linear_twin):
                            "integrator": mujoco.mjtIntegrator(arm.model.opt.integrator).name[6:].lower()})
 
 
-def _linear_twin(spec, inputs, reference, options, t, ref):
+def with_linear_twin(result: RunResult, spec, controller) -> RunResult:
+    """``result`` (run with ``linear_twin=False``) with its linear FEM twin and the twin's metrics:
+    the same numbers as a run with the twin (``flexsim run`` computes it in its recording process)."""
+    import dataclasses
+
+    options, reference, t = result.options, result.reference_spec, result.time_s
+    if len(t) < 2:
+        return result
+    linear, metrics = _linear_twin(spec, discretize_controller(controller, options.rate_hz),
+                                   controller_layout(controller), reference, options, t, result.reference)
+    return dataclasses.replace(result, linear=linear, linear_metrics=metrics)
+
+
+def _linear_twin(spec, Kd, measures_v_tip, reference, options, t, ref):
     """The FEM plant under the same sampled controller, reference, disturbance and delay."""
+    from .fem import arm_fem          # here: the FEM (and scipy) load only when a twin is asked for
+
     with np.errstate(over="ignore", invalid="ignore"):           # an unstable twin grows to inf: reported
         fem = arm_fem(spec, reference.start_rad)
-        theta_l, v_l, tau_l = simulate_sampled_loop(fem.state_matrices(), inputs.controller, ref, t[1] - t[0],
-                                                    reference.start_rad, inputs.measures_v_tip,
+        theta_l, v_l, tau_l = simulate_sampled_loop(fem.state_matrices(), Kd, ref, t[1] - t[0],
+                                                    reference.start_rad, measures_v_tip,
                                                     disturbance=options.disturbance_torque(t),
                                                     delay_samples=options.delay_samples)
         metrics = manoeuvre_metrics(t, theta_l, v_l, tau_l, reference.start_rad, reference.target_rad,

@@ -116,29 +116,33 @@ def test_run_cli_json(tmp_path, capsys):
     assert data["stable"] is True and out.exists()
 
 
-@pytest.mark.parametrize("forked", [True, False])
-def test_run_records_through_the_forked_writer_or_in_process(forked, tmp_path, capsys, monkeypatch):
-    """`flexsim run` hands its result to a writer forked at start (rerun's import overlaps the
-    run); without one it records itself. The same recording either way, and no child left."""
+def test_run_records_through_the_forked_writer_or_in_process(tmp_path, capsys, monkeypatch):
+    """`flexsim run` hands its result to a writer forked at start (rerun's and the FEM's imports
+    overlap the run; the linear twin is computed there); without one it does both itself. The same
+    recording and the same twin either way, and the writer is reaped, also on an error."""
     import os
 
     from flexsim import recorder_process
 
-    started = []
     real_start = recorder_process.start
-
-    def start():
-        handle = real_start() if forked else None
-        started.append(handle)
-        return handle
-    monkeypatch.setattr(recorder_process, "start", start)
-    out = tmp_path / "r.rrd"
-    assert main(["run", "--controller", str(ROOT / "controllers" / "pd.npz"), "--duration", "0.3",
-                 "--move-time", "0.1", "--out", str(out), "--json"]) == 0
-    assert read_recording(out)["/signals/theta1/mujoco"]["rows"] == 300
-    assert main(["run", "--controller", str(tmp_path / "nope.npz"), "--out", str(tmp_path / "x.rrd")]) == 2
-    assert not (tmp_path / "x.rrd").exists()
-    assert len(started) == 2 and all((h is not None) == forked for h in started)
+    summaries, started = {}, []
+    for forked in (True, False):
+        def start():
+            handle = real_start() if forked else None
+            started.append(handle)
+            return handle
+        monkeypatch.setattr(recorder_process, "start", start)
+        out = tmp_path / f"r{forked}.rrd"
+        assert main(["run", "--controller", str(ROOT / "controllers" / "pd.npz"), "--duration", "0.3",
+                     "--move-time", "0.1", "--out", str(out), "--json"]) == 0
+        summaries[forked] = json.loads(capsys.readouterr().out)
+        rec = read_recording(out)
+        assert rec["/signals/theta1/mujoco"]["rows"] == 300 and rec["/signals/theta1/linear"]["rows"] == 300
+        assert main(["run", "--controller", str(tmp_path / "nope.npz"), "--out", str(tmp_path / "x.rrd")]) == 2
+        assert not (tmp_path / "x.rrd").exists()
+    assert summaries[True]["linear"] == summaries[False]["linear"] and summaries[True]["linear"]
+    assert summaries[True]["theta1"] == summaries[False]["theta1"]
+    assert [h is not None for h in started] == [True, True, False, False]
     for handle in filter(None, started):                       # recorded, or cancelled on the error: reaped
         with pytest.raises(ChildProcessError):
             os.waitpid(handle.pid, os.WNOHANG)
