@@ -19,10 +19,8 @@ import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import control  # noqa: E402
-import numpy as np  # noqa: E402
 
 from flexsim.errors import SynthesisError  # noqa: E402
 from flexsim.synthesis import h2syn_lmi, hinf_norm, hinfsyn_lmi  # noqa: E402
