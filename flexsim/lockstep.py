@@ -93,9 +93,76 @@ def run_lockstep(runs, nthread=1):
         groups.setdefault((r.substeps, float(r.arm.timestep_s), sig), []).append(i)
     traces = [None] * len(runs)
     for idx in groups.values():
-        for i, trace in zip(idx, _run_group([runs[i] for i in idx], nthread)):
+        group = [runs[i] for i in idx]
+        for i, trace in zip(idx, _run_one(group[0]) if len(group) == 1 else _run_group(group, nthread)):
             traces[i] = trace
     return traces
+
+
+def _run_one(run):
+    """A group of one arm: the same arithmetic as :func:`_run_group` — the same einsum on a
+    one-row array, the same steps, since a rollout steps exactly as ``mj_step`` does — without
+    the batch's array bookkeeping (about 10 % of a single run's time). Tests hold the two to the
+    same bits."""
+    arm, m = run.arm, run.arm.model
+    substeps, n = run.substeps, run.nsamples
+    i1, i2 = int(arm.shoulder), int(arm.elbow)
+    dof1, dof2 = (int(m.jnt_dofadr[m.joint(j).id]) for j in ("shoulder", "elbow"))
+    v_adr = int(arm._v_tip + 1)
+    Ad, Bd, Cd, Dd = run.controller
+    nk = Ad.shape[0]
+    step = np.block([[Ad, Bd], [Cd, Dd]])
+    z = np.zeros((1, step.shape[1]))
+    meas_ref = run.measured_reference
+    dist = run.disturbance
+    limit = run.torque_limit_nm
+    every = max(1, int(run.shape_every))
+    runaway = RUNAWAY_DEFLECTION * arm.link2_length_m
+    theta = np.zeros((n, 2))
+    v_tip = np.zeros(n)
+    torque = np.zeros((n, 2))
+    shape_qpos = []
+    held = np.zeros(2)
+    d = mujoco.MjData(m)
+    d.qpos[:] = run.start_qpos
+    mujoco.mj_forward(m, d)
+    v_meas = d.sensordata[v_adr]
+    h = float(m.opt.timestep)
+    failed_at = None
+    for k in range(n):
+        q = d.qpos
+        theta[k, 0] = z[0, nk] = q[i1]
+        theta[k, 1] = z[0, nk + 1] = q[i2]
+        if k % every == 0:
+            shape_qpos.append(q.copy())
+        z[0, nk] = meas_ref[k, 0] - z[0, nk]
+        z[0, nk + 1] = meas_ref[k, 1] - z[0, nk + 1]
+        if run.measures_v_tip:
+            z[0, nk + 2] = v_meas
+        out = np.einsum("kj,ij->ki", z, step)
+        z[0, :nk] = out[0, :nk]
+        u = out[0, nk:]
+        if limit is not None:
+            np.clip(u, -limit, limit, out=u)
+        if run.delay_samples:
+            u, held = held, u
+        torque[k] = u
+        d.ctrl[:] = u
+        if dist is not None:
+            d.qfrc_applied[dof1], d.qfrc_applied[dof2] = dist[k]
+        mujoco.mj_step(m, d)                       # the first substep: its sensors are at sample k
+        v_tip[k] = d.sensordata[v_adr]
+        if substeps > 1:
+            mujoco.mj_step(m, d, nstep=substeps - 1)
+        v_meas = d.sensordata[v_adr]
+        if k % CHECK_EVERY == 0:
+            if not (abs(v_meas) < runaway and abs(d.time - (k + 1) * substeps * h) < 1e-6):
+                failed_at = max(k - CHECK_EVERY + 1, 0)
+                break
+    kept = n if failed_at is None else failed_at
+    rows = shape_qpos[:(kept + every - 1) // every]
+    return [LoopTrace(theta[:kept].copy(), v_tip[:kept].copy(), torque[:kept].copy(),
+                      np.array(rows).reshape(len(rows), m.nq), failed_at)]
 
 
 def _run_group(runs, nthread):
