@@ -5,7 +5,8 @@ controller for all the arms that use it — and one ``mujoco.rollout`` call then
 over the physics substeps of every arm, in C (over threads if asked). ``einsum`` computes each
 row on its own, and a rollout steps each arm exactly as ``mj_step`` would, so an arm's numbers do
 not depend on which other arms share its batch: a case run alone, in a batch of 64, in another
-process or on a Dask worker gives the same bits (tested).
+process or on a Dask worker gives the same bits (tested). A group of one arm takes a lean path
+(:func:`_run_one`: the same einsum, ``mj_step`` instead of a rollout, no batch bookkeeping).
 
 This module knows MuJoCo and arrays only. :mod:`flexsim.sim` prepares the runs (references,
 noise, discretized controllers), and turns the traces into results (linear twin, metrics, shapes).
