@@ -4,9 +4,9 @@ The controller is discretized at the sample rate (Tustin); at every sample it re
 angles (and v_tip if its design measures it) from the simulation, with optional seeded sensor
 noise, and its torques are held (zero-order hold, optional limits, optional one-sample
 computation delay) over the physics substeps, which run in C. The loop itself is
-:mod:`flexsim.lockstep` (many arms at once, or one on its lean path: the same bits). Nothing else happens in the
-loop: shapes, metrics, the linear twin and recordings are computed afterwards from the stored
-arrays.
+:mod:`flexsim.lockstep` (many arms at once, or one on its lean path: the same bits).
+Nothing else happens in the loop: shapes, metrics, the linear twin and recordings are computed
+afterwards from the stored arrays.
 
 v_tip as the controller reads it at sample k is the sensor of the last physics substep before
 it (one substep, ``1/(rate·substeps)`` s, old); v_tip as recorded is the sensor at the sample.
