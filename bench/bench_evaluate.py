@@ -6,7 +6,8 @@ Prints, all measured in this one run (OPENBLAS_NUM_THREADS=1, set before numpy l
 
 1. lock-step batch cost as a ratio to the bare ``mj_step`` cost of the same physics steps (one
    C call per arm, ``mj_step(m, d, nstep=N)``), single thread: the loop alone, then with the linear
-   twin and the row's metrics (what ``evaluate`` does per case);
+   twin and the row's metrics (what ``evaluate`` does per case); the three interleaved, best of
+   ``--repeat`` each;
 2. runs per hour of 5 s manoeuvres through ``evaluate`` on ``--workers`` processes (accurate
    physics, the recommended controller), and what 1,000 runs would take;
 3. the same with ``--fast`` (MuJoCo ``discrete`` at 1 ms, ``--fast-controller``, by default the
@@ -88,6 +89,7 @@ def main():
     parser.add_argument("--runs", type=int, default=64, help="5 s manoeuvres per throughput measurement")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--batch", type=int, default=16)
+    parser.add_argument("--repeat", type=int, default=3, help="interleaved repeats of part 1 (best of each)")
     parser.add_argument("--controller", default=str(ROOT / "controllers" / "recommended.npz"))
     parser.add_argument("--fast-controller", default=str(ROOT / "controllers" / "h2.npz"))
     args = parser.parse_args()
@@ -97,9 +99,13 @@ def main():
     # 1. Lock-step batch against bare mj_step, single thread.
     suite = five_second_suite(args.batch)
     runs = [case_run(args.controller, c, suite.arm_spec) for c in suite.cases]
-    t_bare = bare_cost(runs)
-    t_loop, _ = timed(lambda: run_closed_loops(runs, linear_twin=False))
-    t_rows, _ = timed(lambda: run_cases([(args.controller, c) for c in suite.cases], suite.arm_spec))
+    # Interleaved, best of --repeat each: this machine's speed drifts within minutes.
+    t_bare = t_loop = t_rows = math.inf
+    for _ in range(args.repeat):
+        t_bare = min(t_bare, bare_cost(runs))
+        t_loop = min(t_loop, timed(lambda: run_closed_loops(runs, linear_twin=False))[0])
+        t_rows = min(t_rows, timed(lambda: run_cases([(args.controller, c) for c in suite.cases],
+                                                     suite.arm_spec))[0])
     steps = sum(prepare_run(r).nsamples * prepare_run(r).substeps for r in runs)
     print(f"1. lock-step batch of {len(runs)} × 5 s arms ({steps} physics steps, {1e6 * t_bare / steps:.1f} µs each "
           f"bare), one thread:")
