@@ -910,7 +910,8 @@ def _cmd_evaluate(args):
     from pathlib import Path
 
     from .atomic import write_text_atomic
-    from .evaluation import evaluate, fast_path_error, load_suite, report_markdown
+    from .evaluation import evaluate, load_suite, report_markdown
+    from .evaluation.runner import check_fast_path
     from .evaluation.report import plot_boxes, plot_workspace, record_worst_cases
     from .evaluation.runner import _check_controllers, print_progress
 
@@ -938,20 +939,13 @@ def _cmd_evaluate(args):
         # The fast path must earn its place: per controller, a few cases on both paths first.
         print("--fast: checking the discrete integrator against the accurate path on 3 cases per controller …",
               file=sys.stderr, flush=True)
-        fast, refused = [], []
-        for c in controllers:
-            e = fast_path_error(c, suite)
-            fast.append(e)
+
+        def show(e):
             print(f"  {e['controller']}: joint angles within {e['max_theta_diff_rad']:.2g} rad, tip deflection within "
                   f"{100 * e['max_tip_diff_rel']:.2g} % of its peak, settling times within "
                   f"{e['max_settling_diff_s']:.2g} s ({', '.join(e['cases'])})"
                   + ("" if e["agree"] else f"; OUTCOME DIFFERS on {', '.join(e['disagree'])}"), file=sys.stderr)
-            if not e["agree"]:
-                refused.append(e)
-        if refused:
-            raise SpecError("--fast is not a valid stand-in for " + ", ".join(e["controller"] for e in refused)
-                            + ": on the discrete integrator a case ends differently from the accurate path "
-                            "(stable/settled); evaluate it without --fast")
+        fast = check_fast_path(controllers, suite, report=show)
     rows = evaluate(controllers, suite, out, workers=workers, progress=print_progress, scheduler=args.scheduler,
                     fast=args.fast, batch=args.batch)
     files = []

@@ -30,8 +30,8 @@ from ..errors import FlexsimError, SpecError
 from ..strict_json import dumps
 from .suite import Case, Suite
 
-__all__ = ["run_case", "run_cases", "evaluate", "load_rows", "fast_path_error", "SETTLE_TOL_RAD",
-           "FAST_TIMESTEP_S", "DEFAULT_BATCH"]
+__all__ = ["run_case", "run_cases", "evaluate", "load_rows", "fast_path_error", "check_fast_path",
+           "SETTLE_TOL_RAD", "FAST_TIMESTEP_S", "DEFAULT_BATCH"]
 
 #: A joint is settled when its error stays below this (0.01°).
 SETTLE_TOL_RAD = 1.7e-4
@@ -208,6 +208,12 @@ def _chunks(todo, size):
     return [todo[i:i + size] for i in range(0, len(todo), size)]
 
 
+def _batch_size(ncases, batch, workers):
+    """Batches of at most ``batch``, and enough of them (4 per worker) to keep every worker busy
+    to the end."""
+    return max(1, min(batch, math.ceil(ncases / (4 * workers))))
+
+
 def evaluate(controllers, suite: Suite, out, workers=1, progress=None, scheduler=None, fast=False,
              batch=DEFAULT_BATCH):
     """Every case of ``suite`` for every controller; rows written as their batch finishes, cases
@@ -249,8 +255,7 @@ def evaluate(controllers, suite: Suite, out, workers=1, progress=None, scheduler
         for items in _chunks(todo, max(1, batch)):
             finished(items, run_cases(items, suite.arm_spec, fast))
     else:
-        # Enough batches to keep every process busy to the end (4 per worker at least).
-        size = max(1, min(batch, math.ceil(len(todo) / (4 * workers))))
+        size = _batch_size(len(todo), batch, workers)
         # Processes fork from this one and share its BLAS setting (one thread, set by the CLI).
         with ProcessPoolExecutor(max_workers=workers) as pool:
             futures = {pool.submit(run_cases, items, suite.arm_spec, fast): items for items in _chunks(todo, size)}
@@ -273,8 +278,7 @@ def _on_dask(scheduler, todo, arm_spec, finished, fast, batch):
     except OSError as exc:
         raise SpecError(f"--scheduler {scheduler!r}: no Dask scheduler reachable ({exc})") from None
     try:
-        nworkers = max(1, sum(client.nthreads().values()))
-        size = max(1, min(batch, math.ceil(len(todo) / (4 * nworkers))))
+        size = _batch_size(len(todo), batch, max(1, sum(client.nthreads().values())))
         # Controller and spec files must be readable by the workers (a shared filesystem or the
         # same checkout); pure=False: every batch runs, even two that look alike.
         futures = {client.submit(run_cases, items, str(arm_spec), fast, pure=False, retries=2): items
@@ -310,6 +314,24 @@ def fast_path_error(controller, suite: Suite, ncases=3):
     return {"cases": [c.case_id for c in cases], "controller": Path(controller).stem,
             "timestep_s": fst[0].info["timestep_s"], "max_theta_diff_rad": dth, "max_tip_diff_rel": dtip,
             "max_settling_diff_s": dsettle, "agree": not disagree, "disagree": disagree}
+
+
+def check_fast_path(controllers, suite: Suite, report=None):
+    """``--fast`` must earn its place: :func:`fast_path_error` for every controller (each result
+    passed to ``report`` as it comes); raises :class:`SpecError` naming the controllers whose
+    outcomes change on the fast path. Returns the measurements."""
+    measured = []
+    for c in controllers:
+        e = fast_path_error(c, suite)
+        measured.append(e)
+        if report:
+            report(e)
+    refused = [e["controller"] for e in measured if not e["agree"]]
+    if refused:
+        raise SpecError("--fast is not a valid stand-in for " + ", ".join(refused) + ": on the discrete "
+                        "integrator a case ends differently from the accurate path (stable/settled); evaluate "
+                        "it without --fast")
+    return measured
 
 
 def load_rows(controllers, suite, out, fast=False):
