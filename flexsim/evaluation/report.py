@@ -6,6 +6,7 @@ its batch). Nothing here runs inside a physics loop.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import statistics
 from pathlib import Path
@@ -189,8 +190,7 @@ def record_worst_cases(controllers, rows, suite: Suite, out_dir, fast=False):
         if w is None or w["case_id"] not in cases:
             continue
         run = case_run(c, cases[w["case_id"]], suite.arm_spec, fast)
-        run = type(run)(run.spec, run.arm, run.controller, run.reference,
-                        type(run.options)(**{**run.options.__dict__, "shape_every": 5}))
+        run = dataclasses.replace(run, options=dataclasses.replace(run.options, shape_every=5))
         result = run_closed_loops([run])[0]
         path = Path(out_dir) / f"worst-{Path(c).stem}.rrd"
         record_run(result, path, title=f"flexsim evaluate worst {name} {w['case_id']}")

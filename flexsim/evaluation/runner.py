@@ -261,7 +261,8 @@ def evaluate(controllers, suite: Suite, out, workers=1, progress=None, scheduler
             futures = {pool.submit(run_cases, items, suite.arm_spec, fast): items for items in _chunks(todo, size)}
             for fut in as_completed(futures):
                 finished(futures[fut], fut.result())
-    rows = load_rows(controllers, suite, out, fast)
+    rows = [row for c in controllers for case in suite.cases
+            if (row := _stored_row(out, c, case, keys[(str(c), case.case_id)])) is not None]
     _write_parquet(rows, out / "results.parquet")
     return rows
 
