@@ -369,10 +369,54 @@ def _synth_out(args, name):
     return str(out)
 
 
+def _cmd_synth_robust(args):
+    from pathlib import Path
+
+    from .arm_synthesis import save_controller
+    from .robust_design import DEFAULT_CONDITIONS, LoopCondition, synthesize_robust
+    from .spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+
+    for flag in ("n", "order", "design", "kp", "kd"):
+        if getattr(args, flag) is not None:
+            raise SpecError(f"--{flag} does not apply to --method robust (its options: --reads, --terms, --rate, "
+                            f"--delay-samples, --config)")
+    spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
+    out = _synth_out(args, "robust")
+    if args.rate == 1000.0 and args.delay_samples is None:
+        conditions = DEFAULT_CONDITIONS
+    else:
+        conditions = (LoopCondition(args.rate, args.delay_samples or 0),)
+    print(f"robust structured H∞ design ({args.reads}, {args.terms} terms per joint) for {spec.name} over the grid, "
+          f"loops: {', '.join(c.label() for c in conditions)} (several minutes) ...", file=sys.stderr, flush=True)
+    d = synthesize_robust(spec, measure_v_tip=args.reads == "theta+tip", terms=args.terms, conditions=conditions,
+                          name=Path(out).stem, progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    save_controller(out, d)
+    r = d.record
+    if args.json:
+        _print_json({"name": r["name"], "method": r["method"], "gamma_worst_case": r["robust"]["gamma_worst_case"],
+                     "grid_check": r["robust"]["grid_check"], "controller_gains": r["controller_gains"],
+                     "verification": r["verification"], "file": out, "time_s": r["time_s"]})
+        return 0
+    print(f"{d.name}: worst-case γ {_fmt(r['robust']['gamma_worst_case'])} over {len(r['robust']['per_plant'])} plants")
+    for c in r["robust"]["grid_check"]:
+        print(f"  {LoopCondition(c['rate_hz'], c['delay_samples']).label():<24} stable {c['stable']}/{c['total']}, "
+              f"min ζ(modes 1,2) {_fmt(c['min_zeta_flex12'], '.4f')}, slowest pole {_fmt(c['max_pole_real'], '.4g')} 1/s")
+    g = r["controller_gains"]
+    print(f"  high-frequency gain {g['hf_gain_nm_rad'][0]:.3g} / {g['hf_gain_nm_rad'][1]:.3g} N·m/rad, DC stiffness "
+          f"{g['dc_stiffness_nm_rad'][0]:.3g} / {g['dc_stiffness_nm_rad'][1]:.3g} N·m/rad")
+    print(f"  {r['time_s']:.1f} s; wrote {out}")
+    return 0
+
+
 def _cmd_synth(args):
     from .arm_synthesis import COLLOCATED_METHODS, save_controller, synthesize, synthesize_collocated
     from .design import load_design_spec
     from .spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+
+    if args.method == "robust":
+        return _cmd_synth_robust(args)
+    if args.delay_samples is not None or args.reads != "theta+tip" or args.terms != 4:
+        raise SpecError("--delay-samples, --reads and --terms apply to --method robust only")
 
     if args.method in COLLOCATED_METHODS:
         if args.n is not None or args.order is not None or args.design is not None:
@@ -435,9 +479,17 @@ def _cmd_synth(args):
 def _register_synth(add):
     p = add("synth", "Synthesize an arm controller: H2, H∞ or mixed H2/H∞ by LMI, the collocated PD baseline, or "
                      "the multi-model tuned collocated design; each verified on the spec's own full-order FEM.")
-    p.add_argument("--method", required=True, choices=["h2", "hinf", "mixed", "pd", "tuned"],
+    p.add_argument("--method", required=True, choices=["h2", "hinf", "mixed", "pd", "tuned", "robust"],
                    help="h2 | hinf | mixed (LMI, the paper's designs), pd (collocated PD baseline), tuned "
-                        "(collocated multi-term controller tuned over θ2 × payload × E, sampled: the recommended design)")
+                        "(collocated multi-term controller tuned on pole targets over θ2 × payload × E at 1 kHz), "
+                        "robust (structured H∞ over the model set, sampled, with the computation delay)")
+    p.add_argument("--reads", choices=["theta", "theta+tip"], default="theta+tip",
+                   help="robust: what the controller measures (default theta+tip: joint angles and v_tip)")
+    p.add_argument("--terms", type=_bounded(int, 1, 6), default=4, metavar="N",
+                   help="robust: derivative/lead terms per joint (default 4)")
+    p.add_argument("--delay-samples", type=int, choices=(0, 1), default=None, metavar="0|1",
+                   help="robust: design for one loop (--rate, this delay) instead of the default three "
+                        "(1 kHz with a one-sample delay, 500 Hz, 1 kHz)")
     p.add_argument("--rate", type=_rate, default=1000.0, metavar="HZ",
                    help="sample rate of the sampled-data verification (and of the pd/tuned design); default 1000")
     p.add_argument("--kp", type=_pair, metavar="K1,K2", help="pd: proportional gains, N·m/rad (default 1,1)")
@@ -600,8 +652,11 @@ def _cmd_robust(args):
         if i % 22 == 0 or i == n:
             print(f"  {i}/{n} points", file=sys.stderr, flush=True)
 
-    rep = robustness_grid(spec, K, grid, rate_hz=args.rate, progress=progress)
-    data = rep.to_dict() | {"controller": args.controller, "time_s": time.perf_counter() - t0}
+    from .loop_analysis import controller_gains
+
+    rep = robustness_grid(spec, K, grid, rate_hz=args.rate, progress=progress, delay_samples=args.delay_samples)
+    data = rep.to_dict() | {"controller": args.controller, "time_s": time.perf_counter() - t0,
+                            "controller_gains": controller_gains(K, args.rate)}
     if args.plot:
         from .plots import plot_robustness
 
@@ -617,10 +672,15 @@ def _cmd_robust(args):
         summ = data[key]
         if not summ:
             continue
-        label = key if key == "continuous" else f"sampled at {summ['rate_hz']:g} Hz"
+        label = key if key == "continuous" else f"sampled at {summ['rate_hz']:g} Hz" + (
+            f", {summ['delay_samples']}-sample delay" if summ.get("delay_samples") else "")
         extra = f", max |z| {summ['max_abs_z']:.6f}" if key == "sampled" else ""
         print(f"  {label:<20} stable {summ['stable']}/{summ['total']}, min ζ(modes 1,2) "
               f"{_fmt(summ['min_zeta_flex12'], '.4f')}, slowest pole Re {_fmt(summ['max_pole_real'], '.4g')} 1/s{extra}")
+    g = data["controller_gains"]
+    print(f"  controller: high-frequency gain {_fmt(g['hf_gain_nm_rad'][0], '.3g')} / {_fmt(g['hf_gain_nm_rad'][1], '.3g')} "
+          f"N·m/rad, DC stiffness {_fmt(g['dc_stiffness_nm_rad'][0], '.3g')} / {_fmt(g['dc_stiffness_nm_rad'][1], '.3g')} "
+          f"N·m/rad (shoulder / elbow)")
     print(f"  ({data['time_s']:.1f} s)" + (f"; heat map: {args.plot}" if args.plot else ""))
     return 0
 
@@ -634,6 +694,8 @@ def _register_robust(add):
                                                                               "(default 1000)")
     p.add_argument("--grid", type=_grid, metavar="'theta2=.. payload=.. e=..'",
                    help="default 'theta2=-150:150:30deg payload=0,0.05,0.1,0.2 e=0.8,1,1.2' (132 points)")
+    p.add_argument("--delay-samples", type=int, choices=(0, 1), default=0, metavar="0|1",
+                   help="1: a one-sample computation delay in the sampled loop")
     p.add_argument("--plot", metavar="FILE.png", help="heat map over θ2 × payload")
     p.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
     p.set_defaults(func=_cmd_robust)

@@ -33,12 +33,14 @@ import scipy.optimize
 
 from .errors import SpecError, SynthesisError
 from .fem import arm_fem
+from .linear_loop import discretize_controller
 from .linear_sim import zoh_discretize
-from .loop_analysis import FLEX_MODES_REPORTED, _analyze, arm_variant
+from .loop_analysis import FLEX_MODES_REPORTED, analyze_loop_matrix, arm_variant, sampled_loop_matrix
 from .spec import ArmSpec
+from .synthesis.structures import Structure
 
 __all__ = ["JointGains", "CollocatedGains", "collocated_controller", "pd_controller", "PlantSet",
-           "TuningTargets", "tune_collocated", "tune_over_grid", "tune_pd"]
+           "TuningTargets", "tune_collocated", "tune_over_grid", "tune_pd", "CollocatedStructure"]
 
 
 @dataclass(frozen=True)
@@ -137,10 +139,11 @@ class PlantSet:
     Tustin discretization and one eigenvalue problem per plant.
     """
 
-    def __init__(self, spec: ArmSpec, points, rate_hz, theta1_rad=math.pi / 6):
+    def __init__(self, spec: ArmSpec, points, rate_hz, theta1_rad=math.pi / 6, delay_samples=0):
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise SpecError(f"rate {rate_hz!r} Hz: must be a finite number > 0")
         self.rate_hz = float(rate_hz)
+        self.delay_samples = int(delay_samples)
         self.points = [tuple(p) for p in points]
         self.plants = []
         for th2, m, e in self.points:
@@ -154,29 +157,19 @@ class PlantSet:
         """A plant set of some of these plants, sharing their discretizations."""
         out = PlantSet.__new__(PlantSet)
         out.rate_hz = self.rate_hz
+        out.delay_samples = self.delay_samples
         out.points = [self.points[i] for i in indices]
         out.plants = [self.plants[i] for i in indices]
         return out
 
     def analyze(self, K):
         """LoopAnalysis of K (continuous, inputs e) on every plant, sampled."""
-        Ad, Bd, Cd, Dd = _tustin(*(np.asarray(M, float) for M in (K.A, K.B, K.C, K.D)), 1.0 / self.rate_hz)
-        return [self._one(Ad, Bd, Cd, Dd, p) for p in self.plants]
+        Kd = discretize_controller(K, self.rate_hz)
+        return [self._one(Kd, p) for p in self.plants]
 
-    def _one(self, Ad, Bd, Cd, Dd, plant):
+    def _one(self, Kd, plant):
         Phi, Gam, Cm, omega = plant
-        Acl = np.block([[Phi + Gam @ Dd @ Cm, Gam @ Cd], [Bd @ Cm, Ad]])
-        return _analyze(Acl, omega, self.rate_hz)
-
-
-def _tustin(A, B, C, D, T):
-    """Tustin discretization (the same map as control.c2d(..., 'tustin'), in other state coordinates)."""
-    n = A.shape[0]
-    if n == 0:
-        return A, B, C, D
-    I = np.eye(n)
-    M = np.linalg.inv(I - 0.5 * T * A)
-    return M @ (I + 0.5 * T * A), np.sqrt(T) * M @ B, np.sqrt(T) * C @ M, D + 0.5 * T * C @ M @ B
+        return analyze_loop_matrix(sampled_loop_matrix(Phi, Gam, Cm, Kd, self.delay_samples), omega, self.rate_hz)
 
 
 @dataclass(frozen=True)
@@ -393,3 +386,111 @@ def tune_over_grid(spec: ArmSpec, rate_hz, grid=None, targets: TuningTargets = T
     return gains, {"iterations": iterations, "rounds": history, "time_s": time.perf_counter() - t0,
                    "targets": targets.to_dict(), "rate_hz": float(rate_hz),
                    "final_set": [list(p) for p in points + [nominal]], "grid_met": not history[-1]["grid_misses"]}
+
+
+# --- the collocated structure for flexsim.synthesis.hinfstruct -----------------------------------
+
+#: Start of the robust designs (4 terms per joint): one derivative term below the pole cap for
+#: the flexible modes, slow lead terms that damp the rigid modes with a payload, kp that keeps
+#: the unloaded arm fast; high-frequency gain 36 / 7.4 N·m/rad.
+ROBUST_START = CollocatedGains(JointGains(1.0, (0.015, 0.01, 0.3, 0.1), (1800.0, 100.0, 20.0, 5.0)),
+                               JointGains(0.5, (0.003, 0.002, 0.06, 0.02), (1800.0, 100.0, 20.0, 5.0)))
+
+
+def _spread_start(terms, max_pole):
+    """As many terms as asked: poles spread from below the cap down to 2 rad/s."""
+    poles = tuple(float(p) for p in np.geomspace(0.9 * max_pole, 2.0, terms))
+    return CollocatedGains(JointGains(1.0, tuple(0.2 / (1 + p / 50) for p in poles), poles),
+                           JointGains(0.5, tuple(0.05 / (1 + p / 50) for p in poles), poles))
+
+
+class CollocatedStructure(Structure):
+    """The collocated multi-term controller as a :class:`~flexsim.synthesis.Structure`.
+
+    Parameters are logarithms of kp and of each derivative term's gain and pole per joint (the
+    order of :func:`_x_from_gains`), so every term stays positive real. Bounds carry the design
+    rules: ``kp ≥ dc_stiffness_nm_rad`` (static stiffness against a load) and every derivative
+    pole ``≤ max_pole_rad_s`` (no pole far above the sample rate: such a pole only adds noise gain).
+
+    With ``tip_feedback`` the controller also reads v_tip (its third input, m) and adds, per joint,
+    ``k_tip·s/(s/p_tip + 1)·v_tip`` (tip-rate feedback; k_tip signed, in N·m·s/m).
+    """
+
+    def __init__(self, terms=3, dc_stiffness_nm_rad=0.33, max_pole_rad_s=2000.0, tip_feedback=False,
+                 start: CollocatedGains = None):
+        self.terms = int(terms)
+        self.dc_min = float(dc_stiffness_nm_rad)
+        self.max_pole = float(max_pole_rad_s)
+        self.tip = bool(tip_feedback)
+        self.nmeas = 3 if self.tip else 2
+        self.ncon = 2
+        self.per = 1 + 2 * self.terms
+        self.nparams = 2 * self.per + (4 if self.tip else 0)
+        self.name = f"collocated ({self.terms} derivative terms per joint{', tip-rate feedback' if self.tip else ''})"
+        self.start = start
+
+    def gains(self, x):
+        return _gains_from_x(np.asarray(x, float)[:2 * self.per], (self.terms, 0))
+
+    def tip_terms(self, x):
+        """(k_tip per joint in N·m·s/m, p_tip per joint in rad/s), or None."""
+        if not self.tip:
+            return None
+        t = np.asarray(x, float)[2 * self.per:]
+        return (10.0 * t[0], 10.0 * t[1]), (float(np.exp(t[2])), float(np.exp(t[3])))
+
+    def matrices(self, x):
+        g = self.gains(x)
+        mats = [_joint_matrices(j) for j in (g.shoulder, g.elbow)]
+        A, B, C, D = (scipy.linalg.block_diag(*[m[i] for m in mats]) for i in range(4))
+        if not self.tip:
+            return A, B, C, D
+        (k1, k2), (p1, p2) = self.tip_terms(x)
+        n = A.shape[0]
+        A2 = scipy.linalg.block_diag(A, np.diag([-p1, -p2]))
+        B2 = np.zeros((n + 2, 3))
+        B2[:n, :2] = B
+        B2[n:, 2] = 1.0
+        C2 = np.hstack([C, np.diag([-k1 * p1 * p1, -k2 * p2 * p2])])
+        D2 = np.hstack([D, [[k1 * p1], [k2 * p2]]])
+        return A2, B2, C2, D2
+
+    def initial(self, rng=None):
+        start = self.start or DEFAULT_START
+        if _terms(start) != (self.terms, 0):
+            start = ROBUST_START if self.terms == 4 else _spread_start(self.terms, self.max_pole)
+        g = CollocatedGains(*(JointGains(max(j.kp_nm_rad, self.dc_min * 1.05), j.derivative_nms_rad,
+                                         tuple(min(p, 0.9 * self.max_pole) for p in j.poles_rad_s))
+                              for j in (start.shoulder, start.elbow)))
+        x = _x_from_gains(g)
+        if self.tip:
+            x = np.concatenate([x, [0.0, 0.0, math.log(300.0), math.log(300.0)]])
+        if rng is not None:
+            x = x + rng.normal(scale=0.3, size=x.size)
+        lo, hi = self.bounds()
+        return np.clip(x, lo + 1e-9, hi - 1e-9)
+
+    def bounds(self):
+        lo, hi = [], []
+        for _ in range(2):
+            lo.append(math.log(self.dc_min))
+            hi.append(math.log(100.0))
+            for _ in range(self.terms):
+                lo += [math.log(1e-6), math.log(0.5)]
+                hi += [math.log(10.0), math.log(self.max_pole)]
+        if self.tip:
+            lo += [-20.0, -20.0, math.log(10.0), math.log(10.0)]
+            hi += [20.0, 20.0, math.log(self.max_pole), math.log(self.max_pole)]
+        return np.array(lo), np.array(hi)
+
+    def describe(self, x):
+        d = {"structure": self.name, "gains": self.gains(x).to_dict()}
+        if self.tip:
+            (k1, k2), (p1, p2) = self.tip_terms(x)
+            d["tip_feedback"] = {"gain_nms_m": [float(k1), float(k2)], "pole_rad_s": [float(p1), float(p2)]}
+        return d
+
+    def controller(self, x, name="K_robust"):
+        A, B, C, D = self.matrices(x)
+        inputs = ["e1", "e2", "v_tip"] if self.tip else ["e1", "e2"]
+        return control.ss(A, B, C, D, inputs=inputs, outputs=["tau1", "tau2"], name=name)

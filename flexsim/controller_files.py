@@ -23,6 +23,8 @@ __all__ = ["save_controller", "load_controller", "portable_source", "run_arm_spe
            "COLLOCATED_METHODS"]
 
 COLLOCATED_METHODS = ("pd", "tuned")
+#: Methods whose record names the arm spec the controller is made for (and run on by default).
+ARM_SPEC_METHODS = COLLOCATED_METHODS + ("robust",)
 _ROOT = PROJECT_ROOT
 
 
@@ -31,7 +33,7 @@ def run_arm_spec_path(record):
     made for, as its record names it; the LMI designs run on the damped paper preset."""
     from .spec import DAMPED_ARM_SPEC_PATH
 
-    if record.get("method") in COLLOCATED_METHODS and record.get("arm_spec"):
+    if record.get("method") in ARM_SPEC_METHODS and record.get("arm_spec"):
         p = _ROOT / record["arm_spec"]
         if p.is_file():
             return p

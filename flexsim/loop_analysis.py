@@ -28,7 +28,7 @@ from .linear_loop import controller_layout, discretize_controller, measurement_m
 from .linear_sim import zoh_discretize
 from .spec import ArmSpec
 
-__all__ = ["LoopAnalysis", "analyze_loop", "loop_matrices", "GridSpec", "robustness_grid", "arm_variant",
+__all__ = ["LoopAnalysis", "analyze_loop", "loop_matrices", "sampled_loop_matrix", "analyze_loop_matrix", "controller_gains", "GridSpec", "robustness_grid", "arm_variant",
            "RobustnessReport", "nominal_report", "FLEX_MODES_REPORTED"]
 
 #: Flexible modes whose nearest closed-loop pole is reported.
@@ -86,7 +86,7 @@ def _controller_matrices(K):
     return tuple(np.asarray(M, float) for M in (K.A, K.B, K.C, K.D))
 
 
-def loop_matrices(plant, K, rate_hz=None):
+def loop_matrices(plant, K, rate_hz=None, delay_samples=0):
     """State matrix of the plant × controller loop (u = K(r − θ)), continuous or sampled.
 
     Parameters
@@ -97,18 +97,67 @@ def loop_matrices(plant, K, rate_hz=None):
         Continuous controller, inputs e (and v_tip), outputs τ.
     rate_hz : float, optional
         Sample the loop: exact ZOH of the plant, Tustin controller (as the MuJoCo runs do).
+    delay_samples : {0, 1}
+        1: a one-sample computation delay (the torque computed at sample k is applied over
+        [t_k+1, t_k+2)); the held torque is a state of the loop. Sampled loops only.
     """
     A, B, C = (np.asarray(M, float) for M in (plant.A, plant.B, plant.C))
     Cm, _ = measurement_matrices(C, controller_layout(K))
     if rate_hz is None:
+        if delay_samples:
+            raise SpecError("a computation delay needs a sampled loop (give a rate)")
         Ak, Bk, Ck, Dk = _controller_matrices(K)
         return np.block([[A + B @ Dk @ Cm, B @ Ck], [Bk @ Cm, Ak]])
     Phi, Gam = zoh_discretize(A, B, 1.0 / rate_hz)
+    return sampled_loop_matrix(Phi, Gam, Cm, discretize_controller(K, rate_hz), delay_samples)
+
+
+def sampled_loop_matrix(Phi, Gam, Cm, Kd, delay_samples=0):
+    """Sample-to-sample state matrix of the ZOH plant (Φ, Γ) under the discrete controller
+    Kd = (Ad, Bd, Cd, Dd) reading y = Cm x, with or without a one-sample computation delay."""
+    Ad, Bd, Cd, Dd = Kd
+    if not delay_samples:
+        return np.block([[Phi + Gam @ Dd @ Cm, Gam @ Cd], [Bd @ Cm, Ad]])
+    n, nk, nu = Phi.shape[0], Ad.shape[0], Gam.shape[1]
+    return np.block([[Phi, np.zeros((n, nk)), Gam], [Bd @ Cm, Ad, np.zeros((nk, nu))],
+                     [Dd @ Cm, Cd, np.zeros((nu, nu))]])
+
+
+def controller_gains(K, rate_hz, points=4000):
+    """What a controller does to encoder noise and to a load, per joint.
+
+    Returns
+    -------
+    dict
+        ``hf_gain_nm_rad``: per joint, the largest gain from the angle errors to its torque
+        (2-norm of its row of K over the e inputs) over the Nyquist band of the Tustin-sampled
+        controller, (0, π·rate]; ``dc_stiffness_nm_rad``: per joint, 1/(K(0)⁻¹)ⱼⱼ, the load
+        torque per radian of static deflection (inf: integral action; 0: no stiffness).
+    """
     Ad, Bd, Cd, Dd = discretize_controller(K, rate_hz)
-    return np.block([[Phi + Gam @ Dd @ Cm, Gam @ Cd], [Bd @ Cm, Ad]])
+    w = np.linspace(0.0, math.pi, points)
+    z = np.exp(1j * w)
+    n = Ad.shape[0]
+    if n:
+        X = np.linalg.solve(z[:, None, None] * np.eye(n) - Ad, np.broadcast_to(Bd, (z.size,) + Bd.shape))
+        Kf = Cd @ X + Dd
+    else:
+        Kf = np.broadcast_to(Dd, (z.size,) + Dd.shape)
+    Ke = Kf[:, :, :2]
+    hf = np.sqrt((np.abs(Ke) ** 2).sum(axis=2)).max(axis=0)
+    A, B, C, D = _controller_matrices(K)
+    try:
+        K0 = (D - C @ np.linalg.solve(A, B))[:, :2] if A.size else D[:, :2]
+        dc = 1.0 / np.diag(np.linalg.inv(K0))
+    except np.linalg.LinAlgError:
+        dc = np.full(2, math.inf)
+    return {"hf_gain_nm_rad": [float(v) for v in hf], "dc_stiffness_nm_rad": [float(v) for v in dc],
+            "rate_hz": float(rate_hz)}
 
 
-def _analyze(Acl, omega_modes, rate_hz):
+def analyze_loop_matrix(Acl, omega_modes, rate_hz):
+    """LoopAnalysis of a closed-loop state matrix (continuous, or sampled at ``rate_hz``): stability,
+    slowest pole, and the damping of the poles nearest the flexible modes ``omega_modes``."""
     ev = np.linalg.eigvals(Acl)
     if not np.all(np.isfinite(ev)):
         return LoopAnalysis(False, math.inf, math.inf if rate_hz else None, [math.nan] * len(omega_modes),
@@ -142,16 +191,17 @@ def _analyze(Acl, omega_modes, rate_hz):
     return LoopAnalysis(bool(stable), float(max_re), max_abs_z, zetas, omegas, rate_hz, ev)
 
 
-def analyze_loop(spec: ArmSpec, K, rate_hz=None, theta_rad=None, fem=None) -> LoopAnalysis:
+def analyze_loop(spec: ArmSpec, K, rate_hz=None, theta_rad=None, fem=None, delay_samples=0) -> LoopAnalysis:
     """Analyse controller K on the FEM plant of ``spec`` at ``theta_rad`` (default: the spec's
-    initial angles), in continuous time or sampled at ``rate_hz``.
+    initial angles), in continuous time or sampled at ``rate_hz`` (with ``delay_samples`` of
+    computation delay).
 
     The plant is the spec's own full-order FEM model (its elements, its damping), no more.
     """
     fem = fem or arm_fem(spec, theta_rad)
     plant = fem.state_space()
     omega = fem.modes.omega_rad_s[:FLEX_MODES_REPORTED]
-    return _analyze(loop_matrices(plant, K, rate_hz), omega, rate_hz)
+    return analyze_loop_matrix(loop_matrices(plant, K, rate_hz, delay_samples), omega, rate_hz)
 
 
 def nominal_report(spec: ArmSpec, K, rate_hz=1000.0):
@@ -199,13 +249,24 @@ class GridSpec:
                     yield float(th2), float(m), float(e)
 
 
-def arm_variant(spec: ArmSpec, payload_kg, e_factor):
-    """The spec with its payload mass replaced and both links' Young's modulus scaled (a grid point)."""
+def arm_variant(spec: ArmSpec, payload_kg, e_factor, hub_inertia_kg_m2=None, armature_factor=1.0,
+                stiffness_damping_s=None):
+    """The spec with its payload mass replaced and both links' Young's modulus scaled (a grid
+    point); optionally its hub inertia and stiffness damping replaced and both motors' armature
+    scaled (the suite's parameter spread). The one definition of an arm variant."""
     links = {}
     for name in ("link1", "link2"):
         link = getattr(spec, name)
         links[name] = type(link)(**{**link.__dict__, "youngs_modulus_pa": link.youngs_modulus_pa * e_factor})
-    return spec.replace(payload_mass_kg=payload_kg, **links)
+    changes = dict(payload_mass_kg=payload_kg, **links)
+    if hub_inertia_kg_m2 is not None:
+        changes["hub_inertia_kg_m2"] = hub_inertia_kg_m2
+    if stiffness_damping_s is not None:
+        changes["stiffness_damping_s"] = stiffness_damping_s
+    if armature_factor != 1.0:
+        changes["shoulder_armature_kg_m2"] = spec.shoulder_armature_kg_m2 * armature_factor
+        changes["elbow_armature_kg_m2"] = spec.elbow_armature_kg_m2 * armature_factor
+    return spec.replace(**changes)
 
 
 @dataclass(frozen=True)
@@ -216,6 +277,7 @@ class RobustnessReport:
     rate_hz: float | None
     points: list            # dicts: theta2_rad, payload_kg, e_factor, continuous, sampled (LoopAnalysis)
     arm_spec: str
+    delay_samples: int = 0
 
     def summary(self, which):
         rows = [p[which] for p in self.points if p.get(which) is not None]
@@ -228,6 +290,7 @@ class RobustnessReport:
         if which == "sampled":
             out["max_abs_z"] = _finite(max(r.max_abs_z for r in rows))
             out["rate_hz"] = self.rate_hz
+            out["delay_samples"] = self.delay_samples
         out["points"] = [{"theta2_rad": p["theta2_rad"], "payload_kg": p["payload_kg"], "e_factor": p["e_factor"],
                           "stable": p[which].stable, "margin": _finite(p[which].margin),
                           "max_pole_real": _finite(p[which].max_pole_real),
@@ -240,8 +303,9 @@ class RobustnessReport:
 
 
 def robustness_grid(spec: ArmSpec, K, grid: GridSpec = GridSpec(), rate_hz=1000.0, continuous=True,
-                    progress=None) -> RobustnessReport:
-    """Analyse K at every grid point, continuous and (if ``rate_hz``) sampled.
+                    progress=None, delay_samples=0) -> RobustnessReport:
+    """Analyse K at every grid point, continuous and (if ``rate_hz``) sampled (with
+    ``delay_samples`` of computation delay in the sampled loop).
 
     Payload and E replace the spec's payload mass and scale both links' Young's modulus; every
     other field, the damping law included, is the spec's own.
@@ -259,11 +323,12 @@ def robustness_grid(spec: ArmSpec, K, grid: GridSpec = GridSpec(), rate_hz=1000.
             fem = arm_fem(arm_variant(spec, m, e), (grid.theta1_rad, th2))
             plant = fem.state_space()
             omega = fem.modes.omega_rad_s[:FLEX_MODES_REPORTED]
-            done[key] = (_analyze(loop_matrices(plant, K), omega, None) if continuous else None,
-                         _analyze(loop_matrices(plant, K, rate_hz), omega, rate_hz) if rate_hz else None)
+            done[key] = (analyze_loop_matrix(loop_matrices(plant, K), omega, None) if continuous else None,
+                         analyze_loop_matrix(loop_matrices(plant, K, rate_hz, delay_samples), omega, rate_hz) if rate_hz
+                         else None)
         row = {"theta2_rad": th2, "payload_kg": m, "e_factor": e}
         row["continuous"], row["sampled"] = done[key]
         points.append(row)
         if progress:
             progress(i + 1, n)
-    return RobustnessReport(grid, rate_hz, points, spec.name)
+    return RobustnessReport(grid, rate_hz, points, spec.name, delay_samples)

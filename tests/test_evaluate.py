@@ -18,6 +18,7 @@ from flexsim.evaluation.suite import suite_from_dict
 
 ROOT = Path(__file__).resolve().parent.parent
 REC = str(ROOT / "controllers" / "recommended.npz")
+TUNED = str(ROOT / "controllers" / "tuned.npz")
 PD = str(ROOT / "controllers" / "pd.npz")
 
 SMALL = """
@@ -185,13 +186,13 @@ def test_fast_path_is_measured_and_refused_where_it_changes_outcomes(suite_file,
     pd = fast_path_error(PD, suite)
     assert pd["agree"] and pd["timestep_s"] == pytest.approx(1e-3)
     assert 0 < pd["max_theta_diff_rad"] < 0.05                  # different physics numerics, same outcomes
-    # The recommended design's fast collocated loop diverges on the discrete integrator at 1 ms
+    # The tuned design's fast collocated loop diverges on the discrete integrator at 1 ms
     # (measured: at every step from 1.25e-4 s up), where the accurate path holds it.
-    rec = fast_path_error(REC, suite)
+    rec = fast_path_error(TUNED, suite)
     assert not rec["agree"]
-    assert main(["evaluate", "--controllers", f"{PD},{REC}", "--suite", str(suite_file), "--fast",
+    assert main(["evaluate", "--controllers", f"{PD},{TUNED}", "--suite", str(suite_file), "--fast",
                  "--out", str(tmp_path / "f")]) == 2
-    assert "not a valid stand-in for recommended" in capsys.readouterr().err
+    assert "not a valid stand-in for tuned" in capsys.readouterr().err
     fast = evaluate([PD], suite, tmp_path / "fast", fast=True)
     assert all(r["fast"] for r in fast)
     with pytest.raises(SpecError, match="fast path"):           # an accurate resume must not mix in fast rows

@@ -36,6 +36,11 @@ __all__ = ["run_case", "run_cases", "evaluate", "load_rows", "fast_path_error", 
 #: A joint is settled when its error stays below this (0.01°).
 SETTLE_TOL_RAD = 1.7e-4
 
+#: Version of what a row means; part of every row's key, so a resumed evaluation never mixes rows
+#: of two meanings. 2: under a torque budget success means stable and settled with the torque
+#: clipped at the budget (``time_at_limit_s`` says how long), not "never touched the budget".
+ROW_VERSION = 2
+
 #: Physics timestep of the fast path (MuJoCo ``discrete`` integrator; lowered to divide the sample period).
 FAST_TIMESTEP_S = 1e-3
 
@@ -50,17 +55,8 @@ def _arm(spec_path, payload_kg, e_factor, beta, hub, armature_factor, fast):
     from ..spec import load_arm_spec
 
     spec = load_arm_spec(spec_path)
-    spec = arm_variant(spec, spec.payload_mass_kg if payload_kg is None else payload_kg, e_factor)
-    changes = {}
-    if beta is not None:
-        changes["stiffness_damping_s"] = beta
-    if hub is not None:
-        changes["hub_inertia_kg_m2"] = hub
-    if armature_factor != 1.0:
-        changes["shoulder_armature_kg_m2"] = spec.shoulder_armature_kg_m2 * armature_factor
-        changes["elbow_armature_kg_m2"] = spec.elbow_armature_kg_m2 * armature_factor
-    if changes:
-        spec = spec.replace(**changes)
+    spec = arm_variant(spec, spec.payload_mass_kg if payload_kg is None else payload_kg, e_factor, hub,
+                       armature_factor, beta)
     options = {"integrator": "discrete", "timestep_s": FAST_TIMESTEP_S} if fast else {}
     return spec, MujocoArm.from_spec(spec, **options)
 
@@ -137,7 +133,11 @@ def _row_values(case, r):
     row = dict(
         error=None if r.stable else r.message,
         stable=bool(r.stable),
-        within_limits=bool(limit is None or peak < 0.999 * limit),
+        # a real motor saturates: the run clips the torque at the budget; the row says how long
+        # the torque sat there, and the case succeeds if the arm still settles, bounded
+        within_limits=bool(limit is None or peak <= limit * (1 + 1e-9)),
+        time_at_limit_s=(float(np.sum(np.any(np.abs(r.torque) >= 0.999 * limit, axis=1)) / case.rate_hz)
+                         if limit is not None and len(r.torque) else 0.0),
         settled=settle is not None,
         settling_time_s=None if settle is None else settle - end,
         final_error_rad=float(err[-1].max()) if len(err) else None,
@@ -168,7 +168,7 @@ def case_key(controller_path, case: Case, arm_spec_path, fast=False):
     import hashlib
 
     text = json.dumps([case.to_dict(), _file_digest(str(controller_path)), _file_digest(str(arm_spec_path)),
-                       bool(fast)], sort_keys=True, default=str)
+                       bool(fast), ROW_VERSION], sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 

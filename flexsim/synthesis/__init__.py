@@ -1,10 +1,14 @@
-"""Generic LMI controller synthesis for any generalized plant (cvxpy + Clarabel), verified.
+"""Generic controller synthesis for any generalized plant, verified: full-order LMIs (cvxpy +
+Clarabel, :mod:`.lmi`) and fixed-structure designs over plant sets (:mod:`.structured`).
 
-See :mod:`.lmi` for the formulation and :mod:`.verify` for the independent checks.
+See :mod:`.verify` for the independent checks.
 """
 
 from .lmi import LmiOptions, PoleRegion, SynthesisResult, h2hinfsyn, h2syn_lmi, hinfsyn_lmi
+from .structured import DampingBand, StructuredOptions, StructuredResult, hinfstruct
+from .structures import FullOrder, Pid, Structure, UserStructure, tustin
 from .verify import closed_loop, h2_norm, hinf_norm, verify
 
 __all__ = ["hinfsyn_lmi", "h2syn_lmi", "h2hinfsyn", "PoleRegion", "LmiOptions", "SynthesisResult",
-           "verify", "closed_loop", "hinf_norm", "h2_norm"]
+           "verify", "closed_loop", "hinf_norm", "h2_norm", "hinfstruct", "StructuredOptions",
+           "StructuredResult", "DampingBand", "Structure", "FullOrder", "Pid", "UserStructure", "tustin"]

@@ -1,4 +1,4 @@
-"""The recommended controller (controllers/recommended.npz) held to issue 8's targets: on the
+"""The tuned collocated controller (controllers/tuned.npz, the recommended one until the robust design) held to issue 8's targets: on the
 spec's own full-order FEM (no added damping) over the 132-point θ2 × payload × E grid, and on
 the nonlinear MuJoCo arm (motor preset, 10 segments, 1 kHz)."""
 
@@ -23,7 +23,7 @@ TOL_RAD = 1.7e-4          # 0.01°
 
 @pytest.fixture(scope="module")
 def recommended():
-    return load_controller(ROOT / "controllers" / "recommended.npz")
+    return load_controller(ROOT / "controllers" / "tuned.npz")
 
 
 @pytest.fixture(scope="module")
@@ -159,7 +159,7 @@ def test_disturbance_option_errors(tmp_path):
 
     for bad in ("1,2,3", "a,b,c,d", "-1,0.05,0.1,0", "0,0,0.1,0", "0,nan,0,0"):
         with pytest.raises(SystemExit) as exc:
-            main(["run", "--controller", str(ROOT / "controllers" / "recommended.npz"), "--disturbance", bad])
+            main(["run", "--controller", str(ROOT / "controllers" / "tuned.npz"), "--disturbance", bad])
         assert exc.value.code == 2
     with pytest.raises(SpecError):
         TorqueDisturbance(0.0, -1.0, (0.1, 0.0))

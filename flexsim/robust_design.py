@@ -1,0 +1,379 @@
+"""The arm's robust designs: the paper's criterion made robust, over the model set, on the loop
+that runs (sampled at the run's rate, with the computation delay).
+
+Generalized plant (one per arm variant and loop condition), discrete, exact ZOH of the spec's own
+full-order FEM (its damping, nothing added)::
+
+    w = [r (2, rad); d (2, input torque / disturbance_nm); n (2, encoder noise / noise_rad)]
+    z = [tracking·(r − θ) (2); effort·τ (2); tip·v_tip (1)]
+    y = r − θ − n  (2)            [+ v_tip (m) for the structure that reads it]
+    u = τ (2)                     (held one sample longer with a computation delay)
+
+r → e is the sensitivity of the paper's mixed-sensitivity criterion; d → v_tip asks the loop to
+damp the flexible modes (cancelling them leaves this channel at the open loop's resonant peaks,
+so nothing is won by notching); n → τ bounds what encoder noise does to the torque. The H∞ norm
+of w → z is minimized over the model set by :func:`flexsim.synthesis.hinfstruct`, subject to hard
+pole constraints (decay rate everywhere and at the nominal point; damping of the poles up to
+between flexible modes 2 and 3) and a bound on the controller's high-frequency gain per joint.
+
+The model set is the robustness grid θ2 × payload × E (±θ2 are one plant: the planar linear arm
+depends on cos θ2), under each loop condition (1 kHz with a one-sample delay, 500 Hz, 1 kHz).
+It is handled as an active set: the design starts on corner points, the whole grid is checked
+under every condition, the points that miss a target join the set, and the design is redone.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import control
+import numpy as np
+
+from .collocated import CollocatedGains, CollocatedStructure, JointGains
+from .errors import SpecError, SynthesisError
+from .fem import arm_fem
+from .linear_sim import zoh_discretize
+from .loop_analysis import GridSpec, arm_variant, controller_gains, robustness_grid
+from .spec import ArmSpec
+from .synthesis.structured import DampingBand, StructuredOptions, hinfstruct
+
+__all__ = ["LoopCondition", "RobustWeights", "RobustTargets", "DEFAULT_CONDITIONS", "arm_generalized_plant",
+           "design_robust", "check_targets", "synthesize_robust"]
+
+
+@dataclass(frozen=True)
+class LoopCondition:
+    """How the loop runs: controller clock and computation delay (samples)."""
+
+    rate_hz: float
+    delay_samples: int = 0
+
+    def __post_init__(self):
+        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
+            raise SpecError(f"loop condition rate {self.rate_hz!r} Hz: must be a finite number > 0")
+        if self.delay_samples not in (0, 1):
+            raise SpecError(f"loop condition delay {self.delay_samples!r} samples: 0 or 1")
+
+    def label(self):
+        return f"{self.rate_hz:g} Hz" + (f", {self.delay_samples}-sample delay" if self.delay_samples else "")
+
+    def to_dict(self):
+        return {"rate_hz": self.rate_hz, "delay_samples": self.delay_samples}
+
+
+#: The loops a controller must hold: a one-sample delay at 1 kHz, a 500 Hz clock, 1 kHz.
+DEFAULT_CONDITIONS = (LoopCondition(1000.0, 1), LoopCondition(500.0, 0), LoopCondition(1000.0, 0))
+
+
+@dataclass(frozen=True)
+class RobustWeights:
+    """Scalings of the robust criterion's channels (see the module notes)."""
+
+    tracking: float = 1.0            # z: per rad of tracking error
+    effort_per_nm: float = 0.05      # z: per N·m of torque
+    tip_per_m: float = 20.0          # z: per m of tip deflection
+    disturbance_nm: float = 0.05     # w: N·m of input torque per unit
+    noise_rad: float = 1e-3          # w: rad of encoder noise per unit
+
+    def to_dict(self):
+        return dict(self.__dict__)
+
+
+@dataclass(frozen=True)
+class RobustTargets:
+    """What a robust design must hold at every grid point under every loop condition (the
+    design itself aims a margin beyond them, see :func:`design_robust`)."""
+
+    decay_rate_1_s: float = 1.0               # slowest pole, every point and condition
+    nominal_decay_rate_1_s: float = 2.0       # at the spec's own configuration
+    zeta: float = 0.05                        # poles up to between flexible modes 2 and 3
+    hf_gain_nm_rad: float = 50.0              # per joint, over the Nyquist band
+    dc_stiffness_nm_rad: float = 0.3          # per joint
+    max_pole_rad_s: float = 2000.0            # derivative poles
+
+    def to_dict(self):
+        return dict(self.__dict__)
+
+
+def _flex_band(fem):
+    w = fem.modes.omega_rad_s
+    return float(math.sqrt(w[1] * w[2])) if len(w) > 2 else math.inf
+
+
+def arm_generalized_plant(fem, condition: LoopCondition, weights: RobustWeights = RobustWeights(),
+                          measure_v_tip=False) -> control.StateSpace:
+    """The discrete generalized plant of one arm variant under one loop condition (module notes)."""
+    A, B, C = fem.state_matrices(("theta1", "theta2", "v_tip"))
+    dt = 1.0 / condition.rate_hz
+    Phi, Gam = zoh_discretize(np.asarray(A, float), np.asarray(B, float), dt)
+    n = Phi.shape[0]
+    Cth, Cv = C[:2], C[2:3]
+    wt, we, wu = weights.tracking, weights.effort_per_nm, weights.tip_per_m
+    wd, wn = weights.disturbance_nm, weights.noise_rad
+    ny = 3 if measure_v_tip else 2
+    if condition.delay_samples:
+        # state [x; τ held]: x⁺ = Φ x + Γ (τ_held + wd d), τ_held⁺ = u
+        Ad = np.block([[Phi, Gam], [np.zeros((2, n)), np.zeros((2, 2))]])
+        Bw = np.block([[np.zeros((n, 2)), wd * Gam, np.zeros((n, 2))], [np.zeros((2, 6))]])
+        Bu = np.vstack([np.zeros((n, 2)), np.eye(2)])
+        pad = np.zeros((1, 2))
+        Cth_, Cv_ = np.hstack([Cth, np.zeros((2, 2))]), np.hstack([Cv, pad])
+    else:
+        Ad = Phi
+        Bw = np.hstack([np.zeros((n, 2)), wd * Gam, np.zeros((n, 2))])
+        Bu = Gam
+        Cth_, Cv_ = Cth, Cv
+    nx = Ad.shape[0]
+    Cz = np.vstack([-wt * Cth_, np.zeros((2, nx)), wu * Cv_])
+    Dzw = np.vstack([np.hstack([wt * np.eye(2), np.zeros((2, 4))]), np.zeros((3, 6))])
+    Dzu = np.vstack([np.zeros((2, 2)), we * np.eye(2), np.zeros((1, 2))])
+    Cy = -Cth_
+    Dyw = np.hstack([np.eye(2), np.zeros((2, 2)), -wn * np.eye(2)])
+    if measure_v_tip:
+        Cy = np.vstack([Cy, Cv_])
+        Dyw = np.vstack([Dyw, np.zeros((1, 6))])
+    Bfull = np.hstack([Bw, Bu])
+    Cfull = np.vstack([Cz, Cy])
+    Dfull = np.block([[Dzw, Dzu], [Dyw, np.zeros((ny, 2))]])
+    inputs = ["r1", "r2", "d1", "d2", "n1", "n2", "tau1", "tau2"]
+    outputs = ["z_e1", "z_e2", "z_tau1", "z_tau2", "z_tip", "e1", "e2"] + (["v_tip"] if measure_v_tip else [])
+    return control.ss(Ad, Bfull, Cfull, Dfull, dt, inputs=inputs, outputs=outputs, name="arm_robust_plant")
+
+
+def _key(point):
+    th2, m, e, *extra = point
+    return (round(math.cos(th2), 9), float(m), float(e)) + tuple(float(v) for v in extra)
+
+
+#: Corners of the suite's parameter spread beyond the grid (hub inertia kg·m², armature factor):
+#: a design that reads v_tip is not collocated, and must be held to them explicitly.
+SPREAD_CORNERS = ((2e-3, 0.7), (2e-3, 1.3), (0.0, 0.7), (0.0, 1.3))
+
+
+@dataclass
+class _ModelSet:
+    spec: ArmSpec
+    conditions: tuple
+    weights: RobustWeights
+    targets: RobustTargets
+    measure_v_tip: bool
+    theta1_rad: float
+    nominal: tuple
+    points: list = field(default_factory=list)
+    plants: list = field(default_factory=list)
+    regions: list = field(default_factory=list)
+    labels: list = field(default_factory=list)
+    _fem: dict = field(default_factory=dict)
+
+    def fem(self, point):
+        k = _key(point)
+        if k not in self._fem:
+            th2, m, e, *extra = point
+            hub, arm = extra if extra else (None, 1.0)
+            self._fem[k] = arm_fem(arm_variant(self.spec, m, e, hub, arm), (self.theta1_rad, th2))
+        return self._fem[k]
+
+    def add(self, point):
+        if any(_key(p) == _key(point) for p in self.points):
+            return False
+        self.points.append(point)
+        fem = self.fem(point)
+        nominal = _key(point) == _key(self.nominal)
+        decay = self.targets.nominal_decay_rate_1_s if nominal else self.targets.decay_rate_1_s
+        band = DampingBand(decay, self.targets.zeta, (0.0, _flex_band(fem)))
+        for c in self.conditions:
+            self.plants.append(arm_generalized_plant(fem, c, self.weights, self.measure_v_tip))
+            self.regions.append(band)
+            self.labels.append({"theta2_rad": point[0], "payload_kg": point[1], "e_factor": point[2],
+                                **({"hub_inertia_kg_m2": point[3], "armature_factor": point[4]}
+                                   if len(point) > 3 else {}), **c.to_dict()})
+        return True
+
+
+def check_targets(spec: ArmSpec, K, conditions=DEFAULT_CONDITIONS, grid: GridSpec = GridSpec(),
+                  targets: RobustTargets = RobustTargets(), margin=1.0, spread=None):
+    """Every grid point under every loop condition against the targets (divided by ``margin``
+    for the hard floor, so margin > 1 checks the issue's own figures).
+
+    Returns
+    -------
+    dict
+        Per condition the stable count, least ζ of modes 1–2, slowest pole (all and nominal),
+        and ``misses``: the grid points (θ2, payload, E) that miss a target; ``gains``: the
+        controller's high-frequency gain and DC stiffness per joint.
+    """
+    nominal = (float(spec.initial_angles_rad[1]), spec.payload_mass_kg, 1.0)
+    out = {"conditions": [], "misses": []}
+    for c in conditions:
+        rep = robustness_grid(spec, K, grid, rate_hz=c.rate_hz, continuous=False, delay_samples=c.delay_samples)
+        summ = rep.summary("sampled")
+        misses, nominal_decay = [], None
+        for p in rep.points:
+            a = p["sampled"]
+            pt = (p["theta2_rad"], p["payload_kg"], p["e_factor"])
+            is_nom = _key(pt) == _key(nominal) and abs(abs(pt[0]) - abs(nominal[0])) < 1e-9
+            decay_target = (targets.nominal_decay_rate_1_s if is_nom else targets.decay_rate_1_s) / margin
+            zeta_ok = a.stable and min(a.zeta_flex[:2]) >= targets.zeta / margin
+            if is_nom:
+                nominal_decay = -a.max_pole_real
+            if not (a.stable and zeta_ok and -a.max_pole_real >= decay_target):
+                misses.append(pt)
+        out["conditions"].append({**c.to_dict(), "stable": summ["stable"], "total": summ["total"],
+                                  "min_zeta_flex12": summ["min_zeta_flex12"],
+                                  "max_pole_real": summ["max_pole_real"], "nominal_decay_rate_1_s": nominal_decay,
+                                  "misses": len(misses)})
+        out["misses"] += [m for m in misses if all(_key(m) != _key(q) for q in out["misses"])]
+    if spread:
+        out["spread"] = _check_spread(spec, K, conditions, grid, targets, spread)
+        out["misses"] += out["spread"]["misses"]
+    out["gains"] = controller_gains(K, max(c.rate_hz for c in conditions))
+    return out
+
+
+def _check_spread(spec, K, conditions, grid, targets, spread):
+    """The spread corners (hub inertia × armature) × payload × E × θ2 of the grid, every
+    condition: stable, ζ and decay targets (no nominal target: these are off-nominal arms)."""
+    from .loop_analysis import analyze_loop
+
+    misses, worst_zeta, worst_decay, n = [], math.inf, math.inf, 0
+    th = sorted({round(abs(a), 12) for a in grid.theta2_rad})
+    for hub, arm in spread:
+        for m in (min(grid.payload_kg), max(grid.payload_kg)):
+            for e in (min(grid.e_factor), max(grid.e_factor)):
+                variant = arm_variant(spec, m, e, hub, arm)
+                for a in th:
+                    fem = arm_fem(variant, (grid.theta1_rad, a))
+                    for c in conditions:
+                        r = analyze_loop(variant, K, c.rate_hz, fem=fem, delay_samples=c.delay_samples)
+                        n += 1
+                        z = min(r.zeta_flex[:2]) if r.stable else -math.inf
+                        worst_zeta, worst_decay = min(worst_zeta, z), min(worst_decay, -r.max_pole_real)
+                        if not (r.stable and z >= targets.zeta and -r.max_pole_real >= targets.decay_rate_1_s):
+                            pt = (a, m, e, hub, arm)
+                            if all(_key(pt) != _key(q) for q in misses):
+                                misses.append(pt)
+    return {"loops": n, "misses": misses, "min_zeta_flex12": worst_zeta, "min_decay_rate_1_s": worst_decay}
+
+
+def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec = GridSpec(),
+                  targets: RobustTargets = RobustTargets(), weights: RobustWeights = RobustWeights(),
+                  measure_v_tip=False, terms=3, start: CollocatedGains = None, rounds=4, add_per_round=6,
+                  options: StructuredOptions | None = None, design_conditions=None, start_x=None, margin=1.03,
+                  spread=None, progress=None):
+    """Robust collocated design (with tip-rate feedback if ``measure_v_tip``) over the grid.
+
+    Returns
+    -------
+    structure, x, info
+        The :class:`~flexsim.collocated.CollocatedStructure`, its parameters, and how the design
+        went: per round the set size, the worst-case γ over the set and the grid misses, the last
+        :class:`~flexsim.synthesis.StructuredResult` as a dict, the final check.
+    """
+    t0 = time.perf_counter()
+    structure = CollocatedStructure(terms, targets.dc_stiffness_nm_rad * margin, targets.max_pole_rad_s,
+                                    tip_feedback=measure_v_tip, start=start)
+    # The design holds every target with ``margin`` to spare, so that the grid points between
+    # the design set's (and the check's own pole assignment) land on the right side.
+    design_targets = RobustTargets(targets.decay_rate_1_s * margin, targets.nominal_decay_rate_1_s * margin,
+                                   targets.zeta * margin, targets.hf_gain_nm_rad / margin,
+                                   targets.dc_stiffness_nm_rad * margin, targets.max_pole_rad_s)
+    nominal = (float(spec.initial_angles_rad[1]), spec.payload_mass_kg, 1.0)
+    # The design set holds the hardest loops (by default all but 1 kHz without delay, which a
+    # controller holding 1 kHz with a delay holds too — the grid check of every round says so).
+    design_conditions = tuple(design_conditions or [c for c in conditions if c.delay_samples or c.rate_hz < max(
+        d.rate_hz for d in conditions)] or conditions)
+    ms = _ModelSet(spec, design_conditions, weights, design_targets, measure_v_tip, grid.theta1_rad, nominal)
+    pay = sorted({min(grid.payload_kg), max(grid.payload_kg)})
+    ef = sorted({min(grid.e_factor), max(grid.e_factor)})
+    th = [0.0, max(abs(a) for a in grid.theta2_rad)]
+    for m in pay:
+        for e in ef:
+            for a in th:
+                ms.add((a, m, e))
+    ms.add(nominal)
+    for hub, arm in (spread or ()):
+        for m in pay:
+            for a in th:
+                ms.add((a, m, 1.0, hub, arm))
+    options = options or StructuredOptions(starts=1, rounds=3, max_iterations=60, grid_points=160)
+    x = None if start_x is None else np.asarray(start_x, float)
+    history = []
+    result = None
+    for r in range(rounds):
+        if progress:
+            progress(f"round {r + 1}: {len(ms.points)} arm variants x {len(design_conditions)} loop conditions "
+                     f"= {len(ms.plants)} plants")  # design conditions
+        result = hinfstruct(ms.plants, structure, structure.nmeas, 2, region=ms.regions,
+                            controller_gain_max=design_targets.hf_gain_nm_rad, controller_gain_inputs=[0, 1],
+                            start=x, options=options)
+        x = result.parameters
+        K = structure.controller(x)
+        check = check_targets(spec, K, conditions, grid, targets, spread=spread)
+        history.append({"set_size": len(ms.points), "plants": len(ms.plants), "gamma": result.gamma,
+                        "parameters": [float(v) for v in x],
+                        "grid_misses": [list(p) for p in check["misses"]],
+                        "conditions": check["conditions"]})
+        if progress:
+            progress(f"  worst-case gamma {result.gamma:.4g}; grid misses: " +
+                     ", ".join(f"{c['misses']} at {LoopCondition(c['rate_hz'], c['delay_samples']).label()}"
+                               for c in check["conditions"]))
+        if not check["misses"]:
+            break
+        added = 0
+        for p in check["misses"]:
+            if added >= add_per_round:
+                break
+            added += ms.add(p)
+        if not added:
+            break
+    info = {"rounds": history, "result": result.to_dict(), "plants": ms.labels, "time_s": time.perf_counter() - t0,
+            "targets": targets.to_dict(), "design_margin": margin, "weights": weights.to_dict(),
+            "conditions": [c.to_dict() for c in conditions],
+            "design_conditions": [c.to_dict() for c in design_conditions], "grid_met": not history[-1]["grid_misses"],
+            "final_check": history[-1]}
+    return structure, x, info
+
+
+def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEFAULT_CONDITIONS,
+                      targets: RobustTargets = RobustTargets(), weights: RobustWeights = RobustWeights(),
+                      grid: GridSpec = GridSpec(), name="robust", start_x=None, progress=None):
+    """:func:`design_robust`, refused unless every grid point meets every target under every
+    loop condition, as an :class:`~flexsim.arm_synthesis.ArmDesign` with its record.
+
+    Raises
+    ------
+    SynthesisError
+        When grid points still miss a target after the rounds (no controller is returned).
+    """
+    import datetime
+
+    from .arm_synthesis import ArmDesign, _versions, portable_source, verification_record
+
+    t0 = time.perf_counter()
+    structure, x, info = design_robust(spec, conditions, grid, targets, weights, measure_v_tip, terms,
+                                       start_x=start_x, progress=progress)
+    if not info["grid_met"]:
+        misses = info["final_check"]["grid_misses"]
+        raise SynthesisError(f"robust: {len(misses)} grid points still miss a target after {len(info['rounds'])} "
+                             f"rounds (first: θ2 = {math.degrees(misses[0][0]):.0f}°, payload {misses[0][1]:g} kg, "
+                             f"E × {misses[0][2]:g}); no controller was written")
+    K = structure.controller(x, name=f"K_{name}")
+    rate = max(c.rate_hz for c in conditions)
+    record = {
+        "name": name, "method": "robust", "controller_order": int(K.nstates), "inputs": list(K.input_labels),
+        "outputs": list(K.output_labels), "rate_hz": rate, **structure.describe(x),
+        "robust": {"gamma_worst_case": info["result"]["gamma"], "criterion": __doc__.split("\n\n")[1].strip(),
+                   "per_plant": [{**lab, "gamma": g} for lab, g in zip(info["plants"], info["result"]["gammas"])],
+                   "rounds": info["rounds"], "targets": info["targets"], "weights": info["weights"],
+                   "conditions": info["conditions"], "design_conditions": info["design_conditions"],
+                   "grid_check": info["final_check"]["conditions"], "time_s": info["time_s"]},
+        "controller_gains": controller_gains(K, rate),
+        "verification": verification_record(spec, K, rate),
+        "time_s": time.perf_counter() - t0,
+        "theta_rad": list(spec.initial_angles_rad), "arm_spec": portable_source(spec.source),
+        "versions": _versions(),
+        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    }
+    return ArmDesign("robust", K, record)
