@@ -33,7 +33,6 @@ import scipy.optimize
 
 from .errors import SpecError, SynthesisError
 from .fem import arm_fem
-from .linear_loop import discretize_controller
 from .linear_sim import zoh_discretize
 from .loop_analysis import FLEX_MODES_REPORTED, analyze_loop_matrix, arm_variant, sampled_loop_matrix
 from .spec import ArmSpec
@@ -164,7 +163,7 @@ class PlantSet:
 
     def analyze(self, K):
         """LoopAnalysis of K (continuous, inputs e) on every plant, sampled."""
-        Kd = discretize_controller(K, self.rate_hz)
+        Kd = _tustin_balanced(*(np.asarray(M, float) for M in (K.A, K.B, K.C, K.D)), 1.0 / self.rate_hz)
         return [self._one(Kd, p) for p in self.plants]
 
     def _one(self, Kd, plant):
@@ -184,6 +183,18 @@ class TuningTargets:
 
     def to_dict(self):
         return dict(self.__dict__)
+
+
+def _tustin_balanced(A, B, C, D, T):
+    """Tustin (the map of :func:`flexsim.linear_loop.discretize_controller`) in the coordinates
+    x̃ = x/√T. The same poles to rounding; kept because the tuning's SLSQP path, and with it the
+    committed ``controllers/tuned.npz`` that a test rebuilds, follows the rounding."""
+    n = A.shape[0]
+    if n == 0:
+        return A, B, C, D
+    I = np.eye(n)
+    M = np.linalg.inv(I - 0.5 * T * A)
+    return M @ (I + 0.5 * T * A), np.sqrt(T) * M @ B, np.sqrt(T) * C @ M, D + 0.5 * T * C @ M @ B
 
 
 def _scores(analyses, targets: TuningTargets):
