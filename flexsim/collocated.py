@@ -401,13 +401,6 @@ def tune_over_grid(spec: ArmSpec, rate_hz, grid=None, targets: TuningTargets = T
 
 # --- the collocated structure for flexsim.synthesis.hinfstruct -----------------------------------
 
-#: Start of the robust designs (4 terms per joint): one derivative term below the pole cap for
-#: the flexible modes, slow lead terms that damp the rigid modes with a payload, kp that keeps
-#: the unloaded arm fast; high-frequency gain 36 / 7.4 N·m/rad.
-ROBUST_START = CollocatedGains(JointGains(1.0, (0.015, 0.01, 0.3, 0.1), (1800.0, 100.0, 20.0, 5.0)),
-                               JointGains(0.5, (0.003, 0.002, 0.06, 0.02), (1800.0, 100.0, 20.0, 5.0)))
-
-
 def _spread_start(terms, max_pole):
     """As many terms as asked: poles spread from below the cap down to 2 rad/s."""
     poles = tuple(float(p) for p in np.geomspace(0.9 * max_pole, 2.0, terms))
@@ -469,7 +462,7 @@ class CollocatedStructure(Structure):
     def initial(self, rng=None):
         start = self.start or DEFAULT_START
         if _terms(start) != (self.terms, 0):
-            start = ROBUST_START if self.terms == 4 else _spread_start(self.terms, self.max_pole)
+            start = _spread_start(self.terms, self.max_pole)
         g = CollocatedGains(*(JointGains(max(j.kp_nm_rad, self.dc_min * 1.05), j.derivative_nms_rad,
                                          tuple(min(p, 0.9 * self.max_pole) for p in j.poles_rad_s))
                               for j in (start.shoulder, start.elbow)))

@@ -87,7 +87,9 @@ class RobustTargets:
     design itself aims a margin beyond them, see :func:`design_robust`)."""
 
     decay_rate_1_s: float = 1.0               # slowest pole, every point and condition
-    nominal_decay_rate_1_s: float = 2.0       # at the spec's own configuration
+    # at the spec's own configuration: the issue asks 2 1/s; the suite's 0.01°-in-1.5 s settling
+    # asks more of the unloaded arm (measured: 31/60 successes at 2 1/s, 51/60 at 3.2 1/s)
+    nominal_decay_rate_1_s: float = 3.2
     zeta: float = 0.05                        # poles up to between flexible modes 2 and 3
     hf_gain_nm_rad: float = 50.0              # per joint, over the Nyquist band
     dc_stiffness_nm_rad: float = 0.3          # per joint
@@ -272,6 +274,18 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
         :class:`~flexsim.synthesis.StructuredResult` as a dict, the final check.
     """
     t0 = time.perf_counter()
+    if start_x is None and targets.nominal_decay_rate_1_s > 2.0 * targets.decay_rate_1_s:
+        # Continuation: the first phase does not reach a fast nominal loop from the default start
+        # (seen: 23 % short at 3.2 1/s), but does from the design with the nominal target at twice
+        # the everywhere target.
+        easier = RobustTargets(targets.decay_rate_1_s, 2.0 * targets.decay_rate_1_s, targets.zeta,
+                               targets.hf_gain_nm_rad, targets.dc_stiffness_nm_rad, targets.max_pole_rad_s)
+        if progress:
+            progress(f"continuation: first with the nominal decay target at {easier.nominal_decay_rate_1_s:g} 1/s")
+        _, start_x, first = design_robust(spec, conditions, grid, easier, weights, measure_v_tip, terms, start, 1,
+                                          add_per_round, options, design_conditions, None, margin, spread, progress)
+        if progress:
+            progress(f"continuation: then {targets.nominal_decay_rate_1_s:g} 1/s from there")
     structure = CollocatedStructure(terms, targets.dc_stiffness_nm_rad * margin, targets.max_pole_rad_s,
                                     tip_feedback=measure_v_tip, start=start)
     # The design holds every target with ``margin`` to spare, so that the grid points between

@@ -25,7 +25,7 @@ def setup():
     spec = load_arm_spec(ROOT / "models" / "two_link_motors.toml")
     heavy = arm_variant(spec, 0.1, 1.0)                         # a payload body the bare arm does not have
     arms = {"bare": (spec, MujocoArm.from_spec(spec)), "heavy": (heavy, MujocoArm.from_spec(heavy))}
-    rec, _ = load_controller(ROOT / "controllers" / "recommended.npz")
+    rec, _ = load_controller(ROOT / "controllers" / "tuned.npz")
     h2, _ = load_controller(ROOT / "controllers" / "h2.npz")   # measures v_tip too
     wild, _ = pd_controller((500.0, 500.0), (5.0, 5.0), 1e5)
     return arms, {"rec": rec, "h2": h2, "wild": wild}
@@ -79,7 +79,7 @@ def test_the_loop_steps_as_mj_step_does(setup):
 def test_one_sample_delay_matches_the_linear_twin(setup):
     """A small step: MuJoCo with the delay agrees with the FEM twin with the delay far better than
     with the twin without it — the two implementations are independent (a held torque in the
-    engine, an augmented state in the twin). And both say the same of the recommended collocated
+    engine, an augmented state in the twin). And both say the same of the tuned collocated
     design: a 1 ms computation delay at 1 kHz destabilizes it (its derivative terms reach 2000 rad/s)."""
     arms, K = setup
     spec, arm = arms["bare"]

@@ -67,10 +67,11 @@ def test_delay_and_rate_change_the_loop_as_expected(spec):
         loop_matrices(fem.state_space(), K, None, 1)
 
 
-def test_committed_robust_controller_holds_the_targets_on_the_full_grid(spec):
+@pytest.mark.parametrize("name", ["robust", "recommended"])
+def test_committed_robust_controllers_hold_the_targets_on_the_full_grid(spec, name):
     """The issue's figures, computed here by the loop analysis (not read from the record): on the
     motor preset's full-order FEM, its own damping, 132 grid points, three loops."""
-    K, record = load_controller(CONTROLLERS_DIR / "robust.npz")
+    K, record = load_controller(CONTROLLERS_DIR / f"{name}.npz")
     assert record["method"] == "robust"
     check = check_targets(spec, K, DEFAULT_CONDITIONS, GridSpec())
     for c in check["conditions"]:
