@@ -136,3 +136,11 @@ def test_user_structure_and_errors():
         hinfstruct(p.system, "pid", p.ny, p.nu)
     with pytest.raises(SynthesisError, match="sample times"):
         hinfstruct([p.system, control.c2d(p.system, 0.1)], 1, p.ny, p.nu)
+
+
+def test_docstring_examples_run():
+    import doctest
+
+    import flexsim.synthesis.structured as module
+
+    assert doctest.testmod(module).failed == 0

@@ -728,7 +728,7 @@ def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=
     Examples
     --------
     >>> import control
-    >>> from flexsim.synthesis import hinfstruct, Pid
+    >>> from flexsim.synthesis import Pid, StructuredOptions, hinfstruct
     >>> G = control.ss([[0.0, 1.0], [0.0, -1.0]], [[0.0], [1.0]], [[1.0, 0.0]], 0)   # 1/(s(s+1))
     >>> # generalized plant: w = (reference r, input disturbance d), z = (e, 0.1 u), y = e
     >>> P = control.ss(G.A, [[0, 0, 0], [0, 1, 1]], [[-1, 0], [0, 0], [-1, 0]],
