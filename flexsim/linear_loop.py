@@ -89,15 +89,9 @@ def discretize_controller(K, rate_hz, method="tustin"):
 
         Kd = control.c2d(control.ss(A, B, C, D), dt, method=method)
         return tuple(np.asarray(M, float) for M in (Kd.A, Kd.B, Kd.C, Kd.D))
-    if A.size == 0:
-        return np.zeros((0, 0)), np.zeros((0, D.shape[1])), np.zeros((D.shape[0], 0)), D.copy()
-    n = A.shape[0]
-    ima = np.eye(n) - 0.5 * dt * A
-    Ad = np.linalg.solve(ima, np.eye(n) + 0.5 * dt * A)
-    Bd = np.linalg.solve(ima, dt * B)
-    Cd = np.linalg.solve(ima.T, C.T).T
-    Dd = D + 0.5 * (C @ Bd)
-    return Ad, Bd, Cd, Dd
+    from .tustin import tustin
+
+    return tustin(A, B, C, D, dt)
 
 
 def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=False, disturbance=None,

@@ -21,26 +21,9 @@ from typing import Callable
 import numpy as np
 
 from ..errors import SynthesisError
+from ..tustin import tustin
 
 __all__ = ["Structure", "FullOrder", "Pid", "UserStructure", "as_structure", "tustin"]
-
-
-def tustin(A, B, C, D, dt_s):
-    """Bilinear (Tustin) discretization x⁺ = Ad x + Bd y, u = Cd x + Dd y, as
-    ``scipy.signal.cont2discrete(..., 'bilinear')`` computes it (numpy only).
-
-    Every stable continuous pole maps inside the unit circle, at any sample time.
-    """
-    A, B, C, D = (np.atleast_2d(np.asarray(M, float)) for M in (A, B, C, D))
-    n = A.shape[0]
-    if n == 0:
-        return np.zeros((0, 0)), np.zeros((0, D.shape[1])), np.zeros((D.shape[0], 0)), D.copy()
-    ima = np.eye(n) - 0.5 * dt_s * A
-    Ad = np.linalg.solve(ima, np.eye(n) + 0.5 * dt_s * A)
-    Bd = np.linalg.solve(ima, dt_s * B)
-    Cd = np.linalg.solve(ima.T, C.T).T
-    Dd = D + 0.5 * (C @ Bd)
-    return Ad, Bd, Cd, Dd
 
 
 class Structure:
