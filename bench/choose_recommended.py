@@ -58,13 +58,11 @@ def main():
     suite = load_suite(args.suite)
     with tempfile.TemporaryDirectory() as out:
         rows = evaluate([Path(c) for c in args.candidates], suite, Path(out))
-    by = defaultdict(list)
+    by = defaultdict(list)                  # rows name the controller by its record's name
     for r in rows:
-        by[r["controller_file"] if "controller_file" in r else r["controller"]].append(r)
-    table = {}
-    for c in args.candidates:
-        name = json.loads(Path(c).with_suffix(".json").read_text()).get("name", Path(c).stem)
-        table[c] = score(by.get(name, []) or by.get(Path(c).stem, []))
+        by[r["controller"]].append(r)
+    table = {c: score(by[json.loads(Path(c).with_suffix(".json").read_text()).get("name", Path(c).stem)])
+             for c in args.candidates}
     for c, s in table.items():
         print(f"{c:<36} {s['success']:>2}/{s['total']}  families ≥ half: {s['families_half']}/{s['families']}  "
               f"median settling {s['median_settling_s']}  {s['per_family']}")

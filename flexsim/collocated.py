@@ -111,10 +111,15 @@ def _joint_matrices(g: JointGains):
     return A, B, C, D
 
 
+def collocated_matrices(gains: CollocatedGains):
+    """(A, B, C, D) of the decentralized controller (e1, e2) → (tau1, tau2), continuous."""
+    mats = [_joint_matrices(g) for g in (gains.shoulder, gains.elbow)]
+    return tuple(scipy.linalg.block_diag(*[m[i] for m in mats]) for i in range(4))
+
+
 def collocated_controller(gains: CollocatedGains, name="K_collocated") -> control.StateSpace:
     """The decentralized controller (e1, e2) → (tau1, tau2) as a continuous state space."""
-    mats = [_joint_matrices(g) for g in (gains.shoulder, gains.elbow)]
-    A, B, C, D = (scipy.linalg.block_diag(*[m[i] for m in mats]) for i in range(4))
+    A, B, C, D = collocated_matrices(gains)
     states = [name for j, g in (("shoulder", gains.shoulder), ("elbow", gains.elbow))
               for name in [f"{j}_d{k + 1}" for k in range(len(g.poles_rad_s))] +
               [f"{j}_lp{k + 1}" for k in range(len(g.lowpass_poles_rad_s))]]
@@ -444,9 +449,7 @@ class CollocatedStructure(Structure):
         return (10.0 * t[0], 10.0 * t[1]), (float(np.exp(t[2])), float(np.exp(t[3])))
 
     def matrices(self, x):
-        g = self.gains(x)
-        mats = [_joint_matrices(j) for j in (g.shoulder, g.elbow)]
-        A, B, C, D = (scipy.linalg.block_diag(*[m[i] for m in mats]) for i in range(4))
+        A, B, C, D = collocated_matrices(self.gains(x))
         if not self.tip:
             return A, B, C, D
         (k1, k2), (p1, p2) = self.tip_terms(x)

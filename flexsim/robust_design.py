@@ -215,7 +215,7 @@ def check_targets(spec: ArmSpec, K, conditions=DEFAULT_CONDITIONS, grid: GridSpe
         for p in rep.points:
             a = p["sampled"]
             pt = (p["theta2_rad"], p["payload_kg"], p["e_factor"])
-            is_nom = _key(pt) == _key(nominal) and abs(abs(pt[0]) - abs(nominal[0])) < 1e-9
+            is_nom = _key(pt) == _key(nominal)          # ±θ2: one plant, so both are nominal
             decay_target = (targets.nominal_decay_rate_1_s if is_nom else targets.decay_rate_1_s) / margin
             zeta_ok = a.stable and min(a.zeta_flex[:2]) >= targets.zeta / margin
             if is_nom:
@@ -282,8 +282,10 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
                                targets.hf_gain_nm_rad, targets.dc_stiffness_nm_rad, targets.max_pole_rad_s)
         if progress:
             progress(f"continuation: first with the nominal decay target at {easier.nominal_decay_rate_1_s:g} 1/s")
-        _, start_x, first = design_robust(spec, conditions, grid, easier, weights, measure_v_tip, terms, start, 1,
-                                          add_per_round, options, design_conditions, None, margin, spread, progress)
+        _, start_x, _ = design_robust(spec, conditions, grid, easier, weights, measure_v_tip, terms, start=start,
+                                      rounds=1, add_per_round=add_per_round, options=options,
+                                      design_conditions=design_conditions, margin=margin, spread=spread,
+                                      progress=progress)
         if progress:
             progress(f"continuation: then {targets.nominal_decay_rate_1_s:g} 1/s from there")
     structure = CollocatedStructure(terms, targets.dc_stiffness_nm_rad * margin, targets.max_pole_rad_s,

@@ -220,3 +220,17 @@ def test_dask_local_cluster_gives_the_same_rows_even_when_a_worker_dies(suite_fi
         rows = evaluate([REC, PD], suite, tmp_path / "dask", scheduler=client, progress=progress, batch=2)
     assert killed
     assert _strip(rows) == _strip(serial)
+
+
+def test_a_clipped_torque_budget_is_a_success_when_the_arm_still_settles():
+    """A real motor saturates: under a 0.2 N·m budget the tuned design's torque sits at the limit
+    during the 60° move, and the case succeeds because the arm settles anyway (it would fail under
+    "never touched the limit"); the row says how long the torque was clipped."""
+    from flexsim.evaluation.runner import run_case
+
+    suite = load_suite(ROOT / "models" / "scenarios" / "standard.toml")
+    case = next(c for c in suite.cases if c.case_id == "limits-001")
+    row = run_case(TUNED, case, suite.arm_spec)
+    assert row["stable"] and row["settled"] and row["success"]
+    assert row["peak_torque_nm"] == pytest.approx(0.2, rel=1e-9)
+    assert row["within_limits"] and 0 < row["time_at_limit_s"] < case.move_time_s + 1e-9

@@ -199,7 +199,7 @@ class _Plant:
 
     def blocks(self, w):
         """(P11, P12, P21, P22) at frequencies w (rad/s), shapes (F, ·, ·), over z∞ rows."""
-        key = (w.size, float(w[0]), float(w[-1]), float(w.sum()))
+        key = w.tobytes()
         if key not in self._blocks:
             n = self.A.shape[0]
             s = self.s(w)
@@ -614,37 +614,42 @@ def _solve_round(prob: _Problem, x0, mode, gamma_max, nu_max, weights):
             g[nx], g[it] = 2 * weights[0] * z[nx], 2 * weights[1] * z[it]
         return g
 
+    def epigraph(values, J, col, bound, z):
+        """Rows t − value ≥ 0 (and bound − t ≥ 0) of the epigraph variable in column ``col``."""
+        rows = [np.clip(z[col] - values, -1e3, 1e3)]
+        jac = np.zeros((values.size, z.size))
+        jac[:, :nx] = -J
+        jac[:, col] = 1.0
+        jacs = [jac]
+        if bound is not None:
+            rows.append(np.array([bound - z[col]]))
+            jb = np.zeros((1, z.size))
+            jb[0, col] = -1.0
+            jacs.append(jb)
+        return rows, jacs
+
+    last = {}
+
     def parts(z):
+        # SLSQP asks for the values and the Jacobian at the same point, one after the other
+        if "z" in last and np.array_equal(last["z"], z):
+            return last["parts"]
         x = z[:nx]
         e = prob.evaluate(x)
         c, J = prob.constraints(x)
         rows, jacs = [np.clip(c, -1e3, 1e3)], [np.hstack([J, np.zeros((J.shape[0], z.size - nx))])]
         if use_g:
-            sig = np.concatenate(e["sigma"]) / gs
-            sJ = np.vstack(e["sigma_J"]) / gs
-            rows.append(np.clip(z[nx] - sig, -1e3, 1e3))
-            jg = np.zeros((sig.size, z.size))
-            jg[:, :nx] = -sJ
-            jg[:, nx] = 1.0
-            jacs.append(jg)
-            if gamma_max is not None:
-                rows.append(np.array([gamma_max / gs - z[nx]]))
-                jb = np.zeros((1, z.size))
-                jb[0, nx] = -1.0
-                jacs.append(jb)
+            r, j = epigraph(np.concatenate(e["sigma"]) / gs, np.vstack(e["sigma_J"]) / gs, nx,
+                            None if gamma_max is None else gamma_max / gs, z)
+            rows += r
+            jacs += j
         if use_n:
-            nus = np.nan_to_num(np.array(e["nu"]) / ns, nan=1e3, posinf=1e3)
-            rows.append(np.clip(z[it] - nus, -1e3, 1e3))
-            jn = np.zeros((nus.size, z.size))
-            jn[:, :nx] = -np.vstack(e["nu_J"]) / ns
-            jn[:, it] = 1.0
-            jacs.append(jn)
-            if nu_max is not None:
-                rows.append(np.array([nu_max / ns - z[it]]))
-                jb = np.zeros((1, z.size))
-                jb[0, it] = -1.0
-                jacs.append(jb)
-        return np.concatenate(rows), np.vstack(jacs)
+            r, j = epigraph(np.nan_to_num(np.array(e["nu"]) / ns, nan=1e3, posinf=1e3), np.vstack(e["nu_J"]) / ns,
+                            it, None if nu_max is None else nu_max / ns, z)
+            rows += r
+            jacs += j
+        last["z"], last["parts"] = np.array(z, copy=True), (np.concatenate(rows), np.vstack(jacs))
+        return last["parts"]
 
     z0 = [x0]
     if use_g:
@@ -654,10 +659,7 @@ def _solve_round(prob: _Problem, x0, mode, gamma_max, nu_max, weights):
     z0 = np.concatenate(z0)
     bounds = _bounds_list(prob.structure) + [(0.0, None)] * (z0.size - nx)
 
-    def objective_scaled(z):
-        return objective(z)
-
-    res = scipy.optimize.minimize(objective_scaled, z0, jac=objective_jac, method="SLSQP",
+    res = scipy.optimize.minimize(objective, z0, jac=objective_jac, method="SLSQP",
                                   constraints=[{"type": "ineq", "fun": lambda z: parts(z)[0],
                                                 "jac": lambda z: parts(z)[1]}],
                                   bounds=bounds, options={"maxiter": prob.options.max_iterations, "ftol": 1e-10})
@@ -842,14 +844,17 @@ def _backtrack(prob, x, obj, x_new, mode, weights, halvings=6):
     """The SQP step, halved until the exact worst-case objective improves (the sampled
     frequencies may hide a peak the step created); the last try if none does."""
     step = x_new - x
+    full = None
     for k in range(halvings + 1):
         xt = x + step * 0.5 ** k
         if prob.constraint_values(xt).min() < -1e-6:
             continue
-        obj_t, g, nu, exact = _worst(prob, xt, mode, weights)
-        if obj_t < obj:
-            return xt, obj_t, g, nu, exact
-    return (x_new,) + _worst(prob, x_new, mode, weights)[:1] + _worst(prob, x_new, mode, weights)[1:]
+        worst = _worst(prob, xt, mode, weights)
+        if k == 0:
+            full = worst
+        if worst[0] < obj:
+            return (xt,) + worst
+    return (x_new,) + (full if full is not None else _worst(prob, x_new, mode, weights))
 
 
 def _bounds_ok(g, nu, gamma_max, nu_max):
@@ -859,12 +864,6 @@ def _bounds_ok(g, nu, gamma_max, nu_max):
     if nu_max is not None and nu is not None:
         ok &= nu <= nu_max * (1 + 1e-6)
     return bool(ok)
-
-
-def _sampled_worst(prob, x):
-    if not prob.nz_inf:
-        return None
-    return max((sg.max() for sg in prob.evaluate(x)["sigma"] if sg.size), default=None)
 
 
 def _lmi_start(plants, structure, nmeas, ncon, nz2, mode):
