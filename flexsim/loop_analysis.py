@@ -97,9 +97,9 @@ def loop_matrices(plant, K, rate_hz=None, delay_samples=0):
         Continuous controller, inputs e (and v_tip), outputs τ.
     rate_hz : float, optional
         Sample the loop: exact ZOH of the plant, Tustin controller (as the MuJoCo runs do).
-    delay_samples : {0, 1}
-        1: a one-sample computation delay (the torque computed at sample k is applied over
-        [t_k+1, t_k+2)); the held torque is a state of the loop. Sampled loops only.
+    delay_samples : int
+        Computation delay in samples (1: the torque computed at sample k is applied over
+        [t_k+1, t_k+2)); the held torques are states of the loop. Sampled loops only.
     """
     A, B, C = (np.asarray(M, float) for M in (plant.A, plant.B, plant.C))
     Cm, _ = measurement_matrices(C, controller_layout(K))
@@ -114,13 +114,26 @@ def loop_matrices(plant, K, rate_hz=None, delay_samples=0):
 
 def sampled_loop_matrix(Phi, Gam, Cm, Kd, delay_samples=0):
     """Sample-to-sample state matrix of the ZOH plant (Φ, Γ) under the discrete controller
-    Kd = (Ad, Bd, Cd, Dd) reading y = Cm x, with or without a one-sample computation delay."""
+    Kd = (Ad, Bd, Cd, Dd) reading y = Cm x, with ``delay_samples`` (an integer ≥ 0) of computation
+    delay: the torque computed at sample k is applied over [t_k+d, t_k+d+1), a chain of d held
+    torques, the last one applied, after the plant and controller states."""
     Ad, Bd, Cd, Dd = Kd
-    if not delay_samples:
+    d = int(delay_samples)
+    if d < 0 or d != delay_samples:
+        raise SpecError(f"delay_samples = {delay_samples!r}: a whole number of samples >= 0")
+    if not d:
         return np.block([[Phi + Gam @ Dd @ Cm, Gam @ Cd], [Bd @ Cm, Ad]])
     n, nk, nu = Phi.shape[0], Ad.shape[0], Gam.shape[1]
-    return np.block([[Phi, np.zeros((n, nk)), Gam], [Bd @ Cm, Ad, np.zeros((nk, nu))],
-                     [Dd @ Cm, Cd, np.zeros((nu, nu))]])
+    N = n + nk + d * nu
+    M = np.zeros((N, N))
+    M[:n, :n] = Phi
+    M[:n, N - nu:] = Gam                                   # the oldest command is applied
+    M[n:n + nk, :n], M[n:n + nk, n:n + nk] = Bd @ Cm, Ad
+    M[n + nk:n + nk + nu, :n], M[n + nk:n + nk + nu, n:n + nk] = Dd @ Cm, Cd
+    for i in range(1, d):                                  # the chain moves one sample along
+        r = n + nk + i * nu
+        M[r:r + nu, r - nu:r] = np.eye(nu)
+    return M
 
 
 def controller_gains(K, rate_hz, points=4000):
@@ -278,6 +291,7 @@ class RobustnessReport:
     points: list            # dicts: theta2_rad, payload_kg, e_factor, continuous, sampled (LoopAnalysis)
     arm_spec: str
     delay_samples: int = 0
+    margins: bool = False   # points carry "margins" (flexsim.margins.LoopMargins of the sampled loop)
 
     def summary(self, which):
         rows = [p[which] for p in self.points if p.get(which) is not None]
@@ -291,10 +305,22 @@ class RobustnessReport:
             out["max_abs_z"] = _finite(max(r.max_abs_z for r in rows))
             out["rate_hz"] = self.rate_hz
             out["delay_samples"] = self.delay_samples
-        out["points"] = [{"theta2_rad": p["theta2_rad"], "payload_kg": p["payload_kg"], "e_factor": p["e_factor"],
-                          "stable": p[which].stable, "margin": _finite(p[which].margin),
-                          "max_pole_real": _finite(p[which].max_pole_real),
-                          "zeta_flex": [_finite(z) for z in p[which].zeta_flex]} for p in self.points]
+            if self.margins:
+                m = [p["margins"] for p in self.points]
+                out["min_disk_margin"] = _finite(min(x.disk_margin for x in m))
+                out["min_disk_gain_margin_db"] = _finite(min(x.disk_gain_margin_db for x in m))
+                out["min_disk_phase_margin_deg"] = _finite(min(x.disk_phase_margin_deg for x in m))
+                out["min_delay_margin_s"] = _finite(min(x.delay_margin_s for x in m))
+        out["points"] = [self._point(p, which) for p in self.points]
+        return out
+
+    def _point(self, p, which):
+        out = {"theta2_rad": p["theta2_rad"], "payload_kg": p["payload_kg"], "e_factor": p["e_factor"],
+               "stable": p[which].stable, "margin": _finite(p[which].margin),
+               "max_pole_real": _finite(p[which].max_pole_real),
+               "zeta_flex": [_finite(z) for z in p[which].zeta_flex]}
+        if which == "sampled" and self.margins:
+            out["margins"] = p["margins"].to_dict()
         return out
 
     def to_dict(self):
@@ -303,15 +329,19 @@ class RobustnessReport:
 
 
 def robustness_grid(spec: ArmSpec, K, grid: GridSpec = GridSpec(), rate_hz=1000.0, continuous=True,
-                    progress=None, delay_samples=0) -> RobustnessReport:
+                    progress=None, delay_samples=0, margins=False) -> RobustnessReport:
     """Analyse K at every grid point, continuous and (if ``rate_hz``) sampled (with
-    ``delay_samples`` of computation delay in the sampled loop).
+    ``delay_samples`` of computation delay in the sampled loop); with ``margins``, also the disk
+    and delay margins of the sampled loop (:func:`flexsim.margins.loop_margins`; zero where the
+    loop is unstable).
 
     Payload and E replace the spec's payload mass and scale both links' Young's modulus; every
     other field, the damping law included, is the spec's own.
     """
     if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
         raise SpecError(f"rate {rate_hz!r} Hz: must be a finite number > 0")
+    if margins and rate_hz is None:
+        raise SpecError("margins are those of the sampled loop: give a rate")
     points = []
     n = grid.size
     # The planar linear model depends on θ2 through cos θ2 only (θ1 drops out): ±θ2 share one
@@ -323,12 +353,23 @@ def robustness_grid(spec: ArmSpec, K, grid: GridSpec = GridSpec(), rate_hz=1000.
             fem = arm_fem(arm_variant(spec, m, e), (grid.theta1_rad, th2))
             plant = fem.state_space()
             omega = fem.modes.omega_rad_s[:FLEX_MODES_REPORTED]
+            sampled = (analyze_loop_matrix(loop_matrices(plant, K, rate_hz, delay_samples), omega, rate_hz)
+                       if rate_hz else None)
             done[key] = (analyze_loop_matrix(loop_matrices(plant, K), omega, None) if continuous else None,
-                         analyze_loop_matrix(loop_matrices(plant, K, rate_hz, delay_samples), omega, rate_hz) if rate_hz
-                         else None)
+                         sampled, _margins(fem, K, sampled, delay_samples) if margins else None)
         row = {"theta2_rad": th2, "payload_kg": m, "e_factor": e}
-        row["continuous"], row["sampled"] = done[key]
+        row["continuous"], row["sampled"], row["margins"] = done[key]
         points.append(row)
         if progress:
             progress(i + 1, n)
-    return RobustnessReport(grid, rate_hz, points, spec.name, delay_samples)
+    return RobustnessReport(grid, rate_hz, points, spec.name, delay_samples, margins)
+
+
+def _margins(fem, K, sampled: LoopAnalysis, delay_samples):
+    from .margins import LoopMargins, loop_margins, sampled_loop
+
+    if not sampled.stable:
+        return LoopMargins(0.0, 0.0, 0.0, math.nan, 0.0, math.nan, sampled.rate_hz, delay_samples)
+    with np.errstate(divide="ignore"):
+        poles_s = np.log(sampled.poles.astype(complex)) * sampled.rate_hz
+    return loop_margins(sampled_loop(fem, K, sampled.rate_hz, delay_samples), poles_s[np.isfinite(poles_s)])

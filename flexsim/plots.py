@@ -14,7 +14,7 @@ import numpy as np  # noqa: E402
 from .atomic import atomic_path  # noqa: E402
 from .fem import arm_shape  # noqa: E402
 
-__all__ = ["plot_mode_shapes", "save_figure"]
+__all__ = ["plot_mode_shapes", "save_figure", "plot_robustness", "plot_sensitivities"]
 
 
 def save_figure(fig, path):
@@ -175,47 +175,96 @@ def plot_pareto(rows, path, nu0=None):
     return save_figure(fig, path)
 
 
+def _grid_cells(pts, value):
+    """Cells θ2 × payload of grid points: the worst (min) of ``value(point)`` over E, and a mask of
+    cells where some E is unstable."""
+    th2 = sorted({p["theta2_rad"] for p in pts})
+    pay = sorted({p["payload_kg"] for p in pts})
+    cell = np.full((len(pay), len(th2)), np.nan)
+    bad = np.zeros((len(pay), len(th2)), bool)
+    for p in pts:
+        i, j = pay.index(p["payload_kg"]), th2.index(p["theta2_rad"])
+        if not p["stable"]:
+            bad[i, j] = True
+            continue
+        v = value(p)
+        cell[i, j] = v if np.isnan(cell[i, j]) else min(cell[i, j], v)
+    return th2, pay, cell, bad
+
+
+def _heat_panel(ax, fig, pts, value, text, label, vmax, title):
+    th2, pay, cell, bad = _grid_cells(pts, value)
+    _, _, txt, _ = _grid_cells(pts, text)
+    top = max(vmax, np.nanmax(cell) if np.any(np.isfinite(cell)) else vmax)
+    im = ax.imshow(np.where(bad, np.nan, cell), origin="lower", aspect="auto", cmap="viridis", vmin=0.0, vmax=top)
+    for i in range(len(pay)):
+        for j in range(len(th2)):
+            if bad[i, j]:
+                ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, facecolor="#d62728", alpha=0.85,
+                                           hatch="xx", edgecolor="white"))
+                ax.text(j, i, "unstable", ha="center", va="center", fontsize=6, color="white")
+            else:
+                ax.text(j, i, f"{txt[i, j]:.2g}", ha="center", va="center", fontsize=7,
+                        color="white" if cell[i, j] < 0.55 * top else "black")
+    ax.set_xticks(range(len(th2)), [f"{np.degrees(t):.0f}" for t in th2])
+    ax.set_yticks(range(len(pay)), [f"{m:g}" for m in pay])
+    ax.set_xlabel("θ2 (deg)")
+    ax.set_ylabel("payload (kg)")
+    ax.set_title(title, fontsize=9)
+    fig.colorbar(im, ax=ax, label=label)
+
+
 def plot_robustness(report_dict, path, title="robustness"):
     """Heat maps over θ2 × payload of a :func:`flexsim.loop_analysis.robustness_grid` report
     (as ``to_dict()``): per cell, the worst over the E factors of min(ζ near modes 1, 2), red
-    hatching where any E is unstable, and the slowest pole's real part written in the cell.
-    One panel per analysis (continuous, sampled)."""
+    hatching where any E is unstable, and the slowest pole's real part written in the cell. One
+    panel per analysis (continuous, sampled), and with margins one more: the delay margin (ms,
+    colour) and the disk gain margin (dB, text) of the sampled loop, worst over E."""
     panels = [(k, report_dict[k]) for k in ("continuous", "sampled") if report_dict.get(k)]
-    fig, axes = plt.subplots(1, len(panels), figsize=(6.2 * len(panels), 3.6), squeeze=False)
+    sampled = report_dict.get("sampled") or {}
+    with_margins = bool(sampled.get("points")) and "margins" in sampled["points"][0]
+    n = len(panels) + with_margins
+    fig, axes = plt.subplots(1, n, figsize=(6.2 * n, 3.6), squeeze=False)
     for ax, (key, summ) in zip(axes[0], panels):
-        pts = summ["points"]
-        th2 = sorted({p["theta2_rad"] for p in pts})
-        pay = sorted({p["payload_kg"] for p in pts})
-        zeta = np.full((len(pay), len(th2)), np.nan)
-        slow = np.full((len(pay), len(th2)), -np.inf)
-        bad = np.zeros((len(pay), len(th2)), bool)
-        for p in pts:
-            i, j = pay.index(p["payload_kg"]), th2.index(p["theta2_rad"])
-            if not p["stable"]:
-                bad[i, j] = True
-                continue
-            z = min(x for x in p["zeta_flex"][:2] if x is not None)
-            zeta[i, j] = z if np.isnan(zeta[i, j]) else min(zeta[i, j], z)
-            slow[i, j] = max(slow[i, j], p["max_pole_real"])
-        im = ax.imshow(np.where(bad, np.nan, zeta), origin="lower", aspect="auto", cmap="viridis",
-                       vmin=0.0, vmax=max(0.15, np.nanmax(zeta) if np.any(np.isfinite(zeta)) else 0.15))
-        for i in range(len(pay)):
-            for j in range(len(th2)):
-                if bad[i, j]:
-                    ax.add_patch(plt.Rectangle((j - 0.5, i - 0.5), 1, 1, facecolor="#d62728", alpha=0.85,
-                                               hatch="xx", edgecolor="white"))
-                    ax.text(j, i, "unstable", ha="center", va="center", fontsize=6, color="white")
-                else:
-                    ax.text(j, i, f"{slow[i, j]:.2g}", ha="center", va="center", fontsize=7,
-                            color="white" if zeta[i, j] < 0.08 else "black")
-        ax.set_xticks(range(len(th2)), [f"{np.degrees(t):.0f}" for t in th2])
-        ax.set_yticks(range(len(pay)), [f"{m:g}" for m in pay])
-        ax.set_xlabel("θ2 (deg)")
-        ax.set_ylabel("payload (kg)")
         rate = f" at {summ['rate_hz']:g} Hz" if key == "sampled" else ""
-        ax.set_title(f"{key}{rate}: {summ['stable']}/{summ['total']} stable\n"
-                     f"colour: min ζ(modes 1,2) over E; text: slowest pole Re (1/s)", fontsize=9)
-        fig.colorbar(im, ax=ax, label="ζ")
+        _heat_panel(ax, fig, summ["points"], lambda p: min(x for x in p["zeta_flex"][:2] if x is not None),
+                    lambda p: -p["max_pole_real"], "ζ", 0.15,
+                    f"{key}{rate}: {summ['stable']}/{summ['total']} stable\n"
+                    f"colour: min ζ(modes 1,2) over E; text: slowest decay rate (1/s)")
+    if with_margins:
+        delay = f", {sampled['delay_samples']}-sample delay" if sampled.get("delay_samples") else ""
+        _heat_panel(axes[0][-1], fig, sampled["points"],
+                    lambda p: 1e3 * min(p["margins"]["delay_margin_s"] or np.inf, 1.0),
+                    lambda p: p["margins"]["disk_gain_margin_db"] or np.inf, "delay margin (ms)", 2.0,
+                    f"sampled at {sampled['rate_hz']:g} Hz{delay}: margins at the torque inputs\n"
+                    f"colour: delay margin (ms); text: disk gain margin (dB), worst over E")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def plot_sensitivities(freq_hz, curves, path, title="sensitivities"):
+    """Singular values (largest and smallest) of S, T and KS against frequency, one panel each.
+
+    Parameters
+    ----------
+    freq_hz : array_like
+    curves : dict
+        ``"S"``, ``"T"``, ``"KS"``: frequency responses, shape (len(freq_hz), 2, 2); S, T in
+        rad/rad, KS in N·m/rad.
+    """
+    units = {"S": "r → e (rad/rad)", "T": "r → θ (rad/rad)", "KS": "r → τ (N·m/rad)"}
+    fig, axes = plt.subplots(1, 3, figsize=(15, 3.8), squeeze=False)
+    for ax, key in zip(axes[0], ("S", "T", "KS")):
+        sv = np.linalg.svd(curves[key], compute_uv=False)
+        ax.loglog(freq_hz, sv[:, 0], color="#1f77b4", label="σ̄ (largest)")
+        ax.loglog(freq_hz, sv[:, -1], color="#ff7f0e", label="σ̲ (smallest)")
+        ax.set_title(f"{key}: {units[key]}", fontsize=9)
+        ax.set_xlabel("frequency (Hz)")
+        ax.set_ylabel("singular value")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0][0].axhline(2.0, color="grey", ls=":", lw=1)      # ‖S‖∞ = 2: the usual 6 dB line
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return save_figure(fig, path)
