@@ -23,17 +23,18 @@ __all__ = ["save_controller", "load_controller", "portable_source", "run_arm_spe
            "COLLOCATED_METHODS"]
 
 COLLOCATED_METHODS = ("pd", "tuned")
-#: Methods whose record names the arm spec the controller is made for (and run on by default).
-ARM_SPEC_METHODS = COLLOCATED_METHODS + ("robust",)
 _ROOT = PROJECT_ROOT
 
 
 def run_arm_spec_path(record):
-    """The arm spec a controller is run on by default: the one a collocated (pd/tuned) design was
-    made for, as its record names it; the LMI designs run on the damped paper preset."""
+    """The arm spec a controller is run on by default: for a method registered as running on its
+    own arm (:mod:`flexsim.methods`), the spec its record names; the LMI designs (and controllers of
+    no registered method) run on the damped paper preset."""
+    from .methods import METHODS
     from .spec import DAMPED_ARM_SPEC_PATH
 
-    if record.get("method") in ARM_SPEC_METHODS and record.get("arm_spec"):
+    method = METHODS.get(record.get("method"))
+    if method is not None and method.runs_on == "own" and record.get("arm_spec"):
         p = _ROOT / record["arm_spec"]
         if p.is_file():
             return p
