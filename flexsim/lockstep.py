@@ -20,12 +20,9 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
-from .mujoco_arm import RUNAWAY_DEFLECTION, MujocoArm
+from .mujoco_arm import MujocoArm, diverged
 
-__all__ = ["LoopInputs", "LoopTrace", "run_lockstep", "size_signature", "CHECK_EVERY"]
-
-#: Samples between divergence checks (NaN, MuJoCo's bad-acceleration reset, runaway deflection).
-CHECK_EVERY = 10
+__all__ = ["LoopInputs", "LoopTrace", "run_lockstep", "size_signature"]
 
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _CONTROL = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED
@@ -118,7 +115,7 @@ def _run_one(run):
     dist = run.disturbance
     limit = run.torque_limit_nm
     every = max(1, int(run.shape_every))
-    runaway = RUNAWAY_DEFLECTION * arm.link2_length_m
+    L2 = arm.link2_length_m
     theta = np.zeros((n, 2))
     v_tip = np.zeros(n)
     torque = np.zeros((n, 2))
@@ -156,10 +153,9 @@ def _run_one(run):
         if substeps > 1:
             mujoco.mj_step(m, d, nstep=substeps - 1)
         v_meas = d.sensordata[v_adr]
-        if k % CHECK_EVERY == 0:
-            if not (abs(v_meas) < runaway and abs(d.time - (k + 1) * substeps * h) < 1e-6):
-                failed_at = max(k - CHECK_EVERY + 1, 0)
-                break
+        if diverged(d.time, (k + 1) * substeps * h, v_meas, (d.qpos[i1], d.qpos[i2]), L2):
+            failed_at = k                          # samples 0 … k − 1 are the arm's; k's step is not
+            break
     kept = n if failed_at is None else failed_at
     rows = shape_qpos[:(kept + every - 1) // every]
     return [LoopTrace(theta[:kept].copy(), v_tip[:kept].copy(), torque[:kept].copy(),
@@ -221,7 +217,7 @@ def _run_group(runs, nthread):
     failed_at = [None] * nb
     u = np.zeros((nb, nu))
     held = np.zeros((nb, nu))                    # the torque waiting one sample (delay_samples = 1)
-    runaway = RUNAWAY_DEFLECTION * np.array([a.link2_length_m for a in arms])
+    L2 = np.array([a.link2_length_m for a in arms])
 
     active = np.arange(nb)
     everyone = True                              # all arms still running: plain slices below
@@ -286,17 +282,14 @@ def _run_group(runs, nthread):
                 X[active] = st[:na, -1]
                 v_tip[active, k] = sd[:na, 0, v_adr]
                 v_meas[active] = sd[:na, -1, v_adr]
-            # --- divergence and completion ------------------------------------------------------
-            check = k % CHECK_EVERY == 0
-            if not check and k + 1 < next_end:
+            # --- divergence (every sample) and completion ---------------------------------------
+            bad = diverged(X[active, 0], (k + 1) * substeps * h, v_meas[active], X[active][:, joint_columns],
+                           L2[active])
+            if not bad.any() and k + 1 < next_end:
                 continue
-            done = lengths[active] == k + 1
-            if check:
-                expected = (k + 1) * substeps * h
-                bad = ~(np.abs(v_meas[active]) < runaway[active]) | ~(np.abs(X[active, 0] - expected) < 1e-6)
-                for j in active[bad]:
-                    failed_at[j] = max(k - CHECK_EVERY + 1, 0)
-                done |= bad
+            done = (lengths[active] == k + 1) | bad
+            for j in active[bad]:
+                failed_at[j] = k                   # samples 0 … k − 1 are the arm's; k's step is not
             if done.any():
                 active = active[~done]
                 if not len(active):

@@ -9,6 +9,7 @@ through ``mujoco.rollout``. Closed-loop runs live in :mod:`flexsim.sim`.
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,7 +19,7 @@ import numpy as np
 
 from .errors import SimulationDiverged, SpecError
 
-__all__ = ["MujocoArm", "MujocoLinearization", "Trajectory", "RUNAWAY_DEFLECTION"]
+__all__ = ["MujocoArm", "MujocoLinearization", "Trajectory", "RUNAWAY_DEFLECTION", "JOINT_BOUND_RAD", "diverged"]
 
 def _mujoco_warning(message):
     # MuJoCo's default handler appends to MUJOCO_LOG.TXT in the working directory; flexsim detects
@@ -31,6 +32,25 @@ if mujoco.get_mju_user_warning() is None:
 
 #: A tip deflection beyond this fraction of link 2's length is treated as divergence.
 RUNAWAY_DEFLECTION = 0.5
+#: A joint angle beyond this (rad, two turns) is treated as divergence: no manoeuvre turns a joint
+#: that far, and a state that got there is not physics any more.
+JOINT_BOUND_RAD = 4 * math.pi
+
+
+def diverged(time_s, expected_time_s, v_tip_m, theta_rad, link2_length_m):
+    """The one divergence rule, for one state or many (arrays broadcast; ``theta_rad`` has the
+    two joints last): True where the simulation is no longer the arm's.
+
+    - MuJoCo reset the state: its bad-acceleration check (a NaN or huge qacc) restarts the data at
+      time 0, so the time is not the one the steps taken should have reached;
+    - the tip deflection runs away (beyond :data:`RUNAWAY_DEFLECTION` of link 2's length);
+    - a joint angle is beyond :data:`JOINT_BOUND_RAD`;
+    - anything is NaN (every comparison below is False for NaN).
+    """
+    ok = (np.abs(np.asarray(time_s) - expected_time_s) < 1e-6) \
+        & (np.abs(np.asarray(v_tip_m)) < RUNAWAY_DEFLECTION * np.asarray(link2_length_m)) \
+        & np.all(np.abs(np.asarray(theta_rad)) < JOINT_BOUND_RAD, axis=-1)
+    return ~ok
 
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
@@ -268,19 +288,17 @@ class MujocoArm:
         return traj
 
     def first_bad_step(self, state, sensordata):
-        """Index of the first physics step whose state is non-finite, was reset by MuJoCo's
-        bad-acceleration check, or has a runaway tip deflection; None if there is none."""
-        times = state[:, 0]
-        v = sensordata[:, self._v_tip + 1]
-        bad = ~np.isfinite(times) | ~(np.abs(v) <= RUNAWAY_DEFLECTION * self.link2_length_m)
-        bad[1:] |= times[1:] <= times[:-1]                      # mj_step's automatic reset
-        if not bad.any():
-            # NaN in any coordinate shows in the time-step checks above only through v; check all
-            # of qvel cheaply on the last step (a NaN never heals).
-            if np.isfinite(state[-1]).all():
-                return None
-            bad = ~np.isfinite(state).all(axis=1)
-        return int(np.argmax(bad))
+        """Index of the first physics step after which :func:`diverged` holds (reset, runaway tip,
+        joint out of bounds, NaN); None if there is none. ``state`` rows are after each step."""
+        h = self.timestep_s
+        q_off = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_TIME)
+        t0 = state[0, 0] - h if len(state) else 0.0
+        expected = t0 + h * np.arange(1, len(state) + 1)
+        # the tip sensor of row i + 1 reads the state after step i
+        v = np.append(sensordata[1:, self._v_tip + 1], sensordata[-1, self._v_tip + 1]) if len(state) else np.zeros(0)
+        theta = state[:, [q_off + int(self.shoulder), q_off + int(self.elbow)]]
+        bad = diverged(state[:, 0], expected, v, theta, self.link2_length_m) | ~np.isfinite(state).all(axis=1)
+        return int(np.argmax(bad)) if bad.any() else None
 
     def energy(self, qpos, qvel):
         """Kinetic plus potential (springs, gravity) energy of each row of (qpos, qvel)."""

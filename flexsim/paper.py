@@ -14,12 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .arm_synthesis import load_controller
+from .controller_files import load_controller
 from .atomic import write_text_atomic
 from .design import design_plants, load_design_spec
 from .errors import SimulationDiverged, SpecError
 from .fem import arm_fem
 from .linear_loop import step_responses
+from .loop_analysis import analyze_loop
 from .metrics import joint_metrics
 from .mujoco_arm import MujocoArm
 from .plots import plot_step_responses
@@ -65,8 +66,9 @@ def reproduce_paper(config=None, out="runs/paper", progress=None, controllers=Pa
     sweep = sorted(Path(controllers, "sweep").glob("mixed_n*.npz"),
                    key=lambda p: float(p.stem.split("_n")[1]))
     rows = ["| design | step on | joint rise (s) lin / MuJoCo | overshoot (%) lin / MuJoCo | "
-            "tip peak (mm) lin / MuJoCo | peak torque (N m) lin / MuJoCo | MuJoCo stable |",
-            "|---|---|---|---|---|---|---|"]
+            f"tip peak (mm) lin / MuJoCo | peak torque (N m) lin / MuJoCo | MuJoCo bounded ({duration_s:g} s) | "
+            "linear loop stable at start / target (1 kHz) |",
+            "|---|---|---|---|---|---|---|---|"]
     for fname, title, names in FIGURES:
         paths = sweep if names == "sweep" else [Path(controllers, f"{n}.npz") for n in names]
         if not paths:
@@ -83,18 +85,26 @@ def reproduce_paper(config=None, out="runs/paper", progress=None, controllers=Pa
             responses[f"{label} linear"] = y_lin
             responses[f"{label} MuJoCo"] = _resample(t_mj, y_mj, t_lin)
             for j in range(2):
+                target = np.array(spec.initial_angles_rad, float)
+                target[j] += step_rad
+                linear_ok = [analyze_loop(spec, K, 1000.0, theta_rad=tuple(th)).stable
+                             for th in (spec.initial_angles_rad, target)]
                 ml = joint_metrics(t_lin, y_lin[j][:, j], 0.0, step_rad)
                 mm = joint_metrics(t_mj, y_mj[j][:, j], 0.0, step_rad)
                 rows.append(
                     f"| {label} | r{j + 1} | {_f(ml['rise_time_s'])} / {_f(mm['rise_time_s'])} | "
                     f"{_f(ml['overshoot_pct'], '.1f')} / {_f(mm['overshoot_pct'], '.1f')} | "
                     f"{1e3 * np.abs(y_lin[j][:, 2]).max():.3g} / {1e3 * np.abs(y_mj[j][:, 2]).max():.3g} | "
-                    f"{np.abs(y_lin[j][:, 3:5]).max():.3g} / {np.abs(y_mj[j][:, 3:5]).max():.3g} | {stable} |")
+                    f"{np.abs(y_lin[j][:, 3:5]).max():.3g} / {np.abs(y_mj[j][:, 3:5]).max():.3g} | {stable} | "
+                    f"{linear_ok[0]} / {linear_ok[1]} |")
         plot_step_responses(t_lin, responses, out / f"{fname}.png",
                             f"{title}: {step_rad:g} rad steps — linear FEM (solid) and MuJoCo (dashed)")
     table = "\n".join(rows)
+    note = ("MuJoCo bounded: the run stayed the arm's for its whole length (flexsim.mujoco_arm.diverged: no reset, "
+            "NaN, runaway tip or joint). Linear loop: the sampled loop on the spec's full-order FEM at the step's start "
+            "and target configurations; a loop unstable at the target grows on MuJoCo too, bounded only for a while.")
     write_text_atomic(out / "metrics.md", f"# Step responses ({step_rad:g} rad per joint, {duration_s:g} s)\n\n"
-                                          f"{table}\n")
+                                          f"{note}\n\n{table}\n")
     return {"table": table, "time_s": time.perf_counter() - t0}
 
 

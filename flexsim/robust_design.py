@@ -24,6 +24,7 @@ under every condition, the points that miss a target join the set, and the desig
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -94,6 +95,10 @@ class RobustTargets:
     hf_gain_nm_rad: float = 50.0              # per joint, over the Nyquist band
     dc_stiffness_nm_rad: float = 0.3          # per joint
     max_pole_rad_s: float = 2000.0            # derivative poles
+    # at the spread points beyond the grid (hub inertia, armature: off-nominal arms, designs with
+    # ``spread`` only): stable with this much decay and damping
+    spread_decay_rate_1_s: float = 0.5
+    spread_zeta: float = 0.03
 
     def to_dict(self):
         return dict(self.__dict__)
@@ -149,9 +154,11 @@ def _key(point):
     return (round(math.cos(th2), 9), float(m), float(e)) + tuple(float(v) for v in extra)
 
 
-#: Corners of the suite's parameter spread beyond the grid (hub inertia kg·m², armature factor):
-#: a design that reads v_tip is not collocated, and must be held to them explicitly.
-SPREAD_CORNERS = ((2e-3, 0.7), (2e-3, 1.3), (0.0, 0.7), (0.0, 1.3))
+#: Points of the suite's parameter spread beyond the grid (hub inertia kg·m², armature factor): a
+#: design that reads v_tip is not collocated, and must be held to them explicitly. A middle hub
+#: inertia too: the recommended design is unstable from 2e-4 kg·m² (3 % of the shoulder's
+#: inertia) up, so the corners alone do not bound it.
+SPREAD_CORNERS = ((2e-3, 0.7), (2e-3, 1.3), (0.0, 0.7), (0.0, 1.3), (4e-4, 1.0))
 
 
 @dataclass
@@ -183,8 +190,11 @@ class _ModelSet:
         self.points.append(point)
         fem = self.fem(point)
         nominal = _key(point) == _key(self.nominal)
-        decay = self.targets.nominal_decay_rate_1_s if nominal else self.targets.decay_rate_1_s
-        band = DampingBand(decay, self.targets.zeta, (0.0, _flex_band(fem)))
+        t = self.targets
+        if len(point) > 3:
+            band = DampingBand(t.spread_decay_rate_1_s, t.spread_zeta, (0.0, _flex_band(fem)))
+        else:
+            band = DampingBand(t.nominal_decay_rate_1_s if nominal else t.decay_rate_1_s, t.zeta, (0.0, _flex_band(fem)))
         for c in self.conditions:
             self.plants.append(arm_generalized_plant(fem, c, self.weights, self.measure_v_tip))
             self.regions.append(band)
@@ -235,8 +245,8 @@ def check_targets(spec: ArmSpec, K, conditions=DEFAULT_CONDITIONS, grid: GridSpe
 
 
 def _check_spread(spec, K, conditions, grid, targets, spread):
-    """The spread corners (hub inertia × armature) × payload × E × θ2 of the grid, every
-    condition: stable, ζ and decay targets (no nominal target: these are off-nominal arms)."""
+    """The spread points (hub inertia × armature) × payload × E × θ2 of the grid, every
+    condition: stable, the spread ζ and decay targets (off-nominal arms)."""
     from .loop_analysis import analyze_loop
 
     misses, worst_zeta, worst_decay, n = [], math.inf, math.inf, 0
@@ -252,7 +262,8 @@ def _check_spread(spec, K, conditions, grid, targets, spread):
                         n += 1
                         z = min(r.zeta_flex[:2]) if r.stable else -math.inf
                         worst_zeta, worst_decay = min(worst_zeta, z), min(worst_decay, -r.max_pole_real)
-                        if not (r.stable and z >= targets.zeta and -r.max_pole_real >= targets.decay_rate_1_s):
+                        if not (r.stable and z >= targets.spread_zeta and
+                                -r.max_pole_real >= targets.spread_decay_rate_1_s):
                             pt = (a, m, e, hub, arm)
                             if all(_key(pt) != _key(q) for q in misses):
                                 misses.append(pt)
@@ -278,8 +289,7 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
         # Continuation: the first phase does not reach a fast nominal loop from the default start
         # (seen: 23 % short at 3.2 1/s), but does from the design with the nominal target at twice
         # the everywhere target.
-        easier = RobustTargets(targets.decay_rate_1_s, 2.0 * targets.decay_rate_1_s, targets.zeta,
-                               targets.hf_gain_nm_rad, targets.dc_stiffness_nm_rad, targets.max_pole_rad_s)
+        easier = dataclasses.replace(targets, nominal_decay_rate_1_s=2.0 * targets.decay_rate_1_s)
         if progress:
             progress(f"continuation: first with the nominal decay target at {easier.nominal_decay_rate_1_s:g} 1/s")
         _, start_x, _ = design_robust(spec, conditions, grid, easier, weights, measure_v_tip, terms, start=start,
@@ -292,9 +302,11 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
                                     tip_feedback=measure_v_tip, start=start)
     # The design holds every target with ``margin`` to spare, so that the grid points between
     # the design set's (and the check's own pole assignment) land on the right side.
-    design_targets = RobustTargets(targets.decay_rate_1_s * margin, targets.nominal_decay_rate_1_s * margin,
-                                   targets.zeta * margin, targets.hf_gain_nm_rad / margin,
-                                   targets.dc_stiffness_nm_rad * margin, targets.max_pole_rad_s)
+    design_targets = dataclasses.replace(
+        targets, decay_rate_1_s=targets.decay_rate_1_s * margin,
+        nominal_decay_rate_1_s=targets.nominal_decay_rate_1_s * margin, zeta=targets.zeta * margin,
+        hf_gain_nm_rad=targets.hf_gain_nm_rad / margin, dc_stiffness_nm_rad=targets.dc_stiffness_nm_rad * margin,
+        spread_decay_rate_1_s=targets.spread_decay_rate_1_s * margin, spread_zeta=targets.spread_zeta * margin)
     nominal = (float(spec.initial_angles_rad[1]), spec.payload_mass_kg, 1.0)
     # The design set holds the hardest loops (by default all but 1 kHz without delay, which a
     # controller holding 1 kHz with a delay holds too — the grid check of every round says so).

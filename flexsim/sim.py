@@ -23,7 +23,7 @@ from .errors import SimulationDiverged, SpecError
 from .linear_loop import controller_layout, discretize_controller, simulate_sampled_loop
 from .lockstep import LoopInputs, run_lockstep
 from .metrics import manoeuvre_metrics
-from .mujoco_arm import RUNAWAY_DEFLECTION, MujocoArm
+from .mujoco_arm import JOINT_BOUND_RAD, RUNAWAY_DEFLECTION, MujocoArm
 
 __all__ = ["Reference", "RunOptions", "RunResult", "TorqueDisturbance", "ClosedLoopRun", "run_closed_loop",
            "run_closed_loops", "prepare_run", "with_linear_twin", "rigid_shape"]
@@ -228,8 +228,8 @@ def _finish(run, inputs, trace, linear_twin):
                                  reference.end_time_s) if n > 1 else {})
     stable = trace.failed_at is None
     message = "" if stable else (
-        f"closed loop diverged at t = {trace.failed_at * dt:.4g} s (NaN, MuJoCo reset or tip deflection > "
-        f"{RUNAWAY_DEFLECTION:g}·L2): the controller destabilizes the arm, or the timestep "
+        f"closed loop diverged at t = {trace.failed_at * dt:.4g} s (NaN, MuJoCo reset, tip deflection > "
+        f"{RUNAWAY_DEFLECTION:g}·L2 or a joint beyond {JOINT_BOUND_RAD:.3g} rad): the controller destabilizes the arm, or the timestep "
         f"{arm.timestep_s:g} s is too large for its gains; the trace up to then is kept")
     return RunResult(t, ref, theta, v_tip, tau, t[sel], shapes, rigid_shape(spec, theta[sel]), linear, metrics,
                      lin_metrics, stable, message=message, reference_spec=reference, options=options,

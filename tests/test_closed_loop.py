@@ -207,3 +207,8 @@ def test_paper_figures_and_table(tmp_path, capsys, monkeypatch):
         assert (tmp_path / f"{name}.png").read_bytes()[:4] == b"\x89PNG"
     table = (tmp_path / "metrics.md").read_text()
     assert "| hinf | r1 |" in table and "| mixed_n5 | r2 |" in table
+    # H∞ after its r2 step sits where its sampled loop is unstable (+1.07 1/s on the full FEM at
+    # θ2 + 1 rad): bounded for a second on MuJoCo, growing; the table says both
+    hinf_r2 = next(line for line in table.splitlines() if line.startswith("| hinf | r2 |"))
+    assert hinf_r2.endswith("| True / False |")
+    assert next(line for line in table.splitlines() if line.startswith("| h2 | r2 |")).endswith("| True / True |")

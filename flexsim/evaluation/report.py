@@ -37,10 +37,11 @@ def summary_rows(rows):
             return [r[k] for r in sel if r.get(k) is not None]
         settle = vals("settling_time_s")
         out.append({"controller": ctrl, "family": fam, "success": sum(r["success"] for r in sel), "cases": len(sel),
+                    "diverged": sum(bool(r.get("diverged", not r.get("stable", True))) for r in sel),
                     "settling_median_s": statistics.median(settle) if settle else None,
                     "settling_worst_s": (None if any(r.get("settling_time_s") is None for r in sel)
                                          else max(settle) if settle else None),
-                    "unsettled": sum(r.get("settling_time_s") is None for r in sel),
+                    "unsettled": sum(r.get("settling_time_s") is None and not r.get("diverged") for r in sel),
                     "final_error_worst_rad": max(vals("final_error_rad"), default=None),
                     "residual_tip_worst_m": max(vals("residual_tip_m"), default=None),
                     "peak_torque_nm": max(vals("peak_torque_nm"), default=None),
@@ -60,13 +61,14 @@ def report_markdown(rows, suite: Suite, fast=None, files=()) -> str:
                   f"{_fmt(e['max_settling_diff_s'], '.2g')} s, same outcomes: {'yes' if e['agree'] else 'NO'}.", ""]
     if fast:
         lines += ["The fast path adds numerical damping ζ ≈ hω/2 to every mode: not for free vibration.", ""]
-    lines += ["| controller | family | success | settling median (s) | settling worst (s) | final error worst (rad) "
-              "| residual tip worst (mm) | peak torque (N·m) | energy median (N²·m²·s) |",
-              "|---|---|---|---|---|---|---|---|---|"]
+    lines += ["Diverged runs (MuJoCo reset, NaN, runaway tip or joint) are counted apart and feed no other column.", "",
+              "| controller | family | success | diverged | settling median (s) | settling worst (s) | final error worst "
+              "(rad) | residual tip worst (mm) | peak torque (N·m) | energy median (N²·m²·s) |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for s in summary_rows(rows):
         worst = f"{s['unsettled']} not settled" if s["unsettled"] else _fmt(s["settling_worst_s"])
         tip = None if s["residual_tip_worst_m"] is None else 1e3 * s["residual_tip_worst_m"]
-        lines.append(f"| {s['controller']} | {s['family'] or '**all**'} | {s['success']}/{s['cases']} | "
+        lines.append(f"| {s['controller']} | {s['family'] or '**all**'} | {s['success']}/{s['cases']} | {s['diverged']} | "
                      f"{_fmt(s['settling_median_s'])} | {worst} | {_fmt(s['final_error_worst_rad'])} | {_fmt(tip)} | "
                      f"{_fmt(s['peak_torque_nm'])} | {_fmt(s['energy_median'])} |")
     if files:

@@ -39,7 +39,7 @@ SETTLE_TOL_RAD = 1.7e-4
 #: Version of what a row means; part of every row's key, so a resumed evaluation never mixes rows
 #: of two meanings. 2: under a torque budget success means stable and settled with the torque
 #: clipped at the budget (``time_at_limit_s`` says how long), not "never touched the budget".
-ROW_VERSION = 2
+ROW_VERSION = 3
 
 #: Physics timestep of the fast path (MuJoCo ``discrete`` integrator; lowered to divide the sample period).
 FAST_TIMESTEP_S = 1e-3
@@ -124,15 +124,23 @@ def run_case(controller_path, case: Case, arm_spec_path, fast=False) -> dict:
 
 
 def _row_values(case, r):
+    """A case's row. A diverged run (:func:`flexsim.mujoco_arm.diverged`: a reset, NaN, runaway
+    tip or joint) has ``diverged`` and ``diverged_at_s`` and no metrics: its truncated trace says
+    nothing about how the controller moves the arm, and must not feed the report's worst columns."""
     ref, dist = r.reference_spec, r.options.disturbance
+    limit = case.torque_limit_nm
+    row = dict(error=None if r.stable else r.message, stable=bool(r.stable), diverged=not r.stable,
+               diverged_at_s=None if r.stable else (float(len(r.time_s)) / case.rate_hz))
+    if not r.stable:
+        row.update(within_limits=False, time_at_limit_s=None, settled=False, settling_time_s=None,
+                   final_error_rad=None, residual_tip_m=None, peak_torque_nm=None, energy_n2m2s=None,
+                   linear_final_error_rad=None, success=False)
+        return row
     err = np.abs(r.reference - r.theta)
     end = ref.end_time_s if dist is None else dist.start_s + dist.duration_s
     settle = _settle_time(r.time_s, err, end) if len(r.time_s) else None
-    limit = case.torque_limit_nm
     peak = float(np.abs(r.torque).max()) if len(r.torque) else math.nan
-    row = dict(
-        error=None if r.stable else r.message,
-        stable=bool(r.stable),
+    row.update(
         # a real motor saturates: the run clips the torque at the budget; the row says how long
         # the torque sat there, and the case succeeds if the arm still settles, bounded
         within_limits=bool(limit is None or peak <= limit * (1 + 1e-9)),
