@@ -14,7 +14,8 @@ import numpy as np  # noqa: E402
 from .atomic import atomic_path  # noqa: E402
 from .fem import arm_shape  # noqa: E402
 
-__all__ = ["plot_mode_shapes", "save_figure", "plot_robustness", "plot_sensitivities"]
+__all__ = ["plot_mode_shapes", "save_figure", "plot_robustness", "plot_sensitivities",
+           "plot_robust_tradeoff"]
 
 
 def save_figure(fig, path):
@@ -171,6 +172,38 @@ def plot_pareto(rows, path, nu0=None):
     ax2.set_ylabel("γ = ‖[W1S; W2KS; W3T]‖∞")
     ax2.set_title("Pareto front")
     ax2.grid(alpha=0.3)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def plot_robust_tradeoff(points, nu0, path, title="robust γ/ν trade-off"):
+    """The paper's Fig. 7 for the robust designs: worst-case γ and ν against n, and γ against ν,
+    each point labelled with how many grid points its loops hold (``points``: dicts of
+    :class:`flexsim.robust_sweep.TradeoffPoint`)."""
+    ok = [p for p in points if p.get("gamma") is not None and p.get("n") is not None]
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    n = [p["n"] for p in ok]
+    ax1.semilogx(n, [p["gamma"] for p in ok], "o-", label="γ: worst-case ‖w → z∞‖∞")
+    ax1.semilogx(n, [p["nu"] for p in ok], "s-", label="ν: worst-case ‖w → z2‖₂")
+    ax1.semilogx(n, [k * nu0 for k in n], ":", color="0.5", label="bound n·ν0")
+    ax1.set_xlabel("n")
+    ax1.set_yscale("log")
+    ax1.grid(alpha=0.3, which="both")
+    ax1.legend(fontsize=8)
+    ax1.set_title("worst case over the model set, against n", fontsize=10)
+    ax2.plot([p["nu"] for p in points if p.get("nu")], [p["gamma"] for p in points if p.get("nu")], "o-")
+    for p in points:
+        if p.get("nu") is None:
+            continue
+        held = "/".join(str(c["stable"]) for c in p["grid"])
+        label = "H2 design" if p["n"] is None else f"n={p['n']:g}"
+        ax2.annotate(f"{label} ({held} stable)", (p["nu"], p["gamma"]), textcoords="offset points", xytext=(4, 4),
+                     fontsize=7)
+    ax2.set_xlabel("ν (worst case)")
+    ax2.set_ylabel("γ (worst case)")
+    ax2.set_title("Pareto front; in brackets: grid points stable per loop condition", fontsize=10)
+    ax2.grid(alpha=0.3)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return save_figure(fig, path)
 

@@ -110,8 +110,11 @@ def _flex_band(fem):
 
 
 def arm_generalized_plant(fem, condition: LoopCondition, weights: RobustWeights = RobustWeights(),
-                          measure_v_tip=False) -> control.StateSpace:
-    """The discrete generalized plant of one arm variant under one loop condition (module notes)."""
+                          measure_v_tip=False, h2=False) -> control.StateSpace:
+    """The discrete generalized plant of one arm variant under one loop condition (module notes).
+
+    With ``h2``, three H2 outputs follow z∞: z2 = [tip·v_tip; effort·τ] (the paper's H2 channel:
+    the tip vibration and the torque the inputs w cause, as energies), for the γ/ν trade-off."""
     A, B, C = fem.state_matrices(("theta1", "theta2", "v_tip"))
     dt = 1.0 / condition.rate_hz
     Phi, Gam = zoh_discretize(np.asarray(A, float), np.asarray(B, float), dt)
@@ -136,6 +139,10 @@ def arm_generalized_plant(fem, condition: LoopCondition, weights: RobustWeights 
     Cz = np.vstack([-wt * Cth_, np.zeros((2, nx)), wu * Cv_])
     Dzw = np.vstack([np.hstack([wt * np.eye(2), np.zeros((2, 4))]), np.zeros((3, 6))])
     Dzu = np.vstack([np.zeros((2, 2)), we * np.eye(2), np.zeros((1, 2))])
+    if h2:
+        Cz = np.vstack([Cz, wu * Cv_, np.zeros((2, nx))])
+        Dzw = np.vstack([Dzw, np.zeros((3, 6))])
+        Dzu = np.vstack([Dzu, np.zeros((1, 2)), we * np.eye(2)])
     Cy = -Cth_
     Dyw = np.hstack([np.eye(2), np.zeros((2, 2)), -wn * np.eye(2)])
     if measure_v_tip:
@@ -145,7 +152,8 @@ def arm_generalized_plant(fem, condition: LoopCondition, weights: RobustWeights 
     Cfull = np.vstack([Cz, Cy])
     Dfull = np.block([[Dzw, Dzu], [Dyw, np.zeros((ny, 2))]])
     inputs = ["r1", "r2", "d1", "d2", "n1", "n2", "tau1", "tau2"]
-    outputs = ["z_e1", "z_e2", "z_tau1", "z_tau2", "z_tip", "e1", "e2"] + (["v_tip"] if measure_v_tip else [])
+    outputs = (["z_e1", "z_e2", "z_tau1", "z_tau2", "z_tip"] + (["z2_tip", "z2_tau1", "z2_tau2"] if h2 else [])
+               + ["e1", "e2"] + (["v_tip"] if measure_v_tip else []))
     return control.ss(Ad, Bfull, Cfull, Dfull, dt, inputs=inputs, outputs=outputs, name="arm_robust_plant")
 
 
@@ -170,6 +178,7 @@ class _ModelSet:
     measure_v_tip: bool
     theta1_rad: float
     nominal: tuple
+    h2: bool = False
     points: list = field(default_factory=list)
     plants: list = field(default_factory=list)
     regions: list = field(default_factory=list)
@@ -196,7 +205,7 @@ class _ModelSet:
         else:
             band = DampingBand(t.nominal_decay_rate_1_s if nominal else t.decay_rate_1_s, t.zeta, (0.0, _flex_band(fem)))
         for c in self.conditions:
-            self.plants.append(arm_generalized_plant(fem, c, self.weights, self.measure_v_tip))
+            self.plants.append(arm_generalized_plant(fem, c, self.weights, self.measure_v_tip, self.h2))
             self.regions.append(band)
             self.labels.append({"theta2_rad": point[0], "payload_kg": point[1], "e_factor": point[2],
                                 **({"hub_inertia_kg_m2": point[3], "armature_factor": point[4]}
@@ -270,6 +279,44 @@ def _check_spread(spec, K, conditions, grid, targets, spread):
     return {"loops": n, "misses": misses, "min_zeta_flex12": worst_zeta, "min_decay_rate_1_s": worst_decay}
 
 
+def with_margin(targets: RobustTargets, margin):
+    """The targets a design aims at: every floor raised and every cap lowered by ``margin``, so
+    that the grid points between the design set's land on the right side."""
+    return dataclasses.replace(
+        targets, decay_rate_1_s=targets.decay_rate_1_s * margin,
+        nominal_decay_rate_1_s=targets.nominal_decay_rate_1_s * margin, zeta=targets.zeta * margin,
+        hf_gain_nm_rad=targets.hf_gain_nm_rad / margin, dc_stiffness_nm_rad=targets.dc_stiffness_nm_rad * margin,
+        spread_decay_rate_1_s=targets.spread_decay_rate_1_s * margin, spread_zeta=targets.spread_zeta * margin)
+
+
+def hardest_conditions(conditions, chosen=None):
+    """The loops a design set holds: ``chosen``, else all but those at the top rate without delay
+    (a controller holding 1 kHz with a delay holds 1 kHz too; every round's grid check says so)."""
+    top = max(d.rate_hz for d in conditions)
+    return tuple(chosen or [c for c in conditions if c.delay_samples or c.rate_hz < top] or conditions)
+
+
+def initial_model_set(spec, conditions, grid, targets, weights, measure_v_tip, spread=None, h2=False):
+    """The design set a robust design starts from: the grid's corners (payload × E × θ2 in
+    {0, the largest |θ2|}), the spec's own configuration, and the spread points at the payload
+    corners; each under every loop condition, with its pole region."""
+    nominal = (float(spec.initial_angles_rad[1]), spec.payload_mass_kg, 1.0)
+    ms = _ModelSet(spec, tuple(conditions), weights, targets, measure_v_tip, grid.theta1_rad, nominal, h2)
+    pay = sorted({min(grid.payload_kg), max(grid.payload_kg)})
+    ef = sorted({min(grid.e_factor), max(grid.e_factor)})
+    th = [0.0, max(abs(a) for a in grid.theta2_rad)]
+    for m in pay:
+        for e in ef:
+            for a in th:
+                ms.add((a, m, e))
+    ms.add(nominal)
+    for hub, arm in (spread or ()):
+        for m in pay:
+            for a in th:
+                ms.add((a, m, 1.0, hub, arm))
+    return ms
+
+
 def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec = GridSpec(),
                   targets: RobustTargets = RobustTargets(), weights: RobustWeights = RobustWeights(),
                   measure_v_tip=False, terms=3, start: CollocatedGains = None, rounds=4, add_per_round=6,
@@ -300,31 +347,9 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
             progress(f"continuation: then {targets.nominal_decay_rate_1_s:g} 1/s from there")
     structure = CollocatedStructure(terms, targets.dc_stiffness_nm_rad * margin, targets.max_pole_rad_s,
                                     tip_feedback=measure_v_tip, start=start)
-    # The design holds every target with ``margin`` to spare, so that the grid points between
-    # the design set's (and the check's own pole assignment) land on the right side.
-    design_targets = dataclasses.replace(
-        targets, decay_rate_1_s=targets.decay_rate_1_s * margin,
-        nominal_decay_rate_1_s=targets.nominal_decay_rate_1_s * margin, zeta=targets.zeta * margin,
-        hf_gain_nm_rad=targets.hf_gain_nm_rad / margin, dc_stiffness_nm_rad=targets.dc_stiffness_nm_rad * margin,
-        spread_decay_rate_1_s=targets.spread_decay_rate_1_s * margin, spread_zeta=targets.spread_zeta * margin)
-    nominal = (float(spec.initial_angles_rad[1]), spec.payload_mass_kg, 1.0)
-    # The design set holds the hardest loops (by default all but 1 kHz without delay, which a
-    # controller holding 1 kHz with a delay holds too — the grid check of every round says so).
-    design_conditions = tuple(design_conditions or [c for c in conditions if c.delay_samples or c.rate_hz < max(
-        d.rate_hz for d in conditions)] or conditions)
-    ms = _ModelSet(spec, design_conditions, weights, design_targets, measure_v_tip, grid.theta1_rad, nominal)
-    pay = sorted({min(grid.payload_kg), max(grid.payload_kg)})
-    ef = sorted({min(grid.e_factor), max(grid.e_factor)})
-    th = [0.0, max(abs(a) for a in grid.theta2_rad)]
-    for m in pay:
-        for e in ef:
-            for a in th:
-                ms.add((a, m, e))
-    ms.add(nominal)
-    for hub, arm in (spread or ()):
-        for m in pay:
-            for a in th:
-                ms.add((a, m, 1.0, hub, arm))
+    design_targets = with_margin(targets, margin)
+    design_conditions = hardest_conditions(conditions, design_conditions)
+    ms = initial_model_set(spec, design_conditions, grid, design_targets, weights, measure_v_tip, spread)
     options = options or StructuredOptions(starts=1, rounds=3, max_iterations=60, grid_points=160)
     x = None if start_x is None else np.asarray(start_x, float)
     history = []
