@@ -127,7 +127,7 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def _build_parser():
+def build_parser():
     parser = _Parser(
         prog="flexsim",
         description="Robust control testbed for flexible-link robot arms.")
@@ -186,7 +186,7 @@ def _pin_blas_threads():
 def main(argv=None):
     _pin_blas_threads()
     try:
-        parser = _build_parser()
+        parser = build_parser()
         argv = _join_negative_values(list(sys.argv[1:] if argv is None else argv))
         args = parser.parse_args(argv)
     except KeyboardInterrupt:
@@ -461,6 +461,29 @@ def _cmd_synth_lqg(args):
     return 0
 
 
+def _cmd_synth_registered(args, method):
+    """A method registered beyond the built-in ones: its function called with the spec, the rate,
+    the file's name and the options it takes (those given)."""
+    from pathlib import Path
+
+    from .controller_files import save_controller
+    from .spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+
+    spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
+    out = _synth_out(args, method.name)
+    options = {o: getattr(args, o) for o in method.options if getattr(args, o) is not None}
+    print(f"{method.name}: {method.summary} ...", file=sys.stderr, flush=True)
+    d = method.load()(spec, rate_hz=args.rate, name=Path(out).stem, **options)
+    save_controller(out, d)
+    if args.json:
+        _print_json(d.record | {"file": out})
+        return 0
+    print(f"{d.name}: {method.name}, controller order {d.controller.nstates}; wrote {out}")
+    if "verification" in d.record:
+        print("\n".join(_verification_lines(d.record["verification"])))
+    return 0
+
+
 def _cmd_synth(args):
     from .arm_synthesis import save_controller, synthesize, synthesize_collocated
     from .design import load_design_spec
@@ -473,6 +496,8 @@ def _cmd_synth(args):
         return _cmd_synth_robust(args)
     if args.method == "lqg":
         return _cmd_synth_lqg(args)
+    if args.method not in ("pd", "tuned", "h2", "hinf", "mixed"):
+        return _cmd_synth_registered(args, method)
     if args.method in ("pd", "tuned"):
         spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
         out = _synth_out(args, args.method)

@@ -155,6 +155,8 @@ class FemModel:
         Number of zero-frequency (rigid joint) modes.
     theta_rad : tuple of float
         Configuration the model is linearized at.
+    elements_per_link : int
+        Euler–Bernoulli elements per link.
     spec : ArmSpec or None
     """
 

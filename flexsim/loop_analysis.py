@@ -210,6 +210,31 @@ def analyze_loop(spec: ArmSpec, K, rate_hz=None, theta_rad=None, fem=None, delay
     computation delay).
 
     The plant is the spec's own full-order FEM model (its elements, its damping), no more.
+
+    Parameters
+    ----------
+    spec : ArmSpec
+    K : control.StateSpace
+        Continuous controller, inputs (e1, e2[, v_tip]), outputs (tau1, tau2).
+    rate_hz : float, optional
+        Sample the loop (exact ZOH plant, Tustin controller); None: continuous time.
+    theta_rad : tuple of float, optional
+    fem : FemModel, optional
+        The model to use instead of building it (must be the spec's at ``theta_rad``).
+    delay_samples : int
+        Whole samples of computation delay (sampled loops only).
+
+    Returns
+    -------
+    LoopAnalysis
+
+    Examples
+    --------
+    >>> from flexsim.controller_files import CONTROLLERS_DIR, load_controller
+    >>> from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+    >>> K, _ = load_controller(CONTROLLERS_DIR / "recommended.npz")
+    >>> analyze_loop(load_arm_spec(MOTORS_ARM_SPEC_PATH), K, 1000.0, delay_samples=1).stable
+    True
     """
     fem = fem or arm_fem(spec, theta_rad)
     plant = fem.state_space()
@@ -230,7 +255,18 @@ def nominal_report(spec: ArmSpec, K, rate_hz=1000.0):
 
 @dataclass(frozen=True)
 class GridSpec:
-    """θ2 × payload × E-factor grid at fixed θ1 (θ1 does not change the planar linear model)."""
+    """θ2 × payload × E-factor grid at fixed θ1 (θ1 does not change the planar linear model).
+
+    Attributes
+    ----------
+    theta2_rad : tuple of float
+        Elbow angles, within ±π.
+    payload_kg : tuple of float
+        Payload masses replacing the spec's.
+    e_factor : tuple of float
+        Factors on both links' Young's modulus.
+    theta1_rad : float
+    """
 
     theta2_rad: tuple = tuple(math.radians(a) for a in range(-150, 151, 30))
     payload_kg: tuple = (0.0, 0.05, 0.1, 0.2)
@@ -337,6 +373,25 @@ def robustness_grid(spec: ArmSpec, K, grid: GridSpec = GridSpec(), rate_hz=1000.
 
     Payload and E replace the spec's payload mass and scale both links' Young's modulus; every
     other field, the damping law included, is the spec's own.
+
+    Parameters
+    ----------
+    spec : ArmSpec
+    K : control.StateSpace
+        Continuous controller.
+    grid : GridSpec
+    rate_hz : float or None
+        Sample rate of the sampled analysis (None: continuous only).
+    continuous : bool
+        Also analyse the continuous loop.
+    progress : callable, optional
+        Called with (points done, points).
+    delay_samples : int
+    margins : bool
+
+    Returns
+    -------
+    RobustnessReport
     """
     if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
         raise SpecError(f"rate {rate_hz!r} Hz: must be a finite number > 0")

@@ -179,6 +179,20 @@ def lqg_controller(fem, rate_hz, delay_samples=0, measure_v_tip=True, weights: L
     """The LQG controller of the arm model ``fem`` for the loop at ``rate_hz`` with
     ``delay_samples`` of computation delay (module notes, :func:`lqg_design`).
 
+    Parameters
+    ----------
+    fem : FemModel
+        The arm at the configuration (and payload) it is designed for.
+    rate_hz : float
+        The loop's sample rate.
+    delay_samples : {0, 1, 2}
+        Computation delay of the loop.
+    measure_v_tip : bool
+        Read link 2's tip deflection besides the joint angles.
+    weights : LqgWeights
+    flexible_modes : int, optional
+        Modes kept in the design model (default: those below four times Nyquist).
+
     Returns
     -------
     K : control.StateSpace
@@ -209,6 +223,20 @@ def synthesize_lqg(spec, rate_hz=1000.0, delay_samples=1, measure_v_tip=True, we
     full-order FEM, with what it holds over the robustness grid in its record (an LQG is made for
     one model: the record says how far that carries), as an
     :class:`~flexsim.arm_synthesis.ArmDesign`.
+
+    Parameters
+    ----------
+    spec : ArmSpec
+    rate_hz, delay_samples, measure_v_tip, weights : see :func:`lqg_controller`
+    name : str
+        The controller's name in its record.
+    grid : GridSpec, optional
+        The grid its coverage is checked on (default: 132 points).
+    progress : callable, optional
+
+    Returns
+    -------
+    ArmDesign
 
     Raises
     ------

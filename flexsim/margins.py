@@ -244,6 +244,12 @@ def sensitivities(loop: SampledLoop, omega):
     """S (r → e), T (r → θ) and KS (r → the torque the controller commands) of the sampled loop,
     each (len(omega), 2, 2).
 
+    Parameters
+    ----------
+    loop : SampledLoop
+    omega : ndarray
+        Frequencies, rad/s (up to π·rate).
+
     With τ_applied = z^{−d} τ_cmd and the controller's first two inputs e = r − θ:
     (I + L) τ_cmd = K_e r, so KS = (I + L)^{−1} K_e, T = G_θ z^{−d} KS, S = I − T.
     """

@@ -41,6 +41,18 @@ def diverged(time_s, expected_time_s, v_tip_m, theta_rad, link2_length_m):
     """The one divergence rule, for one state or many (arrays broadcast; ``theta_rad`` has the
     two joints last): True where the simulation is no longer the arm's.
 
+    Parameters
+    ----------
+    time_s : float or ndarray
+        MuJoCo's time after the steps.
+    expected_time_s : float or ndarray
+        The time those steps should have reached.
+    v_tip_m : float or ndarray
+        Link 2's tip deflection.
+    theta_rad : array_like, (..., 2)
+        The joint angles.
+    link2_length_m : float or ndarray
+
     - MuJoCo reset the state: its bad-acceleration check (a NaN or huge qacc) restarts the data at
       time 0, so the time is not the one the steps taken should have reached;
     - the tip deflection runs away (beyond :data:`RUNAWAY_DEFLECTION` of link 2's length);

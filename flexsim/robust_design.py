@@ -395,6 +395,31 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
     """:func:`design_robust`, refused unless every grid point meets every target under every
     loop condition, as an :class:`~flexsim.arm_synthesis.ArmDesign` with its record.
 
+    Parameters
+    ----------
+    spec : ArmSpec
+        The arm (its full-order FEM, its own damping).
+    measure_v_tip : bool
+        The structure also reads link 2's tip deflection (tip-rate feedback).
+    terms : int
+        Derivative/lead terms per joint.
+    conditions : tuple of LoopCondition
+        The loops every grid point is checked in (rate, delay).
+    targets : RobustTargets
+    weights : RobustWeights
+    grid : GridSpec
+        θ2 × payload × E.
+    name : str
+        The controller's name in its record.
+    start_x : array_like, optional
+        Parameters to start from (skips the continuation).
+    progress : callable, optional
+        Called with one line of text per step.
+
+    Returns
+    -------
+    ArmDesign
+
     Raises
     ------
     SynthesisError

@@ -70,6 +70,26 @@ def robust_tradeoff(spec: ArmSpec, ns=(1.5, 2, 5, 10), conditions=DEFAULT_CONDIT
                     margin=1.03, progress=None):
     """The robust γ/ν trade-off (module notes).
 
+    Parameters
+    ----------
+    spec : ArmSpec
+    ns : sequence of float
+        The bound factors n (designs in ascending order).
+    conditions : tuple of LoopCondition
+        The loops; the design set holds the hardest ones, the grid check all.
+    grid : GridSpec
+    targets : RobustTargets
+        The pole and gain constraints, as for :func:`flexsim.robust_design.synthesize_robust`.
+    weights : RobustWeights
+    measure_v_tip : bool
+    terms : int
+    start_x : array_like, optional
+        Parameters of the collocated structure to start from (e.g. the recommended design's).
+    options : StructuredOptions, optional
+    margin : float
+        Every target tightened by this factor in the design.
+    progress : callable, optional
+
     Returns
     -------
     dict

@@ -33,7 +33,16 @@ __all__ = ["Reference", "RunOptions", "RunResult", "TorqueDisturbance", "ClosedL
 class Reference:
     """Joint references from ``start_rad`` to ``target_rad``: a step at t = 0 (as in the paper) or
     a quintic rest-to-rest profile of ``move_time_s`` (zero velocity and acceleration at both
-    ends)."""
+    ends).
+
+    Attributes
+    ----------
+    start_rad, target_rad : tuple of float
+        (θ1, θ2), within ±π.
+    profile : {"quintic", "step"}
+    move_time_s : float
+        Duration of the quintic move.
+    """
 
     start_rad: tuple
     target_rad: tuple
@@ -68,7 +77,26 @@ class Reference:
 
 @dataclass(frozen=True)
 class RunOptions:
-    """Sampling and disturbances of a run."""
+    """Sampling and disturbances of a run.
+
+    Attributes
+    ----------
+    duration_s : float
+    rate_hz : float
+        Controller sample rate.
+    noise_std_rad : float
+        Encoder noise (standard deviation per sample) on both joints.
+    seed : int
+        Seed of that noise.
+    torque_limit_nm : float or None
+        Each torque clipped at ±limit.
+    shape_every : int
+        Record the arm's shape every this many samples.
+    disturbance : TorqueDisturbance or None
+        An external torque pulse at the joints.
+    delay_samples : int
+        1: the torque computed at sample k is applied from sample k + 1.
+    """
 
     duration_s: float = 3.0
     rate_hz: float = 1000.0
@@ -199,6 +227,23 @@ def run_closed_loop(spec, arm: MujocoArm, K, reference: Reference, options: RunO
                     linear_twin=True) -> RunResult:
     """Run controller K (continuous, inputs e = r − θ [, v_tip]) on the MuJoCo arm: a lock-step
     batch of one (:func:`run_closed_loops`).
+
+    Parameters
+    ----------
+    spec : ArmSpec
+        The arm (for the linear twin and the shapes).
+    arm : MujocoArm
+        Its MuJoCo model.
+    K : control.StateSpace or ControllerMatrices
+        Continuous controller, Tustin-discretized at the run's rate.
+    reference : Reference
+    options : RunOptions
+    linear_twin : bool
+        Also simulate the linear FEM loop with the same inputs.
+
+    Returns
+    -------
+    RunResult
 
     Raises
     ------

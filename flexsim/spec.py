@@ -92,6 +92,15 @@ class ArmSpec:
         Gravity along −y, in the plane of motion (a vertical arm); off in the paper. It acts on
         the MuJoCo model only: the FEM model is the horizontal-plane linearization.
     name : str
+    source : str or None
+        The file it was read from (not part of equality).
+
+    Examples
+    --------
+    >>> from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+    >>> spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
+    >>> spec.shoulder_armature_kg_m2
+    0.0001
     """
 
     link1: LinkSpec
@@ -270,6 +279,15 @@ def read_toml(path, what, option, example):
 
 def load_arm_spec(path: str | Path | None = None) -> ArmSpec:
     """Load an arm specification from a TOML file (default: ``models/two_link.toml``).
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        The TOML file (SI units, angles in radians; see ``models/two_link.toml``).
+
+    Returns
+    -------
+    ArmSpec
 
     Raises
     ------

@@ -38,3 +38,15 @@ def pytest_sessionfinish(session, exitstatus):
 def paper_spec():
     """Table I of the paper, as committed in models/two_link.toml."""
     return load_arm_spec()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """With FLEXSIM_REQUIRE_ALL=1 (set by .ci/run) a skipped test fails: CI provides ../shared and
+    Chromium, so a check that did not run there is a check that is missing."""
+    outcome = yield
+    report = outcome.get_result()
+    if report.skipped and os.environ.get("FLEXSIM_REQUIRE_ALL") == "1":
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+        report.outcome = "failed"
+        report.longrepr = f"skipped where FLEXSIM_REQUIRE_ALL=1 (CI) requires every test to run: {reason}"

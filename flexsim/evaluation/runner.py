@@ -232,6 +232,29 @@ def evaluate(controllers, suite: Suite, out, workers=1, progress=None, scheduler
     ``scheduler`` (``tcp://HOST:PORT``, or a ``distributed.Client``) submits them to a running Dask
     cluster (``pip install -e ".[cluster]"``); a batch lost with a worker is recomputed by Dask.
     The rows are the same whichever runs them.
+
+    Parameters
+    ----------
+    controllers : list of str or Path
+        Controller files (``.npz``).
+    suite : Suite
+        From :func:`flexsim.evaluation.load_suite`.
+    out : str or Path
+        Directory of the rows (``out/rows/CONTROLLER/CASE.json``) and the manifest.
+    workers : int
+        Local processes.
+    progress : callable, optional
+        Called with (cases done, cases, cases per second, ETA in s).
+    scheduler : str or distributed.Client, optional
+    fast : bool
+        MuJoCo's discrete integrator with a 10× timestep (checked against the accurate path by
+        the CLI).
+    batch : int
+        Cases per lock-step batch.
+
+    Returns
+    -------
+    list of dict
     """
     out = Path(out)
     _check_manifest(out, suite, fast)

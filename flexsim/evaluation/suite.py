@@ -219,7 +219,25 @@ def suite_from_dict(data, source=None, root=PROJECT_ROOT) -> Suite:
 
 
 def load_suite(path=None) -> Suite:
-    """Read and expand a suite file (default ``models/scenarios/standard.toml``)."""
+    """Read and expand a suite file (default ``models/scenarios/standard.toml``).
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        The suite TOML (angles in degrees, ``_deg`` keys).
+
+    Returns
+    -------
+    Suite
+        Its cases, in order (seeded draws expanded).
+
+    Examples
+    --------
+    >>> from flexsim.evaluation import load_suite
+    >>> suite = load_suite()
+    >>> len(suite.cases)
+    60
+    """
     path = Path(path) if path is not None else STANDARD_SUITE_PATH
     return suite_from_dict(read_toml(path, "suite file", "--suite", "models/scenarios/standard.toml"),
                            source=str(path))

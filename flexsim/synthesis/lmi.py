@@ -681,6 +681,20 @@ def h2syn_lmi(P, nmeas, ncon, *, region=None, options=None) -> SynthesisResult:
 
     The controller is strictly proper (the closed loop from w to z must have no feedthrough).
     ``nu`` is the closed loop's H2 norm, recomputed.
+
+    Parameters
+    ----------
+    P : control.StateSpace
+        Continuous generalized plant, outputs [z; y], inputs [w; u].
+    nmeas, ncon : int
+        Measurements (the last outputs) and controls (the last inputs).
+    region : PoleRegion or DampingBand, optional
+        LMI pole region of the closed loop (decay rate, damping cone, disk).
+    options : LmiOptions, optional
+
+    Returns
+    -------
+    SynthesisResult
     """
     nz = P.noutputs - nmeas
     return _synthesize(P, nmeas, ncon, 0, nz, objective="h2", region=region, options=options, method="h2")
@@ -694,6 +708,15 @@ def h2hinfsyn(P, nmeas, ncon, nz2, *, nu_max=None, gamma_max=None, weights=None,
 
     Parameters
     ----------
+    P : control.StateSpace
+        Continuous generalized plant, outputs [z∞; z2; y], inputs [w; u].
+    nmeas, ncon : int
+        Measurements (the last outputs) and controls (the last inputs).
+    nz2 : int
+        H2 outputs (before y).
+    region : PoleRegion or DampingBand, optional
+        LMI pole region of the closed loop.
+    options : LmiOptions, optional
     nu_max : float, optional
         Minimize γ = ‖T_z∞w‖∞ subject to ‖T_z2w‖₂ ≤ nu_max (the paper's Eq. 24 with nu_max = n·ν0).
     gamma_max : float, optional

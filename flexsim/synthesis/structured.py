@@ -79,17 +79,31 @@ class DampingBand:
 class StructuredOptions:
     """Settings of :func:`hinfstruct`.
 
-    starts : starts of the local search (the first from the structure's own starting point, the
+    Attributes
+    ----------
+    starts : int
+        Starts of the local search (the first from the structure's own starting point, the
         others seeded random perturbations of it).
-    seed : seed of the random starts.
-    max_iterations : SLSQP iterations per round.
-    rounds : frequency-refinement rounds per start.
-    grid_points : frequencies of the dense grid on which active frequencies are found.
-    peaks_per_plant : local maxima of σ̄ kept per plant and round.
-    tol : relative agreement of the exact and the sampled worst-case norm that ends the rounds.
-    stability_margin : poles kept at Re s ≤ −margin (continuous-equivalent, 1/s) at least.
-    pole_bundle : worst poles per pole constraint handed to the SQP model, each with its gradient.
-    stabilize_iterations : SLSQP iterations of the first phase (reaching the pole region).
+    seed : int
+        Seed of the random starts.
+    max_iterations : int
+        SLSQP iterations per round.
+    rounds : int
+        Frequency-refinement rounds per start.
+    grid_points : int
+        Frequencies of the dense grid on which active frequencies are found.
+    peaks_per_plant : int
+        Local maxima of σ̄ kept per plant and round.
+    tol : float
+        Relative agreement of the exact and the sampled worst-case norm that ends the rounds.
+    stability_margin : float
+        Poles kept at Re s ≤ −margin (continuous-equivalent, 1/s) at least.
+    pole_bundle : int
+        Worst poles per pole constraint handed to the SQP model, each with its gradient.
+    stabilize_iterations : int
+        SLSQP iterations of the first phase (reaching the pole region).
+    progress : callable or None
+        Called with one line of text per round.
     """
 
     starts: int = 3
@@ -716,6 +730,7 @@ def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=
     lmi_start : bool
         Full-order structures on one continuous plant: start from the LMI optimum
         (:func:`~flexsim.synthesis.hinfsyn_lmi` / ``h2syn_lmi``).
+    options : StructuredOptions, optional
 
     Returns
     -------

@@ -1,0 +1,82 @@
+"""What each committed design holds and what it costs, in one table (the README's).
+
+    .venv/bin/python bench/design_table.py [--evaluation DIR] [--json]
+
+Per controller, on the motor preset (the standard suite's arm), full-order FEM with its own
+damping, over the 132-point grid: stable points in the three loops (1 kHz with a one-sample
+delay, 500 Hz, 1 kHz: exact ZOH, Tustin controller), the least disk margin and delay margin of
+the 1 kHz loop with the delay (0 where it is unstable), the controller's high-frequency gain and
+DC stiffness per joint, its order; with ``--evaluation DIR`` (the ``--out`` of
+``flexsim evaluate`` on the standard suite) its successes there. BLAS pinned to one thread.
+"""
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from flexsim.controller_files import load_controller  # noqa: E402
+from flexsim.loop_analysis import GridSpec, controller_gains, robustness_grid  # noqa: E402
+from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+CONTROLLERS = ["recommended", "tuned", "lqg", "pd", "h2", "hinf", "mixed_n5"]
+LOOPS = ((1000.0, 1), (500.0, 0), (1000.0, 0))
+
+
+def successes(evaluation, stem):
+    rows = [json.loads(p.read_text()) for p in (Path(evaluation) / "rows" / stem).glob("*.json")]
+    return (sum(r["success"] for r in rows), len(rows)) if rows else None
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--evaluation", metavar="DIR")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
+    t0 = time.perf_counter()
+    rows = []
+    for name in CONTROLLERS:
+        K, record = load_controller(ROOT / "controllers" / f"{name}.npz")
+        row = {"controller": name, "method": record.get("method"), "order": int(K.nstates)}
+        for rate, delay in LOOPS:
+            rep = robustness_grid(spec, K, GridSpec(), rate, continuous=False, delay_samples=delay,
+                                  margins=(rate, delay) == (1000.0, 1))
+            s = rep.summary("sampled")
+            row[f"stable_{rate:g}_{delay}"] = s["stable"]
+            if "min_disk_margin" in s:
+                row["disk_margin"] = s["min_disk_margin"]
+                row["disk_gain_margin_db"] = s["min_disk_gain_margin_db"]
+                row["delay_margin_ms"] = None if s["min_delay_margin_s"] is None else 1e3 * s["min_delay_margin_s"]
+        g = controller_gains(K, 1000.0)
+        row["hf_gain_nm_rad"], row["dc_stiffness_nm_rad"] = g["hf_gain_nm_rad"], g["dc_stiffness_nm_rad"]
+        row["suite"] = successes(args.evaluation, name) if args.evaluation else None
+        row["synthesis_s"] = record.get("time_s")
+        rows.append(row)
+        print(f"  {name}: {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return
+    f = lambda x, spec=".3g": "—" if x is None else format(x, spec)  # noqa: E731
+    print("| design | suite (of 60) | stable of 132: 1 kHz + delay / 500 Hz / 1 kHz | least disk margin, 1 kHz + delay (gain ±dB; 0: a point unstable) "
+          "| least delay margin (ms) | HF gain (N·m/rad) | DC stiffness (N·m/rad) | order | synthesis (s) |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        suite = "—" if r["suite"] is None else f"{r['suite'][0]}/{r['suite'][1]}"
+        print(f"| {r['controller']} ({r['method']}) | {suite} | {r['stable_1000_1']} / {r['stable_500_0']} / "
+              f"{r['stable_1000_0']} | {f(r['disk_margin'])} (±{f(r['disk_gain_margin_db'], '.2f')}) | "
+              f"{f(r['delay_margin_ms'])} | {f(r['hf_gain_nm_rad'][0])} / {f(r['hf_gain_nm_rad'][1])} | "
+              f"{f(r['dc_stiffness_nm_rad'][0])} / {f(r['dc_stiffness_nm_rad'][1])} | {r['order']} | "
+              f"{f(r['synthesis_s'], '.0f')} |")
+    print(f"\n({time.perf_counter() - t0:.0f} s; motor preset, full-order FEM, its own damping; OPENBLAS_NUM_THREADS=1)")
+
+
+if __name__ == "__main__":
+    main()

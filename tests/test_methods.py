@@ -1,0 +1,55 @@
+"""The controller-method registry: every registered method is offered, resolvable and runs on a
+stated arm; a new method is one function plus one registration line (a toy one proves it)."""
+
+import json
+
+import pytest
+
+from flexsim import methods
+from flexsim.cli import build_parser, main
+from flexsim.collocated import pd_controller
+from flexsim.controller_files import run_arm_spec_path
+from flexsim.spec import DAMPED_ARM_SPEC_PATH, MOTORS_ARM_SPEC_PATH
+
+
+@pytest.mark.parametrize("name", list(methods.METHODS))
+def test_every_registered_method_resolves_and_names_its_arm(name):
+    m = methods.get_method(name)
+    assert callable(m.load())
+    record = {"method": name, "arm_spec": "models/two_link_motors.toml"}
+    expected = MOTORS_ARM_SPEC_PATH if m.runs_on == "own" else DAMPED_ARM_SPEC_PATH
+    assert run_arm_spec_path(record).resolve() == expected.resolve()
+
+
+def test_synth_offers_exactly_the_registry():
+    synth = next(a for a in build_parser()._subparsers._group_actions[0].choices.items() if a[0] == "synth")[1]
+    method = next(a for a in synth._actions if a.dest == "method")
+    assert list(method.choices) == list(methods.METHODS)
+
+
+def synthesize_toy(spec, rate_hz, name, reads=None):
+    from flexsim.arm_synthesis import ArmDesign, verification_record
+
+    K, _ = pd_controller((1.0, 1.0), (0.05, 0.01), 2000.0)
+    return ArmDesign("toy", K, {"name": name, "method": "toy", "reads": reads, "arm_spec": "models/two_link_motors.toml",
+                                "verification": verification_record(spec, K, rate_hz)})
+
+
+@pytest.fixture
+def toy():
+    m = methods.register(methods.ControllerMethod("toy", "a toy PD", "test_methods:synthesize_toy", "own",
+                                                  ("reads",)))
+    yield m
+    del methods.METHODS["toy"]
+
+
+def test_a_registered_toy_method_is_synthesized_and_its_options_checked(toy, tmp_path, capsys):
+    out = tmp_path / "toy.npz"
+    assert main(["synth", "--method", "toy", "--reads", "theta", "--out", str(out), "--json"]) == 0
+    rec = json.loads(capsys.readouterr().out)
+    assert rec["method"] == "toy" and rec["reads"] == "theta" and rec["verification"]["sampled"]["stable"]
+    assert json.loads(out.with_suffix(".json").read_text())["name"] == "toy"
+    assert main(["synth", "--method", "toy", "--terms", "2", "--out", str(tmp_path / "x.npz")]) == 2
+    assert "--terms does not apply to --method toy (its options: --reads)" in capsys.readouterr().err
+    with pytest.raises(Exception, match="registered twice"):
+        methods.register(toy)
