@@ -162,7 +162,8 @@ from flexsim.controller_files import read_controller, run_arm_spec_path
 from flexsim.mujoco_arm import MujocoArm
 from flexsim.sim import Reference, RunOptions, run_closed_loop
 from flexsim.spec import load_arm_spec
-from flexsim.cli import build_parser, _reference_from_args
+from flexsim.cli import build_parser
+from flexsim.cli.run import _reference_from_args
 args = build_parser().parse_args(["run", "--controller", {str(args.controller)!r}, "--duration", "3"])
 K, record = read_controller(args.controller)
 spec = load_arm_spec(run_arm_spec_path(record))

@@ -1,0 +1,98 @@
+"""``flexsim evaluate``: a scenario suite over processes or a Dask cluster."""
+
+from __future__ import annotations
+
+import sys
+
+from ..errors import SpecError
+from ._common import _bounded, _cores, _print_json
+
+
+# --- evaluate -------------------------------------------------------------------------------------
+
+def _cmd_evaluate(args):
+    from pathlib import Path
+
+    from ..atomic import write_text_atomic
+    from ..evaluation import evaluate, load_suite, report_markdown
+    from ..evaluation.runner import check_fast_path
+    from ..evaluation.report import plot_boxes, plot_workspace, record_worst_cases
+    from ..evaluation.runner import _check_controllers, print_progress
+
+    import logging
+
+    controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if not controllers:
+        raise SpecError("--controllers: give one or more controller files, comma-separated")
+    _check_controllers(controllers)
+    # A diverging case is a row (stable = false, with the reason), not a stream of MuJoCo warnings.
+    logging.getLogger("flexsim.mujoco").setLevel(logging.ERROR)
+    if len({Path(c).stem for c in controllers}) != len(controllers):
+        raise SpecError("--controllers: two files share a name; rows are stored by file name")
+    suite = load_suite(args.suite)
+    if args.samples is not None:
+        suite = suite.head(args.samples)
+    out = Path(args.out)
+    workers = args.workers or _cores()
+    where = f"Dask scheduler {args.scheduler}" if args.scheduler else f"{workers} local process(es)"
+    print(f"evaluating {len(controllers)} controller(s) × {len(suite.cases)} cases of {suite.name!r} on "
+          f"{suite.arm_spec.name} ({'FAST: discrete integrator' if args.fast else 'accurate physics'}), "
+          f"lock-step batches of up to {args.batch} on {where}; rows in {out / 'rows'}", file=sys.stderr, flush=True)
+    fast = None
+    if args.fast:
+        # The fast path must earn its place: per controller, a few cases on both paths first.
+        print("--fast: checking the discrete integrator against the accurate path on 3 cases per controller …",
+              file=sys.stderr, flush=True)
+
+        def show(e):
+            print(f"  {e['controller']}: joint angles within {e['max_theta_diff_rad']:.2g} rad, tip deflection within "
+                  f"{100 * e['max_tip_diff_rel']:.2g} % of its peak, settling times within "
+                  f"{e['max_settling_diff_s']:.2g} s ({', '.join(e['cases'])})"
+                  + ("" if e["agree"] else f"; OUTCOME DIFFERS on {', '.join(e['disagree'])}"), file=sys.stderr)
+        fast = check_fast_path(controllers, suite, report=show)
+    rows = evaluate(controllers, suite, out, workers=workers, progress=print_progress, scheduler=args.scheduler,
+                    fast=args.fast, batch=args.batch)
+    files = []
+    if plot_boxes(rows, out / "boxplots.png") is not False:
+        files.append(out / "boxplots.png")
+    if plot_workspace(rows, suite, out / "workspace.png"):
+        files.append(out / "workspace.png")
+    worst = record_worst_cases(controllers, rows, suite, out, fast=args.fast)
+    files += [Path(p) for _, p in worst.values()]
+    text = report_markdown(rows, suite, fast=fast, files=[f.relative_to(out) for f in files])
+    write_text_atomic(out / "report.md", text)
+    if args.json:
+        _print_json({"suite": suite.name, "rows": rows, "report": str(out / "report.md"),
+                     "results": str(out / "results.parquet"), "fast_error": fast,
+                     "worst_cases": {k: {"case_id": c, "recording": p} for k, (c, p) in worst.items()},
+                     "figures": [str(f) for f in files if f.suffix == ".png"]})
+        return 0
+    print(text)
+    print(f"report: {out / 'report.md'}; table: {out / 'results.parquet'}; worst cases: "
+          f"{', '.join(p for _, p in worst.values())} (open with: rerun FILE)")
+    return 0
+
+
+def _register_evaluate(add):
+    p = add("evaluate", "Run controllers over a scenario suite on the nonlinear MuJoCo arm: success, settling, "
+                        "residual vibration, torque; resumable.")
+    p.add_argument("--controllers", required=True, metavar="F1,F2,...", help="controller files, comma-separated")
+    p.add_argument("--suite", metavar="FILE", help="scenario suite TOML (default models/scenarios/standard.toml)")
+    p.add_argument("--samples", type=_bounded(int, 1, 100000), metavar="N", help="only the first N cases")
+    p.add_argument("--workers", type=_bounded(int, 1, 64), default=None, metavar="N",
+                   help="local processes (default: one per core; rows are identical whatever the number)")
+    p.add_argument("--batch", type=_bounded(int, 1, 4096), default=16, metavar="N",
+                   help="cases advanced in lock-step per process (default 16; 1 = one at a time)")
+    p.add_argument("--fast", action="store_true",
+                   help="MuJoCo's discrete integrator at 1 ms steps: many times faster, adds numerical damping "
+                        "(closed-loop statistics only; its error against the accurate path is measured and printed)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="submit the cases to a running Dask cluster, e.g. tcp://HOST:8786 (pip install -e \".[cluster]\")")
+    p.add_argument("--out", default="runs/evaluate", metavar="DIR", help="rows, results.parquet, report.md")
+    p.add_argument("--json", action="store_true", help="print the rows as JSON on stdout")
+    p.set_defaults(func=_cmd_evaluate)
+
+
+def register(add):
+    """Add this group's subcommands: ``add(name, help)`` returns a subparser."""
+    _register_evaluate(add)

@@ -1,0 +1,259 @@
+"""``flexsim run``, ``paper`` and ``demo``: closed-loop runs on MuJoCo, recorded."""
+
+from __future__ import annotations
+
+import math
+import sys
+
+from ..errors import SpecError
+from ._common import _angles, _bounded, _disturbance, _duration, _move_time, _noise, _print_json, _rate, _report_error, _seed, _segments, _torque
+
+
+# --- run, paper, demo -------------------------------------------------------------------------------
+
+def _metrics_table(m, lin=None):
+    """Readable metrics, MuJoCo beside the linear FEM twin."""
+    def row(label, key_path, scale=1.0, unit=""):
+        def get(d):
+            v = d
+            for k in key_path:
+                v = None if v is None else v.get(k)
+            return v
+        a = get(m)
+        b = get(lin) if lin else None
+        u = f" {unit}" if unit else ""
+        f = lambda v: "—" if v is None else (f"{v * scale:.4g}{u}" if not isinstance(v, list) else  # noqa: E731
+                                             ", ".join(f"{x * scale:.4g}" for x in v) + u)
+        return f"  {label:<34} {f(a):>24} {f(b):>24}"
+    lines = [f"  {'':<34} {'MuJoCo':>24} {'linear FEM':>24}"]
+    for j in ("theta1", "theta2"):
+        lines += [row(f"{j} rise time (10-90%)", (j, "rise_time_s"), unit="s"),
+                  row(f"{j} settling time (2%)", (j, "settling_time_s"), unit="s"),
+                  row(f"{j} overshoot", (j, "overshoot_pct"), unit="%"),
+                  row(f"{j} steady-state error", (j, "steady_state_error_rad"), 180 / math.pi, "deg")]
+    lines += [row("tip deflection peak", ("tip", "peak_m"), 1e3, "mm"),
+              row("tip deflection RMS", ("tip", "rms_m"), 1e3, "mm"),
+              row("residual vibration RMS", ("tip", "residual_rms_m"), 1e3, "mm"),
+              row("peak torque (tau1, tau2)", ("torque", "peak_nm"), unit="N m"),
+              row("control energy", ("torque", "energy_n2m2s"), unit="N^2 m^2 s")]
+    return "\n".join(lines)
+
+
+def _unfinished_warning(reference, duration_s):
+    """One line when the run ends before the reference stops moving (the metrics then describe an
+    unfinished move)."""
+    if duration_s <= reference.end_time_s:
+        return (f"warning: --duration {duration_s:g} s ends before the move does ({reference.end_time_s:g} s): "
+                f"settling, residual vibration and final error describe an unfinished move")
+    return None
+
+
+def _run_one(spec, arm, K, record, args, reference, out, recorder=None):
+    from ..errors import SimulationDiverged
+    from ..sim import RunOptions, run_closed_loop
+
+    from ..sim import TorqueDisturbance
+
+    dist = TorqueDisturbance(args.disturbance[0], args.disturbance[1], tuple(args.disturbance[2:])) \
+        if getattr(args, "disturbance", None) else None
+    options = RunOptions(duration_s=args.duration, rate_hz=args.rate, noise_std_rad=args.noise,
+                         seed=args.seed, torque_limit_nm=args.torque_limit, disturbance=dist,
+                         delay_samples=getattr(args, "delay_samples", 0))
+    # With a recording process, the linear twin is computed there, beside the recording.
+    twin_there = recorder is not None and bool(out)
+    try:
+        result = run_closed_loop(spec, arm, K, reference, options, linear_twin=not twin_there)
+        error = None
+    except SimulationDiverged as exc:
+        result, error = exc.trace, exc
+    if out:
+        title = f"flexsim {record.get('name', 'run')}"
+        recorded = recorder.record(result, out, title, twin=(spec, K) if twin_there else None) if recorder else None
+        if recorded is None:
+            from ..record import record_run
+            from ..sim import with_linear_twin
+
+            if twin_there:
+                result = with_linear_twin(result, spec, K)
+            record_run(result, out, title=title)
+        else:
+            result = recorded
+    return result, error
+
+
+def _reference_from_args(spec, args):
+    from ..sim import Reference
+
+    start = args.start or spec.initial_angles_rad
+    target = args.target or (start[0] + math.radians(30), start[1] + math.radians(30))
+    return Reference(tuple(start), tuple(target), args.profile, args.move_time)
+
+
+def _cmd_run(args):
+    # The recording writer starts first, so rerun's import overlaps ours and the simulation.
+    from .. import recorder_process
+
+    recorder = recorder_process.start()
+    try:
+        return _run_command(args, recorder)
+    finally:
+        if recorder is not None:
+            recorder.cancel()           # a no-op once it has recorded
+
+
+def _run_command(args, recorder):
+    from pathlib import Path
+
+    from ..controller_files import read_controller
+    from ..mujoco_arm import MujocoArm
+    from ..spec import load_arm_spec
+
+    if args.duration <= 0:
+        raise SpecError(f"--duration {args.duration!r}: must be > 0 s")
+    if args.move_time <= 0:
+        raise SpecError(f"--move-time {args.move_time!r}: must be > 0 s")
+    if args.rate <= 0:
+        raise SpecError(f"--rate {args.rate!r}: must be > 0 Hz")
+    from ..controller_files import run_arm_spec_path
+
+    K, record = read_controller(args.controller)
+    spec = load_arm_spec(args.config or run_arm_spec_path(record))
+    arm = MujocoArm.from_spec(spec, args.segments)
+    reference = _reference_from_args(spec, args)
+    out = args.out or f"runs/{Path(args.controller).stem}.rrd"
+    from ..atomic import check_destination
+
+    check_destination(out)
+    warning = _unfinished_warning(reference, args.duration)
+    if warning:
+        print(f"flexsim run: {warning}", file=sys.stderr)
+    result, error = _run_one(spec, arm, K, record, args, reference, out, recorder)
+    summary = {"controller": args.controller, "profile": reference.profile, "start_rad": list(reference.start_rad),
+               "target_rad": list(reference.target_rad), "stable": result.stable, "recording": out,
+               **{k: result.metrics.get(k) for k in ("theta1", "theta2", "tip", "torque")},
+               "linear": result.linear_metrics, "warning": warning}
+    if args.json:
+        _print_json(summary)
+        return _report_error("run", error)
+    head = (f"{record.get('name', args.controller)} on MuJoCo ({arm.segments} segments, {args.rate:g} Hz control, "
+            f"{result.info.get('substeps', '?')} physics steps per sample)")
+    return _report_run("run", head, result, reference, out, error)
+
+
+def _report_run(command, head, result, reference, out, error):
+    """The human-readable end of `run` and `demo`: what moved, the metrics, where the recording is."""
+    deg = lambda v: ", ".join(f"{math.degrees(a):.1f}" for a in v)  # noqa: E731
+    print(f"{head}: {reference.profile} from ({deg(reference.start_rad)}) deg to ({deg(reference.target_rad)}) deg"
+          + (f" in {reference.move_time_s:g} s" if reference.profile == "quintic" else ""))
+    if result.metrics:
+        print(_metrics_table(result.metrics, result.linear_metrics))
+    print(f"recording: {out}\n  open it on a desktop with: flexsim view {out}   (or: rerun {out})")
+    return _report_error(command, error)
+
+
+def _add_run_options(p, duration=3.0):
+    p.add_argument("--duration", type=_duration, default=duration, metavar="T", help=f"seconds simulated (default {duration:g})")
+    p.add_argument("--rate", type=_rate, default=1000.0, metavar="HZ", help="control sample rate (default 1000)")
+    p.add_argument("--noise", type=_noise, default=0.0, metavar="RAD", help="joint-angle sensor noise, std (default 0)")
+    p.add_argument("--seed", type=_seed, default=0, help="noise seed, 0 … 2^32-1 (default 0)")
+    p.add_argument("--torque-limit", type=_torque, metavar="NM", help="saturate each torque at ±NM")
+    p.add_argument("--disturbance", type=_disturbance, metavar="START,DURATION,TAU1,TAU2",
+                   help="external torque pulse at the joints (s, s, N·m, N·m), also in the linear twin")
+    p.add_argument("--delay-samples", type=int, choices=(0, 1), default=0, metavar="0|1",
+                   help="1: a one-sample computation delay (the torque computed at a sample is applied from the next; "
+                        "also in the linear twin)")
+    p.add_argument("--config", metavar="F",
+                   help="arm spec TOML (default: the arm a pd/tuned controller was designed for, as its record says, "
+                        "else models/two_link_damped.toml: Table I with beta = 2e-5 s; the undamped paper preset "
+                        "leaves its kHz modes marginally unstable under the LMI controllers)")
+    p.add_argument("--segments", type=_segments, metavar="N", help="MuJoCo segments per link, 2-60 (default: spec)")
+
+
+def _controllers_dir():
+    from ..resources import CONTROLLERS_DIR
+
+    return CONTROLLERS_DIR
+
+
+def _damped():
+    from ..spec import DAMPED_ARM_SPEC_PATH
+
+    return DAMPED_ARM_SPEC_PATH
+
+
+def _register_run(add):
+    p = add("run", "Run a controller in closed loop on the nonlinear MuJoCo arm, headless, recorded.")
+    p.add_argument("--controller", required=True, metavar="F", help="controllers/*.npz")
+    p.add_argument("--start", type=_angles, metavar="A,B", help="start angles (default: spec's initial angles)")
+    p.add_argument("--target", type=_angles, metavar="A,B", help="target angles, rad or deg suffix (default start + 30deg each)")
+    p.add_argument("--profile", choices=["step", "quintic"], default="quintic", help="reference (default quintic)")
+    p.add_argument("--move-time", type=_move_time, default=1.0, metavar="T", help="quintic move time in s (default 1)")
+    _add_run_options(p)
+    p.add_argument("--out", metavar="FILE.rrd", help="recording (default runs/CONTROLLER.rrd)")
+    p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
+    p.set_defaults(func=_cmd_run)
+
+
+def _cmd_paper(args):
+    from pathlib import Path
+
+    from ..paper import reproduce_paper
+
+    out = Path(args.out)
+    report = reproduce_paper(args.config, out, progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True),
+                             controllers=Path(args.controllers), duration_s=args.duration)
+    print(report["table"])
+    print(f"figures and metrics.md in {out}/ ({report['time_s']:.0f} s)")
+    return 0
+
+
+def _register_paper(add):
+    p = add("paper", "Regenerate the paper's Fig. 5-8 on the linear FEM loop and on MuJoCo, with a metrics table.")
+    p.add_argument("--out", default="runs/paper", metavar="DIR", help="default runs/paper")
+    p.add_argument("--controllers", default=str(_controllers_dir()), metavar="DIR",
+                   help="where the committed controllers are (default: the project's controllers/)")
+    p.add_argument("--duration", type=_bounded(float, 0.1, 60, unit=" s"), default=3.0, metavar="T",
+                   help="seconds per step response, 0.1-60 (default 3)")
+    p.add_argument("--config", metavar="F", default=str(_damped()),
+                   help="arm spec TOML of the MuJoCo arm (default models/two_link_damped.toml)")
+    p.set_defaults(func=_cmd_paper)
+
+
+def _cmd_demo(args):
+    from pathlib import Path
+
+    from ..controller_files import read_controller, run_arm_spec_path
+    from ..mujoco_arm import MujocoArm
+    from ..spec import load_arm_spec
+
+    path = Path(args.controller)
+    K, record = read_controller(path)
+    spec = load_arm_spec(args.config or run_arm_spec_path(record))
+    arm = MujocoArm.from_spec(spec, args.segments)
+    reference = _reference_from_args(spec, args)
+    from ..atomic import check_destination
+
+    check_destination(args.out)
+    result, error = _run_one(spec, arm, K, record, args, reference, args.out)
+    head = f"demo: {record['name']} controller ({record.get('method')}) on the nonlinear MuJoCo arm {spec.name}"
+    return _report_run("demo", head, result, reference, args.out, error)
+
+
+def _register_demo(add):
+    p = add("demo", "The main job: a rest-to-rest manoeuvre of the recommended controller on MuJoCo, recorded.")
+    p.add_argument("--controller", default=str(_controllers_dir() / "recommended.npz"), metavar="F",
+                   help="default controllers/recommended.npz (on the motor preset it was designed for)")
+    p.add_argument("--start", type=_angles, metavar="A,B")
+    p.add_argument("--target", type=_angles, metavar="A,B", help="default: start + 30deg on each joint")
+    p.add_argument("--profile", choices=["step", "quintic"], default="quintic")
+    p.add_argument("--move-time", type=_move_time, default=1.0, metavar="T")
+    _add_run_options(p, duration=3.0)
+    p.add_argument("--out", default="runs/demo.rrd", metavar="FILE.rrd")
+    p.set_defaults(func=_cmd_demo)
+
+
+def register(add):
+    """Add this group's subcommands: ``add(name, help)`` returns a subparser."""
+    _register_run(add)
+    _register_paper(add)
+    _register_demo(add)

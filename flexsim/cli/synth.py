@@ -1,0 +1,256 @@
+"""``flexsim synth``: one controller by a registered method (:mod:`flexsim.methods`), verified and saved."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from ..errors import SpecError
+from ._common import _bounded, _fmt, _pair, _print_json, _rate, _verification_lines
+
+
+# --- synth, sweep ---------------------------------------------------------------------------------
+
+def _synth_summary(d):
+    r = d.record
+    return {k: r[k] for k in ("name", "method", "n", "gamma", "nu", "gamma_bound", "nu_bound", "gamma_full_order",
+                              "nu_full_order", "stable_full_order", "order", "full_order", "time_s")} | {
+        "iterations": r["solver"]["iterations"], "status": r["solver"]["status"]}
+
+
+def _synth_out(args, name):
+    """Where the controller goes, checked before any solving. The default is under runs/, so the
+    committed controllers/ are replaced only when asked for by name."""
+    from pathlib import Path
+
+    from ..atomic import check_destination
+
+    out = Path(args.out or f"runs/controllers/{name}.npz")
+    if out.suffix != ".npz":
+        raise SpecError(f"--out {str(out)!r}: controller files end in .npz")
+    check_destination(out)
+    check_destination(out.with_suffix(".json"))
+    return str(out)
+
+
+#: Method-specific ``synth`` options, as argparse destinations and the flags a user typed.
+_SYNTH_OPTIONS = {"n": "--n", "order": "--order", "design": "--design", "kp": "--kp", "kd": "--kd",
+                  "derivative_pole": "--derivative-pole", "reads": "--reads", "terms": "--terms",
+                  "delay_samples": "--delay-samples"}
+
+
+def _check_synth_options(args, method):
+    """Every method-specific option given must be one the method takes (its registry entry)."""
+    for dest, flag in _SYNTH_OPTIONS.items():
+        if getattr(args, dest) is not None and dest not in method.options:
+            takes = ", ".join(_SYNTH_OPTIONS[o] for o in method.options) or "none beyond --rate and --config"
+            raise SpecError(f"{flag} does not apply to --method {method.name} (its options: {takes})")
+
+
+def _cmd_synth_robust(args):
+    from pathlib import Path
+
+    from ..arm_synthesis import save_controller
+    from ..robust_design import DEFAULT_CONDITIONS, LoopCondition, synthesize_robust
+    from ..spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+
+    spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
+    out = _synth_out(args, "robust")
+    reads, terms = args.reads or "theta+tip", args.terms or 4
+    if args.rate == 1000.0 and args.delay_samples is None:
+        conditions = DEFAULT_CONDITIONS
+    else:
+        conditions = (LoopCondition(args.rate, args.delay_samples or 0),)
+    print(f"robust structured H∞ design ({reads}, {terms} terms per joint) for {spec.name} over the grid, "
+          f"loops: {', '.join(c.label() for c in conditions)} (several minutes) ...", file=sys.stderr, flush=True)
+    d = synthesize_robust(spec, measure_v_tip=reads == "theta+tip", terms=terms, conditions=conditions,
+                          name=Path(out).stem, progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    save_controller(out, d)
+    r = d.record
+    if args.json:
+        _print_json({"name": r["name"], "method": r["method"], "gamma_worst_case": r["robust"]["gamma_worst_case"],
+                     "grid_check": r["robust"]["grid_check"], "controller_gains": r["controller_gains"],
+                     "verification": r["verification"], "file": out, "time_s": r["time_s"]})
+        return 0
+    print(f"{d.name}: worst-case γ {_fmt(r['robust']['gamma_worst_case'])} over {len(r['robust']['per_plant'])} plants")
+    _grid_check_lines(r["robust"]["grid_check"])
+    _gains_line(r["controller_gains"])
+    print(f"  {r['time_s']:.1f} s; wrote {out}")
+    return 0
+
+
+def _grid_check_lines(checks):
+    from ..robust_design import LoopCondition
+
+    for c in checks:
+        print(f"  {LoopCondition(c['rate_hz'], c['delay_samples']).label():<24} stable {c['stable']}/{c['total']}, "
+              f"min ζ(modes 1,2) {_fmt(c['min_zeta_flex12'], '.4f')}, slowest pole {_fmt(c['max_pole_real'], '.4g')} 1/s")
+
+
+def _gains_line(g):
+    print(f"  high-frequency gain {g['hf_gain_nm_rad'][0]:.3g} / {g['hf_gain_nm_rad'][1]:.3g} N·m/rad, DC stiffness "
+          f"{g['dc_stiffness_nm_rad'][0]:.3g} / {g['dc_stiffness_nm_rad'][1]:.3g} N·m/rad")
+
+
+def _cmd_synth_lqg(args):
+    from pathlib import Path
+
+    from ..arm_synthesis import save_controller
+    from ..lqg import synthesize_lqg
+    from ..spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+
+    spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
+    out = _synth_out(args, "lqg")
+    reads = args.reads or "theta+tip"
+    delay = 1 if args.delay_samples is None else args.delay_samples
+    print(f"LQG ({reads}) for {spec.name} at its own configuration, discrete at {args.rate:g} Hz with a "
+          f"{delay}-sample delay ...", file=sys.stderr, flush=True)
+    d = synthesize_lqg(spec, args.rate, delay, reads == "theta+tip", name=Path(out).stem,
+                       progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    save_controller(out, d)
+    r = d.record
+    if args.json:
+        _print_json({k: r[k] for k in ("name", "method", "controller_order", "lqg", "grid_check", "controller_gains",
+                                       "verification", "time_s")} | {"file": out})
+        return 0
+    info = r["lqg"]
+    print(f"{d.name}: {info['design_states']}-state design (rigid + {info['flexible_modes']} flexible modes), "
+          f"controller order {r['controller_order']}")
+    print(f"  on the spec's own full-order FEM ({spec.name}, nominal configuration):")
+    print("\n".join(_verification_lines(r["verification"])))
+    print("  over the grid (an LQG is made for one model):")
+    _grid_check_lines(r["grid_check"])
+    _gains_line(r["controller_gains"])
+    print(f"  {r['time_s']:.1f} s; wrote {out}")
+    return 0
+
+
+def _cmd_synth_registered(args, method):
+    """A method registered beyond the built-in ones: its function called with the spec, the rate,
+    the file's name and the options it takes (those given)."""
+    from pathlib import Path
+
+    from ..controller_files import save_controller
+    from ..spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+
+    spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
+    out = _synth_out(args, method.name)
+    options = {o: getattr(args, o) for o in method.options if getattr(args, o) is not None}
+    print(f"{method.name}: {method.summary} ...", file=sys.stderr, flush=True)
+    d = method.load()(spec, rate_hz=args.rate, name=Path(out).stem, **options)
+    save_controller(out, d)
+    if args.json:
+        _print_json(d.record | {"file": out})
+        return 0
+    print(f"{d.name}: {method.name}, controller order {d.controller.nstates}; wrote {out}")
+    if "verification" in d.record:
+        print("\n".join(_verification_lines(d.record["verification"])))
+    return 0
+
+
+def _cmd_synth(args):
+    from ..arm_synthesis import save_controller, synthesize, synthesize_collocated
+    from ..design import load_design_spec
+    from ..methods import get_method
+    from ..spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+
+    method = get_method(args.method)
+    _check_synth_options(args, method)
+    if args.method == "robust":
+        return _cmd_synth_robust(args)
+    if args.method == "lqg":
+        return _cmd_synth_lqg(args)
+    if args.method not in ("pd", "tuned", "h2", "hinf", "mixed"):
+        return _cmd_synth_registered(args, method)
+    if args.method in ("pd", "tuned"):
+        spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
+        out = _synth_out(args, args.method)
+        what = ("PD (kd tuned for first-mode damping)" if args.kd is None else "PD") if args.method == "pd" else \
+            "multi-model tuned collocated controller (a few minutes)"
+        print(f"{what} for {spec.name}, sampled at {args.rate:g} Hz ...", file=sys.stderr, flush=True)
+        from pathlib import Path
+
+        d = synthesize_collocated(spec, args.method, rate_hz=args.rate, kp_nm_rad=args.kp or (1.0, 1.0),
+                                  kd_nms_rad=args.kd, pole_rad_s=args.derivative_pole or 2000.0,
+                                  name=Path(out).stem,
+                                  progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+        save_controller(out, d)
+        r = d.record
+        if args.json:
+            _print_json({"name": r["name"], "method": r["method"], "gains": r["gains"], "verification": r["verification"],
+                         "file": out, "time_s": r["time_s"]})
+            return 0
+        print(f"{d.name}: gains {json.dumps(r['gains'])}")
+        print(f"  on the spec's own full-order FEM ({spec.name}, nominal configuration):")
+        print("\n".join(_verification_lines(r["verification"])))
+        print(f"  {r['time_s']:.1f} s; wrote {out}; check the workspace with: flexsim robust --controller {out}")
+        return 0
+    spec = load_arm_spec(args.config)
+    design = load_design_spec(args.design)
+    if args.order is not None:
+        flex = (args.order - 12) // 2
+        if flex < 0 or 12 + 2 * flex != args.order:
+            raise SpecError(f"--order {args.order}: the design order is 4 rigid + 8 weight states + 2 per "
+                            f"flexible mode, so an even number >= 12")
+        design = type(design)(**{**design.to_dict(), "flexible_modes": flex}, source=design.source)
+    if args.method != "mixed" and args.n is not None:
+        raise SpecError("--n applies to --method mixed only")
+    n = args.n if args.n is not None else 5.0
+    out = _synth_out(args, args.method if args.method != "mixed" else f"mixed_n{n:g}")
+    print(f"synthesizing {args.method} controller (order {12 + 2 * design.flexible_modes}) ...", file=sys.stderr,
+          flush=True)
+    d = synthesize(spec, design, args.method, n=n, rate_hz=args.rate)
+    save_controller(out, d)
+    summary = _synth_summary(d) | {"file": out, "verification": d.record["verification"]}
+    if args.json:
+        _print_json(summary)
+        return 0
+    r = d.record
+    print(f"{d.name}: γ = {_fmt(r['gamma'])} (bound {_fmt(r['gamma_bound'])}), ν = {_fmt(r['nu'])} "
+          f"(bound {_fmt(r['nu_bound'])}) on the {r['order']}-state design plant")
+    print(f"  all FEM modes with the design's damping ({r['full_order']} states): stable = {r['stable_full_order']}, "
+          f"γ = {_fmt(r['gamma_full_order'])}, ν = {_fmt(r['nu_full_order'])}")
+    print(f"  on the spec's own full-order FEM ({spec.name}, its own damping, weights excluded):")
+    print("\n".join(_verification_lines(r["verification"])))
+    print(f"  solver {r['solver']['status']}, {r['solver']['iterations']} iterations, {r['time_s']:.1f} s; wrote {out}")
+    return 0
+
+
+def _register_synth(add):
+    from ..methods import METHODS
+
+    p = add("synth", "Synthesize an arm controller by one of the registered methods (--method); each verified on "
+                     "the spec's own full-order FEM.")
+    p.add_argument("--method", required=True, choices=list(METHODS), metavar="METHOD",
+                   help="; ".join(f"{m.name}: {m.summary}" for m in METHODS.values()))
+    p.add_argument("--reads", choices=["theta", "theta+tip"], default=None,
+                   help="robust, lqg: what the controller measures (default theta+tip: joint angles and v_tip)")
+    p.add_argument("--terms", type=_bounded(int, 1, 6), default=None, metavar="N",
+                   help="robust: derivative/lead terms per joint (default 4)")
+    p.add_argument("--delay-samples", type=int, choices=(0, 1), default=None, metavar="0|1",
+                   help="robust: design for one loop (--rate, this delay) instead of the default three "
+                        "(1 kHz with a one-sample delay, 500 Hz, 1 kHz); lqg: the delay of the loop it is "
+                        "designed for (default 1)")
+    p.add_argument("--rate", type=_rate, default=1000.0, metavar="HZ",
+                   help="sample rate of the sampled-data verification (and of the pd/tuned design); default 1000")
+    p.add_argument("--kp", type=_pair, metavar="K1,K2", help="pd: proportional gains, N·m/rad (default 1,1)")
+    p.add_argument("--kd", type=_pair, metavar="D1,D2",
+                   help="pd: derivative gains, N·m·s/rad (default: tuned for the largest first-mode damping)")
+    p.add_argument("--derivative-pole", type=_bounded(float, 0, 1e7, low_open=True, unit=" rad/s"), default=None,
+                   metavar="RAD_S",
+                   help="pd: derivative filter pole, rad/s (default 2000)")
+    p.add_argument("--n", type=_bounded(float, 0, 1e4, low_open=True), metavar="N", help="mixed: ‖T2‖₂ ≤ n·ν0 (default 5)")
+    p.add_argument("--order", type=_bounded(int, 12, 60, hint=" (the LMI cost grows like order^4: 40 takes ~30 s)"),
+                   metavar="R", help="design order (even, 12-60; default from the design spec: 24)")
+    p.add_argument("--config", metavar="F", help="arm spec TOML (default models/two_link.toml for the LMI methods, "
+                                                 "models/two_link_motors.toml for the others)")
+    p.add_argument("--design", metavar="F", help="design spec TOML (default models/design.toml)")
+    p.add_argument("--out", metavar="FILE.npz", help="default runs/controllers/METHOD.npz (mixed: mixed_nN.npz); "
+                                                   "--out controllers/NAME.npz replaces a committed one")
+    p.add_argument("--json", action="store_true", help="print a summary as JSON on stdout")
+    p.set_defaults(func=_cmd_synth)
+
+
+def register(add):
+    """Add this group's subcommands: ``add(name, help)`` returns a subparser."""
+    _register_synth(add)
