@@ -56,6 +56,11 @@ def _vec(*xs):
     return " ".join(_f(x) for x in xs)
 
 
+#: The smallest automatic timestep (s): 5e5 steps per simulated second. A spec that needs less is
+#: almost surely a unit slip, and would run for hours without a word.
+MIN_AUTO_TIMESTEP_S = 2e-6
+
+
 def _check_options(segments, timestep_s, integrator):
     if isinstance(segments, bool) or not isinstance(segments, int) or segments < 1:
         raise SpecError(f"segments = {segments!r}: must be a whole number >= 1 (default 10)")
@@ -155,6 +160,12 @@ def build_mjcf(spec: ArmSpec, segments: int | None = None, timestep_s: float | N
         probe = MujocoArm.from_xml(_document(spec, n, 1e-5, integrator))
         omega_max = probe.linearize().omega_rad_s.max()
         timestep_s = float(f"{timestep_margin * 2.0 / omega_max:.3g}")
+        if timestep_s < MIN_AUTO_TIMESTEP_S:
+            raise SpecError(
+                f"the chain's highest mode ({omega_max:.3g} rad/s with {n} segments per link) needs a timestep of "
+                f"{timestep_s:.3g} s, {1 / timestep_s:.3g} steps per simulated second (at most "
+                f"{1 / MIN_AUTO_TIMESTEP_S:.3g}); the links' stiffness (youngs_modulus_pa, thickness_m) is far "
+                f"above their mass (mass_per_length_kg_m): check their units, or use fewer segments")
     return _document(spec, n, timestep_s, integrator)
 
 

@@ -19,7 +19,15 @@ __all__ = ["plot_mode_shapes", "save_figure", "plot_robustness", "plot_sensitivi
 
 
 def save_figure(fig, path):
-    """Save ``fig`` to ``path`` atomically and close it."""
+    """Save ``fig`` to ``path`` atomically and close it; figures are PNG, and a path that says
+    otherwise is refused before anything is written."""
+    from pathlib import Path
+
+    from .errors import SpecError
+
+    if Path(path).suffix.lower() != ".png":
+        plt.close(fig)
+        raise SpecError(f"figure {str(path)!r}: figures are written as PNG; name the file *.png")
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=120, bbox_inches="tight", format="png")
     plt.close(fig)

@@ -133,6 +133,13 @@ class ArmSpec:
 # --- loading and validation -------------------------------------------------------------------
 
 _LINK_KEYS = {f.name for f in dataclasses.fields(LinkSpec)}
+#: The range a link field of a robot arm lies in (SI units), with the slip a value outside it
+#: most likely is: the check that stops "1.5" (mm typed as m) from asking MuJoCo for a 1e-7 s step.
+_LINK_RANGES = {"length_m": (0.01, 10.0, "metres (0.3 is 30 cm)"),
+                "thickness_m": (1e-4, 0.2, "metres (0.0015 is 1.5 mm)"),
+                "width_m": (1e-3, 0.5, "metres (0.03 is 3 cm)"),
+                "mass_per_length_kg_m": (1e-3, 100.0, "kg per metre (0.2 is 2 g/cm)"),
+                "youngs_modulus_pa": (1e7, 1e12, "pascals (113.8e9 is titanium's 113.8 GPa)")}
 _INERTIA_KEYS = (
     "hub_inertia_kg_m2",
     "elbow_motor_mass_kg",
@@ -217,8 +224,16 @@ def arm_spec_from_dict(data: dict, source: str | None = None) -> ArmSpec:
         missing = sorted(_LINK_KEYS - set(body))
         if missing:
             raise SpecError(f"{where}[{name}] is missing {', '.join(missing)}")
-        links.append(LinkSpec(**{k: _number(f"{where}{name}.{k}", body[k], positive=True)
-                                 for k in sorted(_LINK_KEYS)}))
+        values = {k: _number(f"{where}{name}.{k}", body[k], positive=True) for k in sorted(_LINK_KEYS)}
+        for k, v in values.items():
+            low, high, unit = _LINK_RANGES[k]
+            if not low <= v <= high:
+                raise SpecError(f"{where}{name}.{k} = {v!r}: outside {low:g} … {high:g} for a robot arm's link; "
+                                f"the value is in {unit} — a unit slip?")
+        if values["thickness_m"] > values["length_m"] / 10:
+            raise SpecError(f"{where}{name}.thickness_m = {values['thickness_m']!r} m for a {values['length_m']!r} m "
+                            f"link: a beam is thin (thickness ≤ length/10); a unit slip?")
+        links.append(LinkSpec(**values))
 
     arm = data.get("arm", {})
     kwargs = {}

@@ -29,6 +29,14 @@ def files(tmp_path_factory):
     segs = (ROOT / "models" / "two_link.toml").read_text().replace("segments_per_link = 10", "segments_per_link = 10000")
     (d / "segs.toml").write_text(segs)
     (d / "modes.toml").write_text("flexible_modes = 100\n")
+    paper = (ROOT / "models" / "two_link.toml").read_text()
+    (d / "mm.toml").write_text(paper.replace("thickness_m = 0.0015", "thickness_m = 1.5", 1))       # mm typed as m
+    (d / "tiny.toml").write_text(paper.replace("length_m = 0.3", "length_m = 1e-9", 1))
+    (d / "huge.toml").write_text(paper.replace("length_m = 0.3", "length_m = 1e6", 1))
+    # within every field's range, yet a chain so stiff for its mass that it needs sub-µs steps
+    stiff = paper.replace("length_m = 0.3", "length_m = 0.02").replace("mass_per_length_kg_m = 0.1993",
+                                                                        "mass_per_length_kg_m = 0.001")
+    (d / "stiff.toml").write_text(stiff.replace("youngs_modulus_pa = 113.8e9", "youngs_modulus_pa = 9e11"))
     (d / "a_file").write_text("x")
     (d / "a_dir.rrd").mkdir()
     os.symlink(d / "elsewhere.rrd", d / "link.rrd")
@@ -68,6 +76,16 @@ CASES = [
     (["run", "--controller", REC, "--out", "/dev/null"], "device"),
     (["run", "--controller", REC, "--out", "/proc/x.rrd"], "/proc/x.rrd"),
     (["robust", "--controller", REC, "--grid", "theta2=0:1:0"], "--grid"),
+    # issue 20's careless cases: each once a traceback, a hang or a silent wrong output
+    (["robust", "--controller", REC, "--grid", "theta2=0:inf:1"], "infinitely many"),
+    (["robust", "--controller", REC, "--grid", "theta2=0:1e12:1e-6"], "between 1 and 1000"),
+    (["modes", "--plot", "{d}/m.jpg"], "PNG"),
+    (["evaluate", "--controllers", REC, "--out", ""], "empty path"),
+    (["run", "--controller", REC, "--out", ""], "empty path"),
+    (["run", "--controller", REC, "--config", "{d}/mm.toml"], "thickness_m = 1.5"),
+    (["modes", "--config", "{d}/tiny.toml"], "length_m = 1e-09"),
+    (["modes", "--config", "{d}/huge.toml"], "unit slip"),
+    (["model", "build", "--config", "{d}/stiff.toml", "--out", "{d}/stiff.xml"], "steps per simulated second"),
 ]
 
 

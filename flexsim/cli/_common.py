@@ -129,7 +129,11 @@ def _grid(text):
                 a, b, c = (float(x) for x in body.split(":"))
                 if not c > 0 or b < a:
                     raise ValueError
-                vals = [a + i * c for i in range(int(math.floor((b - a) / c + 1e-9)) + 1)]
+                count = (b - a) / c + 1e-9          # counted before any list is built
+                if not (math.isfinite(a) and math.isfinite(count)) or count >= 1000:
+                    raise argparse.ArgumentTypeError(f"{item!r}: between 1 and 1000 values (this range has "
+                                                     f"{'infinitely many' if not math.isfinite(count) else f'{count:.3g}'})")
+                vals = [a + i * c for i in range(int(math.floor(count)) + 1)]
             else:
                 vals = [float(x) for x in body.split(",") if x]
         except ValueError:
@@ -169,3 +173,18 @@ def _cores():
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:
         return max(1, os.cpu_count() or 1)
+
+
+def _path(text):
+    """An output path: never empty (an empty --out would write into the working directory)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty path; give a file or folder name (e.g. runs/NAME)")
+    return text
+
+
+def _png(text):
+    """A figure's path: figures are PNG, so the name says .png."""
+    _path(text)
+    if not text.lower().endswith(".png"):
+        raise argparse.ArgumentTypeError(f"{text!r}: figures are written as PNG; name the file *.png")
+    return text

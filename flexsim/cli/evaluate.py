@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 
 from ..errors import SpecError
-from ._common import _bounded, _cores, _print_json
+from ._common import _bounded, _cores, _path, _print_json
 
 
 # --- evaluate -------------------------------------------------------------------------------------
@@ -88,7 +88,7 @@ def _register_evaluate(add):
                         "(closed-loop statistics only; its error against the accurate path is measured and printed)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="submit the cases to a running Dask cluster, e.g. tcp://HOST:8786 (pip install -e \".[cluster]\")")
-    p.add_argument("--out", default="runs/evaluate", metavar="DIR", help="rows, results.parquet, report.md")
+    p.add_argument("--out", type=_path, default="runs/evaluate", metavar="DIR", help="rows, results.parquet, report.md")
     p.add_argument("--json", action="store_true", help="print the rows as JSON on stdout")
     p.set_defaults(func=_cmd_evaluate)
 

@@ -6,7 +6,7 @@ import math
 import sys
 
 from ..errors import SpecError
-from ._common import _angles, _duration, _elements, _positive_int, _print_json, _segments
+from ._common import _angles, _duration, _elements, _path, _png, _positive_int, _print_json, _segments
 
 
 # --- modes --------------------------------------------------------------------------------------
@@ -79,7 +79,7 @@ def _register_model(add):
     b.add_argument("--integrator", default="implicitfast", choices=list(INTEGRATORS),
                    help="MuJoCo integrator (default implicitfast: implicit in the hinge damping; discrete: stable at "
                         "large steps but numerically damped, not for free vibration)")
-    b.add_argument("--out", default="models/two_link.xml", metavar="FILE.xml", help="default models/two_link.xml")
+    b.add_argument("--out", type=_path, default="models/two_link.xml", metavar="FILE.xml", help="default models/two_link.xml")
     b.set_defaults(func=_cmd_model_build)
 
 
@@ -150,7 +150,7 @@ def _register_compare(add):
                    help=f"rigid joint excursion of the pulse, degrees per joint (default {DEFAULT_AMPLITUDE_DEG})")
     p.add_argument("--duration", type=_duration, default=1.0, metavar="T", help="seconds simulated (default 1)")
     p.add_argument("--sweep", action="store_true", help="also sweep the amplitude from 0.01 to 30 deg")
-    p.add_argument("--out", default="runs/compare", metavar="DIR", help="where the PNG and .rrd go (default runs/compare)")
+    p.add_argument("--out", type=_path, default="runs/compare", metavar="DIR", help="where the PNG and .rrd go (default runs/compare)")
     p.add_argument("--json", action="store_true", help="print a summary as JSON on stdout")
     p.set_defaults(func=_cmd_compare)
 
@@ -174,7 +174,7 @@ def _register_modes(add):
     p.add_argument("--theta", type=_angles, metavar="A,B",
                    help="configuration θ1,θ2 in rad, or with 'deg' suffix (default: spec's initial angles)")
     p.add_argument("--count", type=_positive_int, default=8, metavar="K", help="modes to list (default 8)")
-    p.add_argument("--plot", metavar="FILE.png", help="draw the first four mode shapes on the arm")
+    p.add_argument("--plot", type=_png, metavar="FILE.png", help="draw the first four mode shapes on the arm")
     p.add_argument("--json", action="store_true", help="print the numbers as JSON on stdout")
     p.set_defaults(func=_cmd_modes)
 

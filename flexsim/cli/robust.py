@@ -7,7 +7,7 @@ import sys
 import time
 
 from ..errors import SpecError
-from ._common import _fmt, _grid, _print_json, _rate
+from ._common import _fmt, _grid, _png, _print_json, _rate
 
 
 # --- robust ---------------------------------------------------------------------------------------
@@ -90,7 +90,7 @@ def _register_robust(add):
                    help="1: a one-sample computation delay in the sampled loop")
     p.add_argument("--no-margins", action="store_true",
                    help="skip the disk and delay margins of the sampled loop (about 0.1 s per point)")
-    p.add_argument("--plot", metavar="FILE.png", help="heat map over θ2 × payload, and FILE_sigma.png: singular "
+    p.add_argument("--plot", type=_png, metavar="FILE.png", help="heat map over θ2 × payload, and FILE_sigma.png: singular "
                                                      "values of S, T and KS at the spec's configuration")
     p.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
     p.set_defaults(func=_cmd_robust)

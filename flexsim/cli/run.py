@@ -6,7 +6,7 @@ import math
 import sys
 
 from ..errors import SpecError
-from ._common import _angles, _bounded, _disturbance, _duration, _move_time, _noise, _print_json, _rate, _report_error, _seed, _segments, _torque
+from ._common import _angles, _bounded, _disturbance, _duration, _move_time, _noise, _path, _print_json, _rate, _report_error, _seed, _segments, _torque
 
 
 # --- run, paper, demo -------------------------------------------------------------------------------
@@ -189,7 +189,7 @@ def _register_run(add):
     p.add_argument("--profile", choices=["step", "quintic"], default="quintic", help="reference (default quintic)")
     p.add_argument("--move-time", type=_move_time, default=1.0, metavar="T", help="quintic move time in s (default 1)")
     _add_run_options(p)
-    p.add_argument("--out", metavar="FILE.rrd", help="recording (default runs/CONTROLLER.rrd)")
+    p.add_argument("--out", type=_path, metavar="FILE.rrd", help="recording (default runs/CONTROLLER.rrd)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
     p.set_defaults(func=_cmd_run)
 
@@ -209,7 +209,7 @@ def _cmd_paper(args):
 
 def _register_paper(add):
     p = add("paper", "Regenerate the paper's Fig. 5-8 on the linear FEM loop and on MuJoCo, with a metrics table.")
-    p.add_argument("--out", default="runs/paper", metavar="DIR", help="default runs/paper")
+    p.add_argument("--out", type=_path, default="runs/paper", metavar="DIR", help="default runs/paper")
     p.add_argument("--controllers", default=str(_controllers_dir()), metavar="DIR",
                    help="where the committed controllers are (default: the project's controllers/)")
     p.add_argument("--duration", type=_bounded(float, 0.1, 60, unit=" s"), default=3.0, metavar="T",
@@ -248,7 +248,7 @@ def _register_demo(add):
     p.add_argument("--profile", choices=["step", "quintic"], default="quintic")
     p.add_argument("--move-time", type=_move_time, default=1.0, metavar="T")
     _add_run_options(p, duration=3.0)
-    p.add_argument("--out", default="runs/demo.rrd", metavar="FILE.rrd")
+    p.add_argument("--out", type=_path, default="runs/demo.rrd", metavar="FILE.rrd")
     p.set_defaults(func=_cmd_demo)
 
 

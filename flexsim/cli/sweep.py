@@ -6,7 +6,7 @@ import sys
 import time
 
 from ..errors import SpecError
-from ._common import _bounded, _fmt, _grid, _parse_ns, _print_json
+from ._common import _bounded, _fmt, _grid, _parse_ns, _path, _print_json
 from .synth import _synth_summary
 
 
@@ -147,8 +147,8 @@ def _register_sweep(add):
                    help="--robust: derivative/lead terms per joint (default 4)")
     p.add_argument("--config", metavar="F", help="arm spec TOML (default models/two_link.toml)")
     p.add_argument("--design", metavar="F", help="design spec TOML (default models/design.toml)")
-    p.add_argument("--out", default="runs/sweep", metavar="DIR", help="figures and table (default runs/sweep)")
-    p.add_argument("--save", metavar="DIR", help="also save every controller into DIR")
+    p.add_argument("--out", type=_path, default="runs/sweep", metavar="DIR", help="figures and table (default runs/sweep)")
+    p.add_argument("--save", type=_path, metavar="DIR", help="also save every controller into DIR")
     p.add_argument("--json", action="store_true", help="print the table as JSON on stdout")
     p.set_defaults(func=_cmd_sweep)
 

@@ -6,7 +6,7 @@ import json
 import sys
 
 from ..errors import SpecError
-from ._common import _bounded, _fmt, _pair, _print_json, _rate, _verification_lines
+from ._common import _bounded, _fmt, _pair, _path, _print_json, _rate, _verification_lines
 
 
 # --- synth, sweep ---------------------------------------------------------------------------------
@@ -245,7 +245,7 @@ def _register_synth(add):
     p.add_argument("--config", metavar="F", help="arm spec TOML (default models/two_link.toml for the LMI methods, "
                                                  "models/two_link_motors.toml for the others)")
     p.add_argument("--design", metavar="F", help="design spec TOML (default models/design.toml)")
-    p.add_argument("--out", metavar="FILE.npz", help="default runs/controllers/METHOD.npz (mixed: mixed_nN.npz); "
+    p.add_argument("--out", type=_path, metavar="FILE.npz", help="default runs/controllers/METHOD.npz (mixed: mixed_nN.npz); "
                                                    "--out controllers/NAME.npz replaces a committed one")
     p.add_argument("--json", action="store_true", help="print a summary as JSON on stdout")
     p.set_defaults(func=_cmd_synth)
