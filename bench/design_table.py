@@ -30,9 +30,15 @@ CONTROLLERS = ["recommended", "tuned", "lqg", "pd", "h2", "hinf", "mixed_n5"]
 LOOPS = ((1000.0, 1), (500.0, 0), (1000.0, 0))
 
 
-def successes(evaluation, stem):
-    rows = [json.loads(p.read_text()) for p in (Path(evaluation) / "rows" / stem).glob("*.json")]
-    return (sum(r["success"] for r in rows), len(rows)) if rows else None
+def successes(evaluation, controller):
+    """(successes, cases) of the standard suite's rows for this controller file, as stored by
+    ``flexsim evaluate`` (each row under the key of what made it; None if any is missing)."""
+    from flexsim.evaluation import load_suite
+    from flexsim.evaluation.runner import _stored_row, case_key
+
+    suite = load_suite()
+    rows = [_stored_row(evaluation, controller, c, case_key(controller, c, suite.arm_spec)) for c in suite.cases]
+    return None if any(r is None for r in rows) else (sum(r["success"] for r in rows), len(rows))
 
 
 def main():
@@ -57,7 +63,7 @@ def main():
                 row["delay_margin_ms"] = None if s["min_delay_margin_s"] is None else 1e3 * s["min_delay_margin_s"]
         g = controller_gains(K, 1000.0)
         row["hf_gain_nm_rad"], row["dc_stiffness_nm_rad"] = g["hf_gain_nm_rad"], g["dc_stiffness_nm_rad"]
-        row["suite"] = successes(args.evaluation, name) if args.evaluation else None
+        row["suite"] = successes(args.evaluation, ROOT / "controllers" / f"{name}.npz") if args.evaluation else None
         row["synthesis_s"] = record.get("time_s")
         rows.append(row)
         print(f"  {name}: {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)

@@ -32,3 +32,7 @@ class SimulationDiverged(FlexsimError, RuntimeError):
         super().__init__(message)
         self.time_s = time_s
         self.trace = trace
+
+
+class EvaluationError(FlexsimError, RuntimeError):
+    """An evaluation whose stored rows are not the rows it expected (lost, replaced)."""

@@ -113,9 +113,9 @@ def test_resume_repeats_nothing_finished(suite_file, tmp_path):
     suite_file.write_text(edited)
     stamps = {p: p.stat().st_mtime_ns for p in rows}
     third = evaluate([REC], load_suite(suite_file), out)
-    bump = out / "rows" / "recommended" / "bump-000.json"
-    assert bump.stat().st_mtime_ns != stamps[bump]
-    assert [p for p in rows if p.stat().st_mtime_ns != stamps[p]] == [bump]
+    assert all(p.stat().st_mtime_ns == stamps[p] for p in rows)             # every old row kept as it was
+    new = sorted(set((out / "rows" / "recommended").glob("*.json")) - set(rows))
+    assert [p.name.split("-")[0] for p in new] == ["bump"]                  # one row computed, under its new key
     assert _strip(third) != _strip(first)
 
 
@@ -234,3 +234,56 @@ def test_a_clipped_torque_budget_is_a_success_when_the_arm_still_settles():
     assert row["stable"] and row["settled"] and row["success"]
     assert row["peak_torque_nm"] == pytest.approx(0.2, rel=1e-9)
     assert row["within_limits"] and 0 < row["time_at_limit_s"] < case.move_time_s + 1e-9
+
+
+def _suite(name, pulse):
+    return suite_from_dict({"suite": {"name": name, "arm_spec": "models/two_link_motors.toml", "duration_s": 0.3},
+                            "family": [{"name": "bump", "kind": "disturbance", "at_deg": [[10, 40]],
+                                        "pulse": pulse},
+                                       {"name": "moves", "kind": "move", "move_time_s": 0.2,
+                                        "moves_deg": [[[30, 60], [32, 61]]]}]}, source=str(ROOT / "s.toml"))
+
+
+def test_two_same_named_suites_into_one_directory_lose_nothing(tmp_path):
+    """Two suites both named 'suite' (case ids alike, one case different) into one directory:
+    each gets all its rows, the shared case is shared, neither overwrites the other."""
+    a, b = _suite("suite", [0.05, 0.02, 0.02, -0.01]), _suite("suite", [0.05, 0.02, 0.03, -0.01])
+    ra = evaluate([REC], a, tmp_path / "out")
+    rb = evaluate([REC], b, tmp_path / "out")
+    assert [r["case_id"] for r in ra] == [r["case_id"] for r in rb] == ["bump-000", "moves-000"]
+    assert ra[0]["case_key"] != rb[0]["case_key"] and ra[1] == rb[1]                # shared: the same stored row
+    stored = sorted(p.name for p in (tmp_path / "out" / "rows" / "recommended").glob("*.json"))
+    assert len(stored) == 3                                               # 2 + 2, one shared
+    assert _strip(evaluate([REC], a, tmp_path / "out")) == _strip(ra)     # a's rows are still a's
+
+
+def test_a_copied_controller_is_its_own_line(tmp_path):
+    import shutil
+
+    from flexsim.evaluation.report import summary_rows
+
+    copy = tmp_path / "my_controller.npz"
+    shutil.copy(ROOT / "controllers" / "hinf.npz", copy)
+    shutil.copy(ROOT / "controllers" / "hinf.json", copy.with_suffix(".json"))
+    rows = evaluate([str(ROOT / "controllers" / "hinf.npz"), str(copy)], _suite("s", [0.05, 0.02, 0.02, 0.0]),
+                    tmp_path / "out")
+    assert sorted({r["controller"] for r in rows}) == ["hinf", "my_controller"]
+    assert {r["controller_name"] for r in rows} == {"hinf"}                 # the record's name, beside
+    assert {r["controller_file"] for r in rows} == {str(ROOT / "controllers" / "hinf.npz"), str(copy)}
+    assert sorted(s["controller"] for s in summary_rows(rows) if s["family"] is None) == ["hinf", "my_controller"]
+
+
+def test_a_damaged_row_is_computed_again_and_a_lost_one_is_an_error(tmp_path, monkeypatch):
+    from flexsim.errors import EvaluationError
+    from flexsim.evaluation import runner
+
+    suite = _suite("s", [0.05, 0.02, 0.02, 0.0])
+    first = evaluate([REC], suite, tmp_path / "out")
+    victim = next((tmp_path / "out" / "rows" / "recommended").glob("moves-000-*.json"))
+    victim.write_text("[]\n")                                              # valid JSON, not a row
+    assert _strip(evaluate([REC], suite, tmp_path / "out")) == _strip(first)
+    real = runner.write_text_atomic
+    monkeypatch.setattr(runner, "write_text_atomic",
+                        lambda p, text: None if "bump-000" in str(p) else real(p, text))   # a writer that loses one
+    with pytest.raises(EvaluationError, match="bump-000"):
+        evaluate([REC], suite, tmp_path / "other")

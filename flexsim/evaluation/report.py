@@ -187,7 +187,7 @@ def record_worst_cases(controllers, rows, suite: Suite, out_dir, fast=False):
     written = {}
     cases = {c.case_id: c for c in suite.cases}
     for c in controllers:
-        name = _controller(str(c))[1].get("name", Path(c).stem)
+        name = Path(c).stem                              # a controller is its file, unique per evaluation
         w = worst_case(rows, name)
         if w is None or w["case_id"] not in cases:
             continue

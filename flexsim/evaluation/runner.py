@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import write_text_atomic
-from ..errors import FlexsimError, SpecError
+from ..errors import EvaluationError, FlexsimError, SpecError
 from ..strict_json import dumps
 from .suite import Case, Suite
 
@@ -101,7 +101,8 @@ def run_cases(items, arm_spec_path, fast=False, nthread=1) -> list:
     t0 = time.perf_counter()
     rows, runs, where = [None] * len(items), [], []
     for i, (c, case) in enumerate(items):
-        row = {"controller": _controller(str(c))[1].get("name", Path(c).stem), "case_id": case.case_id,
+        row = {"controller": Path(c).stem, "controller_name": _controller(str(c))[1].get("name", Path(c).stem),
+               "controller_file": str(c), "case_id": case.case_id,
                "family": case.family, "fast": bool(fast), "error": None}
         rows[i] = row
         try:
@@ -158,8 +159,10 @@ def _row_values(case, r):
     return row
 
 
-def _row_path(out, controller_stem, case_id):
-    return Path(out) / "rows" / controller_stem / f"{case_id}.json"
+def _row_path(out, controller_stem, case_id, key):
+    """Where a row lives: under the key of everything that made it (:func:`case_key`), so two
+    evaluations into one directory share only rows that are truly the same."""
+    return Path(out) / "rows" / controller_stem / f"{case_id}-{key}.json"
 
 
 @functools.lru_cache(maxsize=64)
@@ -181,14 +184,14 @@ def case_key(controller_path, case: Case, arm_spec_path, fast=False):
 
 
 def _stored_row(out, controller_path, case, key):
-    p = _row_path(out, Path(controller_path).stem, case.case_id)
+    p = _row_path(out, Path(controller_path).stem, case.case_id, key)
     if not p.is_file():
         return None
     try:
         row = json.loads(p.read_text())
     except ValueError:                                  # not ours, or damaged: computed again
         return None
-    return row if row.get("case_key") == key else None
+    return row if isinstance(row, dict) and row.get("case_key") == key else None
 
 
 def _describe(m):
@@ -206,8 +209,8 @@ def _check_manifest(out, suite, fast):
             theirs = {}
         if (theirs.get("suite"), theirs.get("fast"), theirs.get("arm_spec")) != (mine["suite"], mine["fast"],
                                                                                  mine["arm_spec"]):
-            raise SpecError(f"--out {str(out)!r} holds rows of {_describe(theirs)}; this evaluation is "
-                            f"{_describe(mine)}: use another --out, or delete that directory")
+            raise SpecError(f"output directory {str(out)!r} holds rows of {_describe(theirs)}; this evaluation is "
+                            f"{_describe(mine)}: use another output directory, or delete that one")
     else:
         write_text_atomic(path, dumps(mine, sort_keys=True) + "\n")
 
@@ -240,7 +243,8 @@ def evaluate(controllers, suite: Suite, out, workers=1, progress=None, scheduler
     suite : Suite
         From :func:`flexsim.evaluation.load_suite`.
     out : str or Path
-        Directory of the rows (``out/rows/CONTROLLER/CASE.json``) and the manifest.
+        Directory of the rows (``out/rows/CONTROLLER/CASE-KEY.json``, KEY the hash of everything that
+        made the row: :func:`case_key`) and the manifest.
     workers : int
         Local processes.
     progress : callable, optional
@@ -273,7 +277,8 @@ def evaluate(controllers, suite: Suite, out, workers=1, progress=None, scheduler
     def finished(items, rows):
         for (c, case), row in zip(items, rows):
             row["case_key"] = keys[(c, case.case_id)]
-            write_text_atomic(_row_path(out, Path(c).stem, case.case_id), dumps(row, sort_keys=True) + "\n")
+            write_text_atomic(_row_path(out, Path(c).stem, case.case_id, row["case_key"]),
+                              dumps(row, sort_keys=True) + "\n")
         count[0] += len(items)
         if progress:
             rate = (count[0] - done) / max(time.perf_counter() - t0, 1e-9)
@@ -292,8 +297,15 @@ def evaluate(controllers, suite: Suite, out, workers=1, progress=None, scheduler
             futures = {pool.submit(run_cases, items, suite.arm_spec, fast): items for items in _chunks(todo, size)}
             for fut in as_completed(futures):
                 finished(futures[fut], fut.result())
-    rows = [row for c in controllers for case in suite.cases
-            if (row := _stored_row(out, c, case, keys[(str(c), case.case_id)])) is not None]
+    rows, missing = [], []
+    for c in controllers:
+        for case in suite.cases:
+            row = _stored_row(out, c, case, keys[(str(c), case.case_id)])
+            (rows.append(row) if row is not None else missing.append(f"{Path(c).stem}/{case.case_id}"))
+    if missing:
+        raise EvaluationError(f"{len(missing)} of {len(keys)} rows expected in {str(out)!r} are not there after the "
+                              f"evaluation (first: {', '.join(missing[:5])}): a writer removed or replaced them; "
+                              f"evaluate again to compute them")
     _write_parquet(rows, out / "results.parquet")
     return rows
 
