@@ -36,3 +36,11 @@ class SimulationDiverged(FlexsimError, RuntimeError):
 
 class EvaluationError(FlexsimError, RuntimeError):
     """An evaluation whose stored rows are not the rows it expected (lost, replaced)."""
+
+
+class EvaluationInterrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM during an evaluation: how many rows were finished (and kept)."""
+
+    def __init__(self, finished, total, out):
+        super().__init__(f"{finished} of {total} rows finished and kept in {str(out)!r}; the same command resumes")
+        self.finished, self.total, self.out = finished, total, out

@@ -285,7 +285,7 @@ class MujocoArm:
         idx = np.arange(0, len(state), substeps)
         keep = idx if first_bad is None else idx[idx < first_bad]
         theta, v_tip, shape = self.signals(sensordata[keep])
-        prev = np.concatenate([state0[None], state[keep[1:] - 1]]) if len(keep) else state0[:0][None]
+        prev = np.concatenate([state0[None], state[keep[1:] - 1]]) if len(keep) else state0[None][:0]
         times = prev[:, 0]
         qpos = prev[:, 1:1 + nq]
         qvel = prev[:, 1 + nq:1 + nq + nv]

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import control
 import numpy as np
 
-from .collocated import CollocatedGains, CollocatedStructure, JointGains
+from .collocated import CollocatedGains, CollocatedStructure
 from .errors import SpecError, SynthesisError
 from .fem import arm_fem
 from .linear_sim import zoh_discretize

@@ -46,7 +46,7 @@ def pytest_runtest_makereport(item, call):
     Chromium, so a check that did not run there is a check that is missing."""
     outcome = yield
     report = outcome.get_result()
-    if report.skipped and os.environ.get("FLEXSIM_REQUIRE_ALL") == "1":
+    if report.skipped and not hasattr(report, "wasxfail") and os.environ.get("FLEXSIM_REQUIRE_ALL") == "1":
         reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
         report.outcome = "failed"
         report.longrepr = f"skipped where FLEXSIM_REQUIRE_ALL=1 (CI) requires every test to run: {reason}"

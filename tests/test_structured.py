@@ -144,3 +144,28 @@ def test_docstring_examples_run():
     import flexsim.synthesis.structured as module
 
     assert doctest.testmod(module).failed == 0
+
+
+@pytest.mark.parametrize("dt", [None, 0.01])
+def test_h2_gradient_is_the_adjoints_against_central_differences(dt):
+    """dν/dx by the Gramian adjoint against central differences, continuous and discrete (a
+    finite difference of step 1e-6, as an earlier version took, is noise on lightly damped loops)."""
+    G = control.ss([[0.0, 1.0], [-4.0, -0.4]], [[0.0], [1.0]], [[1.0, 0.0]], 0)
+    # w = (r, d), z∞ = (e, 0.1 u), z2 = (x1, x2) (no feedthrough: finite in continuous time), y = e
+    P = control.ss(G.A, [[0, 0, 0], [0, 1, 1]], [[-1, 0], [0, 0], [1, 0], [0, 1], [-1, 0]],
+                   [[1, 0, 0], [0, 0, 0.1], [0, 0, 0], [0, 0, 0], [1, 0, 0]])
+    if dt:
+        P = P.sample(dt)
+    st = Pid(1, 1, integral=False)
+    prob = _Problem([P], st, 1, 1, 2, 2, DampingBand(), None, StructuredOptions())
+    x0 = np.asarray(st.initial(None), float) + 0.1
+    J = np.asarray(prob.evaluate(x0)["nu_J"][0])
+    h = 1e-4
+    for j in range(x0.size):
+        vals = []
+        for s in (1, -1):
+            x = x0.copy()
+            x[j] += s * h
+            prob._cache = (None, None)
+            vals.append(prob.evaluate(x)["nu"][0])
+        assert J[j] == pytest.approx((vals[0] - vals[1]) / (2 * h), rel=1e-5, abs=1e-9)

@@ -10,6 +10,13 @@ from ._common import _bounded, _cores, _path, _print_json
 
 # --- evaluate -------------------------------------------------------------------------------------
 
+def _print_progress(done, total, rate, eta):
+    print(f"\r  {done}/{total} cases, {rate * 3600:.0f} cases/h, ETA {eta:.0f} s", end="", file=sys.stderr,
+          flush=True)
+    if done == total:
+        print(file=sys.stderr)
+
+
 def _cmd_evaluate(args):
     from pathlib import Path
 
@@ -17,7 +24,7 @@ def _cmd_evaluate(args):
     from ..evaluation import evaluate, load_suite, report_markdown
     from ..evaluation.runner import check_fast_path
     from ..evaluation.report import plot_boxes, plot_workspace, record_worst_cases
-    from ..evaluation.runner import _check_controllers, print_progress
+    from ..evaluation.runner import _check_controllers
 
     import logging
 
@@ -50,8 +57,20 @@ def _cmd_evaluate(args):
                   f"{e['max_settling_diff_s']:.2g} s ({', '.join(e['cases'])})"
                   + ("" if e["agree"] else f"; OUTCOME DIFFERS on {', '.join(e['disagree'])}"), file=sys.stderr)
         fast = check_fast_path(controllers, suite, report=show)
-    rows = evaluate(controllers, suite, out, workers=workers, progress=print_progress, scheduler=args.scheduler,
-                    fast=args.fast, batch=args.batch)
+    import signal
+
+    def terminated(signum, frame):                       # SIGTERM stops it as Ctrl-C does
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, terminated)
+    try:
+        rows = evaluate(controllers, suite, out, workers=workers, progress=_print_progress, scheduler=args.scheduler,
+                        fast=args.fast, batch=args.batch)
+    except KeyboardInterrupt:
+        print(file=sys.stderr)                          # end the progress line
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     files = []
     if plot_boxes(rows, out / "boxplots.png") is not False:
         files.append(out / "boxplots.png")

@@ -182,7 +182,7 @@ def record_worst_cases(controllers, rows, suite: Suite, out_dir, fast=False):
     returns {controller stem: (case id, path)}."""
     from ..record import record_run
     from ..sim import run_closed_loops
-    from .runner import _controller, case_run
+    from .runner import case_run
 
     written = {}
     cases = {c.case_id: c for c in suite.cases}

@@ -18,7 +18,6 @@ from __future__ import annotations
 import functools
 import json
 import math
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -26,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import write_text_atomic
-from ..errors import EvaluationError, FlexsimError, SpecError
+from ..errors import EvaluationError, EvaluationInterrupted, FlexsimError, SpecError
 from ..strict_json import dumps
 from .suite import Case, Suite
 
@@ -279,24 +278,16 @@ def evaluate(controllers, suite: Suite, out, workers=1, progress=None, scheduler
             row["case_key"] = keys[(c, case.case_id)]
             write_text_atomic(_row_path(out, Path(c).stem, case.case_id, row["case_key"]),
                               dumps(row, sort_keys=True) + "\n")
-        count[0] += len(items)
+            count[0] += 1                        # per row: an interrupt between two still counts right
         if progress:
             rate = (count[0] - done) / max(time.perf_counter() - t0, 1e-9)
             eta = (total - count[0]) / rate if rate > 0 else math.inf
             progress(count[0], total, rate, eta)
 
-    if scheduler is not None:
-        _on_dask(scheduler, todo, suite.arm_spec, finished, fast, batch)
-    elif workers <= 1:
-        for items in _chunks(todo, max(1, batch)):
-            finished(items, run_cases(items, suite.arm_spec, fast))
-    else:
-        size = _batch_size(len(todo), batch, workers)
-        # Processes fork from this one and share its BLAS setting (one thread, set by the CLI).
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(run_cases, items, suite.arm_spec, fast): items for items in _chunks(todo, size)}
-            for fut in as_completed(futures):
-                finished(futures[fut], fut.result())
+    try:
+        _run_all(todo, suite, finished, workers, scheduler, fast, batch)
+    except KeyboardInterrupt:
+        raise EvaluationInterrupted(count[0], total, out) from None
     rows, missing = [], []
     for c in controllers:
         for case in suite.cases:
@@ -308,6 +299,53 @@ def evaluate(controllers, suite: Suite, out, workers=1, progress=None, scheduler
                               f"evaluate again to compute them")
     _write_parquet(rows, out / "results.parquet")
     return rows
+
+
+def _run_all(todo, suite, finished, workers, scheduler, fast, batch):
+    """Every batch of ``todo``, in this process, over local processes or on Dask; ``finished``
+    stores each batch's rows as it comes back."""
+    if scheduler is not None:
+        _on_dask(scheduler, todo, suite.arm_spec, finished, fast, batch)
+    elif workers <= 1:
+        for items in _chunks(todo, max(1, batch)):
+            finished(items, run_cases(items, suite.arm_spec, fast))
+    else:
+        size = _batch_size(len(todo), batch, workers)
+        # Processes fork from this one and share its BLAS setting (one thread, set by the CLI).
+        pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init)
+        try:
+            futures = {pool.submit(run_cases, items, suite.arm_spec, fast): items for items in _chunks(todo, size)}
+            for fut in as_completed(futures):
+                finished(futures[fut], fut.result())
+        except BaseException:
+            # Ctrl-C, SIGTERM or an error: the workers are killed now, not waited for (their batches
+            # are lost; every row already written stays, and a resume computes the rest).
+            _kill_pool(pool)
+            raise
+        pool.shutdown()
+
+
+def _worker_init():
+    """A pool worker: dies with its parent (Linux ``PR_SET_PDEATHSIG``: no orphan computes on after
+    the evaluation is killed), and leaves Ctrl-C to the parent, which stops it."""
+    import os
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)     # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):                                  # not Linux: no such call
+        pass
+    if os.getppid() == 1:                                              # the parent died already
+        os._exit(1)
+
+
+def _kill_pool(pool):
+    for p in list(getattr(pool, "_processes", {}).values()):
+        p.kill()
+    pool.shutdown(wait=False, cancel_futures=True)
 
 
 def _on_dask(scheduler, todo, arm_spec, finished, fast, batch):
@@ -397,13 +435,6 @@ def _write_parquet(rows, path):
 
     with atomic_path(path) as tmp:
         pq.write_table(pa.Table.from_pylist(rows), str(tmp))
-
-
-def print_progress(done, total, rate, eta):
-    print(f"\r  {done}/{total} cases, {rate * 3600:.0f} cases/h, ETA {eta:.0f} s", end="", file=sys.stderr,
-          flush=True)
-    if done == total:
-        print(file=sys.stderr)
 
 
 def _check_controllers(paths):

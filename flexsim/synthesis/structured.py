@@ -277,6 +277,45 @@ class _Plant:
         T = P11 + P12 @ Kf @ Q
         return np.linalg.norm(T, ord=2, axis=(1, 2)) if T.shape[1] and T.shape[2] else np.zeros(w.size)
 
+    def h2_and_gradient(self, Kd, dK, cl):
+        """ν = ‖w → z2‖₂ and dν/dx_j for every parameter, by the adjoint: one controllability
+        and one observability Gramian per plant instead of one Lyapunov solve per parameter.
+
+        Discrete: P = A P Aᵀ + B Bᵀ, Q = Aᵀ Q A + Cᵀ C, ν² = tr(C P Cᵀ) + ‖D‖²,
+        dν² = 2 tr(dC P Cᵀ + Q dA P Aᵀ + Q dB Bᵀ + dD Dᵀ); continuous: A P + P Aᵀ + B Bᵀ = 0,
+        Aᵀ Q + Q A + Cᵀ C = 0, dν² = 2 tr(dC P Cᵀ + Q dA P + Q dB Bᵀ). The closed loop's
+        derivatives: exact differences (the loop is affine in the controller when D22 = 0), else
+        finite differences."""
+        Acl, Bcl, Ccl, Dcl = cl
+        rows = slice(self.nz_inf, self.nz_inf + self.nz2)
+        C, D = Ccl[rows], Dcl[rows]
+        if self.dt is None:
+            if np.abs(D).max(initial=0) > 0:
+                return math.inf, np.zeros(len(dK))
+            P = scipy.linalg.solve_continuous_lyapunov(Acl, -Bcl @ Bcl.T)
+            Q = scipy.linalg.solve_continuous_lyapunov(Acl.T, -C.T @ C)
+            nu2 = float(np.trace(C @ P @ C.T))
+        else:
+            P = scipy.linalg.solve_discrete_lyapunov(Acl, Bcl @ Bcl.T)
+            Q = scipy.linalg.solve_discrete_lyapunov(Acl.T, C.T @ C)
+            nu2 = float(np.trace(C @ P @ C.T) + np.sum(D * D))
+        nu = math.sqrt(max(nu2, 0.0))
+        if nu == 0:
+            return 0.0, np.zeros(len(dK))
+        affine = np.abs(self.D22).max(initial=0) == 0
+        step = 1.0 if affine else 1e-6
+        PA = P @ Acl.T if self.dt is not None else P
+        grad = np.empty(len(dK))
+        for j, dKj in enumerate(dK):
+            dA, dB, dC_, dD_ = ((M1 - M0) / step for M1, M0 in
+                                zip(self.loop(tuple(M + step * dM for M, dM in zip(Kd, dKj))), cl))
+            dC, dDz = dC_[rows], dD_[rows]
+            g = np.sum(dC * (C @ P)) + np.sum(Q * (dA @ PA).T) + np.sum(Q * (dB @ Bcl.T).T)
+            if self.dt is not None:
+                g += np.sum(dDz * D)
+            grad[j] = g / nu                   # dν = dν² / (2ν), and dν² = 2 g
+        return nu, grad
+
     def h2(self, cl):
         Acl, Bcl, Ccl, Dcl = cl
         rows = slice(self.nz_inf, self.nz_inf + self.nz2)
@@ -415,13 +454,9 @@ class _Problem:
             res["sigma_J"].append(sJ)
             if self.nz2:
                 stable = bool(poles.size == 0 or (np.isfinite(poles).all() and poles.real.max() < 0))
-                nu = p.h2(cl) if stable else math.inf
-                nJ = np.zeros(np_)
-                if math.isfinite(nu):
-                    for j, dKj in enumerate(dK):
-                        h = 1e-6
-                        nh = p.h2(p.loop(tuple(M + h * dM for M, dM in zip(Kd, dKj))))
-                        nJ[j] = (nh - nu) / h if math.isfinite(nh) else 0.0
+                nu, nJ = p.h2_and_gradient(Kd, dK, cl) if stable else (math.inf, np.zeros(np_))
+                if not math.isfinite(nu):
+                    nJ = np.zeros(np_)
                 res["nu"].append(nu)
                 res["nu_J"].append(nJ)
         res["gain"] = res["gain_J"] = None
@@ -829,7 +864,10 @@ def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=
                 x_new, obj_new, g_new, nu_new, exact_new = _backtrack(prob, x, obj, x_new, mode, weights)
                 if options.progress:
                     options.progress(f"start {k + 1}, round {r + 1}: worst-case {mode} objective {obj_new:.6g}")
-                improved = obj_new < obj and _bounds_ok(g_new, nu_new, gamma_max, nu_max)
+                # an SQP step may cut a pole constraint's corner: only a step that keeps every
+                # pole where the constraints put it counts (else verification refuses the result)
+                improved = (obj_new < obj and _bounds_ok(g_new, nu_new, gamma_max, nu_max)
+                            and prob.constraint_values(x_new).min() >= -1e-6)
                 if not improved:
                     # the step's own peaks join the active sets; two misses in a row end the start
                     prob.refresh_active(x_new, [e[1] for e in exact_new])
