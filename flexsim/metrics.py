@@ -63,7 +63,7 @@ def tip_metrics(t, v_tip, settle_time_s=None):
     if settle_time_s is not None and np.any(t > settle_time_s):
         after = v[t > settle_time_s]
         out["residual_peak_m"] = float(np.abs(after).max())
-        out["residual_rms_m"] = float(np.sqrt(np.mean(after**2)))
+        out["residual_rms_m"] = float(np.sqrt(np.mean(after//2)))
     else:
         out["residual_peak_m"] = out["residual_rms_m"] = None
     return out

@@ -1,0 +1,97 @@
+"""Every metric held to a curve whose answer is known in closed form: first- and second-order step
+responses (10–90 % rise time, 2 % settling time, overshoot, steady-state error), a sinusoidal tip
+(peak and RMS after the move), a constant torque (peak and energy), and the evaluation's own
+settling band after the move."""
+
+import math
+
+import numpy as np
+import pytest
+import scipy.optimize
+
+from flexsim.evaluation.runner import SETTLE_TOL_RAD, _settle_time
+from flexsim.metrics import joint_metrics, manoeuvre_metrics, tip_metrics, torque_metrics
+
+DT = 1e-5
+
+
+def test_first_order_step():
+    tau = 0.2
+    t = np.arange(0, 3.0, DT)
+    y = 0.5 + 1.5 * (1 - np.exp(-t / tau))                   # from 0.5 to 2.0 rad
+    m = joint_metrics(t, y, 0.5, 2.0)
+    assert m["rise_time_s"] == pytest.approx(tau * math.log(9), abs=2 * DT)
+    assert m["settling_time_s"] == pytest.approx(tau * math.log(50), abs=2 * DT)
+    assert m["overshoot_pct"] == 0.0
+    tail = t[int(0.95 * len(t)):]
+    assert m["steady_state_error_rad"] == pytest.approx(1.5 * np.mean(np.exp(-tail / tau)), rel=1e-6)
+    assert m["final_rad"] == pytest.approx(y[-1])
+
+
+@pytest.mark.parametrize("zeta", [0.1, 0.3, 0.6])
+def test_second_order_step(zeta):
+    wn = 8.0
+    wd = wn * math.sqrt(1 - zeta ** 2)
+    phi = math.atan2(math.sqrt(1 - zeta ** 2), zeta)
+
+    def y(t):
+        return 1 - np.exp(-zeta * wn * t) * np.sin(wd * t + phi) / math.sqrt(1 - zeta ** 2)
+    t = np.arange(0, 12.0, DT)
+    m = joint_metrics(t, y(t), 0.0, 1.0)
+    assert m["overshoot_pct"] == pytest.approx(100 * math.exp(-zeta * math.pi / math.sqrt(1 - zeta ** 2)), rel=1e-6)
+    t10 = scipy.optimize.brentq(lambda s: y(s) - 0.1, 0, math.pi / wd)
+    t90 = scipy.optimize.brentq(lambda s: y(s) - 0.9, 0, math.pi / wd)
+    assert m["rise_time_s"] == pytest.approx(t90 - t10, abs=2 * DT)
+    # 2 % settling: the last time |y − 1| = 0.02, found on the analytic curve by root finding
+    # between its extrema (t_k = kπ/ωd), from the last extremum outside the band
+    k = max(k for k in range(1, 200) if abs(y(k * math.pi / wd) - 1) > 0.02)
+    ts = scipy.optimize.brentq(lambda s: abs(y(s) - 1) - 0.02, k * math.pi / wd, (k + 1) * math.pi / wd)
+    assert m["settling_time_s"] == pytest.approx(ts, abs=2 * DT)
+
+
+def test_never_settled_and_no_move():
+    t = np.arange(0, 1.0, 1e-3)
+    m = joint_metrics(t, 1 - np.exp(-t), 0.0, 1.0)            # still 37 % off at the end
+    assert m["settling_time_s"] is None
+    still = joint_metrics(t, 0.3 + 0.01 * np.sin(t), 0.3, 0.3)
+    assert still["rise_time_s"] is None and still["peak_deviation_rad"] == pytest.approx(0.01 * np.sin(1.0 - 1e-3),
+                                                                                             rel=1e-3)
+
+
+def test_tip_after_the_move():
+    t = np.arange(0, 2.0, 1e-4)
+    a, w = 3e-4, 2 * math.pi * 20
+    v = np.where(t > 1.0, a * np.sin(w * t), 5 * a * np.sin(w * t))   # 5× during the move
+    m = tip_metrics(t, v, 1.0)
+    assert m["peak_m"] == pytest.approx(5 * a, rel=1e-4)
+    assert m["residual_peak_m"] == pytest.approx(a, rel=1e-4)
+    assert m["residual_rms_m"] == pytest.approx(a / math.sqrt(2), rel=1e-3)
+    assert tip_metrics(t, v, 5.0)["residual_peak_m"] is None
+
+
+def test_torque_peak_and_energy():
+    t = np.arange(0, 2.0, 1e-3)
+    tau = np.column_stack([np.full_like(t, 0.3), np.where(t < 1.0, -0.2, 0.0)])
+    m = torque_metrics(t, tau)
+    assert m["peak_nm"] == pytest.approx([0.3, 0.2])
+    assert m["energy_n2m2s"] == pytest.approx(0.3 ** 2 * 2.0 + 0.2 ** 2 * 1.0, rel=1e-9)
+
+
+def test_manoeuvre_metrics_keeps_the_joints_apart():
+    t = np.arange(0, 2.0, 1e-3)
+    theta = np.column_stack([1 - np.exp(-t / 0.1), 0.5 * (1 - np.exp(-t / 0.3))])
+    m = manoeuvre_metrics(t, theta, np.zeros_like(t), np.zeros((t.size, 2)), (0.0, 0.0), (1.0, 0.5), 0.5)
+    assert m["theta1"]["settling_time_s"] == pytest.approx(0.1 * math.log(50), abs=2e-3)
+    assert m["theta2"]["settling_time_s"] == pytest.approx(0.3 * math.log(50), abs=2e-3)
+
+
+def test_evaluation_settling_is_the_band_after_the_move():
+    """The suite's settling time: from the end of the move until the error stays within
+    SETTLE_TOL_RAD (0.01°), on every joint."""
+    t = np.arange(0, 3.0, 1e-3)
+    end = 1.0
+    err = np.column_stack([1e-3 * np.exp(-np.clip(t - end, 0, None) / 0.1), 5e-4 * np.exp(-np.clip(t - end, 0, None) / 0.3)])
+    ts = _settle_time(t, err, end)
+    expected = end + max(0.1 * math.log(1e-3 / SETTLE_TOL_RAD), 0.3 * math.log(5e-4 / SETTLE_TOL_RAD))
+    assert ts == pytest.approx(expected, abs=2e-3)
+    assert _settle_time(t, err * 1e3, end) is None                      # never inside the band
