@@ -106,7 +106,7 @@ def _run_one(run):
     substeps, n = run.substeps, run.nsamples
     i1, i2 = int(arm.shoulder), int(arm.elbow)
     dof1, dof2 = (int(m.jnt_dofadr[m.joint(j).id]) for j in ("shoulder", "elbow"))
-    v_adr = int(arm._v_tip + 1)
+    v_adr = arm.v_tip_sensor
     Ad, Bd, Cd, Dd = run.controller
     nk = Ad.shape[0]
     step = np.block([[Ad, Bd], [Cd, Dd]])
@@ -169,7 +169,7 @@ def _run_group(runs, nthread):
     nq, nv, nu = m0.nq, m0.nv, m0.nu
     i1, i2 = int(arms[0].shoulder), int(arms[0].elbow)
     dof1, dof2 = (int(m0.jnt_dofadr[m0.joint(j).id]) for j in ("shoulder", "elbow"))
-    v_adr = int(arms[0]._v_tip + 1)
+    v_adr = arms[0].v_tip_sensor
     nstate = mujoco.mj_stateSize(m0, _STATE)
     q_off = mujoco.mj_stateSize(m0, mujoco.mjtState.mjSTATE_TIME)     # state = [time, qpos, qvel, …]
     h = float(m0.opt.timestep)

@@ -135,6 +135,7 @@ class MujocoArm:
         self.link2_length_m = float(np.linalg.norm(
             m.site(f"link2_s{n + 1}").pos + sum(m.body(f"link2_p{i}").pos for i in range(1, n + 1))))
         self._data = mujoco.MjData(m)
+        self.data = None                     # the stepped run's state (reset() makes it)
 
     # --- construction -------------------------------------------------------------------------
 
@@ -169,6 +170,59 @@ class MujocoArm:
             theta_rad = (key[self.shoulder], key[self.elbow])
         q[self.shoulder], q[self.elbow] = theta_rad
         return q
+
+    # --- stepping: one arm, one step at a time ------------------------------------------------
+
+    #: What :meth:`read` returns: name → unit.
+    SIGNALS = {"time_s": "s", "theta_rad": "rad (shoulder, elbow)", "theta_dot_rad_s": "rad/s (shoulder, elbow)",
+               "v_tip_m": "m (link 2's tip deflection in its root frame)", "tip_xy_m": "m (link 2's tip in the plane)"}
+
+    @property
+    def v_tip_sensor(self) -> int:
+        """Index of v_tip in ``data.sensordata`` (the lateral component of link 2's tip site in
+        its root frame)."""
+        return int(self._v_tip) + 1
+
+    def reset(self, qpos=None, qvel=None):
+        """Start a stepped run: the state (default: at rest at the ``initial`` keyframe's angles),
+        time 0; returns :meth:`read`."""
+        self.data = mujoco.MjData(self.model)
+        self.data.qpos[:] = self.rest_qpos() if qpos is None else qpos
+        if qvel is not None:
+            self.data.qvel[:] = qvel
+        mujoco.mj_forward(self.model, self.data)
+        self._steps = 0
+        return self.read()
+
+    def read(self) -> dict:
+        """The named signals now (:attr:`SIGNALS`)."""
+        d = self._stepping()
+        n = self.segments
+        return {"time_s": float(d.time), "theta_rad": np.array([d.qpos[self.shoulder], d.qpos[self.elbow]]),
+                "theta_dot_rad_s": np.array([d.qvel[self.model.jnt_dofadr[self.model.joint(j).id]]
+                                             for j in ("shoulder", "elbow")]),
+                "v_tip_m": float(d.sensordata[self.v_tip_sensor]),
+                "tip_xy_m": np.array(d.site(f"link2_s{n + 1}").xpos[:2])}
+
+    def apply(self, torque_nm):
+        """Hold the joint torques (N·m, shoulder and elbow) from now on."""
+        self._stepping().ctrl[:] = torque_nm
+
+    def step(self, n_substeps=1):
+        """Advance ``n_substeps`` physics steps with the torques held."""
+        mujoco.mj_step(self.model, self._stepping(), nstep=int(n_substeps))
+        self._steps += int(n_substeps)
+
+    def diverged(self) -> bool:
+        """:func:`diverged` of the stepped state (a reset, NaN, a runaway tip or joint)."""
+        d = self._stepping()
+        return bool(diverged(d.time, self._steps * self.timestep_s, d.sensordata[self.v_tip_sensor],
+                             (d.qpos[self.shoulder], d.qpos[self.elbow]), self.link2_length_m))
+
+    def _stepping(self):
+        if getattr(self, "data", None) is None:
+            raise SpecError("a stepped arm needs reset() first")
+        return self.data
 
     # --- linearization ------------------------------------------------------------------------
 
@@ -307,7 +361,7 @@ class MujocoArm:
         t0 = state[0, 0] - h if len(state) else 0.0
         expected = t0 + h * np.arange(1, len(state) + 1)
         # the tip sensor of row i + 1 reads the state after step i
-        v = np.append(sensordata[1:, self._v_tip + 1], sensordata[-1, self._v_tip + 1]) if len(state) else np.zeros(0)
+        v = np.append(sensordata[1:, self.v_tip_sensor], sensordata[-1, self.v_tip_sensor]) if len(state) else np.zeros(0)
         theta = state[:, [q_off + int(self.shoulder), q_off + int(self.elbow)]]
         bad = diverged(state[:, 0], expected, v, theta, self.link2_length_m) | ~np.isfinite(state).all(axis=1)
         return int(np.argmax(bad)) if bad.any() else None
