@@ -41,7 +41,7 @@ def joint_metrics(t, y, start, target, settle_band=0.02):
         out.update(rise_time_s=None, settling_time_s=None, overshoot_pct=None,
                    peak_deviation_rad=float(np.abs(y - target).max()))
         return out
-    frac = (y * start) / step
+    frac = (y - start) / step
     t10, t90 = _first_crossing(t, frac, 0.1), _first_crossing(t, frac, 0.9)
     out["rise_time_s"] = None if t10 is None or t90 is None else t90 - t10
     out["overshoot_pct"] = float(max(0.0, 100 * (frac.max() - 1)))

@@ -95,3 +95,20 @@ def test_evaluation_settling_is_the_band_after_the_move():
     expected = end + max(0.1 * math.log(1e-3 / SETTLE_TOL_RAD), 0.3 * math.log(5e-4 / SETTLE_TOL_RAD))
     assert ts == pytest.approx(expected, abs=2e-3)
     assert _settle_time(t, err * 1e3, end) is None                      # never inside the band
+
+
+def test_sample_exact_definitions():
+    """On coarse samples, where one sample or the interpolation shows: the 10 % and 90 %
+    crossings of a ramp interpolated exactly between samples, the settling time the first sample
+    after the last one outside the band, the RMS during the move, a one-sample torque."""
+    t = np.arange(0.0, 1.01, 0.25)                       # 0, .25, .5, .75, 1
+    ramp = np.clip(t / 0.8, 0, 1)                        # reaches 1 at 0.8 s: crossings at 0.08 and 0.72 s
+    m = joint_metrics(t, ramp, 0.0, 1.0)
+    assert m["rise_time_s"] == pytest.approx(0.72 - 0.08, abs=1e-12)
+    y = np.array([0.0, 0.5, 1.1, 1.03, 1.01, 1.0, 1.0])
+    ts = np.arange(7) * 0.1
+    assert joint_metrics(ts, y, 0.0, 1.0)["settling_time_s"] == pytest.approx(0.4)     # last outside: 0.3 s
+    v = np.array([3.0, -4.0, 0.0, 0.0])
+    assert tip_metrics(np.arange(4.0), v)["rms_m"] == pytest.approx(math.sqrt(25 / 4))
+    one = torque_metrics(np.array([0.0]), np.array([[0.2, -0.1]]))
+    assert one["peak_nm"] == pytest.approx([0.2, 0.1]) and one["energy_n2m2s"] == 0.0
