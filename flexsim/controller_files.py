@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 from pathlib import Path
 
 from dataclasses import dataclass
@@ -19,8 +20,8 @@ from .atomic import atomic_path, write_text_atomic
 from .errors import SpecError
 from .resources import CONTROLLERS_DIR, PROJECT_ROOT
 
-__all__ = ["save_controller", "load_controller", "portable_source", "run_arm_spec_path", "CONTROLLERS_DIR",
-           "COLLOCATED_METHODS"]
+__all__ = ["save_controller", "load_controller", "read_controller", "portable_source", "run_arm_spec_path",
+           "CONTROLLERS_DIR", "COLLOCATED_METHODS", "is_reference", "controller_id", "check_rate"]
 
 COLLOCATED_METHODS = ("pd", "tuned")
 _ROOT = PROJECT_ROOT
@@ -110,8 +111,26 @@ class ControllerMatrices:
                           name=self.name)
 
 
+_REFERENCE = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_][\w.]*$")
+
+
+def is_reference(text) -> bool:
+    """``package.module:object`` (a controller object to import), not a file path."""
+    return bool(_REFERENCE.match(str(text))) and not Path(str(text)).exists()
+
+
+def controller_id(source) -> str:
+    """What names a controller in rows, reports and file names: a file's stem, an object's name."""
+    return str(source).rsplit(":", 1)[1].split(".")[-1] if is_reference(source) else Path(source).stem
+
+
 def read_controller(path):
     """Read a controller file without python-control: (:class:`ControllerMatrices`, record dict).
+
+    ``path`` may also be a reference ``package.module:object`` to a python-control ``StateSpace``
+    (or a :class:`ControllerMatrices`): continuous, it is used as the files are (Tustin at the
+    run's rate); discrete, it is stored as its exact inverse-Tustin equivalent and runs only at
+    its own rate (the record's ``rate_hz``, checked by :func:`check_rate`).
 
     Raises
     ------
@@ -120,6 +139,8 @@ def read_controller(path):
     """
     import zipfile
 
+    if is_reference(path):
+        return _from_object(str(path))
     path = Path(path)
     if path.is_dir():
         raise SpecError(f"controller {str(path)!r} is a directory; pass a file such as controllers/recommended.npz")
@@ -152,6 +173,56 @@ def read_controller(path):
         raise SpecError(f"{path}: controller matrices do not fit together (A {A.shape}, B {B.shape}, C {C.shape}, "
                         f"D {D.shape}, {len(inputs)} input and {len(outputs)} output names)")
     return ControllerMatrices(A, B, C, D, tuple(inputs), tuple(outputs), path.stem), record
+
+
+def _from_object(ref):
+    """A controller object named ``module:object``, as (ControllerMatrices, record)."""
+    import importlib
+    import os
+    import sys
+
+    module, _, attr = ref.partition(":")
+    if os.getcwd() not in sys.path:          # the working directory too, as `python -m` has it
+        sys.path.append(os.getcwd())
+    try:
+        obj = importlib.import_module(module)
+        for part in attr.split("."):
+            obj = getattr(obj, part)
+    except (ImportError, AttributeError) as exc:
+        raise SpecError(f"controller {ref!r}: cannot import it ({type(exc).__name__}: {exc}); give "
+                        f"package.module:object on the Python path, or a .npz file") from None
+    if isinstance(obj, ControllerMatrices):
+        return obj, {"name": controller_id(ref), "method": "user", "source": ref}
+    mats = [getattr(obj, k, None) for k in ("A", "B", "C", "D")]
+    if any(m is None for m in mats):
+        raise SpecError(f"controller {ref!r}: a {type(obj).__name__}, not a state space (a python-control "
+                        f"StateSpace with inputs (e1, e2[, v_tip]) and outputs (tau1, tau2))")
+    A, B, C, D = (np.atleast_2d(np.asarray(m, float)) for m in mats)
+    if A.size == 0:
+        A, B, C = np.zeros((0, 0)), np.zeros((0, D.shape[1])), np.zeros((D.shape[0], 0))
+    record = {"name": controller_id(ref), "method": "user", "source": ref}
+    dt = getattr(obj, "dt", 0)
+    if dt not in (0, None, False):
+        if dt is True or not dt > 0:
+            raise SpecError(f"controller {ref!r}: a discrete state space needs its sample time (dt = {dt!r})")
+        from .lqg import inverse_tustin
+
+        A, B, C, D = inverse_tustin(A, B, C, D, float(dt))
+        record["rate_hz"] = 1.0 / float(dt)
+        record["discrete"] = True
+    if not all(np.isfinite(M).all() for M in (A, B, C, D)):
+        raise SpecError(f"controller {ref!r}: its matrices hold NaN or infinite entries")
+    names = (tuple(getattr(obj, "input_labels", [f"u{i}" for i in range(B.shape[1])])),
+             tuple(getattr(obj, "output_labels", [f"y{i}" for i in range(C.shape[0])])))
+    return ControllerMatrices(A, B, C, D, *names, name=controller_id(ref)), record
+
+
+def check_rate(record, rate_hz):
+    """A discrete controller runs at its own rate only."""
+    if record.get("discrete") and abs(record["rate_hz"] - rate_hz) > 1e-9 * rate_hz:
+        raise SpecError(f"controller {record.get('source', record.get('name'))!r} is discrete at "
+                        f"{record['rate_hz']:g} Hz; the run samples at {rate_hz:g} Hz: give a continuous controller, "
+                        f"or run at its rate")
 
 
 def load_controller(path):

@@ -200,13 +200,15 @@ def plot_robust_tradeoff(points, nu0, path, title="robust γ/ν trade-off"):
     ax1.legend(fontsize=8)
     ax1.set_title("worst case over the model set, against n", fontsize=10)
     ax2.plot([p["nu"] for p in points if p.get("nu")], [p["gamma"] for p in points if p.get("nu")], "o-")
+    same = {}                      # designs that came out the same point share one label
     for p in points:
-        if p.get("nu") is None:
-            continue
-        held = "/".join(str(c["stable"]) for c in p["grid"])
-        label = "H2 design" if p["n"] is None else f"n={p['n']:g}"
-        ax2.annotate(f"{label} ({held} stable)", (p["nu"], p["gamma"]), textcoords="offset points", xytext=(4, 4),
-                     fontsize=7)
+        if p.get("nu") is not None:
+            same.setdefault((round(p["nu"], 9), round(p["gamma"], 9)), []).append(p)
+    for (nu, gamma), ps in same.items():
+        held = "/".join(str(c["stable"]) for c in ps[0]["grid"])
+        names = ["H2 design" if p["n"] is None else f"n={p['n']:g}" for p in ps]
+        ax2.annotate(f"{', '.join(names)} ({held} stable)", (nu, gamma), textcoords="offset points",
+                     xytext=(4, 4), fontsize=7)
     ax2.set_xlabel("ν (worst case)")
     ax2.set_ylabel("γ (worst case)")
     ax2.set_title("Pareto front; in brackets: grid points stable per loop condition", fontsize=10)

@@ -64,7 +64,7 @@ class TradeoffPoint:
         return dict(self.__dict__)
 
 
-def robust_tradeoff(spec: ArmSpec, ns=(1.5, 2, 5, 10), conditions=DEFAULT_CONDITIONS, grid: GridSpec = GridSpec(),
+def robust_tradeoff(spec: ArmSpec, ns=(1.05, 1.1, 1.15, 1.2), conditions=DEFAULT_CONDITIONS, grid: GridSpec = GridSpec(),
                     targets: RobustTargets = RobustTargets(), weights: RobustWeights = RobustWeights(),
                     measure_v_tip=True, terms=4, start_x=None, options: StructuredOptions | None = None,
                     margin=1.03, progress=None):

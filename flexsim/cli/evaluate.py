@@ -34,8 +34,11 @@ def _cmd_evaluate(args):
     _check_controllers(controllers)
     # A diverging case is a row (stable = false, with the reason), not a stream of MuJoCo warnings.
     logging.getLogger("flexsim.mujoco").setLevel(logging.ERROR)
-    if len({Path(c).stem for c in controllers}) != len(controllers):
-        raise SpecError("--controllers: two files share a name; rows are stored by file name")
+    from ..controller_files import controller_id
+
+    if len({controller_id(c) for c in controllers}) != len(controllers):
+        raise SpecError("--controllers: two controllers share a name (a file's stem, an object's name); rows are "
+                        "stored by it")
     suite = load_suite(args.suite)
     if args.samples is not None:
         suite = suite.head(args.samples)

@@ -102,8 +102,6 @@ def _cmd_run(args):
 
 
 def _run_command(args, recorder):
-    from pathlib import Path
-
     from ..controller_files import read_controller
     from ..mujoco_arm import MujocoArm
     from ..spec import load_arm_spec
@@ -114,13 +112,14 @@ def _run_command(args, recorder):
         raise SpecError(f"--move-time {args.move_time!r}: must be > 0 s")
     if args.rate <= 0:
         raise SpecError(f"--rate {args.rate!r}: must be > 0 Hz")
-    from ..controller_files import run_arm_spec_path
+    from ..controller_files import check_rate, controller_id, run_arm_spec_path
 
     K, record = read_controller(args.controller)
+    check_rate(record, args.rate)
     spec = load_arm_spec(args.config or run_arm_spec_path(record))
     arm = MujocoArm.from_spec(spec, args.segments)
     reference = _reference_from_args(spec, args)
-    out = args.out or f"runs/{Path(args.controller).stem}.rrd"
+    out = args.out or f"runs/{controller_id(args.controller)}.rrd"
     from ..atomic import check_destination
 
     check_destination(out)

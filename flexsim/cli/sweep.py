@@ -37,11 +37,11 @@ def _cmd_sweep_robust(args):
     def progress(msg):
         print(f"  [{time.perf_counter() - t_start:5.0f} s] {msg}", file=sys.stderr, flush=True)
 
-    print(f"robust γ/ν trade-off for {spec.name} over the model set, n = {', '.join(f'{n:g}' for n in args.n or (1.5, 2, 5, 10))} "
+    print(f"robust γ/ν trade-off for {spec.name} over the model set, n = {', '.join(f'{n:g}' for n in args.n or (1.05, 1.1, 1.15, 1.2))} "
           f"(minutes per design) ...", file=sys.stderr, flush=True)
     from ..loop_analysis import GridSpec
 
-    res = robust_tradeoff(spec, ns=args.n or (1.5, 2, 5, 10), grid=args.grid or GridSpec(), terms=args.terms,
+    res = robust_tradeoff(spec, ns=args.n or (1.05, 1.1, 1.15, 1.2), grid=args.grid or GridSpec(), terms=args.terms,
                           start_x=start, progress=progress)
     points = [p.to_dict() for p in res["points"]]
     plot_robust_tradeoff(points, res["nu0"], out / "pareto_robust.png",
@@ -135,7 +135,7 @@ def _register_sweep(add):
     p = add("sweep", "The paper's workflow: H2, H∞ and mixed designs over n (Fig. 7 trade-off); with --robust, "
                      "the trade-off as the worst case over the robust design's model set.")
     p.add_argument("--n", type=_parse_ns, default=None, metavar="N1,N2,...",
-                   help="factors n of ‖T2‖₂ ≤ n·ν0 (default 1,2,3,5,7,10,20; --robust: 1.5,2,5,10)")
+                   help="factors n of ‖T2‖₂ ≤ n·ν0 (default 1,2,3,5,7,10,20; --robust: 1.05,1.1,1.15,1.2)")
     p.add_argument("--robust", action="store_true",
                    help="the trade-off over the model set (arm variants × loop conditions) with the robust "
                         "designs' structure and pole regions, on models/two_link_motors.toml (tens of minutes)")

@@ -182,19 +182,20 @@ def record_worst_cases(controllers, rows, suite: Suite, out_dir, fast=False):
     returns {controller stem: (case id, path)}."""
     from ..record import record_run
     from ..sim import run_closed_loops
+    from ..controller_files import controller_id
     from .runner import case_run
 
     written = {}
     cases = {c.case_id: c for c in suite.cases}
     for c in controllers:
-        name = Path(c).stem                              # a controller is its file, unique per evaluation
+        name = controller_id(c)                          # a controller is its file, unique per evaluation
         w = worst_case(rows, name)
         if w is None or w["case_id"] not in cases:
             continue
         run = case_run(c, cases[w["case_id"]], suite.arm_spec, fast)
         run = dataclasses.replace(run, options=dataclasses.replace(run.options, shape_every=5))
         result = run_closed_loops([run])[0]
-        path = Path(out_dir) / f"worst-{Path(c).stem}.rrd"
+        path = Path(out_dir) / f"worst-{name}.rrd"
         record_run(result, path, title=f"flexsim evaluate worst {name} {w['case_id']}")
-        written[Path(c).stem] = (w["case_id"], str(path))
+        written[name] = (w["case_id"], str(path))
     return written

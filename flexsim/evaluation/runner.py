@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import write_text_atomic
+from ..controller_files import controller_id
 from ..errors import EvaluationError, EvaluationInterrupted, FlexsimError, SpecError
 from ..strict_json import dumps
 from .suite import Case, Suite
@@ -80,7 +81,10 @@ def case_run(controller_path, case: Case, arm_spec_path, fast=False):
     and options)."""
     from ..sim import ClosedLoopRun, Reference, RunOptions, TorqueDisturbance
 
-    K, _ = _controller(str(controller_path))
+    from ..controller_files import check_rate
+
+    K, record = _controller(str(controller_path))
+    check_rate(record, case.rate_hz)
     spec, arm = _arm(str(arm_spec_path), case.payload_kg, case.e_factor, case.stiffness_damping_s,
                      case.hub_inertia_kg_m2, case.armature_factor, bool(fast))
     dist = TorqueDisturbance(case.disturbance[0], case.disturbance[1], tuple(case.disturbance[2:])) \
@@ -100,7 +104,7 @@ def run_cases(items, arm_spec_path, fast=False, nthread=1) -> list:
     t0 = time.perf_counter()
     rows, runs, where = [None] * len(items), [], []
     for i, (c, case) in enumerate(items):
-        row = {"controller": Path(c).stem, "controller_name": _controller(str(c))[1].get("name", Path(c).stem),
+        row = {"controller": controller_id(c), "controller_name": _controller(str(c))[1].get("name", controller_id(c)),
                "controller_file": str(c), "case_id": case.case_id,
                "family": case.family, "fast": bool(fast), "error": None}
         rows[i] = row
@@ -166,8 +170,15 @@ def _row_path(out, controller_stem, case_id, key):
 
 @functools.lru_cache(maxsize=64)
 def _file_digest(path):
+    """A file's content hash; for a controller object (``module:object``), its matrices'."""
     import hashlib
 
+    from ..controller_files import is_reference
+
+    if is_reference(path):
+        K, record = _controller(path)
+        data = b"".join(np.ascontiguousarray(M, float).tobytes() for M in (K.A, K.B, K.C, K.D))
+        return hashlib.sha256(data + json.dumps(record, sort_keys=True).encode()).hexdigest()[:16]
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
@@ -183,7 +194,7 @@ def case_key(controller_path, case: Case, arm_spec_path, fast=False):
 
 
 def _stored_row(out, controller_path, case, key):
-    p = _row_path(out, Path(controller_path).stem, case.case_id, key)
+    p = _row_path(out, controller_id(controller_path), case.case_id, key)
     if not p.is_file():
         return None
     try:
@@ -276,7 +287,7 @@ def evaluate(controllers, suite: Suite, out, workers=1, progress=None, scheduler
     def finished(items, rows):
         for (c, case), row in zip(items, rows):
             row["case_key"] = keys[(c, case.case_id)]
-            write_text_atomic(_row_path(out, Path(c).stem, case.case_id, row["case_key"]),
+            write_text_atomic(_row_path(out, controller_id(c), case.case_id, row["case_key"]),
                               dumps(row, sort_keys=True) + "\n")
             count[0] += 1                        # per row: an interrupt between two still counts right
         if progress:
@@ -292,7 +303,7 @@ def evaluate(controllers, suite: Suite, out, workers=1, progress=None, scheduler
     for c in controllers:
         for case in suite.cases:
             row = _stored_row(out, c, case, keys[(str(c), case.case_id)])
-            (rows.append(row) if row is not None else missing.append(f"{Path(c).stem}/{case.case_id}"))
+            (rows.append(row) if row is not None else missing.append(f"{controller_id(c)}/{case.case_id}"))
     if missing:
         raise EvaluationError(f"{len(missing)} of {len(keys)} rows expected in {str(out)!r} are not there after the "
                               f"evaluation (first: {', '.join(missing[:5])}): a writer removed or replaced them; "
@@ -393,7 +404,7 @@ def fast_path_error(controller, suite: Suite, ncases=3):
             disagree.append(c.case_id)
         if ra["settling_time_s"] is not None and rf["settling_time_s"] is not None:
             dsettle = max(dsettle, abs(ra["settling_time_s"] - rf["settling_time_s"]))
-    return {"cases": [c.case_id for c in cases], "controller": Path(controller).stem,
+    return {"cases": [c.case_id for c in cases], "controller": controller_id(controller),
             "timestep_s": fst[0].info["timestep_s"], "max_theta_diff_rad": dth, "max_tip_diff_rel": dtip,
             "max_settling_diff_s": dsettle, "agree": not disagree, "disagree": disagree}
 
@@ -438,6 +449,10 @@ def _write_parquet(rows, path):
 
 
 def _check_controllers(paths):
+    from ..controller_files import is_reference, read_controller
+
     for p in paths:
-        if not Path(p).is_file():
-            raise SpecError(f"--controllers: {p!r} not found")
+        if is_reference(p):
+            read_controller(p)                      # importable, a state space: else one line now
+        elif not Path(p).is_file():
+            raise SpecError(f"controller {p!r} not found")
