@@ -112,3 +112,28 @@ def test_sample_exact_definitions():
     assert tip_metrics(np.arange(4.0), v)["rms_m"] == pytest.approx(math.sqrt(25 / 4))
     one = torque_metrics(np.array([0.0]), np.array([[0.2, -0.1]]))
     assert one["peak_nm"] == pytest.approx([0.2, 0.1]) and one["energy_n2m2s"] == 0.0
+
+
+def test_boundaries_and_odd_samplings():
+    """Crossings at either sample parity, a curve already past 10 % at its first sample or inside the
+    band throughout, the final sample itself, a tail far from the target, the move's last sample
+    excluded from the residual, irregular sampling of the torque energy, and joints kept apart."""
+    t = np.arange(0.0, 1.01, 0.25)
+    fast = np.clip(t / 0.5, 0, 1)                        # crossings at 0.05 s (index 1) and 0.45 s (index 2)
+    assert joint_metrics(t, fast, 0.0, 1.0)["rise_time_s"] == pytest.approx(0.4, abs=1e-12)
+    early = np.array([0.2, 0.6, 0.95, 1.0, 1.0])         # past 10 % at t = 0: t10 = t[0]
+    assert joint_metrics(t, early, 0.0, 1.0)["rise_time_s"] == pytest.approx(0.25 + 0.3 / 0.35 * 0.25)
+    inside = joint_metrics(t, np.array([0.99, 1.0, 1.01, 1.0, 0.995]), 0.0, 1.0)
+    assert inside["settling_time_s"] == 0.0 and inside["final_rad"] == 0.995
+    far = joint_metrics(np.arange(100.0), np.full(100, 0.3), 0.0, 1.0)
+    assert far["steady_state_error_rad"] == pytest.approx(0.7) and far["settling_time_s"] is None
+    tt = np.arange(20001) * 1e-4                          # t = 1 s exactly on the grid
+    v = np.where(tt <= 1.0, 5e-3, 1e-3)                   # the move's last sample is 5 mm
+    assert tip_metrics(tt, v, 1.0)["residual_peak_m"] == pytest.approx(1e-3)
+    e = torque_metrics(np.array([0.0, 0.1, 0.3]), np.ones((3, 2)))["energy_n2m2s"]
+    assert e == pytest.approx(2 * (0.1 + 0.2 + 0.2))      # the last interval repeats the one before
+    assert torque_metrics(np.array([0.0, 0.5]), np.ones((2, 2)))["energy_n2m2s"] == pytest.approx(2 * 1.0)
+    th = np.column_stack([np.full(5, 0.5), np.full(5, -0.2)])
+    m = manoeuvre_metrics(t, th, np.zeros(5), np.zeros((5, 2)), (0.1, -0.6), (0.5, -0.2), 0.5)
+    assert m["theta1"]["start_rad"] == 0.1 and m["theta2"]["start_rad"] == -0.6
+    assert m["theta1"]["overshoot_pct"] == 0.0 and m["theta2"]["rise_time_s"] == 0.0
