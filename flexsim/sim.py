@@ -31,15 +31,15 @@ __all__ = ["Reference", "RunOptions", "RunResult", "TorqueDisturbance", "ClosedL
 
 @dataclass(frozen=True)
 class Reference:
-    """Joint references from ``start_rad`` to ``target_rad``: a step at t = 0 (as in the paper) or
-    a quintic rest-to-rest profile of ``move_time_s`` (zero velocity and acceleration at both
-    ends).
+    """Joint references from ``start_rad`` to ``target_rad``: a step at t = 0 (as in the paper), a
+    quintic rest-to-rest profile of ``move_time_s`` (zero velocity and acceleration at both ends),
+    or a septic one (zero jerk too). :class:`flexsim.shaping.ShapedReference` shapes any of them.
 
     Attributes
     ----------
     start_rad, target_rad : tuple of float
         (θ1, θ2), within ±π.
-    profile : {"quintic", "step"}
+    profile : {"quintic", "septic", "step"}
     move_time_s : float
         Duration of the quintic move.
     """
@@ -50,13 +50,13 @@ class Reference:
     move_time_s: float = 1.0
 
     def __post_init__(self):
-        if self.profile not in ("step", "quintic"):
-            raise SpecError(f"profile {self.profile!r}: must be 'step' or 'quintic'")
+        if self.profile not in ("step", "quintic", "septic"):
+            raise SpecError(f"profile {self.profile!r}: must be 'step', 'quintic' or 'septic'")
         for name in ("start_rad", "target_rad"):
             v = getattr(self, name)
             if len(v) != 2 or not all(np.isfinite(v)) or any(abs(x) > np.pi for x in v):
                 raise SpecError(f"{name} = {v!r}: two joint angles within ±pi rad")
-        if self.profile == "quintic" and not self.move_time_s > 0:
+        if self.profile != "step" and not self.move_time_s > 0:
             raise SpecError(f"move time {self.move_time_s!r} s: must be > 0")
 
     @property
@@ -69,9 +69,12 @@ class Reference:
         a, b = np.asarray(self.start_rad), np.asarray(self.target_rad)
         if self.profile == "step":
             s = np.ones_like(t)
-        else:
+        elif self.profile == "quintic":
             x = np.clip(t / self.move_time_s, 0.0, 1.0)
             s = x**3 * (10 - 15 * x + 6 * x**2)
+        else:                       # septic: zero velocity, acceleration and jerk at both ends
+            x = np.clip(t / self.move_time_s, 0.0, 1.0)
+            s = x**4 * (35 - 84 * x + 70 * x**2 - 20 * x**3)
         return a + np.outer(s, b - a)
 
 

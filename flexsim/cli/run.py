@@ -6,7 +6,7 @@ import math
 import sys
 
 from ..errors import SpecError
-from ._common import _angles, _bounded, _disturbance, _duration, _move_time, _noise, _path, _print_json, _rate, _report_error, _seed, _segments, _torque
+from ._common import _angles, _bounded, _disturbance, _duration, _move_time, _noise, _path, _positive_int, _print_json, _rate, _report_error, _seed, _segments, _torque
 
 
 # --- run, paper, demo -------------------------------------------------------------------------------
@@ -119,6 +119,13 @@ def _run_command(args, recorder):
     spec = load_arm_spec(args.config or run_arm_spec_path(record))
     arm = MujocoArm.from_spec(spec, args.segments)
     reference = _reference_from_args(spec, args)
+    if args.shaper != "none":
+        from ..shaping import ShapedReference, closed_loop_modes, design_shaper
+
+        at = reference.start_rad if args.shaper_at == "start" else reference.target_rad
+        modes = closed_loop_modes(spec, K.to_statespace() if hasattr(K, "to_statespace") else K, args.rate, at,
+                                  args.delay_samples)[:args.shaper_modes]
+        reference = ShapedReference(reference, design_shaper(args.shaper, modes))
     out = args.out or f"runs/{controller_id(args.controller)}.rrd"
     from ..atomic import check_destination
 
@@ -130,7 +137,9 @@ def _run_command(args, recorder):
     summary = {"controller": args.controller, "profile": reference.profile, "start_rad": list(reference.start_rad),
                "target_rad": list(reference.target_rad), "stable": result.stable, "recording": out,
                **{k: result.metrics.get(k) for k in ("theta1", "theta2", "tip", "torque")},
-               "linear": result.linear_metrics, "warning": warning}
+               "linear": result.linear_metrics, "warning": warning,
+               "reference": {"end_s": reference.end_time_s, "added_s": getattr(reference, "added_s", 0.0),
+                             "shaper": reference.shaper.to_dict() if hasattr(reference, "shaper") else None}}
     if args.json:
         _print_json(summary)
         return _report_error("run", error)
@@ -143,7 +152,11 @@ def _report_run(command, head, result, reference, out, error):
     """The human-readable end of `run` and `demo`: what moved, the metrics, where the recording is."""
     deg = lambda v: ", ".join(f"{math.degrees(a):.1f}" for a in v)  # noqa: E731
     print(f"{head}: {reference.profile} from ({deg(reference.start_rad)}) deg to ({deg(reference.target_rad)}) deg"
-          + (f" in {reference.move_time_s:g} s" if reference.profile == "quintic" else ""))
+          + (f" in {reference.move_time_s:g} s" if reference.profile != "step" else ""))
+    if hasattr(reference, "shaper"):
+        modes = ", ".join(f"{w:.3g} rad/s (ζ {z:.3g})" for w, z in reference.shaper.modes)
+        print(f"  shaped ({reference.shaper.kind}) for the closed-loop mode(s) {modes}: +{reference.added_s:.3f} s, "
+              f"the reference ends at {reference.end_time_s:.3f} s")
     if result.metrics:
         print(_metrics_table(result.metrics, result.linear_metrics))
     print(f"recording: {out}\n  open it on a desktop with: flexsim view {out}   (or: rerun {out})")
@@ -185,8 +198,17 @@ def _register_run(add):
     p.add_argument("--controller", required=True, metavar="F", help="controllers/*.npz")
     p.add_argument("--start", type=_angles, metavar="A,B", help="start angles (default: spec's initial angles)")
     p.add_argument("--target", type=_angles, metavar="A,B", help="target angles, rad or deg suffix (default start + 30deg each)")
-    p.add_argument("--profile", choices=["step", "quintic"], default="quintic", help="reference (default quintic)")
-    p.add_argument("--move-time", type=_move_time, default=1.0, metavar="T", help="quintic move time in s (default 1)")
+    p.add_argument("--profile", choices=["step", "quintic", "septic"], default="quintic",
+                   help="reference (default quintic; septic: zero jerk at both ends too)")
+    p.add_argument("--move-time", type=_move_time, default=1.0, metavar="T", help="move time in s (default 1)")
+    p.add_argument("--shaper", choices=["none", "zv", "zvd", "zvdd", "ei"], default="none",
+                   help="shape the reference for the closed loop's rigid modes (the controller on the spec's FEM, "
+                        "with its payload; default none)")
+    p.add_argument("--shaper-at", choices=["start", "target"], default="start",
+                   help="the configuration whose closed-loop modes the shaper is designed for (default start)")
+    p.add_argument("--shaper-modes", type=_positive_int, default=1, metavar="N",
+                   help="shape for the N slowest closed-loop modes (default 1: the slowest carries the ringing; "
+                        "each more adds half its period)")
     _add_run_options(p)
     p.add_argument("--out", type=_path, metavar="FILE.rrd", help="recording (default runs/CONTROLLER.rrd)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
@@ -244,7 +266,7 @@ def _register_demo(add):
                    help="default controllers/recommended.npz (on the motor preset it was designed for)")
     p.add_argument("--start", type=_angles, metavar="A,B")
     p.add_argument("--target", type=_angles, metavar="A,B", help="default: start + 30deg on each joint")
-    p.add_argument("--profile", choices=["step", "quintic"], default="quintic")
+    p.add_argument("--profile", choices=["step", "quintic", "septic"], default="quintic")
     p.add_argument("--move-time", type=_move_time, default=1.0, metavar="T")
     _add_run_options(p, duration=3.0)
     p.add_argument("--out", type=_path, default="runs/demo.rrd", metavar="FILE.rrd")

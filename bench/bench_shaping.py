@@ -1,0 +1,60 @@
+"""Residual tip vibration after a rest-to-rest move, unshaped and shaped, on MuJoCo.
+
+    .venv/bin/python bench/bench_shaping.py [--e-factor 1.0]
+
+The recommended controller on the motor preset (10 segments, 1 kHz), the two moves of the
+shaping issue (0 → (30°, 30°) and (30°, 60°) → (90°, −60°), quintic in 1 s), each unshaped and
+with each shaper designed from the closed-loop modes at the start configuration (of the nominal
+arm: with --e-factor the arm that runs differs from the one the shaper was designed for). Prints
+the residual tip peak after the shaped reference ends, the time the shaping adds and the final
+joint error. BLAS pinned to one thread.
+"""
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import math  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from flexsim.controller_files import load_controller  # noqa: E402
+from flexsim.loop_analysis import arm_variant  # noqa: E402
+from flexsim.mujoco_arm import MujocoArm  # noqa: E402
+from flexsim.shaping import ShapedReference, closed_loop_modes, design_shaper  # noqa: E402
+from flexsim.sim import Reference, RunOptions, run_closed_loop  # noqa: E402
+from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec  # noqa: E402
+
+MOVES = {"0 → (30°, 30°)": ((0.0, 0.0), (30.0, 30.0)), "(30°, 60°) → (90°, −60°)": ((30.0, 60.0), (90.0, -60.0))}
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--e-factor", type=float, default=1.0)
+    ap.add_argument("--payload", type=float, default=None, help="kg, known to the shaper")
+    ap.add_argument("--shapers", default="none,zv,zvd,ei")
+    ap.add_argument("--modes", type=int, default=None, help="shape for the N slowest closed-loop modes only")
+    args = ap.parse_args()
+    nominal = load_arm_spec(MOTORS_ARM_SPEC_PATH)
+    design_spec = nominal if args.payload is None else arm_variant(nominal, args.payload, 1.0)
+    run_spec = arm_variant(design_spec, design_spec.payload_mass_kg, args.e_factor)
+    arm = MujocoArm.from_spec(run_spec)
+    K, _ = load_controller("controllers/recommended.npz")
+    print(f"| move | shaper | residual tip peak (mm) | added (s) | final joint error (rad) |  (E × {args.e_factor:g}"
+          f"{'' if args.payload is None else f', payload {args.payload:g} kg'})")
+    print("|---|---|---|---|---|")
+    for label, (a, b) in MOVES.items():
+        base = Reference(tuple(map(math.radians, a)), tuple(map(math.radians, b)), "quintic", 1.0)
+        modes = closed_loop_modes(design_spec, K, 1000.0, base.start_rad)[:args.modes]
+        for kind in args.shapers.split(","):
+            ref = base if kind == "none" else ShapedReference(base, design_shaper(kind, modes))
+            r = run_closed_loop(run_spec, arm, K, ref, RunOptions(duration_s=ref.end_time_s + 1.5), linear_twin=False)
+            after = r.time_s > ref.end_time_s
+            err = float(np.abs(r.reference[-1] - r.theta[-1]).max())
+            print(f"| {label} | {kind} | {1e3 * np.abs(r.v_tip[after]).max():.4f} | "
+                  f"{getattr(ref, 'added_s', 0.0):.3f} | {err:.2e} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
