@@ -10,6 +10,7 @@ nav:
   - Physics and validation: physics.md
   - Synthesis: synthesis.md
   - Controllers: controllers.md
+  - Input shaping: shaping.md
   - Evaluation and clusters: evaluation.md
   - Architecture: architecture.md
   - Command line: cli.md

@@ -35,7 +35,10 @@ def main():
     ap.add_argument("--payload", type=float, default=None, help="kg, known to the shaper")
     ap.add_argument("--shapers", default="none,zv,zvd,ei")
     ap.add_argument("--modes", type=int, default=None, help="shape for the N slowest closed-loop modes only")
+    ap.add_argument("--workspace", action="store_true", help="the standard suite's workspace family instead")
     args = ap.parse_args()
+    if args.workspace:
+        return workspace(args)
     nominal = load_arm_spec(MOTORS_ARM_SPEC_PATH)
     design_spec = nominal if args.payload is None else arm_variant(nominal, args.payload, 1.0)
     run_spec = arm_variant(design_spec, design_spec.payload_mass_kg, args.e_factor)
@@ -54,6 +57,29 @@ def main():
             err = float(np.abs(r.reference[-1] - r.theta[-1]).max())
             print(f"| {label} | {kind} | {1e3 * np.abs(r.v_tip[after]).max():.4f} | "
                   f"{getattr(ref, 'added_s', 0.0):.3f} | {err:.2e} |", flush=True)
+
+
+def workspace(args):
+    """The standard suite's 22 workspace moves, each shaped for its own start configuration: the
+    worst residual tip peak per shaper."""
+    from flexsim.evaluation import load_suite
+
+    spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
+    arm = MujocoArm.from_spec(spec)
+    K, _ = load_controller("controllers/recommended.npz")
+    cases = [c for c in load_suite().cases if c.family == "workspace"]
+    print(f"| shaper | worst residual tip peak (mm) over {len(cases)} workspace moves | worst added (s) |")
+    print("|---|---|---|")
+    for kind in args.shapers.split(","):
+        worst, added = 0.0, 0.0
+        for c in cases:
+            base = Reference(tuple(c.start_rad), tuple(c.target_rad), c.profile, c.move_time_s)
+            ref = base if kind == "none" else ShapedReference(
+                base, design_shaper(kind, closed_loop_modes(spec, K, 1000.0, base.start_rad)[:args.modes]))
+            r = run_closed_loop(spec, arm, K, ref, RunOptions(duration_s=ref.end_time_s + 1.0), linear_twin=False)
+            worst = max(worst, float(np.abs(r.v_tip[r.time_s > ref.end_time_s]).max()))
+            added = max(added, getattr(ref, "added_s", 0.0))
+        print(f"| {kind} | {1e3 * worst:.4f} | {added:.3f} |", flush=True)
 
 
 if __name__ == "__main__":
