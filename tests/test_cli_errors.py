@@ -37,6 +37,10 @@ def files(tmp_path_factory):
     stiff = paper.replace("length_m = 0.3", "length_m = 0.02").replace("mass_per_length_kg_m = 0.1993",
                                                                         "mass_per_length_kg_m = 0.001")
     (d / "stiff.toml").write_text(stiff.replace("youngs_modulus_pa = 113.8e9", "youngs_modulus_pa = 9e11"))
+    fam = "[[family]]\nname='m'\nmoves_deg=[[[0,0],[1,1]]]\n"
+    (d / "suite_number.toml").write_text("suite = 3\n" + fam)
+    (d / "suite_nospec.toml").write_text("[suite]\narm_spec='nope.toml'\n" + fam)
+    (d / "suite_strings.toml").write_text("family = ['a', 'b']\n")
     (d / "a_file").write_text("x")
     (d / "a_dir.rrd").mkdir()
     os.symlink(d / "elsewhere.rrd", d / "link.rrd")
@@ -86,6 +90,13 @@ CASES = [
     (["modes", "--config", "{d}/tiny.toml"], "length_m = 1e-09"),
     (["modes", "--config", "{d}/huge.toml"], "unit slip"),
     (["model", "build", "--config", "{d}/stiff.toml", "--out", "{d}/stiff.xml"], "steps per simulated second"),
+    (["evaluate", "--controllers", REC, "--suite", "{d}/suite_number.toml"], "is a table"),
+    (["evaluate", "--controllers", REC, "--suite", "{d}/suite_nospec.toml"], "no such file"),
+    (["evaluate", "--controllers", REC, "--suite", "{d}/suite_strings.toml"], "each [[family]] is a table"),
+    (["evaluate", "--controllers", REC, "--scheduler", "not a url"], "tcp://HOST:PORT"),
+    (["evaluate", "--controllers", REC, "--scheduler", "tcp://127.0.0.1:abc"], "tcp://HOST:PORT"),
+    (["evaluate", "--controllers", REC, "--scheduler", "localhost"], "tcp://HOST:PORT"),
+    (["evaluate", "--controllers", REC, "--scheduler", ""], "tcp://HOST:PORT"),
 ]
 
 

@@ -287,3 +287,13 @@ def test_a_damaged_row_is_computed_again_and_a_lost_one_is_an_error(tmp_path, mo
                         lambda p, text: None if "bump-000" in str(p) else real(p, text))   # a writer that loses one
     with pytest.raises(EvaluationError, match="bump-000"):
         evaluate([REC], suite, tmp_path / "other")
+
+
+def test_a_relative_arm_spec_is_the_suite_files_neighbour(tmp_path):
+    import shutil
+
+    shutil.copy(ROOT / "models" / "two_link_motors.toml", tmp_path / "my_arm.toml")
+    (tmp_path / "s.toml").write_text("[suite]\narm_spec = 'my_arm.toml'\n[[family]]\nname='m'\nmoves_deg=[[[0,0],[1,1]]]\n")
+    assert load_suite(tmp_path / "s.toml").arm_spec == tmp_path / "my_arm.toml"
+    # and the project's models/ when the suite's folder has no such file (the standard suite's way)
+    assert load_suite().arm_spec.resolve() == (ROOT / "models" / "two_link_motors.toml").resolve()

@@ -39,6 +39,10 @@ def _cmd_evaluate(args):
     if len({controller_id(c) for c in controllers}) != len(controllers):
         raise SpecError("--controllers: two controllers share a name (a file's stem, an object's name); rows are "
                         "stored by it")
+    if args.scheduler is not None:
+        from ..evaluation.runner import _check_scheduler_address
+
+        _check_scheduler_address(args.scheduler)          # before the banner names it
     suite = load_suite(args.suite)
     if args.samples is not None:
         suite = suite.head(args.samples)

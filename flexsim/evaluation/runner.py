@@ -359,6 +359,15 @@ def _kill_pool(pool):
     pool.shutdown(wait=False, cancel_futures=True)
 
 
+def _check_scheduler_address(address):
+    """``tcp://HOST:PORT`` (or ``HOST:PORT``), PORT a number: else one line, before any connection."""
+    import re
+
+    m = re.fullmatch(r"(?:(tcp|tls|inproc|ws|wss)://)?([^:/\s]+):(\d{1,5})", str(address).strip())
+    if not m or not 0 < int(m.group(3)) < 65536:
+        raise SpecError(f"Dask scheduler address {address!r}: expected tcp://HOST:PORT, e.g. tcp://127.0.0.1:8786")
+
+
 def _on_dask(scheduler, todo, arm_spec, finished, fast, batch):
     """The same batches through Dask distributed: a thin adapter over :func:`run_cases`."""
     try:
@@ -366,10 +375,12 @@ def _on_dask(scheduler, todo, arm_spec, finished, fast, batch):
     except ImportError:
         raise SpecError("--scheduler needs Dask distributed: pip install -e \".[cluster]\"") from None
     own = not hasattr(scheduler, "submit")
+    if own:
+        _check_scheduler_address(scheduler)
     try:
         client = Client(scheduler, timeout="10s") if own else scheduler
-    except OSError as exc:
-        raise SpecError(f"--scheduler {scheduler!r}: no Dask scheduler reachable ({exc})") from None
+    except (OSError, ValueError, TypeError) as exc:
+        raise SpecError(f"Dask scheduler {scheduler!r}: not reachable ({exc})") from None
     try:
         size = _batch_size(len(todo), batch, max(1, sum(client.nthreads().values())))
         # Controller and spec files must be readable by the workers (a shared filesystem or the

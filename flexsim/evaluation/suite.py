@@ -101,7 +101,10 @@ def suite_from_dict(data, source=None, root=PROJECT_ROOT) -> Suite:
     for key in data:
         if key not in ("suite", "family"):
             raise SpecError(f"{source + ': ' if source else ''}unknown section [{key}]; allowed: [suite], [[family]]")
+    where = source + ": " if source else ""
     head = data.get("suite", {})
+    if not isinstance(head, dict):
+        raise SpecError(f"{where}suite = {head!r}: [suite] is a table (name, seed, arm_spec, rate_hz, duration_s)")
     for key in head:
         if key not in _SUITE_KEYS:
             raise SpecError(f"{_where(source, None, key)}: unknown key; allowed: {', '.join(sorted(_SUITE_KEYS))}")
@@ -114,10 +117,17 @@ def suite_from_dict(data, source=None, root=PROJECT_ROOT) -> Suite:
     arm = head.get("arm_spec", "models/two_link_motors.toml")
     if not isinstance(arm, str):
         raise SpecError(f"{_where(source, None, 'arm_spec')} = {arm!r}: a path to an arm spec TOML")
-    arm_path = Path(arm) if Path(arm).is_absolute() else Path(root) / arm
+    # a relative spec path is the suite file's neighbour when it is there, else the project's
+    near = Path(source).parent / arm if source else None
+    arm_path = Path(arm) if Path(arm).is_absolute() else (near if near is not None and near.is_file() else Path(root) / arm)
+    if not arm_path.is_file():
+        raise SpecError(f"{_where(source, None, 'arm_spec')} = {arm!r}: no such file (looked for {str(arm_path)!r}"
+                        f"{' and ' + repr(str(near)) if near is not None and near != arm_path else ''})")
     families = data.get("family", [])
     if not isinstance(families, list) or not families:
-        raise SpecError(f"{source + ': ' if source else ''}no [[family]] tables: a suite needs at least one")
+        raise SpecError(f"{where}no [[family]] tables: a suite needs at least one")
+    if not all(isinstance(f, dict) for f in families):
+        raise SpecError(f"{where}family = {families!r}: each [[family]] is a table (name, kind, moves_deg, …)")
     cases, kinds = [], {}
     for fi, fam in enumerate(families):
         fname = fam.get("name", f"family{fi + 1}")
