@@ -193,6 +193,9 @@ def test_fast_path_is_measured_and_refused_where_it_changes_outcomes(suite_file,
     assert main(["evaluate", "--controllers", f"{PD},{TUNED}", "--suite", str(suite_file), "--fast",
                  "--out", str(tmp_path / "f")]) == 2
     assert "not a valid stand-in for tuned" in capsys.readouterr().err
+    # outcomes alike, but the joints 5e-4 rad and the tip 18 % apart (measured): refused too
+    assert main(["evaluate", "--controllers", PD, "--suite", str(suite_file), "--fast", "--out", str(tmp_path / "g")]) == 2
+    assert "off by" in capsys.readouterr().err.splitlines()[-1]
     fast = evaluate([PD], suite, tmp_path / "fast", fast=True)
     assert all(r["fast"] for r in fast)
     with pytest.raises(SpecError, match="fast path"):           # an accurate resume must not mix in fast rows

@@ -420,6 +420,12 @@ def fast_path_error(controller, suite: Suite, ncases=3):
             "max_settling_diff_s": dsettle, "agree": not disagree, "disagree": disagree}
 
 
+#: What the fast path may differ from the accurate one by, on the cases it is checked on: the
+#: joint angles within 5e-4 rad (three settling bands), the tip within 5 % of its peak.
+FAST_MAX_THETA_DIFF_RAD = 5e-4
+FAST_MAX_TIP_DIFF_REL = 0.05
+
+
 def check_fast_path(controllers, suite: Suite, report=None):
     """``--fast`` must earn its place: :func:`fast_path_error` for every controller (each result
     passed to ``report`` as it comes); raises :class:`SpecError` naming the controllers whose
@@ -432,9 +438,17 @@ def check_fast_path(controllers, suite: Suite, report=None):
             report(e)
     refused = [e["controller"] for e in measured if not e["agree"]]
     if refused:
-        raise SpecError("--fast is not a valid stand-in for " + ", ".join(refused) + ": on the discrete "
+        raise SpecError("the fast path is not a valid stand-in for " + ", ".join(refused) + ": on the discrete "
                         "integrator a case ends differently from the accurate path (stable/settled); evaluate "
-                        "it without --fast")
+                        "it on the accurate path")
+    off = [e for e in measured if e["max_theta_diff_rad"] > FAST_MAX_THETA_DIFF_RAD
+           or e["max_tip_diff_rel"] > FAST_MAX_TIP_DIFF_REL]
+    if off:
+        e = off[0]
+        raise SpecError(f"the fast path is off by {e['max_theta_diff_rad']:.2g} rad in the joint angles and "
+                        f"{100 * e['max_tip_diff_rel']:.2g} % of the tip peak for {e['controller']} (at most "
+                        f"{FAST_MAX_THETA_DIFF_RAD:g} rad and {100 * FAST_MAX_TIP_DIFF_REL:g} %): evaluate on the "
+                        f"accurate path")
     return measured
 
 
