@@ -143,3 +143,19 @@ def test_sigterm_mid_write_leaves_no_file(tmp_path):
     rc = subprocess.run([sys.executable, "-c", code], capture_output=True).returncode
     assert rc == 128 + 15
     assert list(tmp_path.iterdir()) == []
+
+
+def test_nonsense_is_warned_about(tmp_path, capsys):
+    """Asked for, computed, and said to make little sense: a pulse after the run ends, a move
+    longer than the run (in a suite and on the command line)."""
+    assert main(["run", "--controller", REC, "--duration", "0.3", "--move-time", "0.1",
+                 "--disturbance", "0.5,0.1,0.01,0", "--out", str(tmp_path / "r.rrd")]) == 0
+    assert "after the run ends (0.3 s): it never acts" in capsys.readouterr().err
+    suite = tmp_path / "s.toml"
+    suite.write_text("[suite]\nduration_s = 0.3\n[[family]]\nname='long'\nmove_time_s = 0.5\nmoves_deg=[[[0,0],[1,1]]]\n"
+                     "[[family]]\nname='late'\nkind='disturbance'\nat_deg=[[0,0]]\npulse=[0.4, 0.1, 0.01, 0]\n")
+    assert main(["evaluate", "--controllers", REC, "--suite", str(suite), "--workers", "1",
+                 "--out", str(tmp_path / "e")]) == 0
+    err = capsys.readouterr().err
+    assert "family 'long': the move (0.5 s) is not over before the run ends" in err
+    assert "family 'late': the pulse starts at 0.4 s, after the run ends" in err

@@ -44,6 +44,8 @@ def _cmd_evaluate(args):
 
         _check_scheduler_address(args.scheduler)          # before the banner names it
     suite = load_suite(args.suite)
+    for w in suite.warnings:
+        print(f"flexsim evaluate: warning: {w}", file=sys.stderr)
     if args.samples is not None:
         suite = suite.head(args.samples)
     out = Path(args.out)

@@ -48,6 +48,15 @@ def _unfinished_warning(reference, duration_s):
     return None
 
 
+def _late_disturbance_warning(args):
+    """One line when the --disturbance pulse starts after the run ends (it never acts)."""
+    d = getattr(args, "disturbance", None)
+    if d is not None and d[0] >= args.duration:
+        return (f"warning: --disturbance starts at {d[0]:g} s, after the run ends ({args.duration:g} s): "
+                f"it never acts")
+    return None
+
+
 def _run_one(spec, arm, K, record, args, reference, out, recorder=None):
     from ..errors import SimulationDiverged
     from ..sim import RunOptions, run_closed_loop
@@ -133,6 +142,9 @@ def _run_command(args, recorder):
     warning = _unfinished_warning(reference, args.duration)
     if warning:
         print(f"flexsim run: {warning}", file=sys.stderr)
+    late = _late_disturbance_warning(args)
+    if late:
+        print(f"flexsim run: {late}", file=sys.stderr)
     result, error = _run_one(spec, arm, K, record, args, reference, out, recorder)
     summary = {"controller": args.controller, "profile": reference.profile, "start_rad": list(reference.start_rad),
                "target_rad": list(reference.target_rad), "stable": result.stable, "recording": out,

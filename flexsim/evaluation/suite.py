@@ -69,10 +69,11 @@ class Suite:
     cases: list = field(default_factory=list)
     source: str | None = None
     kinds: dict = field(default_factory=dict)      # family name → kind
+    warnings: tuple = ()                           # what the file asks that makes little sense
 
     def head(self, n):
         """The suite's first ``n`` cases (``--samples``)."""
-        return Suite(self.name, self.arm_spec, self.cases[:n], self.source, self.kinds)
+        return Suite(self.name, self.arm_spec, self.cases[:n], self.source, self.kinds, self.warnings)
 
 
 def _where(src, fam, key):
@@ -128,7 +129,7 @@ def suite_from_dict(data, source=None, root=PROJECT_ROOT) -> Suite:
         raise SpecError(f"{where}no [[family]] tables: a suite needs at least one")
     if not all(isinstance(f, dict) for f in families):
         raise SpecError(f"{where}family = {families!r}: each [[family]] is a table (name, kind, moves_deg, …)")
-    cases, kinds = [], {}
+    cases, kinds, warnings = [], {}, []
     for fi, fam in enumerate(families):
         fname = fam.get("name", f"family{fi + 1}")
         for key in fam:
@@ -193,6 +194,12 @@ def suite_from_dict(data, source=None, root=PROJECT_ROOT) -> Suite:
                 raise SpecError(f"{w} = {pulse!r}: expected [start s, duration s, τ1 N·m, τ2 N·m]")
             disturbance = (_num(w, pulse[0], 0), _num(w, pulse[1], 0, low_open=True), _num(w, pulse[2], -10, 10),
                            _num(w, pulse[3], -10, 10))
+        if kind != "disturbance" and profile != "step" and move_time >= fdur:
+            warnings.append(f"family {fname!r}: the move ({move_time:g} s) is not over before the run ends "
+                            f"({fdur:g} s): its cases cannot settle")
+        if disturbance is not None and disturbance[0] >= fdur:
+            warnings.append(f"family {fname!r}: the pulse starts at {disturbance[0]:g} s, after the run ends "
+                            f"({fdur:g} s): it never acts")
         draws = fam.get("draws", 1)
         if isinstance(draws, bool) or not isinstance(draws, int) or not 1 <= draws <= 10000:
             raise SpecError(f"{_where(source, fname, 'draws')} = {draws!r}: a whole number 1 … 10000")
@@ -225,7 +232,8 @@ def suite_from_dict(data, source=None, root=PROJECT_ROOT) -> Suite:
     ids = [c.case_id for c in cases]
     if len(set(ids)) != len(ids):
         raise SpecError(f"{source + ': ' if source else ''}two families share a name: case ids must be unique")
-    return Suite(name=str(name), arm_spec=arm_path, cases=cases, source=source, kinds=kinds)
+    return Suite(name=str(name), arm_spec=arm_path, cases=cases, source=source, kinds=kinds,
+                 warnings=tuple(warnings))
 
 
 def load_suite(path=None) -> Suite:
