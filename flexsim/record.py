@@ -16,7 +16,8 @@ import rerun.blueprint as rrb
 
 from .atomic import atomic_path
 
-__all__ = ["write_recording", "send_scalars", "send_shapes", "to_view_xy", "arm_view", "read_recording", "view", "rrb"]
+__all__ = ["write_recording", "send_scalars", "send_shapes", "to_view_xy", "arm_view", "read_recording",
+           "blueprint_names", "view", "rrb", "PANELS", "COLORS"]
 
 #: Colours per model/role, RGB 0–255.
 COLORS = {
@@ -26,7 +27,18 @@ COLORS = {
     "rigid": (200, 200, 200),
     "tau1": (44, 160, 44),
     "tau2": (214, 39, 40),
+    "tau1_linear": (152, 223, 138),
+    "tau2_linear": (255, 152, 150),
 }
+
+#: The time-series panels: entity under /signals → title with its unit. v_tip is recorded in mm
+#: (its range, tenths of a millimetre, would leave a metre axis with one tick).
+PANELS = {"theta1": "θ1, shoulder (rad)", "theta2": "θ2, elbow (rad)", "v_tip": "tip deflection v_tip (mm)",
+          "torque": "joint torques (N·m)"}
+
+
+def _panels():
+    return [rrb.TimeSeriesView(origin=f"/signals/{s}", name=title) for s, title in PANELS.items()]
 
 
 @contextlib.contextmanager
@@ -110,6 +122,32 @@ def read_recording(path):
     return out
 
 
+def blueprint_names(path):
+    """The view titles of a ``.rrd``'s blueprint (what the viewer's panels are called)."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(str(path))
+    names = set()
+
+    def walk(x):
+        if isinstance(x, str):
+            names.add(x)
+        elif isinstance(x, (list, tuple)):
+            for y in x:
+                walk(y)
+        elif isinstance(x, dict):
+            for y in x.values():
+                walk(y)
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store).to_chunks():
+            for col in chunk.to_record_batch().columns:
+                try:
+                    walk(col.to_pylist())
+                except Exception:           # binary columns: not text
+                    pass
+    return names
+
+
 def view(path):
     """Open a recording in the rerun viewer, or explain in one line why it cannot be opened here.
 
@@ -167,17 +205,16 @@ def record_comparison(response, path, magnify=50.0):
     t = r.time_s
     fem, mj = COLORS["fem"], COLORS["mujoco"]
     bp = rrb.Blueprint(rrb.Horizontal(
-        rrb.Vertical(*[rrb.TimeSeriesView(origin=f"/signals/{s}", name=s)
-                       for s in ("theta1", "theta2", "v_tip", "torque")]),
-        rrb.Vertical(arm_view("/arm", "arm shape (true scale)", _reach(r.shape_fem)),
-                     arm_view("/arm_magnified", f"deflection x{magnify:g}", _reach(r.shape_fem))),
-        column_shares=[1, 1]))
+        rrb.Vertical(*_panels()),
+        rrb.Vertical(arm_view("/arm", "arm (true scale)", _reach(r.shape_fem)),
+                     arm_view("/arm_magnified", f"arm, deflection x{magnify:g}", _reach(r.shape_fem))),
+        column_shares=[1, 1]), collapse_panels=True)
     with write_recording(path, "flexsim-compare", bp) as rec:
         for i, name in enumerate(("theta1", "theta2")):
             send_scalars(rec, f"signals/{name}/fem", t, r.theta_fem[:, i], ["FEM"], [fem])
             send_scalars(rec, f"signals/{name}/mujoco", t, r.theta_mujoco[:, i], ["MuJoCo"], [mj])
-        send_scalars(rec, "signals/v_tip/fem", t, r.v_tip_fem, ["FEM"], [fem])
-        send_scalars(rec, "signals/v_tip/mujoco", t, r.v_tip_mujoco, ["MuJoCo"], [mj])
+        send_scalars(rec, "signals/v_tip/fem", t, 1e3 * np.asarray(r.v_tip_fem), ["FEM"], [fem])
+        send_scalars(rec, "signals/v_tip/mujoco", t, 1e3 * np.asarray(r.v_tip_mujoco), ["MuJoCo"], [mj])
         send_scalars(rec, "signals/torque", t, r.torque, ["tau1", "tau2"], [COLORS["tau1"], COLORS["tau2"]])
         if r.shape_fem is not None:
             send_shapes(rec, "arm/fem", t, r.shape_fem, fem, 0.003, draw_order=1.0)
@@ -194,8 +231,7 @@ def record_run(result, path, title="flexsim run", magnify=20.0):
     t = r.time_s
     mj, lin, ref = COLORS["mujoco"], COLORS["fem"], COLORS["reference"]
     bp = rrb.Blueprint(rrb.Horizontal(
-        rrb.Vertical(*[rrb.TimeSeriesView(origin=f"/signals/{s}", name=s)
-                       for s in ("theta1", "theta2", "v_tip", "torque")]),
+        rrb.Vertical(*_panels()),
         rrb.Vertical(arm_view("/arm", "arm (true scale)", _reach(r.rigid_xy)),
                      arm_view("/arm_magnified", f"arm, deflection x{magnify:g}", _reach(r.rigid_xy))),
         column_shares=[1, 1]), collapse_panels=True)
@@ -205,12 +241,12 @@ def record_run(result, path, title="flexsim run", magnify=20.0):
             send_scalars(rec, f"signals/{name}/mujoco", t, r.theta[:, i], ["MuJoCo"], [mj])
             if r.linear:
                 send_scalars(rec, f"signals/{name}/linear", t, r.linear["theta"][:, i], ["linear FEM"], [lin])
-        send_scalars(rec, "signals/v_tip/mujoco", t, r.v_tip, ["MuJoCo"], [mj])
+        send_scalars(rec, "signals/v_tip/mujoco", t, 1e3 * np.asarray(r.v_tip), ["MuJoCo"], [mj])
         send_scalars(rec, "signals/torque/mujoco", t, r.torque, ["tau1", "tau2"], [COLORS["tau1"], COLORS["tau2"]])
         if r.linear:
-            send_scalars(rec, "signals/v_tip/linear", t, r.linear["v_tip"], ["linear FEM"], [lin])
+            send_scalars(rec, "signals/v_tip/linear", t, 1e3 * np.asarray(r.linear["v_tip"]), ["linear FEM"], [lin])
             send_scalars(rec, "signals/torque/linear", t, r.linear["torque"], ["tau1 linear", "tau2 linear"],
-                         [lin, lin], width=0.8)
+                         [COLORS["tau1_linear"], COLORS["tau2_linear"]], width=0.8)
         if len(r.shape_time_s):
             # The rigid arm is faint and wide, underneath; the MuJoCo arm on top of it.
             send_shapes(rec, "arm/rigid", r.shape_time_s, r.rigid_xy, COLORS["rigid"], 0.004, draw_order=1.0)
