@@ -137,3 +137,15 @@ def test_boundaries_and_odd_samplings():
     m = manoeuvre_metrics(t, th, np.zeros(5), np.zeros((5, 2)), (0.1, -0.6), (0.5, -0.2), 0.5)
     assert m["theta1"]["start_rad"] == 0.1 and m["theta2"]["start_rad"] == -0.6
     assert m["theta1"]["overshoot_pct"] == 0.0 and m["theta2"]["rise_time_s"] == 0.0
+
+
+def test_the_last_survivors():
+    """Three behaviours the mutation run showed unpinned: a no-move deviation below the target, a
+    settle time between samples, and the last 5 % of a run whose length is no multiple of 20."""
+    t = np.arange(0, 1.0, 1e-3)
+    m = joint_metrics(t, 0.3 - 0.01 * np.sin(3 * t), 0.3, 0.3)
+    assert m["peak_deviation_rad"] == pytest.approx(0.01 * np.sin(3 * t).max(), rel=1e-9)
+    tt = np.arange(0, 2.0, 1e-3)
+    assert tip_metrics(tt, np.ones_like(tt), 1.00005)["residual_peak_m"] == 1.0      # not on the grid
+    y = np.linspace(0.0, 1.0, 101)                       # tail = y[95:], six samples
+    assert joint_metrics(np.arange(101.0), y, 0.0, 2.0)["steady_state_error_rad"] == pytest.approx(2.0 - y[95:].mean())
