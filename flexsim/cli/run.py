@@ -146,7 +146,8 @@ def _run_command(args, recorder):
     if late:
         print(f"flexsim run: {late}", file=sys.stderr)
     result, error = _run_one(spec, arm, K, record, args, reference, out, recorder)
-    summary = {"controller": args.controller, "profile": reference.profile, "start_rad": list(reference.start_rad),
+    summary = {"controller": args.controller, "arm_spec": spec.name, "profile": reference.profile,
+               "start_rad": list(reference.start_rad),
                "target_rad": list(reference.target_rad), "stable": result.stable, "recording": out,
                **{k: result.metrics.get(k) for k in ("theta1", "theta2", "tip", "torque")},
                "linear": result.linear_metrics, "warning": warning,

@@ -18,6 +18,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -168,9 +169,19 @@ def _row_path(out, controller_stem, case_id, key):
     return Path(out) / "rows" / controller_stem / f"{case_id}-{key}.json"
 
 
-@functools.lru_cache(maxsize=64)
 def _file_digest(path):
-    """A file's content hash; for a controller object (``module:object``), its matrices'."""
+    """A file's content hash; for a controller object (``module:object``), its matrices'. Cached
+    per (path, size, modification time): a file edited in place is hashed again."""
+    from ..controller_files import is_reference
+
+    if is_reference(path):
+        return _digest(path, None, None)
+    st = os.stat(path)
+    return _digest(str(path), st.st_size, st.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=128)
+def _digest(path, size, mtime_ns):
     import hashlib
 
     from ..controller_files import is_reference
