@@ -113,3 +113,34 @@ def test_mujoco_arm_shape_at_rest_is_the_rigid_arm(paper_spec):
     np.testing.assert_allclose(xy[0, -1], elbow, atol=1e-9)
     np.testing.assert_allclose(xy[1, 0], elbow, atol=1e-9)
     np.testing.assert_allclose(xy[1, -1], tip, atol=1e-9)
+
+
+def test_recorded_arm_views_read_back_against_the_shapes(tmp_path):
+    """The true-scale view holds the shapes as they are, the magnified view the deflection × 20,
+    both y-flipped into rerun's view coordinates; a bent link tells the two apart."""
+    from rerun.chunk import RrdReader
+
+    from flexsim.record import magnify_deflection
+    from flexsim.sim import RunResult
+
+    k = 50
+    t = np.arange(k) * 1e-3
+    x = np.linspace(0, 0.3, 4)
+    link1 = np.stack([x, 0.3 * x], axis=-1)                                   # rising: the y-flip shows
+    link2 = np.stack([0.3 + x, 0.09 + 0.3 * x + 2e-3 * np.sin(np.pi * x / 0.3)], axis=-1)   # a bent link 2
+    shape = np.broadcast_to(np.stack([link1, link2]), (k // 5, 2, 4, 2)).copy()
+    rigid = np.broadcast_to(np.array([[[0, 0], [0.3, 0.09], [0.6, 0.18]]]), (k // 5, 1, 3, 2)).astype(float)
+    r = RunResult(t, np.zeros((k, 2)), np.zeros((k, 2)), np.zeros(k), np.zeros((k, 2)), t[::5], shape, rigid,
+                  {}, {}, {}, True)
+    path = record_run(r, tmp_path / "r.rrd", magnify=20.0)
+    strips = {}
+    for chunk in RrdReader(str(path)).stream().to_chunks():
+        b = chunk.to_record_batch()
+        if not chunk.is_static and "LineStrips2D:strips" in b.schema.names:
+            strips.setdefault(chunk.entity_path, []).extend(b.column("LineStrips2D:strips").to_pylist())
+    flip = np.array([1.0, -1.0])
+    true = np.array(strips["/arm/mujoco"][0], float)
+    magnified = np.array(strips["/arm_magnified/mujoco"][0], float)
+    np.testing.assert_allclose(true, shape[0] * flip, atol=1e-6)
+    np.testing.assert_allclose(magnified, magnify_deflection(shape, 20.0)[0] * flip, atol=1e-6)
+    assert np.abs(magnified - true).max() > 10 * 2e-3 * 0.5                  # the magnification is there
