@@ -49,6 +49,20 @@ def verification_record(spec: ArmSpec, K, rate_hz=DEFAULT_RATE_HZ):
     return out
 
 
+def controller_record(spec: ArmSpec, K, method, name, rate_hz, t0, **fields):
+    """The record every arm controller file carries, whatever made it: name, method, signals,
+    the rate it is verified at, its verification on the spec's own full-order FEM, the arm spec
+    it was made for (and runs on, :mod:`flexsim.methods`), wall time since ``t0`` (a
+    ``time.perf_counter()``), versions, date; ``fields`` are the method's own."""
+    return {"name": name, "method": method, "controller_order": int(K.nstates), "inputs": list(K.input_labels),
+            "outputs": list(K.output_labels), "rate_hz": float(rate_hz), **fields,
+            "verification": verification_record(spec, K, rate_hz),
+            "time_s": time.perf_counter() - t0,
+            "theta_rad": list(spec.initial_angles_rad), "arm_spec": portable_source(spec.source),
+            "versions": _versions(),
+            "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+
+
 @dataclass(frozen=True)
 class ArmDesign:
     """One verified arm controller and its record (JSON-serializable)."""
@@ -220,16 +234,7 @@ def synthesize_collocated(spec: ArmSpec, method: str, rate_hz=DEFAULT_RATE_HZ, k
                                  f"{misses[0][1]:g} kg, E × {misses[0][2]:g}); no controller was written")
         K = collocated_controller(gains)
     name = name or method
-    record = {
-        "name": name, "method": method, "gains": gains.to_dict(), "tuning": info,
-        "controller_order": int(K.nstates), "inputs": list(K.input_labels), "outputs": list(K.output_labels),
-        "rate_hz": rate_hz,
-        "verification": verification_record(spec, K, rate_hz),
-        "time_s": time.perf_counter() - t0,
-        "theta_rad": list(spec.initial_angles_rad), "arm_spec": portable_source(spec.source),
-        "versions": _versions(),
-        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-    }
+    record = controller_record(spec, K, method, name, rate_hz, t0, gains=gains.to_dict(), tuning=info)
     return ArmDesign(method, control.ss(K.A, K.B, K.C, K.D, inputs=list(K.input_labels),
                                         outputs=list(K.output_labels), name=f"K_{name}"), record)
 

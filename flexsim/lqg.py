@@ -244,10 +244,9 @@ def synthesize_lqg(spec, rate_hz=1000.0, delay_samples=1, measure_v_tip=True, we
         When the Riccati solutions are inaccurate, or the nominal sampled loop at the design's
         own rate and delay is not stable on the full-order FEM.
     """
-    import datetime
     import time
 
-    from .arm_synthesis import ArmDesign, _versions, portable_source, verification_record
+    from .arm_synthesis import ArmDesign, controller_record
     from .fem import arm_fem
     from .loop_analysis import GridSpec, analyze_loop, controller_gains, robustness_grid
 
@@ -266,15 +265,6 @@ def synthesize_lqg(spec, rate_hz=1000.0, delay_samples=1, measure_v_tip=True, we
         s = robustness_grid(spec, K, grid or GridSpec(), rate, continuous=False, delay_samples=delay).summary("sampled")
         checks.append({k: s[k] for k in ("stable", "total", "min_zeta_flex12", "max_pole_real", "rate_hz",
                                          "delay_samples")})
-    record = {
-        "name": name, "method": "lqg", "controller_order": int(K.nstates), "inputs": list(K.input_labels),
-        "outputs": list(K.output_labels), "rate_hz": float(rate_hz),
-        "lqg": info | {"design_loop": own.to_dict()}, "grid_check": checks,
-        "controller_gains": controller_gains(K, rate_hz),
-        "verification": verification_record(spec, K, rate_hz),
-        "time_s": time.perf_counter() - t0,
-        "theta_rad": list(spec.initial_angles_rad), "arm_spec": portable_source(spec.source),
-        "versions": _versions(),
-        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-    }
+    record = controller_record(spec, K, "lqg", name, rate_hz, t0, lqg=info | {"design_loop": own.to_dict()},
+                               grid_check=checks, controller_gains=controller_gains(K, rate_hz))
     return ArmDesign("lqg", K, record)

@@ -425,9 +425,7 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
     SynthesisError
         When grid points still miss a target after the rounds (no controller is returned).
     """
-    import datetime
-
-    from .arm_synthesis import ArmDesign, _versions, portable_source, verification_record
+    from .arm_synthesis import ArmDesign, controller_record
 
     t0 = time.perf_counter()
     structure, x, info = design_robust(spec, conditions, grid, targets, weights, measure_v_tip, terms,
@@ -439,19 +437,11 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
                              f"E × {misses[0][2]:g}); no controller was written")
     K = structure.controller(x, name=f"K_{name}")
     rate = max(c.rate_hz for c in conditions)
-    record = {
-        "name": name, "method": "robust", "controller_order": int(K.nstates), "inputs": list(K.input_labels),
-        "outputs": list(K.output_labels), "rate_hz": rate, **structure.describe(x),
-        "robust": {"gamma_worst_case": info["result"]["gamma"], "criterion": __doc__.split("\n\n")[1].strip(),
-                   "per_plant": [{**lab, "gamma": g} for lab, g in zip(info["plants"], info["result"]["gammas"])],
-                   "rounds": info["rounds"], "targets": info["targets"], "weights": info["weights"],
-                   "conditions": info["conditions"], "design_conditions": info["design_conditions"],
-                   "grid_check": info["final_check"]["conditions"], "time_s": info["time_s"]},
-        "controller_gains": controller_gains(K, rate),
-        "verification": verification_record(spec, K, rate),
-        "time_s": time.perf_counter() - t0,
-        "theta_rad": list(spec.initial_angles_rad), "arm_spec": portable_source(spec.source),
-        "versions": _versions(),
-        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-    }
+    robust = {"gamma_worst_case": info["result"]["gamma"], "criterion": __doc__.split("\n\n")[1].strip(),
+              "per_plant": [{**lab, "gamma": g} for lab, g in zip(info["plants"], info["result"]["gammas"])],
+              "rounds": info["rounds"], "targets": info["targets"], "weights": info["weights"],
+              "conditions": info["conditions"], "design_conditions": info["design_conditions"],
+              "grid_check": info["final_check"]["conditions"], "time_s": info["time_s"]}
+    record = controller_record(spec, K, "robust", name, rate, t0, **structure.describe(x), robust=robust,
+                               controller_gains=controller_gains(K, rate))
     return ArmDesign("robust", K, record)

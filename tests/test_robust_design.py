@@ -100,3 +100,28 @@ def test_loop_condition_errors():
         LoopCondition(0.0)
     with pytest.raises(Exception, match="delay"):
         LoopCondition(1000.0, 2)
+
+
+def test_synthesize_robust_writes_a_verified_record(tmp_path):
+    """The whole path of ``flexsim synth --method robust`` on a one-point grid and one loop,
+    warm-started from the committed design: a record with the shared fields, the worst-case γ
+    equal to the largest per-plant γ, and a file that reads back."""
+    import math
+
+    from flexsim.controller_files import read_controller, save_controller
+    from flexsim.loop_analysis import GridSpec
+    from flexsim.robust_design import LoopCondition, synthesize_robust
+    from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+
+    spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
+    x0 = read_controller("controllers/recommended.npz")[1]["robust"]["rounds"][-1]["parameters"]
+    grid = GridSpec(theta2_rad=(math.radians(60),), payload_kg=(0.0,), e_factor=(1.0,))
+    d = synthesize_robust(spec, conditions=(LoopCondition(1000.0, 1),), grid=grid, start_x=x0, name="tiny")
+    r = d.record
+    assert r["method"] == "robust" and r["name"] == "tiny" and r["arm_spec"] == "models/two_link_motors.toml"
+    assert {"verification", "versions", "created", "controller_gains", "gains", "tip_feedback"} <= set(r)
+    assert r["robust"]["gamma_worst_case"] == pytest.approx(max(p["gamma"] for p in r["robust"]["per_plant"]))
+    assert r["robust"]["grid_check"][0]["stable"] == 1
+    save_controller(tmp_path / "tiny.npz", d)
+    K, rec = read_controller(tmp_path / "tiny.npz")
+    assert rec["name"] == "tiny" and K.nstates == d.controller.nstates
