@@ -22,7 +22,7 @@ def _cmd_evaluate(args):
 
     from ..atomic import write_text_atomic
     from ..evaluation import evaluate, load_suite, report_markdown
-    from ..evaluation.runner import check_fast_path
+    from ..evaluation.fast_path import check_fast_path
     from ..evaluation.report import plot_boxes, plot_workspace, record_worst_cases
     from ..evaluation.runner import _check_controllers
 

@@ -4,8 +4,9 @@ batches into result rows and stores them as they finish, :mod:`.report` writes t
 plots and the worst cases' recordings."""
 
 from .report import report_markdown
-from .runner import evaluate, fast_path_error, run_case, run_cases
+from .fast_path import check_fast_path, fast_path_error
+from .runner import evaluate, run_case, run_cases
 from .suite import Case, Suite, load_suite
 
-__all__ = ["Case", "Suite", "load_suite", "run_case", "run_cases", "evaluate", "fast_path_error",
+__all__ = ["Case", "Suite", "load_suite", "run_case", "run_cases", "evaluate", "fast_path_error", "check_fast_path",
            "report_markdown"]
