@@ -191,9 +191,11 @@ def plot_robust_tradeoff(points, nu0, path, title="robust γ/ν trade-off"):
     ok = [p for p in points if p.get("gamma") is not None and p.get("n") is not None]
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
     n = [p["n"] for p in ok]
-    ax1.semilogx(n, [p["gamma"] for p in ok], "o-", label="γ: worst-case ‖w → z∞‖∞")
-    ax1.semilogx(n, [p["nu"] for p in ok], "s-", label="ν: worst-case ‖w → z2‖₂")
-    ax1.semilogx(n, [k * nu0 for k in n], ":", color="0.5", label="bound n·ν0")
+    ax1.plot(n, [p["gamma"] for p in ok], "o-", label="γ: worst-case ‖w → z∞‖∞")
+    ax1.plot(n, [p["nu"] for p in ok], "s-", label="ν: worst-case ‖w → z2‖₂")
+    ax1.plot(n, [k * nu0 for k in n], ":", color="0.5", label="bound n·ν0")
+    if n and max(n) / min(n) > 10:
+        ax1.set_xscale("log")
     ax1.set_xlabel("n")
     ax1.set_yscale("log")
     ax1.grid(alpha=0.3, which="both")
