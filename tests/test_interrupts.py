@@ -17,9 +17,12 @@ CONTROLLERS = ",".join(str(ROOT / "controllers" / f"{n}.npz") for n in ("recomme
 
 def _start(out):
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    # started with SIGINT ignored, as a background job of a non-interactive shell (CI) starts it:
+    # the command must still stop on Ctrl-C
     return subprocess.Popen([sys.executable, "-m", "flexsim.cli", "evaluate", "--controllers", CONTROLLERS,
                              "--workers", "2", "--batch", "4", "--out", str(out)], cwd=ROOT, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
 
 
 def _wait_for_rows(out, proc, n=1, timeout=120):

@@ -72,6 +72,9 @@ def _cmd_evaluate(args):
         raise KeyboardInterrupt
 
     previous = signal.signal(signal.SIGTERM, terminated)
+    # Ctrl-C stops it even where the process was started with SIGINT ignored (a background job of
+    # a non-interactive shell inherits that, and Python then installs no KeyboardInterrupt)
+    previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         rows = evaluate(controllers, suite, out, workers=workers, progress=_print_progress, scheduler=args.scheduler,
                         fast=args.fast, batch=args.batch)
@@ -80,6 +83,7 @@ def _cmd_evaluate(args):
         raise
     finally:
         signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGINT, previous_int)
     files = []
     if plot_boxes(rows, out / "boxplots.png") is not False:
         files.append(out / "boxplots.png")
