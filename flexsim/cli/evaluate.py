@@ -108,7 +108,7 @@ def _cmd_evaluate(args):
 def _register_evaluate(add):
     p = add("evaluate", "Run controllers over a scenario suite on the nonlinear MuJoCo arm: success, settling, "
                         "residual vibration, torque; resumable.")
-    p.add_argument("--controllers", required=True, metavar="F1,F2,...", help="controller files, comma-separated")
+    p.add_argument("--controllers", required=True, metavar="F1,F2,...", help="controller files or package.module:object references, comma-separated")
     p.add_argument("--suite", metavar="FILE", help="scenario suite TOML (default models/scenarios/standard.toml)")
     p.add_argument("--samples", type=_bounded(int, 1, 100000), metavar="N", help="only the first N cases")
     p.add_argument("--workers", type=_bounded(int, 1, 64), default=None, metavar="N",

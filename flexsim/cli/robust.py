@@ -80,7 +80,8 @@ def _cmd_robust(args):
 def _register_robust(add):
     p = add("robust", "Closed-loop poles of a controller over θ2 × payload × E on the spec's full-order FEM, "
                       "continuous and sampled.")
-    p.add_argument("--controller", required=True, metavar="F", help="controllers/*.npz")
+    p.add_argument("--controller", required=True, metavar="F",
+                   help="a controller file (controllers/*.npz) or package.module:object (a python-control StateSpace)")
     p.add_argument("--config", metavar="F", help="arm spec TOML (default models/two_link_motors.toml)")
     p.add_argument("--rate", type=_rate, default=1000.0, metavar="HZ", help="sample rate of the sampled loop "
                                                                               "(default 1000)")

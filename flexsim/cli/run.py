@@ -208,7 +208,8 @@ def _damped():
 
 def _register_run(add):
     p = add("run", "Run a controller in closed loop on the nonlinear MuJoCo arm, headless, recorded.")
-    p.add_argument("--controller", required=True, metavar="F", help="controllers/*.npz")
+    p.add_argument("--controller", required=True, metavar="F",
+                   help="a controller file (controllers/*.npz) or package.module:object (a python-control StateSpace)")
     p.add_argument("--start", type=_angles, metavar="A,B", help="start angles (default: spec's initial angles)")
     p.add_argument("--target", type=_angles, metavar="A,B", help="target angles, rad or deg suffix (default start + 30deg each)")
     p.add_argument("--profile", choices=["step", "quintic", "septic"], default="quintic",
