@@ -101,8 +101,9 @@ def test_mujoco_rest_to_rest_final_error_and_torque(move):
 
 
 @pytest.mark.xfail(strict=True, reason="issue 8's residual tip target (< 0.1 mm after the move) is not reached: "
-                                       "0.35 mm / 0.12 mm on these moves, see README (closed-loop rigid modes of a "
-                                       "collocated controller ring at 20-25 rad/s)")
+                                       "0.35 mm / 0.12 mm on these moves, see docs/controllers.md (closed-loop rigid "
+                                       "modes of a collocated controller ring at 20-25 rad/s; docs/shaping.md "
+                                       "removes them with a shaper)")
 def test_mujoco_residual_tip_target(move):
     assert _check_move(move, 1.0) < 1e-4
 
