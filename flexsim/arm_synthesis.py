@@ -49,6 +49,14 @@ def verification_record(spec: ArmSpec, K, rate_hz=DEFAULT_RATE_HZ):
     return out
 
 
+def system_name(name):
+    """A python-control system name for controller ``name`` (a file's stem may hold '.', which
+    python-control refuses): ``K_`` and the name with every other character made ``_``."""
+    import re
+
+    return "K_" + re.sub(r"[^0-9A-Za-z_]", "_", str(name))
+
+
 def controller_record(spec: ArmSpec, K, method, name, rate_hz, t0, **fields):
     """The record every arm controller file carries, whatever made it: name, method, signals,
     the rate it is verified at, its verification on the spec's own full-order FEM, the arm spec
@@ -236,7 +244,7 @@ def synthesize_collocated(spec: ArmSpec, method: str, rate_hz=DEFAULT_RATE_HZ, k
     name = name or method
     record = controller_record(spec, K, method, name, rate_hz, t0, gains=gains.to_dict(), tuning=info)
     return ArmDesign(method, control.ss(K.A, K.B, K.C, K.D, inputs=list(K.input_labels),
-                                        outputs=list(K.output_labels), name=f"K_{name}"), record)
+                                        outputs=list(K.output_labels), name=system_name(name)), record)
 
 
 def _nu0(spec, design, plants, options):

@@ -425,7 +425,7 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
     SynthesisError
         When grid points still miss a target after the rounds (no controller is returned).
     """
-    from .arm_synthesis import ArmDesign, controller_record
+    from .arm_synthesis import ArmDesign, controller_record, system_name
 
     t0 = time.perf_counter()
     structure, x, info = design_robust(spec, conditions, grid, targets, weights, measure_v_tip, terms,
@@ -435,7 +435,7 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
         raise SynthesisError(f"robust: {len(misses)} grid points still miss a target after {len(info['rounds'])} "
                              f"rounds (first: θ2 = {math.degrees(misses[0][0]):.0f}°, payload {misses[0][1]:g} kg, "
                              f"E × {misses[0][2]:g}); no controller was written")
-    K = structure.controller(x, name=f"K_{name}")
+    K = structure.controller(x, name=system_name(name))
     rate = max(c.rate_hz for c in conditions)
     robust = {"gamma_worst_case": info["result"]["gamma"], "criterion": __doc__.split("\n\n")[1].strip(),
               "per_plant": [{**lab, "gamma": g} for lab, g in zip(info["plants"], info["result"]["gammas"])],

@@ -115,3 +115,17 @@ def test_synth_lqg_cli(tmp_path, capsys):
     assert main(["synth", "--method", "lqg", "--terms", "3", "--out", str(tmp_path / "x.npz")]) == 2
     err = capsys.readouterr().err
     assert "--terms does not apply to --method lqg" in err and err.count("\n") == 1
+
+
+def test_a_file_name_with_dots_is_a_controller_name(tmp_path):
+    """`--out runs/lqg.v2.npz`: python-control refuses '.' in a system name; the synthesis must
+    not fail at the end over it."""
+    from flexsim.arm_synthesis import system_name
+    from flexsim.collocated import CollocatedStructure
+
+    assert system_name("lqg.v2 final") == "K_lqg_v2_final"
+    st = CollocatedStructure(1, 0.3, 2000.0)
+    assert st.controller(st.initial(None), name=system_name("robust.v2")).name == "K_robust_v2"
+    out = tmp_path / "lqg.v2.npz"
+    assert main(["synth", "--method", "lqg", "--reads", "theta", "--out", str(out)]) == 0
+    assert out.is_file()
