@@ -98,3 +98,14 @@ def test_diverged_rows_have_no_metrics_and_their_own_column(tmp_path):
     assert total["peak_torque_nm"] == pytest.approx(fine["peak_torque_nm"])
     md = report_markdown(rows, suite)
     assert "| diverged |" in md and "| recommended | **all** | 0/2 | 1 |" in md
+
+
+def test_run_stable_says_bounded_and_linear_loop_apart(tmp_path, capsys):
+    """H∞'s r2 step ends where its sampled loop is unstable (+1.07 1/s at θ2 + 1 rad): bounded on
+    MuJoCo for a second, and not stable — the JSON says both."""
+    assert main(["run", "--controller", "controllers/hinf.npz", "--start", "30deg,60deg", "--target",
+                 "30deg,117.2958deg", "--profile", "step", "--duration", "1", "--json",
+                 "--out", str(tmp_path / "h.rrd")]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["mujoco_bounded"] is True and d["linear_loop_stable"] == {"start": True, "target": False}
+    assert d["stable"] is False

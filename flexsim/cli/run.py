@@ -48,6 +48,16 @@ def _unfinished_warning(reference, duration_s):
     return None
 
 
+def _linear_loop_stable(spec, K, args, reference):
+    """The sampled loop (the run's rate and delay) on the spec's full-order FEM at the start and the
+    target configurations: stable at each?"""
+    from ..loop_analysis import analyze_loop
+
+    Kss = K.to_statespace() if hasattr(K, "to_statespace") else K
+    return {at: bool(analyze_loop(spec, Kss, args.rate, theta_rad=tuple(th), delay_samples=args.delay_samples).stable)
+            for at, th in (("start", reference.start_rad), ("target", reference.target_rad))}
+
+
 def _late_disturbance_warning(args):
     """One line when the --disturbance pulse starts after the run ends (it never acts)."""
     d = getattr(args, "disturbance", None)
@@ -146,9 +156,13 @@ def _run_command(args, recorder):
     if late:
         print(f"flexsim run: {late}", file=sys.stderr)
     result, error = _run_one(spec, arm, K, record, args, reference, out, recorder)
+    linear_ok = _linear_loop_stable(spec, K, args, reference)
+    # stable: the MuJoCo run stayed the arm's for its whole length AND the sampled linear loop is
+    # stable at the start and the target; both said apart
     summary = {"controller": args.controller, "arm_spec": spec.name, "profile": reference.profile,
-               "start_rad": list(reference.start_rad),
-               "target_rad": list(reference.target_rad), "stable": result.stable, "recording": out,
+               "start_rad": list(reference.start_rad), "target_rad": list(reference.target_rad),
+               "stable": bool(result.stable and all(linear_ok.values())), "mujoco_bounded": result.stable,
+               "linear_loop_stable": linear_ok, "recording": out,
                **{k: result.metrics.get(k) for k in ("theta1", "theta2", "tip", "torque")},
                "linear": result.linear_metrics, "warning": warning,
                "reference": {"end_s": reference.end_time_s, "added_s": getattr(reference, "added_s", 0.0),
