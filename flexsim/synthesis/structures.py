@@ -14,6 +14,8 @@ The arm's collocated multi-term structure is :class:`flexsim.collocated.Collocat
 
 from __future__ import annotations
 
+import abc
+
 import math
 from dataclasses import dataclass, field
 from typing import Callable
@@ -26,7 +28,7 @@ from ..tustin import tustin
 __all__ = ["Structure", "FullOrder", "Pid", "UserStructure", "as_structure", "tustin"]
 
 
-class Structure:
+class Structure(abc.ABC):
     """Base of the controller structures (subclass it, or use :class:`UserStructure`).
 
     Attributes
@@ -45,13 +47,13 @@ class Structure:
     discrete: bool = False
     name: str = "structure"
 
+    @abc.abstractmethod
     def matrices(self, x):
         """(A, B, C, D) of the controller at parameters ``x``."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def initial(self, rng=None):
         """A starting point; with ``rng`` a random one near it (for multi-start)."""
-        raise NotImplementedError
 
     def bounds(self):
         """(lower, upper) arrays (may hold ±inf)."""
