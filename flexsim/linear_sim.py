@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["zoh_discretize", "simulate_zoh"]
+__all__ = ["zoh_discretize", "delay_chain", "simulate_zoh"]
 
 
 def zoh_discretize(A, B, dt_s):
@@ -21,6 +21,22 @@ def zoh_discretize(A, B, dt_s):
 
     F = scipy.linalg.expm(E * dt_s)
     return F[:n, :n], F[:n, n:]
+
+
+def delay_chain(Phi, Gam, delay_samples):
+    """The sampled plant (Φ, Γ) with ``delay_samples`` of computation delay: d held inputs after the
+    plant state, the new input entering the chain and the oldest applied; (Φ, Γ) for d = 0."""
+    d, (n, nu) = delay_samples, Gam.shape
+    if not d:
+        return Phi, Gam
+    N = n + d * nu
+    A = np.zeros((N, N))
+    A[:n, :n], A[:n, N - nu:] = Phi, Gam
+    for i in range(1, d):
+        A[n + i * nu:n + (i + 1) * nu, n + (i - 1) * nu:n + i * nu] = np.eye(nu)
+    B = np.zeros((N, nu))
+    B[n:n + nu] = np.eye(nu)
+    return A, B
 
 
 def simulate_zoh(sys, u, dt_s, x0=None):

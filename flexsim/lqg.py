@@ -35,7 +35,7 @@ import scipy.linalg
 
 from .design import DesignSpec, arm_plant
 from .errors import SpecError, SynthesisError
-from .linear_sim import zoh_discretize
+from .linear_sim import delay_chain, zoh_discretize
 
 __all__ = ["LqgWeights", "LqgDesign", "lqg_design", "lqg_controller", "synthesize_lqg", "inverse_tustin"]
 
@@ -81,21 +81,6 @@ def _modes_kept(fem, rate_hz, flexible_modes):
     if flexible_modes is not None:
         return int(flexible_modes)
     return int(np.count_nonzero(fem.modes.omega_rad_s < 4 * math.pi * rate_hz))
-
-
-def _delayed(Phi, Gam, delay_samples):
-    """(Φ, Γ) with d held torques after the plant state: u enters the chain, the last is applied."""
-    d, (n, nu) = delay_samples, Gam.shape
-    if not d:
-        return Phi, Gam
-    N = n + d * nu
-    A = np.zeros((N, N))
-    A[:n, :n], A[:n, N - nu:] = Phi, Gam
-    for i in range(1, d):
-        A[n + i * nu:n + (i + 1) * nu, n + (i - 1) * nu:n + i * nu] = np.eye(nu)
-    B = np.zeros((N, nu))
-    B[n:n + nu] = np.eye(nu)
-    return A, B
 
 
 def _dare_gain(A, B, Q, R, what):
@@ -147,7 +132,7 @@ def lqg_design(fem, rate_hz, delay_samples=0, measure_v_tip=True, weights: LqgWe
     A, B, C = (np.asarray(M, float) for M in (P.A, P.B, P.C))
     dt = 1.0 / rate_hz
     Phi0, Gam0 = zoh_discretize(A, B, dt)
-    Phi, Gam = _delayed(Phi0, Gam0, delay_samples)
+    Phi, Gam = delay_chain(Phi0, Gam0, delay_samples)
     n = Phi.shape[0]
     Cx = np.hstack([C, np.zeros((3, n - C.shape[1]))])
     Cm = Cx if measure_v_tip else Cx[:2]

@@ -35,7 +35,7 @@ import numpy as np
 from .collocated import CollocatedGains, CollocatedStructure
 from .errors import SpecError, SynthesisError
 from .fem import arm_fem
-from .linear_sim import zoh_discretize
+from .linear_sim import delay_chain, zoh_discretize
 from .loop_analysis import GridSpec, arm_variant, controller_gains, robustness_grid
 from .spec import ArmSpec
 from .synthesis.structured import DampingBand, StructuredOptions, hinfstruct
@@ -125,9 +125,8 @@ def arm_generalized_plant(fem, condition: LoopCondition, weights: RobustWeights 
     ny = 3 if measure_v_tip else 2
     if condition.delay_samples:
         # state [x; τ held]: x⁺ = Φ x + Γ (τ_held + wd d), τ_held⁺ = u
-        Ad = np.block([[Phi, Gam], [np.zeros((2, n)), np.zeros((2, 2))]])
+        Ad, Bu = delay_chain(Phi, Gam, 1)
         Bw = np.block([[np.zeros((n, 2)), wd * Gam, np.zeros((n, 2))], [np.zeros((2, 6))]])
-        Bu = np.vstack([np.zeros((n, 2)), np.eye(2)])
         pad = np.zeros((1, 2))
         Cth_, Cv_ = np.hstack([Cth, np.zeros((2, 2))]), np.hstack([Cv, pad])
     else:
