@@ -11,6 +11,7 @@ nav:
   - Synthesis: synthesis.md
   - Controllers: controllers.md
   - Input shaping: shaping.md
+  - Your controller, your policy: environment.md
   - Evaluation and clusters: evaluation.md
   - Architecture: architecture.md
   - Command line: cli.md

@@ -130,7 +130,9 @@ def read_controller(path):
     ``path`` may also be a reference ``package.module:object`` to a python-control ``StateSpace``
     (or a :class:`ControllerMatrices`): continuous, it is used as the files are (Tustin at the
     run's rate); discrete, it is stored as its exact inverse-Tustin equivalent and runs only at
-    its own rate (the record's ``rate_hz``, checked by :func:`check_rate`).
+    its own rate (the record's ``rate_hz``, checked by :func:`check_rate`). A reference to a
+    :class:`~flexsim.control_laws.ControlLaw`, or to a plain function ``f(t_s, measured)``, gives
+    that law (no linear form: runs and evaluations only).
 
     Raises
     ------
@@ -193,10 +195,18 @@ def _from_object(ref):
                         f"package.module:object on the Python path, or a .npz file") from None
     if isinstance(obj, ControllerMatrices):
         return obj, {"name": controller_id(ref), "method": "user", "source": ref}
+    from .control_laws import ControlLaw, LinearLaw, as_law
+
+    if isinstance(obj, LinearLaw):
+        obj = obj.controller
     mats = [getattr(obj, k, None) for k in ("A", "B", "C", "D")]
     if any(m is None for m in mats):
-        raise SpecError(f"controller {ref!r}: a {type(obj).__name__}, not a state space (a python-control "
-                        f"StateSpace with inputs (e1, e2[, v_tip]) and outputs (tau1, tau2))")
+        if not (isinstance(obj, ControlLaw) or callable(obj)):
+            raise SpecError(f"controller {ref!r}: a {type(obj).__name__}, not a controller: give a python-control "
+                            f"StateSpace with inputs (e1, e2[, v_tip]) and outputs (tau1, tau2), a flexsim ControlLaw, "
+                            f"or a function f(t_s, measured) -> (tau1, tau2)")
+        law = as_law(obj, name=controller_id(ref))      # a law: run as it is, no linear form
+        return law, {**law.record, "name": controller_id(ref), "source": ref}
     A, B, C, D = (np.atleast_2d(np.asarray(m, float)) for m in mats)
     if A.size == 0:
         A, B, C = np.zeros((0, 0)), np.zeros((0, D.shape[1])), np.zeros((D.shape[0], 0))
@@ -234,6 +244,10 @@ def load_controller(path):
         If the file is missing or is not a flexsim controller.
     """
     K, record = read_controller(path)
+    if not hasattr(K, "to_statespace"):
+        raise SpecError(f"controller {str(path)!r} is a {record.get('law', 'control law')} without a linear form; "
+                        f"this command analyses linear controllers (a .npz file or a python-control StateSpace); "
+                        f"flexsim run and flexsim evaluate take any law")
     try:
         return K.to_statespace(), record
     except ValueError as exc:

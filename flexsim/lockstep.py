@@ -14,15 +14,16 @@ noise, discretized controllers), and turns the traces into results (linear twin,
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import mujoco.rollout
 import numpy as np
 
+from .control_laws import ControlLaw, LinearLaw
 from .mujoco_arm import MujocoArm, diverged
 
-__all__ = ["LoopInputs", "LoopTrace", "run_lockstep", "size_signature"]
+__all__ = ["LoopInputs", "LoopTrace", "run_lockstep", "size_signature", "sample_step", "measurements"]
 
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _CONTROL = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED
@@ -33,18 +34,20 @@ class LoopInputs:
     """Everything one arm's loop needs, prepared by :func:`flexsim.sim.prepare_run`.
 
     ``arm`` has a timestep dividing the sample period (``substeps`` physics steps per sample);
-    ``controller`` is the sampled controller (Ad, Bd, Cd, Dd); ``measured_reference`` is r − noise
-    at every sample (K, 2) so the measurement is y = measured_reference − θ; ``disturbance`` the
+    ``controller`` is the run's own :class:`~flexsim.control_laws.ControlLaw`, reset (a
+    :class:`~flexsim.control_laws.LinearLaw` is batched with one einsum per distinct controller);
+    ``measured_reference`` is r − noise at every sample (K, 2) so the error is
+    measured_reference − θ; ``reference`` r itself (what a general law reads); ``disturbance`` the
     external joint torques (K, 2) or None; ``delay_samples`` 0 or 1 (a torque computed at sample k
     is applied from sample k + delay; zero before the first one arrives).
     """
 
     arm: MujocoArm
     substeps: int
-    controller: tuple
-    measures_v_tip: bool
+    controller: ControlLaw
     measured_reference: np.ndarray
     start_qpos: np.ndarray
+    reference: np.ndarray | None = None
     disturbance: np.ndarray | None = None
     torque_limit_nm: float | None = None
     delay_samples: int = 0
@@ -54,17 +57,27 @@ class LoopInputs:
     def nsamples(self):
         return len(self.measured_reference)
 
+    @property
+    def measures_v_tip(self):
+        return bool(self.controller.reads_v_tip)
+
+    @property
+    def sample_period_s(self):
+        return self.substeps * self.arm.timestep_s
+
 
 @dataclass
 class LoopTrace:
     """What the loop stored for one arm: ``nsamples`` samples (fewer if it diverged at
-    ``failed_at``); ``shape_qpos`` holds qpos at samples 0, shape_every, 2·shape_every, …"""
+    ``failed_at``); ``shape_qpos`` holds qpos at samples 0, shape_every, 2·shape_every, …;
+    ``signals`` the law's own (:meth:`~flexsim.control_laws.ControlLaw.signals`)."""
 
     theta: np.ndarray
     v_tip: np.ndarray
     torque: np.ndarray
     shape_qpos: np.ndarray
     failed_at: int | None
+    signals: dict = field(default_factory=dict)
 
     @property
     def nsamples(self):
@@ -97,25 +110,55 @@ def run_lockstep(runs, nthread=1):
     return traces
 
 
+def sample_step(m, d, u, disturbance_nm, dofs, substeps, v_adr):
+    """Hold torques ``u`` (and the external ``disturbance_nm`` at the joint dofs, or None) over
+    one sample: ``substeps`` physics steps. Returns v_tip at the sample (the sensors of the first
+    substep); ``d.sensordata[v_adr]`` afterwards is what the controller reads at the next sample.
+    The lean path and the Gymnasium environment step the arm with this one function."""
+    d.ctrl[:] = u
+    if disturbance_nm is not None:
+        d.qfrc_applied[dofs[0]], d.qfrc_applied[dofs[1]] = disturbance_nm
+    mujoco.mj_step(m, d)                           # the first substep: its sensors are at sample k
+    v_at_sample = d.sensordata[v_adr]
+    if substeps > 1:
+        mujoco.mj_step(m, d, nstep=substeps - 1)
+    return v_at_sample
+
+
+def measurements(t_s, theta_rad, measured_reference, reference, v_tip_m):
+    """The dict a :class:`~flexsim.control_laws.ControlLaw` reads (:data:`~flexsim.control_laws.MEASUREMENTS`):
+    the error exactly as the linear path forms it (measured reference − θ); the angles as the
+    encoders read them (θ + noise, the noise being reference − measured reference)."""
+    error = measured_reference - theta_rad
+    return {"t_s": t_s, "theta_rad": theta_rad + (reference - measured_reference), "reference_rad": reference,
+            "error_rad": error, "v_tip_m": float(v_tip_m)}
+
+
 def _run_one(run):
     """A group of one arm: the same arithmetic as :func:`_run_group` — the same einsum on a
     one-row array, the same steps, since a rollout steps exactly as ``mj_step`` does — without
     the batch's array bookkeeping (about 10 % of a single run's time). Tests hold the two to the
-    same bits."""
+    same bits. A law other than a :class:`~flexsim.control_laws.LinearLaw` is called through
+    its ``update``."""
     arm, m = run.arm, run.arm.model
     substeps, n = run.substeps, run.nsamples
     i1, i2 = int(arm.shoulder), int(arm.elbow)
-    dof1, dof2 = (int(m.jnt_dofadr[m.joint(j).id]) for j in ("shoulder", "elbow"))
+    dofs = tuple(int(m.jnt_dofadr[m.joint(j).id]) for j in ("shoulder", "elbow"))
     v_adr = arm.v_tip_sensor
-    Ad, Bd, Cd, Dd = run.controller
-    nk = Ad.shape[0]
-    step = np.block([[Ad, Bd], [Cd, Dd]])
-    z = np.zeros((1, step.shape[1]))
+    law = run.controller
+    linear = isinstance(law, LinearLaw)
+    if linear:
+        Ad, Bd, Cd, Dd = law.matrices
+        nk = Ad.shape[0]
+        step = np.block([[Ad, Bd], [Cd, Dd]])
+        z = np.zeros((1, step.shape[1]))
     meas_ref = run.measured_reference
+    ref = meas_ref if run.reference is None else run.reference
     dist = run.disturbance
     limit = run.torque_limit_nm
     every = max(1, int(run.shape_every))
     L2 = arm.link2_length_m
+    dt = run.sample_period_s
     theta = np.zeros((n, 2))
     v_tip = np.zeros(n)
     torque = np.zeros((n, 2))
@@ -129,29 +172,26 @@ def _run_one(run):
     failed_at = None
     for k in range(n):
         q = d.qpos
-        theta[k, 0] = z[0, nk] = q[i1]
-        theta[k, 1] = z[0, nk + 1] = q[i2]
+        theta[k, 0] = q[i1]
+        theta[k, 1] = q[i2]
         if k % every == 0:
             shape_qpos.append(q.copy())
-        z[0, nk] = meas_ref[k, 0] - z[0, nk]
-        z[0, nk + 1] = meas_ref[k, 1] - z[0, nk + 1]
-        if run.measures_v_tip:
-            z[0, nk + 2] = v_meas
-        out = np.einsum("kj,ij->ki", z, step)
-        z[0, :nk] = out[0, :nk]
-        u = out[0, nk:]
+        if linear:
+            z[0, nk] = meas_ref[k, 0] - theta[k, 0]
+            z[0, nk + 1] = meas_ref[k, 1] - theta[k, 1]
+            if run.measures_v_tip:
+                z[0, nk + 2] = v_meas
+            out = np.einsum("kj,ij->ki", z, step)
+            z[0, :nk] = out[0, :nk]
+            u = out[0, nk:]
+        else:
+            u = np.array(law.update(measurements(k * dt, theta[k].copy(), meas_ref[k], ref[k], v_meas)), float)
         if limit is not None:
             np.clip(u, -limit, limit, out=u)
         if run.delay_samples:
             u, held = held, u
         torque[k] = u
-        d.ctrl[:] = u
-        if dist is not None:
-            d.qfrc_applied[dof1], d.qfrc_applied[dof2] = dist[k]
-        mujoco.mj_step(m, d)                       # the first substep: its sensors are at sample k
-        v_tip[k] = d.sensordata[v_adr]
-        if substeps > 1:
-            mujoco.mj_step(m, d, nstep=substeps - 1)
+        v_tip[k] = sample_step(m, d, u, None if dist is None else dist[k], dofs, substeps, v_adr)
         v_meas = d.sensordata[v_adr]
         if diverged(d.time, (k + 1) * substeps * h, v_meas, (d.qpos[i1], d.qpos[i2]), L2):
             failed_at = k                          # samples 0 … k − 1 are the arm's; k's step is not
@@ -159,7 +199,11 @@ def _run_one(run):
     kept = n if failed_at is None else failed_at
     rows = shape_qpos[:(kept + every - 1) // every]
     return [LoopTrace(theta[:kept].copy(), v_tip[:kept].copy(), torque[:kept].copy(),
-                      np.array(rows).reshape(len(rows), m.nq), failed_at)]
+                      np.array(rows).reshape(len(rows), m.nq), failed_at, _law_signals(law, kept))]
+
+
+def _law_signals(law, kept):
+    return {name: (unit, np.asarray(values)[:kept]) for name, (unit, values) in law.signals().items()}
 
 
 def _run_group(runs, nthread):
@@ -173,6 +217,7 @@ def _run_group(runs, nthread):
     nstate = mujoco.mj_stateSize(m0, _STATE)
     q_off = mujoco.mj_stateSize(m0, mujoco.mjtState.mjSTATE_TIME)     # state = [time, qpos, qvel, …]
     h = float(m0.opt.timestep)
+    dt = runs[0].sample_period_s
 
     # Initial states and the first v_tip reading (mj_forward at rest).
     X = np.empty((nb, nstate))
@@ -185,14 +230,17 @@ def _run_group(runs, nthread):
         v_meas[j] = d.sensordata[v_adr]
 
     # Controllers: one contraction per distinct sampled controller; z = [x_k; y] per arm.
-    ctrl_groups = {}
+    ctrl_groups, laws = {}, []
     for j, r in enumerate(runs):
-        Ad, Bd, Cd, Dd = r.controller
+        if not isinstance(r.controller, LinearLaw):
+            laws.append((j, r.controller))            # a general law: its own update, arm by arm
+            continue
+        Ad, Bd, Cd, Dd = r.controller.matrices
         key = (Ad.shape, Bd.shape, Ad.tobytes(), Bd.tobytes(), Cd.tobytes(), Dd.tobytes())
         ctrl_groups.setdefault(key, []).append(j)
     ctrl = []
     for rows in ctrl_groups.values():
-        Ad, Bd, Cd, Dd = runs[rows[0]].controller
+        Ad, Bd, Cd, Dd = runs[rows[0]].controller.matrices
         step = np.block([[Ad, Bd], [Cd, Dd]])
         # Contiguous rows as a slice: views instead of fancy-index copies every sample.
         index = slice(rows[0], rows[-1] + 1) if rows == list(range(rows[0], rows[-1] + 1)) else np.asarray(rows)
@@ -202,8 +250,11 @@ def _run_group(runs, nthread):
     lengths = np.array([r.nsamples for r in runs])
     meas_ref = np.zeros((nb, nmax, 2))
     dist = np.zeros((nb, nmax, 2))
+    refs = np.zeros((nb, nmax, 2)) if laws else None
     for j, r in enumerate(runs):
         meas_ref[j, :r.nsamples] = r.measured_reference
+        if laws:
+            refs[j, :r.nsamples] = r.measured_reference if r.reference is None else r.reference
         if r.disturbance is not None:
             dist[j, :r.nsamples] = r.disturbance
     limit = np.array([np.inf if r.torque_limit_nm is None else r.torque_limit_nm for r in runs])[:, None]
@@ -252,6 +303,9 @@ def _run_group(runs, nthread):
                 out = np.einsum("kj,ij->ki", z, step)
                 z[:, :nk] = out[:, :nk]
                 u[rows] = out[:, nk:]
+            for j, law in laws:
+                if failed_at[j] is None and k < lengths[j]:
+                    u[j] = law.update(measurements(k * dt, theta[j, k].copy(), meas_ref[j, k], refs[j, k], v_meas[j]))
             if has_limit:
                 np.clip(u, -limit, limit, out=u)
             if not any_delay:
@@ -304,5 +358,5 @@ def _run_group(runs, nthread):
         n = r.nsamples if failed_at[j] is None else failed_at[j]
         rows = shape_qpos[j][:(n + every[j] - 1) // every[j]]
         traces.append(LoopTrace(theta[j, :n].copy(), v_tip[j, :n].copy(), torque[j, :n].copy(),
-                                np.array(rows).reshape(len(rows), nq), failed_at[j]))
+                                np.array(rows).reshape(len(rows), nq), failed_at[j], _law_signals(r.controller, n)))
     return traces

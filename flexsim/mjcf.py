@@ -138,7 +138,8 @@ def build_mjcf(spec: ArmSpec, segments: int | None = None, timestep_s: float | N
         Segments (spring hinges) per link; default the spec's ``segments_per_link``.
     timestep_s : float, optional
         Physics timestep. By default it is ``timestep_margin · 2/ω_max`` with ω_max the highest
-        natural frequency of this very chain (linearized in MuJoCo at the spec's angles): the
+        natural frequency of this very chain at the spec's angles (:mod:`flexsim.chain`, from the
+        spec alone; equal to MuJoCo's own linearization of the chain, tested): the
         springs are integrated explicitly by every integrator but RK4, and need h < 2/ω_max.
     integrator : {'implicitfast', 'Euler', 'RK4', 'discrete'}
         ``implicitfast`` (default) treats the hinge damping implicitly and costs no more than
@@ -155,10 +156,9 @@ def build_mjcf(spec: ArmSpec, segments: int | None = None, timestep_s: float | N
     if timestep_s is None:
         if not 0 < timestep_margin <= 1:
             raise SpecError(f"timestep_margin = {timestep_margin!r}: must be in (0, 1]")
-        from .mujoco_arm import MujocoArm
+        from .chain import chain_max_omega_rad_s
 
-        probe = MujocoArm.from_xml(_document(spec, n, 1e-5, integrator))
-        omega_max = probe.linearize().omega_rad_s.max()
+        omega_max = chain_max_omega_rad_s(spec, n)
         timestep_s = float(f"{timestep_margin * 2.0 / omega_max:.3g}")
         if timestep_s < MIN_AUTO_TIMESTEP_S:
             raise SpecError(

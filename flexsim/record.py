@@ -224,14 +224,22 @@ def record_comparison(response, path, magnify=50.0):
     return path
 
 
+def _units(result, group):
+    return ", ".join(sorted({u.split(" ")[0] for n, (u, _) in result.controller_signals.items()
+                             if n.split("/")[0] == group}))
+
+
 def record_run(result, path, title="flexsim run", magnify=20.0):
     """A ``.rrd`` of one closed-loop run: reference, MuJoCo and linear-twin traces per joint, tip
     deflection, torques, and the arm's shape per frame over the rigid arm (faint)."""
     r = result
     t = r.time_s
     mj, lin, ref = COLORS["mujoco"], COLORS["fem"], COLORS["reference"]
+    # A law's own signals (a scheduled controller's scheduling variable and weights): one more panel.
+    groups = sorted({name.split("/")[0] for name in r.controller_signals})
+    extra = [rrb.TimeSeriesView(origin=f"/controller/{g}", name=f"controller: {g} ({_units(r, g)})") for g in groups]
     bp = rrb.Blueprint(rrb.Horizontal(
-        rrb.Vertical(*_panels()),
+        rrb.Vertical(*_panels(), *extra),
         rrb.Vertical(arm_view("/arm", "arm (true scale)", _reach(r.rigid_xy)),
                      arm_view("/arm_magnified", f"arm, deflection x{magnify:g}", _reach(r.rigid_xy))),
         column_shares=[1, 1]), collapse_panels=True)
@@ -247,6 +255,9 @@ def record_run(result, path, title="flexsim run", magnify=20.0):
             send_scalars(rec, "signals/v_tip/linear", t, 1e3 * np.asarray(r.linear["v_tip"]), ["linear FEM"], [lin])
             send_scalars(rec, "signals/torque/linear", t, r.linear["torque"], ["tau1 linear", "tau2 linear"],
                          [COLORS["tau1_linear"], COLORS["tau2_linear"]], width=0.8)
+        for name, (unit, values) in sorted(r.controller_signals.items()):
+            send_scalars(rec, f"controller/{name}", t[:len(values)], np.asarray(values, float),
+                         [f"{name.split('/', 1)[-1]} ({unit.split(' ')[0]})"])
         if len(r.shape_time_s):
             # The rigid arm is faint and wide, underneath; the MuJoCo arm on top of it.
             send_shapes(rec, "arm/rigid", r.shape_time_s, r.rigid_xy, COLORS["rigid"], 0.004, draw_order=1.0)

@@ -19,14 +19,15 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from .control_laws import LinearLaw, as_law, fresh_law
 from .errors import SimulationDiverged, SpecError
-from .linear_loop import controller_layout, discretize_controller, simulate_sampled_loop
+from .linear_loop import simulate_sampled_loop
 from .lockstep import LoopInputs, run_lockstep
 from .metrics import manoeuvre_metrics
 from .mujoco_arm import JOINT_BOUND_RAD, RUNAWAY_DEFLECTION, MujocoArm
 
 __all__ = ["Reference", "RunOptions", "RunResult", "TorqueDisturbance", "ClosedLoopRun", "run_closed_loop",
-           "run_closed_loops", "prepare_run", "with_linear_twin", "rigid_shape"]
+           "run_closed_loops", "prepare_run", "loop_signals", "with_linear_twin", "rigid_shape"]
 
 
 @dataclass(frozen=True)
@@ -156,7 +157,8 @@ class TorqueDisturbance:
 
 @dataclass(frozen=True)
 class RunResult:
-    """A closed-loop run, time-first; ``linear`` holds the FEM twin's θ, v_tip, τ."""
+    """A closed-loop run, time-first; ``linear`` holds the FEM twin's θ, v_tip, τ (empty for a
+    law with no linear form); ``controller_signals`` the law's own signals (name → (unit, array))."""
 
     time_s: np.ndarray
     reference: np.ndarray
@@ -174,6 +176,7 @@ class RunResult:
     reference_spec: Reference | None = None
     options: RunOptions | None = None
     info: dict = field(default_factory=dict)
+    controller_signals: dict = field(default_factory=dict)
 
 
 def rigid_shape(spec, theta):
@@ -189,8 +192,10 @@ def rigid_shape(spec, theta):
 
 @dataclass(frozen=True)
 class ClosedLoopRun:
-    """One closed-loop run to do: the arm's spec and MuJoCo model, the controller (continuous,
-    inputs e = r − θ [, v_tip]), the reference and the options."""
+    """One closed-loop run to do: the arm's spec and MuJoCo model, the controller (a state space
+    on inputs e = r − θ [, v_tip], continuous or discrete at the run's rate, or any
+    :class:`~flexsim.control_laws.ControlLaw`: each run gets its own copy), the reference and the
+    options."""
 
     spec: object
     arm: MujocoArm
@@ -199,20 +204,29 @@ class ClosedLoopRun:
     options: RunOptions = RunOptions()
 
 
+def loop_signals(reference, options: RunOptions):
+    """What a run feeds its loop, sample by sample: (t, r, r − noise, external torques or None).
+    The encoder noise is drawn from ``options.seed``: a run and an environment episode of one case
+    see the same noise."""
+    dt = 1.0 / options.rate_hz
+    nsamples = int(round(options.duration_s / dt))
+    t = np.arange(nsamples) * dt
+    ref = reference(t)
+    rng = np.random.default_rng(options.seed)
+    noise = rng.normal(0.0, options.noise_std_rad, (nsamples, 2)) if options.noise_std_rad else 0.0
+    dist = options.disturbance_torque(t) if options.disturbance is not None else None
+    return t, ref, ref - noise, dist
+
+
 def prepare_run(run: ClosedLoopRun) -> LoopInputs:
     """The arrays the engine needs for one run (:class:`flexsim.lockstep.LoopInputs`)."""
     options = run.options
     dt = 1.0 / options.rate_hz
     arm = run.arm.for_sample_period(dt)
-    nsamples = int(round(options.duration_s / dt))
-    t = np.arange(nsamples) * dt
-    ref = run.reference(t)
-    rng = np.random.default_rng(options.seed)
-    noise = rng.normal(0.0, options.noise_std_rad, (nsamples, 2)) if options.noise_std_rad else 0.0
-    return LoopInputs(arm=arm, substeps=arm.substeps(dt), controller=discretize_controller(run.controller, options.rate_hz),
-                      measures_v_tip=controller_layout(run.controller), measured_reference=ref - noise,
-                      start_qpos=arm.rest_qpos(run.reference.start_rad),
-                      disturbance=options.disturbance_torque(t) if options.disturbance is not None else None,
+    _, ref, measured_ref, dist = loop_signals(run.reference, options)
+    law = fresh_law(as_law(run.controller), arm.substeps(dt) * arm.timestep_s)
+    return LoopInputs(arm=arm, substeps=arm.substeps(dt), controller=law, measured_reference=measured_ref,
+                      reference=ref, start_qpos=arm.rest_qpos(run.reference.start_rad), disturbance=dist,
                       torque_limit_nm=options.torque_limit_nm, delay_samples=options.delay_samples,
                       shape_every=options.shape_every)
 
@@ -237,8 +251,9 @@ def run_closed_loop(spec, arm: MujocoArm, K, reference: Reference, options: RunO
         The arm (for the linear twin and the shapes).
     arm : MujocoArm
         Its MuJoCo model.
-    K : control.StateSpace or ControllerMatrices
-        Continuous controller, Tustin-discretized at the run's rate.
+    K : control.StateSpace, ControllerMatrices or ControlLaw
+        A continuous controller (Tustin-discretized at the run's rate), a discrete one at the
+        run's rate, or any :class:`~flexsim.control_laws.ControlLaw`.
     reference : Reference
     options : RunOptions
     linear_twin : bool
@@ -270,8 +285,10 @@ def _finish(run, inputs, trace, linear_twin):
     every = max(1, int(options.shape_every))
     sel = np.arange(0, n, every)
     shapes = _shapes(arm, trace.shape_qpos)
-    linear, lin_metrics = (_linear_twin(spec, inputs.controller, inputs.measures_v_tip, reference, options, t, ref)
-                           if linear_twin and n > 1 else ({}, {}))
+    law = inputs.controller
+    twin = linear_twin and n > 1 and isinstance(law, LinearLaw)        # a general law has no linear twin
+    linear, lin_metrics = (_linear_twin(spec, law.matrices, law.reads_v_tip, reference, options, t, ref)
+                           if twin else ({}, {}))
     metrics = (manoeuvre_metrics(t, theta, v_tip, tau, reference.start_rad, reference.target_rad,
                                  reference.end_time_s) if n > 1 else {})
     stable = trace.failed_at is None
@@ -282,7 +299,8 @@ def _finish(run, inputs, trace, linear_twin):
     return RunResult(t, ref, theta, v_tip, tau, t[sel], shapes, rigid_shape(spec, theta[sel]), linear, metrics,
                      lin_metrics, stable, message=message, reference_spec=reference, options=options,
                      info={"timestep_s": arm.timestep_s, "substeps": inputs.substeps, "segments": arm.segments,
-                           "integrator": mujoco.mjtIntegrator(arm.model.opt.integrator).name[6:].lower()})
+                           "integrator": mujoco.mjtIntegrator(arm.model.opt.integrator).name[6:].lower()},
+                     controller_signals=trace.signals)
 
 
 def with_linear_twin(result: RunResult, spec, controller) -> RunResult:
@@ -291,10 +309,11 @@ def with_linear_twin(result: RunResult, spec, controller) -> RunResult:
     import dataclasses
 
     options, reference, t = result.options, result.reference_spec, result.time_s
-    if len(t) < 2:
+    law = as_law(controller)
+    if len(t) < 2 or not isinstance(law, LinearLaw):
         return result
-    linear, metrics = _linear_twin(spec, discretize_controller(controller, options.rate_hz),
-                                   controller_layout(controller), reference, options, t, result.reference)
+    law = fresh_law(law, 1.0 / options.rate_hz)
+    linear, metrics = _linear_twin(spec, law.matrices, law.reads_v_tip, reference, options, t, result.reference)
     return dataclasses.replace(result, linear=linear, linear_metrics=metrics)
 
 

@@ -11,3 +11,31 @@ PD = control.ss(_pd.A, _pd.B, _pd.C, _pd.D, inputs=["e1", "e2"], outputs=["tau1"
 PD_1KHZ = PD.sample(1e-3, method="tustin")
 PD_500HZ = PD.sample(2e-3, method="tustin")
 NOT_A_CONTROLLER = 42
+
+
+class PDStep:
+    """controllers/pd.npz's law as a callable object: discretized by scipy (bilinear, its own
+    implementation) and stepped with numpy matrix products — an independent path to the same law."""
+
+    def reset(self, sample_period_s):
+        import numpy as np
+        import scipy.signal
+
+        self.Ad, self.Bd, self.Cd, self.Dd, _ = scipy.signal.cont2discrete(
+            (np.asarray(_pd.A), np.asarray(_pd.B), np.asarray(_pd.C), np.asarray(_pd.D)), sample_period_s, "bilinear")
+        self.x = np.zeros(self.Ad.shape[0])
+
+    def __call__(self, t_s, measured):
+        y = measured["error_rad"]
+        u = self.Cd @ self.x + self.Dd @ y
+        self.x = self.Ad @ self.x + self.Bd @ y
+        return u
+
+
+#: a callable object (copied per run, reset before each)
+PD_CALLABLE = PDStep()
+
+
+def p_law(t_s, measured):
+    """A stateless proportional law on the encoder angles: a plain function."""
+    return 0.5 * (measured["reference_rad"] - measured["theta_rad"])

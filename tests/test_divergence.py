@@ -52,8 +52,8 @@ def test_low_rate_divergence_is_caught_on_its_sample_single_and_batched(n_arms):
     d.qpos[:] = run.start_qpos
     mujoco.mj_forward(m, d)
     first_bad = None
-    z = np.zeros(run.controller[0].shape[0])
-    Ad, Bd, Cd, Dd = run.controller
+    z = np.zeros(run.controller.matrices[0].shape[0])
+    Ad, Bd, Cd, Dd = run.controller.matrices
     v_adr = int(run.arm._v_tip + 1)
     for k in range(run.nsamples):
         y = np.append(run.measured_reference[k] - d.qpos[[run.arm.shoulder, run.arm.elbow]], d.sensordata[v_adr])

@@ -212,3 +212,37 @@ def test_ten_segment_chain_with_a_payload(paper_spec):
     assert np.all(errs[10][:4] < 2e-3)
     assert np.all(errs[10][4:6] < 2e-2) and errs[10][5] > 1e-2       # the stated 1.5 %, not hidden
     assert np.all(errs[20][4:6] < errs[10][4:6] / 3)
+
+
+@pytest.mark.parametrize("variant", ["motors", "gravity, payload, hub, odd angles", "paper, 3 segments"])
+def test_the_timestep_rules_chain_is_mujocos_own_linearization(paper_spec, variant):
+    """flexsim.chain computes the chain's M and K from the spec alone; MuJoCo (mj_fullM, central
+    differences of its forces) is the truth. The automatic timestep rests on it."""
+    import dataclasses
+
+    from flexsim.chain import chain_matrices, chain_max_omega_rad_s
+    from flexsim.loop_analysis import arm_variant
+    from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+
+    motors = load_arm_spec(MOTORS_ARM_SPEC_PATH)
+    spec, n = {"motors": (motors, 6),
+               "gravity, payload, hub, odd angles": (dataclasses.replace(
+                   arm_variant(motors, 0.15, 0.8, 2e-4, 0.7, 3e-5), gravity=True, initial_angles_rad=(-2.0, 2.5)), 5),
+               "paper, 3 segments": (paper_spec, 3)}[variant]
+    lin = MujocoArm.from_xml(build_mjcf(spec, n, timestep_s=1e-5)).linearize()
+    M, K = chain_matrices(spec, n)
+    np.testing.assert_allclose(M, lin.M, rtol=0, atol=1e-12 * np.abs(lin.M).max())
+    np.testing.assert_allclose(K, lin.K, rtol=0, atol=1e-9 * np.abs(lin.K).max())
+    if spec.gravity:
+        assert np.abs(K[:2, :2]).max() > 0.01                   # the gravity terms are there, and right
+    assert chain_max_omega_rad_s(spec, n) == pytest.approx(lin.omega_rad_s.max(), rel=1e-9)
+
+
+def test_the_mjcf_generator_does_not_import_the_simulator():
+    import subprocess
+    import sys
+
+    code = ("import sys; from flexsim.mjcf import build_mjcf; from flexsim.spec import load_arm_spec; "
+            "build_mjcf(load_arm_spec()); print('mujoco' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert out.stdout.strip() == "False", out.stderr[-500:]

@@ -57,7 +57,7 @@ def test_run_takes_a_reference_and_refuses_a_bad_one(tmp_path, capsys):
                  "--duration", "0.2", "--out", str(tmp_path / "r.rrd"),
                  "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["stable"] is True
-    for ref, needle in (("own_controllers:NOT_A_CONTROLLER", "not a state space"),
+    for ref, needle in (("own_controllers:NOT_A_CONTROLLER", "not a controller"),
                         ("no_such_module:K", "cannot import")):
         assert main(["run", "--controller", ref, "--out", str(tmp_path / "x.rrd")]) == 2
         err = capsys.readouterr().err
@@ -69,3 +69,76 @@ def test_example_own_controller_runs(tmp_path):
                        cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "| K_PD | **all** |" in r.stdout and "| pd | **all** |" in r.stdout
+
+
+_LAW_ONLY = NAMING + ("linear_final_error_rad",)           # a law has no linear twin
+
+
+def test_a_callable_computing_the_files_law_gives_the_files_rows(tmp_path):
+    """A callable object stepping controllers/pd.npz's law (scipy's bilinear transform, numpy
+    products: an independent path) is evaluated like the file: the same rows, to rounding."""
+    rows = evaluate([PD, "own_controllers:PD_CALLABLE"], _suite(), tmp_path / "out")
+    a = [r for r in rows if r["controller"] == "pd"]
+    b = [r for r in rows if r["controller"] == "PD_CALLABLE"]
+    assert len(a) == len(b) == 3 and all(r["linear_final_error_rad"] is None for r in b)
+    for ra, rb in zip(a, b):
+        for k, v in ra.items():
+            if k in _LAW_ONLY:
+                continue
+            if isinstance(v, float):
+                np.testing.assert_allclose(rb[k], v, rtol=1e-8, atol=1e-15, err_msg=k)
+            else:
+                assert rb[k] == v, k
+    assert b[0]["controller_name"] == "PD_CALLABLE"
+
+
+def test_run_takes_a_plain_function_and_robust_refuses_it(tmp_path, capsys):
+    assert main(["run", "--controller", "own_controllers:p_law", "--config", str(ROOT / "models" / "two_link_motors.toml"),
+                 "--duration", "0.3", "--out", str(tmp_path / "p.rrd"), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["mujoco_bounded"] is True and out["linear_loop_stable"] is None
+    assert main(["robust", "--controller", "own_controllers:p_law"]) == 2
+    err = capsys.readouterr().err
+    assert "without a linear form" in err and err.count("\n") == 1
+    assert main(["run", "--controller", "own_controllers:p_law", "--shaper", "zv", "--out", str(tmp_path / "q.rrd")]) == 2
+    assert "--shaper zv" in capsys.readouterr().err
+
+
+def test_a_gain_scheduled_law_blends_and_keeps_every_state():
+    from flexsim.control_laws import GainScheduledLaw, LinearLaw
+    from own_controllers import PD as pd_ss
+
+    soft = pd_ss * 0.5
+    law = GainScheduledLaw([soft, pd_ss], [-1.0, 1.0])
+    np.testing.assert_allclose(law.weights(0.5), [0.25, 0.75])
+    np.testing.assert_allclose(law.weights(-3.0), [1.0, 0.0])
+    law.reset(1e-3)
+    a, b = LinearLaw(soft), LinearLaw(pd_ss)
+    a.reset(1e-3), b.reset(1e-3)
+    rng = np.random.default_rng(1)
+    for k in range(50):                                    # θ2 sweeping across the grid
+        th2 = -1.5 + 3.0 * k / 49
+        m = {"t_s": k * 1e-3, "theta_rad": np.array([0.1, th2]), "reference_rad": np.zeros(2),
+             "error_rad": rng.normal(0, 1e-3, 2), "v_tip_m": 0.0}
+        w = law.weights(th2)
+        np.testing.assert_allclose(law.update(m), w[0] * a.update(m) + w[1] * b.update(m), rtol=1e-12, atol=1e-18)
+    sig = law.signals()
+    assert sig["schedule/theta2"][1][-1] == pytest.approx(1.5)
+    np.testing.assert_allclose(sig["schedule/weight_0"][1] + sig["schedule/weight_1"][1], 1.0)
+    with pytest.raises(Exception, match="increase strictly"):
+        GainScheduledLaw([soft, pd_ss], [1.0, -1.0])
+
+
+def test_example_scheduled_runs_and_its_recording_shows_the_schedule(tmp_path):
+    """Two LMI H∞ designs at θ2 = ∓60°, blended on the measured θ2, on MuJoCo."""
+    from flexsim.record import blueprint_names, read_recording
+
+    out = tmp_path / "s.rrd"
+    r = subprocess.run([sys.executable, "examples/scheduled.py", "--out", str(out), "--duration", "2",
+                        "--flexible-modes", "2"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "scheduling signal -60.0°" in r.stdout
+    entities = read_recording(out)
+    assert entities["/controller/schedule/theta2"]["rows"] == 2000
+    assert any(n.startswith("controller: schedule") for n in blueprint_names(out))

@@ -53,7 +53,7 @@ def test_engine_equals_a_loop_on_the_stepping_interface(arm):
     run = ClosedLoopRun(spec, arm, K, ref, RunOptions(duration_s=0.15))
     inputs = prepare_run(run)
     engine = run_closed_loops([run], linear_twin=False)[0]
-    Ad, Bd, Cd, Dd = inputs.controller
+    Ad, Bd, Cd, Dd = inputs.controller.matrices
     step = np.block([[Ad, Bd], [Cd, Dd]])
     a = inputs.arm
     obs = a.reset(inputs.start_qpos)

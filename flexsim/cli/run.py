@@ -79,7 +79,7 @@ def _run_one(spec, arm, K, record, args, reference, out, recorder=None):
                          seed=args.seed, torque_limit_nm=args.torque_limit, disturbance=dist,
                          delay_samples=getattr(args, "delay_samples", 0))
     # With a recording process, the linear twin is computed there, beside the recording.
-    twin_there = recorder is not None and bool(out)
+    twin_there = recorder is not None and bool(out) and hasattr(K, "A")    # a general law has no twin
     try:
         result = run_closed_loop(spec, arm, K, reference, options, linear_twin=not twin_there)
         error = None
@@ -138,6 +138,10 @@ def _run_command(args, recorder):
     spec = load_arm_spec(args.config or run_arm_spec_path(record))
     arm = MujocoArm.from_spec(spec, args.segments)
     reference = _reference_from_args(spec, args)
+    linear = hasattr(K, "A")                # a state space; a general control law has no linear form
+    if args.shaper != "none" and not linear:
+        raise SpecError(f"--shaper {args.shaper}: the shaper is designed on the closed loop's linear model, and "
+                        f"{args.controller!r} is a control law without one; run it with --shaper none")
     if args.shaper != "none":
         from ..shaping import ShapedReference, closed_loop_modes, design_shaper
 
@@ -156,12 +160,12 @@ def _run_command(args, recorder):
     if late:
         print(f"flexsim run: {late}", file=sys.stderr)
     result, error = _run_one(spec, arm, K, record, args, reference, out, recorder)
-    linear_ok = _linear_loop_stable(spec, K, args, reference)
+    linear_ok = _linear_loop_stable(spec, K, args, reference) if linear else None
     # stable: the MuJoCo run stayed the arm's for its whole length AND the sampled linear loop is
     # stable at the start and the target; both said apart
     summary = {"controller": args.controller, "arm_spec": spec.name, "profile": reference.profile,
                "start_rad": list(reference.start_rad), "target_rad": list(reference.target_rad),
-               "stable": bool(result.stable and all(linear_ok.values())), "mujoco_bounded": result.stable,
+               "stable": bool(result.stable and all((linear_ok or {}).values())), "mujoco_bounded": result.stable,
                "linear_loop_stable": linear_ok, "recording": out,
                **{k: result.metrics.get(k) for k in ("theta1", "theta2", "tip", "torque")},
                "linear": result.linear_metrics, "warning": warning,
@@ -223,7 +227,8 @@ def _damped():
 def _register_run(add):
     p = add("run", "Run a controller in closed loop on the nonlinear MuJoCo arm, headless, recorded.")
     p.add_argument("--controller", required=True, metavar="F",
-                   help="a controller file (controllers/*.npz) or package.module:object (a python-control StateSpace)")
+                   help="a controller file (controllers/*.npz) or package.module:object (a python-control StateSpace, "
+                        "a flexsim ControlLaw or a function f(t_s, measured) -> torques)")
     p.add_argument("--start", type=_angles, metavar="A,B", help="start angles (default: spec's initial angles)")
     p.add_argument("--target", type=_angles, metavar="A,B", help="target angles, rad or deg suffix (default start + 30deg each)")
     p.add_argument("--profile", choices=["step", "quintic", "septic"], default="quintic",

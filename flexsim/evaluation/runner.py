@@ -79,12 +79,20 @@ def _settle_time(t, err, after_s):
 def case_run(controller_path, case: Case, arm_spec_path, fast=False):
     """The :class:`flexsim.sim.ClosedLoopRun` of one case (its arm variant, controller, reference
     and options)."""
-    from ..sim import ClosedLoopRun, Reference, RunOptions, TorqueDisturbance
-
     from ..controller_files import check_rate
+    from ..sim import ClosedLoopRun
 
     K, record = _controller(str(controller_path))
     check_rate(record, case.rate_hz)
+    spec, arm, ref, options = case_setting(case, arm_spec_path, fast)
+    return ClosedLoopRun(spec, arm, K, ref, options)
+
+
+def case_setting(case: Case, arm_spec_path, fast=False):
+    """What a case is, controller aside: (arm spec variant, its MuJoCo arm, reference, run options).
+    The evaluation and the Gymnasium environment (:mod:`flexsim.envs`) build a case's run from this."""
+    from ..sim import Reference, RunOptions, TorqueDisturbance
+
     spec, arm = _arm(str(arm_spec_path), case.payload_kg, case.e_factor, case.stiffness_damping_s,
                      case.hub_inertia_kg_m2, case.armature_factor, bool(fast))
     dist = TorqueDisturbance(case.disturbance[0], case.disturbance[1], tuple(case.disturbance[2:])) \
@@ -93,7 +101,7 @@ def case_run(controller_path, case: Case, arm_spec_path, fast=False):
                          seed=case.seed, torque_limit_nm=case.torque_limit_nm, disturbance=dist,
                          delay_samples=case.delay_samples, shape_every=10**9)
     ref = Reference(tuple(case.start_rad), tuple(case.target_rad), case.profile, case.move_time_s)
-    return ClosedLoopRun(spec, arm, K, ref, options)
+    return spec, arm, ref, options
 
 
 def run_cases(items, arm_spec_path, fast=False, nthread=1) -> list:
@@ -187,6 +195,8 @@ def _digest(path, size, mtime_ns):
 
     if is_reference(path):
         K, record = _controller(path)
+        if not hasattr(K, "A"):                          # a control law: its own fingerprint
+            return hashlib.sha256((K.digest() + json.dumps(record, sort_keys=True)).encode()).hexdigest()[:16]
         data = b"".join(np.ascontiguousarray(M, float).tobytes() for M in (K.A, K.B, K.C, K.D))
         return hashlib.sha256(data + json.dumps(record, sort_keys=True).encode()).hexdigest()[:16]
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]

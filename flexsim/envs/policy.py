@@ -1,0 +1,49 @@
+"""A flexsim controller as a policy of the environment: the baseline a learned policy must beat."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..control_laws import as_law, fresh_law
+
+__all__ = ["ControllerPolicy"]
+
+
+class ControllerPolicy:
+    """``policy(obs) -> action``: a controller (a ``.npz`` file, a state space or a
+    :class:`~flexsim.control_laws.ControlLaw`) reading the environment's observation.
+
+    Call :meth:`reset` with the episode's sample period (``info["sample_period_s"]``) at every
+    ``env.reset``: it zeroes the controller's state and discretizes it at the case's rate. The
+    controller reads exactly what the closed-loop engine gives it (the error reference − measured
+    angles, v_tip as its sensor reads it), so an episode driven by this policy is ``flexsim run``
+    of that case, to the bit (in cases with encoder noise, to rounding: the error is then formed
+    from the noisy angle the observation holds, the engine forms it from the noisy reference).
+
+    Parameters
+    ----------
+    controller : str, path, state space or ControlLaw
+        A controller file (``controllers/*.npz``), anything :func:`~flexsim.control_laws.as_law` takes.
+    """
+
+    def __init__(self, controller):
+        if isinstance(controller, str) or hasattr(controller, "__fspath__"):
+            from ..controller_files import read_controller
+
+            controller, _ = read_controller(controller)
+        self.template = as_law(controller)
+        self.law = None
+
+    def reset(self, sample_period_s):
+        self.law = fresh_law(self.template, sample_period_s)
+        self.sample_period_s = sample_period_s
+        self._k = 0
+
+    def __call__(self, obs):
+        if self.law is None:
+            raise RuntimeError("ControllerPolicy.reset(info['sample_period_s']) before the first call")
+        theta, ref = obs[0:2], obs[6:8]
+        u = self.law.update({"t_s": self._k * self.sample_period_s, "theta_rad": theta, "reference_rad": ref,
+                             "error_rad": ref - theta, "v_tip_m": float(obs[4])})
+        self._k += 1
+        return np.asarray(u, np.float64)

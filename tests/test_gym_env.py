@@ -1,0 +1,201 @@
+"""The Gymnasium environment: Gymnasium's own checker, seeded determinism, and one engine behind
+two interfaces — the recommended controller as a policy reproduces the engine's run of the same case
+to the bit; the vector environment reproduces each arm alone."""
+
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import flexsim.envs  # noqa: F401
+from flexsim.envs.policy import ControllerPolicy
+from flexsim.errors import SpecError
+from flexsim.evaluation.runner import case_run
+from flexsim.sim import run_closed_loops
+
+ROOT = Path(__file__).resolve().parent.parent
+RECOMMENDED = str(ROOT / "controllers" / "recommended.npz")
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = gym.make("flexsim/FlexibleArm-v0")
+    yield e
+    e.close()
+
+
+def _episode(env, case, policy=None, steps=None):
+    obs, info = env.reset(options={"case": case})
+    if policy is not None:
+        policy.reset(info["sample_period_s"])
+    out = {"obs": [obs], "torque": [], "v_tip": [], "reward": []}
+    n = 0
+    while steps is None or n < steps:
+        obs, r, term, trunc, info = env.step(policy(obs) if policy is not None else np.zeros(2))
+        out["obs"].append(obs)
+        out["torque"].append(info["torque_nm"])
+        out["v_tip"].append(info["v_tip_m"])
+        out["reward"].append(r)
+        n += 1
+        if term or trunc:
+            out["end"] = (term, trunc)
+            break
+    return {k: np.array(v) if k != "end" else v for k, v in out.items()}
+
+
+def test_gymnasium_checker_passes():
+    e = gym.make("flexsim/FlexibleArm-v0", families=["moves"]).unwrapped
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")                   # its advice on unbounded / unnormalized Boxes
+        check_env(e, skip_render_check=True)
+
+
+def test_a_seeded_reset_gives_the_same_episode_bit_for_bit(env):
+    a = env.reset(seed=7)
+    b = env.reset(seed=7)
+    assert a[1]["case_id"] == b[1]["case_id"]
+    np.testing.assert_array_equal(a[0], b[0])
+    cases = {env.reset(seed=s)[1]["case_id"] for s in range(12)}
+    assert len(cases) > 3                                  # the seed draws the case
+    rng = np.random.default_rng(3)
+    actions = rng.uniform(-0.05, 0.05, (300, 2))
+    runs = []
+    for _ in range(2):
+        env.reset(seed=11)
+        runs.append(np.array([env.step(a)[0] for a in actions]))
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+@pytest.mark.parametrize("case", ["moves-005", "delay-000", "rate-500-000", "disturbance-000", "limits-000"])
+def test_the_recommended_controller_as_a_policy_is_the_engines_run_to_the_bit(env, case):
+    ep = _episode(env, case, ControllerPolicy(RECOMMENDED))
+    c = env.unwrapped.episode.case
+    run = run_closed_loops([case_run(RECOMMENDED, c, env.unwrapped.suite.arm_spec)], linear_twin=False)[0]
+    n = len(run.theta)
+    assert ep["end"] == (False, True) and len(ep["torque"]) == n         # truncated at the case's end
+    np.testing.assert_array_equal(ep["obs"][:n, 0:2], run.theta)          # noise-free: the true angles
+    np.testing.assert_array_equal(ep["torque"], run.torque)
+    np.testing.assert_array_equal(ep["v_tip"], run.v_tip)
+    np.testing.assert_array_equal(ep["obs"][:n, 6:8], run.reference)
+
+
+def test_reward_terms_are_the_metrics_terms(env):
+    ep = _episode(env, "moves-005", ControllerPolicy(RECOMMENDED), steps=400)
+    obs, torque = ep["obs"], ep["torque"]
+    e = obs[1:, 6:8] - obs[1:, 0:2]                          # noise-free: the measured angles are the true ones
+    expected = -1e-3 * (1e4 * (e**2).sum(1) + 1e6 * obs[1:, 4] ** 2 + (torque**2).sum(1))
+    np.testing.assert_allclose(ep["reward"], expected, rtol=1e-12, atol=1e-18)
+
+
+def test_a_random_policy_ends_by_truncation_or_divergence_and_diverged_is_terminated():
+    e = gym.make("flexsim/FlexibleArm-v0", families=["moves"], torque_budget_nm=50.0).unwrapped
+    obs, _ = e.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for k in range(3000):
+        obs2, r, term, trunc, info = e.step(rng.choice([-50.0, 50.0], 2))
+        assert np.all(np.isfinite(obs2)) and np.isfinite(r)
+        if term:
+            assert info["diverged"] and r == -100.0
+            np.testing.assert_array_equal(obs2, obs)        # the last good observation
+            break
+        obs = obs2
+        if trunc:
+            break
+    assert term or trunc
+    with pytest.raises(SpecError, match="after the episode ended"):
+        e.step(np.zeros(2))
+
+
+def test_bad_arguments_name_the_field():
+    with pytest.raises(SpecError, match="families"):
+        gym.make("flexsim/FlexibleArm-v0", families=["nope"])
+    with pytest.raises(SpecError, match="reward_weights"):
+        gym.make("flexsim/FlexibleArm-v0", reward_weights={"speed": 1.0})
+    e = gym.make("flexsim/FlexibleArm-v0").unwrapped
+    with pytest.raises(SpecError, match="reset"):
+        e.step(np.zeros(2))
+    with pytest.raises(SpecError, match="case 'x'"):
+        e.reset(options={"case": "x"})
+
+
+def test_vector_env_arms_are_each_arm_alone_to_the_bit(env):
+    cases = ["moves-005", "rate-500-000", "delay-000"]            # two physics groups (1 kHz, 500 Hz)
+    vec = gym.make_vec("flexsim/FlexibleArm-v0", num_envs=3, vectorization_mode="vector_entry_point")
+    obs, infos = vec.reset(options={"cases": cases})
+    assert list(infos["case_id"]) == cases
+    rng = np.random.default_rng(5)
+    actions = rng.uniform(-0.02, 0.02, (1300, 3, 2))
+    traj, ends, rewards, times = [obs], [], [], []
+    for a in actions:
+        obs, r, term, trunc, infos = vec.step(a)
+        traj.append(obs)
+        ends.append(term | trunc)
+        rewards.append(r)
+        times.append(infos["time_s"])
+    traj, ends, rewards, times = np.array(traj), np.array(ends), np.array(rewards), np.array(times)
+    for j, case in enumerate(cases):
+        env.reset(options={"case": case})
+        alone = [env.unwrapped.episode.last_obs]
+        for a in actions[:, j]:
+            o, _, te, tr, _ = env.step(a)
+            alone.append(o)
+            if te or tr:
+                break
+        n = len(alone)
+        np.testing.assert_array_equal(traj[:n, j], np.array(alone))
+    # the 500 Hz arm (1250 samples) ended; the next step reset it (next-step autoreset): reward 0
+    k = int(np.nonzero(ends[:, 1])[0][0])
+    assert k == 1249
+    assert not ends[k + 1, 1] and rewards[k + 1, 1] == 0.0 and times[k + 1, 1] == 0.0
+    np.testing.assert_allclose(traj[k + 2, 1, 2:6], 0.0, atol=1e-12)              # a new case, at rest
+    assert np.abs(traj[k + 1, 1, 2:4]).max() > 1e-6                               # (it was moving)
+    assert rewards[k + 1, 0] != 0.0                                                # the others go on
+    vec.close()
+
+
+def test_render_draws_the_arm_without_opengl_and_with_egl(tmp_path):
+    e = gym.make("flexsim/FlexibleArm-v0", render_mode="rgb_array").unwrapped
+    e.reset(options={"case": "moves-005"})
+    from flexsim.envs.drawing import draw_arm
+
+    img = draw_arm(e.episode)
+    assert img.shape == (480, 480, 3) and img.dtype == np.uint8
+    blue = np.all(img == (31, 119, 180), axis=-1)
+    assert 500 < blue.sum() < 20000                         # the links, drawn
+    code = ("import os; os.environ['MUJOCO_GL']='egl'; import gymnasium as gym, flexsim.envs, numpy as np; "
+            "e=gym.make('flexsim/FlexibleArm-v0', render_mode='rgb_array'); e.reset(options={'case':'moves-005'}); "
+            "img=e.render(); print(img.shape, type(e.unwrapped._renderer).__name__, float(img.std()))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-1500:]
+    shape, renderer, std = out.stdout.split(") ")[0] + ")", out.stdout.split()[-2], float(out.stdout.split()[-1])
+    assert shape == "(480, 480, 3)" and renderer == "Renderer" and std > 5      # MuJoCo's own picture
+
+
+def test_flexsim_never_imports_gymnasium():
+    code = "import sys, flexsim.cli, flexsim.sim, flexsim.evaluation; print('gymnasium' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert out.stdout.strip() == "False"
+
+
+def test_example_gym_policies_prints_returns_and_the_baseline_beats_random():
+    r = subprocess.run([sys.executable, "examples/gym_policies.py", "--episodes", "1", "--families", "moves"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    returns = {line.split()[0]: float(line.split()[2]) for line in r.stdout.splitlines()[1:]}
+    assert returns["recommended"] > 100 * returns["random"]          # both negative: the baseline is far ahead
+
+
+def test_example_spec_to_recording_runs(tmp_path):
+    from flexsim.record import read_recording
+
+    out = tmp_path / "s.rrd"
+    r = subprocess.run([sys.executable, "examples/spec_to_recording.py", "--out", str(out), "--duration", "1.5"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "stable at 1000 Hz" in r.stdout and out.is_file()
+    assert read_recording(out)["/signals/theta1/mujoco"]["rows"] == 1500
