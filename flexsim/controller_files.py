@@ -197,8 +197,8 @@ def _from_object(ref):
         return obj, {"name": controller_id(ref), "method": "user", "source": ref}
     from .control_laws import ControlLaw, LinearLaw, as_law
 
-    if isinstance(obj, LinearLaw):
-        obj = obj.controller
+    if isinstance(obj, LinearLaw) and obj.method == "tustin":
+        obj = obj.controller                    # as the files run: with its linear twin and analyses
     mats = [getattr(obj, k, None) for k in ("A", "B", "C", "D")]
     if any(m is None for m in mats):
         if not (isinstance(obj, ControlLaw) or callable(obj)):
