@@ -23,7 +23,8 @@ from flexsim.controller_files import load_controller  # noqa: E402
 from flexsim.loop_analysis import arm_variant  # noqa: E402
 from flexsim.mujoco_arm import MujocoArm  # noqa: E402
 from flexsim.shaping import ShapedReference, closed_loop_modes, design_shaper  # noqa: E402
-from flexsim.sim import Reference, RunOptions, run_closed_loop  # noqa: E402
+from flexsim.feedforward import RigidFeedforward  # noqa: E402
+from flexsim.sim import ClosedLoopRun, Reference, RunOptions, run_closed_loops  # noqa: E402
 from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec  # noqa: E402
 
 MOVES = {"0 → (30°, 30°)": ((0.0, 0.0), (30.0, 30.0)), "(30°, 60°) → (90°, −60°)": ((30.0, 60.0), (90.0, -60.0))}
@@ -36,6 +37,10 @@ def main():
     ap.add_argument("--shapers", default="none,zv,zvd,ei")
     ap.add_argument("--modes", type=int, default=None, help="shape for the N slowest closed-loop modes only")
     ap.add_argument("--workspace", action="store_true", help="the standard suite's workspace family instead")
+    ap.add_argument("--feedforward", default="none", choices=["none", "rigid"],
+                    help="rigid: the rigid arm's inverse-dynamics torque of the (shaped) reference added")
+    ap.add_argument("--profile", default="quintic", choices=["quintic", "septic"])
+    ap.add_argument("--move-time", type=float, default=1.0)
     args = ap.parse_args()
     if args.workspace:
         return workspace(args)
@@ -45,14 +50,17 @@ def main():
     arm = MujocoArm.from_spec(run_spec)
     K, _ = load_controller("controllers/recommended.npz")
     print(f"| move | shaper | residual tip peak (mm) | added (s) | final joint error (rad) |  (E × {args.e_factor:g}"
-          f"{'' if args.payload is None else f', payload {args.payload:g} kg'})")
+          f"{'' if args.payload is None else f', payload {args.payload:g} kg'}, {args.profile} {args.move_time:g} s, "
+          f"feedforward {args.feedforward})")
     print("|---|---|---|---|---|")
     for label, (a, b) in MOVES.items():
-        base = Reference(tuple(map(math.radians, a)), tuple(map(math.radians, b)), "quintic", 1.0)
+        base = Reference(tuple(map(math.radians, a)), tuple(map(math.radians, b)), args.profile, args.move_time)
         modes = closed_loop_modes(design_spec, K, 1000.0, base.start_rad)[:args.modes]
         for kind in args.shapers.split(","):
             ref = base if kind == "none" else ShapedReference(base, design_shaper(kind, modes))
-            r = run_closed_loop(run_spec, arm, K, ref, RunOptions(duration_s=ref.end_time_s + 1.5), linear_twin=False)
+            ff = RigidFeedforward(design_spec, ref) if args.feedforward == "rigid" else None
+            r = run_closed_loops([ClosedLoopRun(run_spec, arm, K, ref, RunOptions(duration_s=ref.end_time_s + 1.5),
+                                                ff)], linear_twin=False)[0]
             after = r.time_s > ref.end_time_s
             err = float(np.abs(r.reference[-1] - r.theta[-1]).max())
             print(f"| {label} | {kind} | {1e3 * np.abs(r.v_tip[after]).max():.4f} | "
@@ -76,7 +84,9 @@ def workspace(args):
             base = Reference(tuple(c.start_rad), tuple(c.target_rad), c.profile, c.move_time_s)
             ref = base if kind == "none" else ShapedReference(
                 base, design_shaper(kind, closed_loop_modes(spec, K, 1000.0, base.start_rad)[:args.modes]))
-            r = run_closed_loop(spec, arm, K, ref, RunOptions(duration_s=ref.end_time_s + 1.0), linear_twin=False)
+            ff = RigidFeedforward(spec, ref) if args.feedforward == "rigid" else None
+            r = run_closed_loops([ClosedLoopRun(spec, arm, K, ref, RunOptions(duration_s=ref.end_time_s + 1.0), ff)],
+                                 linear_twin=False)[0]
             worst = max(worst, float(np.abs(r.v_tip[r.time_s > ref.end_time_s]).max()))
             added = max(added, getattr(ref, "added_s", 0.0))
         print(f"| {kind} | {1e3 * worst:.4f} | {added:.3f} |", flush=True)

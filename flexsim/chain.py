@@ -20,7 +20,7 @@ import numpy as np
 __all__ = ["chain_matrices", "chain_max_omega_rad_s"]
 
 
-def _bodies(spec, n):
+def _bodies(spec, n, theta_rad):
     """Bodies in chain order: (index of the joint they hang from, mass, in-plane inertia about the
     centre of mass, centre of mass in that joint's frame along x) and the joints: (index of the
     parent joint, offset along the parent's x, stiffness, armature, angle)."""
@@ -32,7 +32,7 @@ def _bodies(spec, n):
         for i, piece in enumerate(pieces):
             if i == 0:
                 armature = spec.hub_inertia_kg_m2 + spec.shoulder_armature_kg_m2 if k == 0 else spec.elbow_armature_kg_m2
-                joints.append((parent, offset, 0.0, armature, spec.initial_angles_rad[k]))
+                joints.append((parent, offset, 0.0, armature, theta_rad[k]))
             else:
                 joints.append((parent, offset, link.flexural_rigidity_n_m2 / le, 0.0, 0.0))
             j = len(joints) - 1
@@ -46,11 +46,12 @@ def _bodies(spec, n):
     return joints, bodies
 
 
-def chain_matrices(spec, segments=None):
+def chain_matrices(spec, segments=None, theta_rad=None):
     """(M, K): the chain's mass matrix and stiffness matrix (hinge springs and, if the spec has
-    gravity, its in-plane potential) at rest at the spec's angles, in MuJoCo's dof order."""
+    gravity, its in-plane potential) at rest at joint angles ``theta_rad`` (default the spec's),
+    the links straight, in MuJoCo's dof order (shoulder, link 1's hinges, elbow, link 2's)."""
     n = spec.segments_per_link if segments is None else segments
-    joints, bodies = _bodies(spec, n)
+    joints, bodies = _bodies(spec, n, spec.initial_angles_rad if theta_rad is None else theta_rad)
     nv = len(joints)
     origin, angle = np.zeros((nv, 2)), np.zeros(nv)
     for j, (p, off, _, _, a) in enumerate(joints):           # joint frames in the plane

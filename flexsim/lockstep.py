@@ -39,7 +39,9 @@ class LoopInputs:
     ``measured_reference`` is r − noise at every sample (K, 2) so the error is
     measured_reference − θ; ``reference`` r itself (what a general law reads); ``disturbance`` the
     external joint torques (K, 2) or None; ``delay_samples`` 0 or 1 (a torque computed at sample k
-    is applied from sample k + delay; zero before the first one arrives).
+    is applied from sample k + delay; zero before the first one arrives); ``feedforward`` motor
+    torques (K, 2) planned ahead, added to the feedback's at the sample they are meant for (after
+    its delay), the sum clipped at the torque limit.
     """
 
     arm: MujocoArm
@@ -52,6 +54,7 @@ class LoopInputs:
     torque_limit_nm: float | None = None
     delay_samples: int = 0
     shape_every: int = 10**9
+    feedforward: np.ndarray | None = None
 
     @property
     def nsamples(self):
@@ -156,6 +159,8 @@ def _run_one(run):
     ref = meas_ref if run.reference is None else run.reference
     dist = run.disturbance
     limit = run.torque_limit_nm
+    ff = run.feedforward
+    pre_limit = limit if ff is None else None          # with feedforward the sum is clipped
     every = max(1, int(run.shape_every))
     L2 = arm.link2_length_m
     dt = run.sample_period_s
@@ -186,10 +191,14 @@ def _run_one(run):
             u = out[0, nk:]
         else:
             u = np.array(law.update(measurements(k * dt, theta[k].copy(), meas_ref[k], ref[k], v_meas)), float)
-        if limit is not None:
+        if pre_limit is not None:
             np.clip(u, -limit, limit, out=u)
         if run.delay_samples:
             u, held = held, u
+        if ff is not None:
+            u = u + ff[k]
+            if limit is not None:
+                np.clip(u, -limit, limit, out=u)
         torque[k] = u
         v_tip[k] = sample_step(m, d, u, None if dist is None else dist[k], dofs, substeps, v_adr)
         v_meas = d.sensordata[v_adr]
@@ -258,6 +267,14 @@ def _run_group(runs, nthread):
         if r.disturbance is not None:
             dist[j, :r.nsamples] = r.disturbance
     limit = np.array([np.inf if r.torque_limit_nm is None else r.torque_limit_nm for r in runs])[:, None]
+    has_ff = any(r.feedforward is not None for r in runs)
+    if has_ff:                                   # feedforward rows: their sum is clipped, after the delay
+        ff = np.zeros((nb, nmax, 2))
+        for j, r in enumerate(runs):
+            if r.feedforward is not None:
+                ff[j, :r.nsamples] = r.feedforward
+        with_ff = np.array([r.feedforward is not None for r in runs])[:, None]
+        post_limit, limit = np.where(with_ff, limit, np.inf), np.where(with_ff, np.inf, limit)
     delayed = np.array([r.delay_samples for r in runs]) == 1
     every = np.array([max(1, int(r.shape_every)) for r in runs])
 
@@ -316,6 +333,9 @@ def _run_group(runs, nthread):
             else:
                 applied = np.where(delayed[:, None], held, u)
                 held[:] = u
+            if has_ff:
+                applied = applied + ff[:, k]
+                np.clip(applied, -post_limit, post_limit, out=applied)
             torque[:, k] = applied
             control[:, :, :nu] = applied[:, None, :]
             if has_dist:

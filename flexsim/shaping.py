@@ -207,6 +207,19 @@ class ShapedReference:
     def added_s(self):
         return self.shaper.duration_s
 
+    def derivatives(self, t):
+        """(r, ṙ, r̈) at times ``t``: the base's, shifted and weighted by the impulses."""
+        t = np.asarray(t, float)
+        v, acc = np.zeros(t.shape + (2,)), np.zeros(t.shape + (2,))
+        for ti, ai in zip(self.shaper.times_s, self.shaper.amplitudes):
+            tau = t - ti
+            on = tau >= 0
+            if on.any():
+                _, dv, da = self.base.derivatives(tau[on])
+                v[on] += ai * dv
+                acc[on] += ai * da
+        return self(t), v, acc
+
     def __call__(self, t):
         t = np.asarray(t, float)
         a = np.asarray(self.start_rad)

@@ -65,6 +65,25 @@ class Reference:
         """When the reference stops moving."""
         return 0.0 if self.profile == "step" else float(self.move_time_s)
 
+    def derivatives(self, t):
+        """(r, ṙ, r̈) at times ``t``, each (K, 2) (rad, rad/s, rad/s²); a step has none."""
+        if self.profile == "step":
+            raise SpecError("a step reference has no velocity or acceleration to feed forward: use a quintic or "
+                            "septic profile")
+        t = np.asarray(t, float)
+        a, b = np.asarray(self.start_rad), np.asarray(self.target_rad)
+        T = float(self.move_time_s)
+        x = np.clip(t / T, 0.0, 1.0)
+        inside = (t > 0) & (t < T)
+        if self.profile == "quintic":
+            ds = (30 * x**2 - 60 * x**3 + 30 * x**4) / T
+            dds = (60 * x - 180 * x**2 + 120 * x**3) / T**2
+        else:
+            ds = (140 * x**3 - 420 * x**4 + 420 * x**5 - 140 * x**6) / T
+            dds = (420 * x**2 - 1680 * x**3 + 2100 * x**4 - 840 * x**5) / T**2
+        ds, dds = np.where(inside, ds, 0.0), np.where(inside, dds, 0.0)
+        return self(t), np.outer(ds, b - a), np.outer(dds, b - a)
+
     def __call__(self, t):
         t = np.asarray(t, float)
         a, b = np.asarray(self.start_rad), np.asarray(self.target_rad)
@@ -177,6 +196,7 @@ class RunResult:
     options: RunOptions | None = None
     info: dict = field(default_factory=dict)
     controller_signals: dict = field(default_factory=dict)
+    feedforward: np.ndarray | None = None
 
 
 def rigid_shape(spec, theta):
@@ -194,14 +214,16 @@ def rigid_shape(spec, theta):
 class ClosedLoopRun:
     """One closed-loop run to do: the arm's spec and MuJoCo model, the controller (a state space
     on inputs e = r − θ [, v_tip], continuous or discrete at the run's rate, or any
-    :class:`~flexsim.control_laws.ControlLaw`: each run gets its own copy), the reference and the
-    options."""
+    :class:`~flexsim.control_laws.ControlLaw`: each run gets its own copy), the reference, the
+    options and an optional feedforward (a callable of the sample times giving motor torques
+    (K, 2), e.g. :class:`flexsim.feedforward.RigidFeedforward`)."""
 
     spec: object
     arm: MujocoArm
     controller: object
     reference: Reference
     options: RunOptions = RunOptions()
+    feedforward: object = None
 
 
 def loop_signals(reference, options: RunOptions):
@@ -223,12 +245,13 @@ def prepare_run(run: ClosedLoopRun) -> LoopInputs:
     options = run.options
     dt = 1.0 / options.rate_hz
     arm = run.arm.for_sample_period(dt)
-    _, ref, measured_ref, dist = loop_signals(run.reference, options)
+    t, ref, measured_ref, dist = loop_signals(run.reference, options)
     law = fresh_law(as_law(run.controller), arm.substeps(dt) * arm.timestep_s)
+    ff = None if run.feedforward is None else np.asarray(run.feedforward(t), float).reshape(len(t), 2)
     return LoopInputs(arm=arm, substeps=arm.substeps(dt), controller=law, measured_reference=measured_ref,
                       reference=ref, start_qpos=arm.rest_qpos(run.reference.start_rad), disturbance=dist,
                       torque_limit_nm=options.torque_limit_nm, delay_samples=options.delay_samples,
-                      shape_every=options.shape_every)
+                      shape_every=options.shape_every, feedforward=ff)
 
 
 def run_closed_loops(runs, linear_twin=True, nthread=1) -> list:
@@ -241,7 +264,7 @@ def run_closed_loops(runs, linear_twin=True, nthread=1) -> list:
 
 
 def run_closed_loop(spec, arm: MujocoArm, K, reference: Reference, options: RunOptions = RunOptions(),
-                    linear_twin=True) -> RunResult:
+                    linear_twin=True, feedforward=None) -> RunResult:
     """Run controller K (continuous, inputs e = r − θ [, v_tip]) on the MuJoCo arm: a lock-step
     batch of one (:func:`run_closed_loops`).
 
@@ -258,6 +281,9 @@ def run_closed_loop(spec, arm: MujocoArm, K, reference: Reference, options: RunO
     options : RunOptions
     linear_twin : bool
         Also simulate the linear FEM loop with the same inputs.
+    feedforward : callable, optional
+        Motor torques (K, 2) at the sample times, added to the controller's
+        (:class:`flexsim.feedforward.RigidFeedforward`).
 
     Returns
     -------
@@ -269,7 +295,7 @@ def run_closed_loop(spec, arm: MujocoArm, K, reference: Reference, options: RunO
         On NaN, MuJoCo's bad-acceleration reset, or runaway tip deflection; ``exc.trace`` is the
         :class:`RunResult` up to that sample (stable = False).
     """
-    result = run_closed_loops([ClosedLoopRun(spec, arm, K, reference, options)], linear_twin)[0]
+    result = run_closed_loops([ClosedLoopRun(spec, arm, K, reference, options, feedforward)], linear_twin)[0]
     if not result.stable:
         raise SimulationDiverged(result.message, time_s=result.time_s, trace=result)
     return result
@@ -287,8 +313,8 @@ def _finish(run, inputs, trace, linear_twin):
     shapes = _shapes(arm, trace.shape_qpos)
     law = inputs.controller
     twin = linear_twin and n > 1 and isinstance(law, LinearLaw)        # a general law has no linear twin
-    linear, lin_metrics = (_linear_twin(spec, law.matrices, law.reads_v_tip, reference, options, t, ref)
-                           if twin else ({}, {}))
+    linear, lin_metrics = (_linear_twin(spec, law.matrices, law.reads_v_tip, reference, options, t, ref,
+                                        inputs.feedforward) if twin else ({}, {}))
     metrics = (manoeuvre_metrics(t, theta, v_tip, tau, reference.start_rad, reference.target_rad,
                                  reference.end_time_s) if n > 1 else {})
     stable = trace.failed_at is None
@@ -300,7 +326,8 @@ def _finish(run, inputs, trace, linear_twin):
                      lin_metrics, stable, message=message, reference_spec=reference, options=options,
                      info={"timestep_s": arm.timestep_s, "substeps": inputs.substeps, "segments": arm.segments,
                            "integrator": mujoco.mjtIntegrator(arm.model.opt.integrator).name[6:].lower()},
-                     controller_signals=trace.signals)
+                     controller_signals=trace.signals,
+                     feedforward=None if inputs.feedforward is None else inputs.feedforward[:n])
 
 
 def with_linear_twin(result: RunResult, spec, controller) -> RunResult:
@@ -313,20 +340,25 @@ def with_linear_twin(result: RunResult, spec, controller) -> RunResult:
     if len(t) < 2 or not isinstance(law, LinearLaw):
         return result
     law = fresh_law(law, 1.0 / options.rate_hz)
-    linear, metrics = _linear_twin(spec, law.matrices, law.reads_v_tip, reference, options, t, result.reference)
+    linear, metrics = _linear_twin(spec, law.matrices, law.reads_v_tip, reference, options, t, result.reference,
+                                   result.feedforward)
     return dataclasses.replace(result, linear=linear, linear_metrics=metrics)
 
 
-def _linear_twin(spec, Kd, measures_v_tip, reference, options, t, ref):
-    """The FEM plant under the same sampled controller, reference, disturbance and delay."""
+def _linear_twin(spec, Kd, measures_v_tip, reference, options, t, ref, feedforward=None):
+    """The FEM plant under the same sampled controller, reference, disturbance, feedforward and
+    delay (the feedforward, planned ahead, is not delayed: it enters as the disturbance does)."""
     from .fem import arm_fem          # here: the FEM (and scipy) load only when a twin is asked for
 
     with np.errstate(over="ignore", invalid="ignore"):           # an unstable twin grows to inf: reported
         fem = arm_fem(spec, reference.start_rad)
         theta_l, v_l, tau_l = simulate_sampled_loop(fem.state_matrices(), Kd, ref, t[1] - t[0],
                                                     reference.start_rad, measures_v_tip,
-                                                    disturbance=options.disturbance_torque(t),
+                                                    disturbance=options.disturbance_torque(t) + (
+                                                        0.0 if feedforward is None else feedforward[:len(t)]),
                                                     delay_samples=options.delay_samples)
+        if feedforward is not None:                           # the motors' torque: feedback + feedforward
+            tau_l = tau_l + feedforward[:len(t)]
         metrics = manoeuvre_metrics(t, theta_l, v_l, tau_l, reference.start_rad, reference.target_rad,
                                     reference.end_time_s)
     return {"theta": theta_l, "v_tip": v_l, "torque": tau_l}, metrics

@@ -71,7 +71,7 @@ def test_a_seeded_reset_gives_the_same_episode_bit_for_bit(env):
     np.testing.assert_array_equal(runs[0], runs[1])
 
 
-@pytest.mark.parametrize("case", ["moves-005", "delay-000", "rate-500-000", "disturbance-000", "limits-000"])
+@pytest.mark.parametrize("case", ["moves-005", "delay-000", "rate-500-000", "disturbance-000", "steps-000"])
 def test_the_recommended_controller_as_a_policy_is_the_engines_run_to_the_bit(env, case):
     ep = _episode(env, case, ControllerPolicy(RECOMMENDED))
     c = env.unwrapped.episode.case

@@ -75,7 +75,8 @@ def _result(stable=True, settle_at=0.5, peak=0.1):
     return types.SimpleNamespace(reference_spec=types.SimpleNamespace(end_time_s=0.2),
                                  options=types.SimpleNamespace(disturbance=None), reference=ref,
                                  theta=ref - err[:, None], time_s=t, v_tip=np.zeros(t.size),
-                                 torque=np.full((t.size, 2), peak), linear=None, stable=stable, message="diverged")
+                                 torque=np.full((t.size, 2), peak), linear=None, stable=stable, message="diverged",
+                                 feedforward=None)
 
 
 @pytest.mark.parametrize("kw,limit,success", [

@@ -67,7 +67,7 @@ def _late_disturbance_warning(args):
     return None
 
 
-def _run_one(spec, arm, K, record, args, reference, out, recorder=None):
+def _run_one(spec, arm, K, record, args, reference, out, recorder=None, feedforward=None):
     from ..errors import SimulationDiverged
     from ..sim import RunOptions, run_closed_loop
 
@@ -81,7 +81,7 @@ def _run_one(spec, arm, K, record, args, reference, out, recorder=None):
     # With a recording process, the linear twin is computed there, beside the recording.
     twin_there = recorder is not None and bool(out) and hasattr(K, "A")    # a general law has no twin
     try:
-        result = run_closed_loop(spec, arm, K, reference, options, linear_twin=not twin_there)
+        result = run_closed_loop(spec, arm, K, reference, options, linear_twin=not twin_there, feedforward=feedforward)
         error = None
     except SimulationDiverged as exc:
         result, error = exc.trace, exc
@@ -105,7 +105,8 @@ def _reference_from_args(spec, args):
 
     start = args.start or spec.initial_angles_rad
     target = args.target or (start[0] + math.radians(30), start[1] + math.radians(30))
-    return Reference(tuple(start), tuple(target), args.profile, args.move_time)
+    profile = "septic" if args.profile == "optimal" else args.profile      # optimal: planned in _planned
+    return Reference(tuple(start), tuple(target), profile, args.move_time)
 
 
 def _cmd_run(args):
@@ -139,16 +140,32 @@ def _run_command(args, recorder):
     arm = MujocoArm.from_spec(spec, args.segments)
     reference = _reference_from_args(spec, args)
     linear = hasattr(K, "A")                # a state space; a general control law has no linear form
-    if args.shaper != "none" and not linear:
+    if args.shaper not in (None, "none") and not linear:
         raise SpecError(f"--shaper {args.shaper}: the shaper is designed on the closed loop's linear model, and "
                         f"{args.controller!r} is a control law without one; run it with --shaper none")
-    if args.shaper != "none":
-        from ..shaping import ShapedReference, closed_loop_modes, design_shaper
+    import dataclasses
 
-        at = reference.start_rad if args.shaper_at == "start" else reference.target_rad
-        modes = closed_loop_modes(spec, K.to_statespace() if hasattr(K, "to_statespace") else K, args.rate, at,
-                                  args.delay_samples)[:args.shaper_modes]
-        reference = ShapedReference(reference, design_shaper(args.shaper, modes))
+    from ..two_dof import TwoDof
+
+    plan = TwoDof.from_record(record) if linear else TwoDof()          # the controller's own, if it has one
+    plan = dataclasses.replace(plan, **{k: getattr(args, k) for k in ("shaper", "shaper_modes", "shaper_at",
+                                                                        "feedforward") if getattr(args, k) is not None})
+    planned = None
+    if args.profile == "optimal":
+        if args.torque_limit is None:
+            raise SpecError("--profile optimal: plans the fastest move within the motor budget; give it with "
+                            "--torque-limit NM")
+        if not linear:
+            raise SpecError(f"--profile optimal: the move is planned on the linear loop, and {args.controller!r} is a "
+                            f"control law without one")
+        from ..planning import plan_move
+
+        planned = plan_move(spec, K, reference.start_rad, reference.target_rad, args.torque_limit, args.rate,
+                            args.delay_samples, "septic", plan if plan.active else None,
+                            min_move_time_s=args.move_time_min)
+        reference, feedforward = planned.reference, planned.feedforward
+    else:
+        reference, feedforward = plan.apply(spec, K, reference, args.rate, args.delay_samples)
     out = args.out or f"runs/{controller_id(args.controller)}.rrd"
     from ..atomic import check_destination
 
@@ -159,7 +176,7 @@ def _run_command(args, recorder):
     late = _late_disturbance_warning(args)
     if late:
         print(f"flexsim run: {late}", file=sys.stderr)
-    result, error = _run_one(spec, arm, K, record, args, reference, out, recorder)
+    result, error = _run_one(spec, arm, K, record, args, reference, out, recorder, feedforward)
     linear_ok = _linear_loop_stable(spec, K, args, reference) if linear else None
     # stable: the MuJoCo run stayed the arm's for its whole length AND the sampled linear loop is
     # stable at the start and the target; both said apart
@@ -170,16 +187,18 @@ def _run_command(args, recorder):
                **{k: result.metrics.get(k) for k in ("theta1", "theta2", "tip", "torque")},
                "linear": result.linear_metrics, "warning": warning,
                "reference": {"end_s": reference.end_time_s, "added_s": getattr(reference, "added_s", 0.0),
-                             "shaper": reference.shaper.to_dict() if hasattr(reference, "shaper") else None}}
+                             "shaper": reference.shaper.to_dict() if hasattr(reference, "shaper") else None,
+                             "feedforward": feedforward.to_dict() if feedforward is not None else None,
+                             "planned": planned.to_dict() if planned is not None else None}}
     if args.json:
         _print_json(summary)
         return _report_error("run", error)
     head = (f"{record.get('name', args.controller)} on MuJoCo ({arm.segments} segments, {args.rate:g} Hz control, "
             f"{result.info.get('substeps', '?')} physics steps per sample)")
-    return _report_run("run", head, result, reference, out, error)
+    return _report_run("run", head, result, reference, out, error, planned)
 
 
-def _report_run(command, head, result, reference, out, error):
+def _report_run(command, head, result, reference, out, error, planned=None):
     """The human-readable end of `run` and `demo`: what moved, the metrics, where the recording is."""
     deg = lambda v: ", ".join(f"{math.degrees(a):.1f}" for a in v)  # noqa: E731
     print(f"{head}: {reference.profile} from ({deg(reference.start_rad)}) deg to ({deg(reference.target_rad)}) deg"
@@ -188,6 +207,11 @@ def _report_run(command, head, result, reference, out, error):
         modes = ", ".join(f"{w:.3g} rad/s (ζ {z:.3g})" for w, z in reference.shaper.modes)
         print(f"  shaped ({reference.shaper.kind}) for the closed-loop mode(s) {modes}: +{reference.added_s:.3f} s, "
               f"the reference ends at {reference.end_time_s:.3f} s")
+    if result.feedforward is not None:
+        print(f"  rigid inverse-dynamics feedforward: peak {abs(result.feedforward).max():.3g} N·m")
+    if planned is not None:
+        print(f"  planned within {planned.budget_nm:g} N·m: a {planned.move_time_s:.3f} s move (the linear loop's peak "
+              f"{planned.peak_torque_nm:.3g} N·m)")
     if result.metrics:
         print(_metrics_table(result.metrics, result.linear_metrics))
     print(f"recording: {out}\n  open it on a desktop with: flexsim view {out}   (or: rerun {out})")
@@ -231,17 +255,23 @@ def _register_run(add):
                         "a flexsim ControlLaw or a function f(t_s, measured) -> torques)")
     p.add_argument("--start", type=_angles, metavar="A,B", help="start angles (default: spec's initial angles)")
     p.add_argument("--target", type=_angles, metavar="A,B", help="target angles, rad or deg suffix (default start + 30deg each)")
-    p.add_argument("--profile", choices=["step", "quintic", "septic"], default="quintic",
-                   help="reference (default quintic; septic: zero jerk at both ends too)")
+    p.add_argument("--profile", choices=["step", "quintic", "septic", "optimal"], default="quintic",
+                   help="reference (default quintic; septic: zero jerk at both ends too; optimal: the fastest septic "
+                        "move the linear loop keeps within --torque-limit, planned with the controller's feedforward)")
     p.add_argument("--move-time", type=_move_time, default=1.0, metavar="T", help="move time in s (default 1)")
-    p.add_argument("--shaper", choices=["none", "zv", "zvd", "zvdd", "ei"], default="none",
+    p.add_argument("--move-time-min", type=_move_time, default=0.05, metavar="T",
+                   help="--profile optimal: the shortest move the plan may choose, s (default 0.05)")
+    p.add_argument("--shaper", choices=["none", "zv", "zvd", "zvdd", "ei"], default=None,
                    help="shape the reference for the closed loop's rigid modes (the controller on the spec's FEM, "
-                        "with its payload; default none)")
-    p.add_argument("--shaper-at", choices=["start", "target"], default="start",
+                        "with its payload; default: the controller file's own two_dof rule, else none)")
+    p.add_argument("--shaper-at", choices=["start", "target"], default=None,
                    help="the configuration whose closed-loop modes the shaper is designed for (default start)")
-    p.add_argument("--shaper-modes", type=_positive_int, default=1, metavar="N",
+    p.add_argument("--shaper-modes", type=_positive_int, default=None, metavar="N",
                    help="shape for the N slowest closed-loop modes (default 1: the slowest carries the ringing; "
                         "each more adds half its period)")
+    p.add_argument("--feedforward", choices=["none", "rigid"], default=None,
+                   help="rigid: add the rigid arm's inverse-dynamics torque of the (shaped) reference (default: the "
+                        "controller file's own rule, else none)")
     _add_run_options(p)
     p.add_argument("--out", type=_path, metavar="FILE.rrd", help="recording (default runs/CONTROLLER.rrd)")
     p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
@@ -288,7 +318,11 @@ def _cmd_demo(args):
     from ..atomic import check_destination
 
     check_destination(args.out)
-    result, error = _run_one(spec, arm, K, record, args, reference, args.out)
+    from ..two_dof import TwoDof
+
+    plan = TwoDof.from_record(record) if hasattr(K, "A") else TwoDof()
+    reference, feedforward = plan.apply(spec, K, reference, args.rate, getattr(args, "delay_samples", 0))
+    result, error = _run_one(spec, arm, K, record, args, reference, args.out, feedforward=feedforward)
     head = f"demo: {record['name']} controller ({record.get('method')}) on the nonlinear MuJoCo arm {spec.name}"
     return _report_run("demo", head, result, reference, args.out, error)
 

@@ -44,6 +44,8 @@ def summary_rows(rows):
                     "unsettled": sum(r.get("settling_time_s") is None and not r.get("diverged") for r in sel),
                     "final_error_worst_rad": max(vals("final_error_rad"), default=None),
                     "residual_tip_worst_m": max(vals("residual_tip_m"), default=None),
+                    "tip_peak_worst_m": max(vals("tip_peak_m"), default=None),
+                    "added_worst_s": max(vals("reference_added_s"), default=None),
                     "peak_torque_nm": max(vals("peak_torque_nm"), default=None),
                     "energy_median": statistics.median(vals("energy_n2m2s")) if vals("energy_n2m2s") else None})
     return out
@@ -51,7 +53,8 @@ def summary_rows(rows):
 
 def report_markdown(rows, suite: Suite, fast=None, files=()) -> str:
     """Per controller and scenario family: success rate, settling (median, worst), final error,
-    residual tip vibration, peak torque, control energy; ``fast``: the list of
+    residual tip vibration, tip deflection during the move, the time reference shaping added, peak
+    torque, control energy; ``fast``: the list of
     :func:`~flexsim.evaluation.runner.fast_path_error` results, if measured."""
     lines = [f"# Evaluation of suite {suite.name!r} ({len(suite.cases)} cases per controller)", ""]
     for e in fast or ():
@@ -63,14 +66,16 @@ def report_markdown(rows, suite: Suite, fast=None, files=()) -> str:
         lines += ["The fast path adds numerical damping ζ ≈ hω/2 to every mode: not for free vibration.", ""]
     lines += ["Diverged runs (MuJoCo reset, NaN, runaway tip or joint) are counted apart and feed no other column.", "",
               "| controller | family | success | diverged | settling median (s) | settling worst (s) | final error worst "
-              "(rad) | residual tip worst (mm) | peak torque (N·m) | energy median (N²·m²·s) |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+              "(rad) | residual tip worst (mm) | tip during the move, worst (mm) | shaping added, worst (s) | "
+              "peak torque (N·m) | energy median (N²·m²·s) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in summary_rows(rows):
         worst = f"{s['unsettled']} not settled" if s["unsettled"] else _fmt(s["settling_worst_s"])
         tip = None if s["residual_tip_worst_m"] is None else 1e3 * s["residual_tip_worst_m"]
         lines.append(f"| {s['controller']} | {s['family'] or '**all**'} | {s['success']}/{s['cases']} | {s['diverged']} | "
                      f"{_fmt(s['settling_median_s'])} | {worst} | {_fmt(s['final_error_worst_rad'])} | {_fmt(tip)} | "
-                     f"{_fmt(s['peak_torque_nm'])} | {_fmt(s['energy_median'])} |")
+                     f"{_fmt(None if s['tip_peak_worst_m'] is None else 1e3 * s['tip_peak_worst_m'])} | "
+                     f"{_fmt(s['added_worst_s'])} | {_fmt(s['peak_torque_nm'])} | {_fmt(s['energy_median'])} |")
     if files:
         lines += ["", "Files: " + ", ".join(f"[{Path(f).name}]({Path(f).as_posix()})" for f in files)]
     return "\n".join(lines) + "\n"

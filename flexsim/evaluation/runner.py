@@ -39,8 +39,9 @@ SETTLE_TOL_RAD = 1.7e-4
 
 #: Version of what a row means; part of every row's key, so a resumed evaluation never mixes rows
 #: of two meanings. 2: under a torque budget success means stable and settled with the torque
-#: clipped at the budget (``time_at_limit_s`` says how long), not "never touched the budget".
-ROW_VERSION = 3
+#: clipped at the budget (``time_at_limit_s`` says how long), not "never touched the budget". 4: a row
+#: says when its (shaped) reference ends and what shaping added, and whether a feedforward ran.
+ROW_VERSION = 4
 
 from .fast_path import FAST_TIMESTEP_S  # noqa: E402  (the fast path's timestep, used by _arm)
 
@@ -81,11 +82,38 @@ def case_run(controller_path, case: Case, arm_spec_path, fast=False):
     and options)."""
     from ..controller_files import check_rate
     from ..sim import ClosedLoopRun
+    from ..two_dof import TwoDof
 
     K, record = _controller(str(controller_path))
     check_rate(record, case.rate_hz)
     spec, arm, ref, options = case_setting(case, arm_spec_path, fast)
-    return ClosedLoopRun(spec, arm, K, ref, options)
+    plan = TwoDof.from_record(record) if hasattr(K, "A") else TwoDof()
+    ff = None
+    known = _known_arm(str(arm_spec_path), case.payload_kg)    # the nominal arm with the case's payload
+    if case.profile == "optimal":    # the fastest move within the budget, planned for this controller
+        from ..errors import SpecError
+        from ..planning import plan_move
+
+        if not hasattr(K, "A"):
+            raise SpecError(f"case {case.case_id}: a planned move ('optimal') is planned on the linear loop; "
+                            f"{controller_id(controller_path)} is a control law without a linear form")
+        planned = plan_move(known, K, ref.start_rad, ref.target_rad, case.torque_limit_nm, case.rate_hz,
+                            case.delay_samples, "septic", plan if plan.active else None,
+                            min_move_time_s=case.move_time_s)
+        ref, ff = planned.reference, planned.feedforward
+    elif plan.active:
+        ref, ff = plan.apply(known, K, ref, case.rate_hz, case.delay_samples)
+    return ClosedLoopRun(spec, arm, K, ref, options, ff)
+
+
+@functools.lru_cache(maxsize=32)
+def _known_arm(spec_path, payload_kg):
+    """What a two-degree-of-freedom controller knows of a case's arm: the nominal spec, the payload."""
+    from ..loop_analysis import arm_variant
+    from ..spec import load_arm_spec
+
+    spec = load_arm_spec(spec_path)
+    return spec if payload_kg is None else arm_variant(spec, payload_kg, 1.0)
 
 
 def case_setting(case: Case, arm_spec_path, fast=False):
@@ -100,7 +128,10 @@ def case_setting(case: Case, arm_spec_path, fast=False):
     options = RunOptions(duration_s=case.duration_s, rate_hz=case.rate_hz, noise_std_rad=case.noise_std_rad,
                          seed=case.seed, torque_limit_nm=case.torque_limit_nm, disturbance=dist,
                          delay_samples=case.delay_samples, shape_every=10**9)
-    ref = Reference(tuple(case.start_rad), tuple(case.target_rad), case.profile, case.move_time_s)
+    # an 'optimal' case is planned per controller (case_run); without one, its septic shape at the
+    # family's move time stands in (the Gymnasium environment)
+    ref = Reference(tuple(case.start_rad), tuple(case.target_rad),
+                    "septic" if case.profile == "optimal" else case.profile, case.move_time_s)
     return spec, arm, ref, options
 
 
@@ -142,10 +173,12 @@ def _row_values(case, r):
     ref, dist = r.reference_spec, r.options.disturbance
     limit = case.torque_limit_nm
     row = dict(error=None if r.stable else r.message, stable=bool(r.stable), diverged=not r.stable,
-               diverged_at_s=None if r.stable else (float(len(r.time_s)) / case.rate_hz))
+               diverged_at_s=None if r.stable else (float(len(r.time_s)) / case.rate_hz),
+               reference_end_s=float(ref.end_time_s), reference_added_s=float(getattr(ref, "added_s", 0.0)),
+               feedforward=r.feedforward is not None)
     if not r.stable:
         row.update(within_limits=False, time_at_limit_s=None, settled=False, settling_time_s=None,
-                   final_error_rad=None, residual_tip_m=None, peak_torque_nm=None, energy_n2m2s=None,
+                   final_error_rad=None, residual_tip_m=None, tip_peak_m=None, peak_torque_nm=None, energy_n2m2s=None,
                    linear_final_error_rad=None, success=False)
         return row
     err = np.abs(r.reference - r.theta)
@@ -162,6 +195,7 @@ def _row_values(case, r):
         settling_time_s=None if settle is None else settle - end,
         final_error_rad=float(err[-1].max()) if len(err) else None,
         residual_tip_m=float(np.abs(r.v_tip[r.time_s > end]).max()) if np.any(r.time_s > end) else None,
+        tip_peak_m=float(np.abs(r.v_tip).max()) if len(r.v_tip) else None,
         peak_torque_nm=peak,
         energy_n2m2s=float(np.sum(r.torque**2) / case.rate_hz),
         linear_final_error_rad=(float(np.abs(r.reference[-1] - r.linear["theta"][-1]).max())

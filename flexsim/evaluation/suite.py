@@ -140,8 +140,12 @@ def suite_from_dict(data, source=None, root=PROJECT_ROOT) -> Suite:
             raise SpecError(f"{_where(source, fname, 'kind')} = {kind!r}: one of {', '.join(map(repr, _KINDS))}")
         kinds[fname] = kind
         profile = fam.get("profile", "quintic")
-        if profile not in ("quintic", "step"):
-            raise SpecError(f"{_where(source, fname, 'profile')} = {profile!r}: 'quintic' or 'step'")
+        if profile not in ("quintic", "step", "septic", "optimal"):
+            raise SpecError(f"{_where(source, fname, 'profile')} = {profile!r}: 'quintic', 'septic', 'step' or "
+                            f"'optimal' (the fastest septic move within torque_limit_nm, planned per controller)")
+        if profile == "optimal" and fam.get("torque_limit_nm") is None:
+            raise SpecError(f"{_where(source, fname, 'profile')} = 'optimal': a planned move needs the family's "
+                            f"torque_limit_nm (the budget it is planned within)")
         move_time = _num(_where(source, fname, "move_time_s"), fam.get("move_time_s", 1.0), 0, 600, low_open=True)
         fdur = _num(_where(source, fname, "duration_s"), fam.get("duration_s", duration), 0, 600, low_open=True)
         noise = _num(_where(source, fname, "noise_std_rad"), fam.get("noise_std_rad", 0.0), 0, 0.1)

@@ -1,0 +1,48 @@
+"""``flexsim shape``: a two-degree-of-freedom controller — a copy of a controller file whose record
+carries its reference shaping and feedforward rule (:mod:`flexsim.two_dof`)."""
+
+from __future__ import annotations
+
+from ..errors import SpecError
+from ._common import _path, _positive_int
+
+
+def _cmd_shape(args):
+    from pathlib import Path
+
+    from ..atomic import check_destination
+    from ..controller_files import is_reference, load_controller, save_controller
+    from ..two_dof import TwoDof
+
+    if is_reference(args.controller):
+        raise SpecError(f"--controller {args.controller!r}: give a controller file; an object's shaping is passed "
+                        f"to flexsim run (--shaper, --feedforward)")
+    plan = TwoDof(args.shaper, args.shaper_modes, args.shaper_at, args.feedforward)
+    if not plan.active:
+        raise SpecError("--shaper none --feedforward none: nothing to add; name a shaper or a feedforward")
+    K, record = load_controller(args.controller)
+    out = Path(args.out)
+    check_destination(out)
+    check_destination(out.with_suffix(".json"))
+
+    from types import SimpleNamespace
+
+    save_controller(out, SimpleNamespace(controller=K, record=dict(record, name=out.stem, two_dof=plan.to_dict(),
+                                                                   feedback_from=str(args.controller))))
+    print(f"{out}: {record.get('name')} with its reference shaped ({plan.shaper}, {plan.shaper_modes} mode(s) at the "
+          f"move's {plan.shaper_at}) and {plan.feedforward} feedforward, designed per move")
+    return 0
+
+
+def register(add):
+    """Add ``shape``: ``add(name, help)`` returns a subparser."""
+    p = add("shape", "Make a two-degree-of-freedom controller: a copy of a controller file that shapes its "
+                     "reference and feeds forward (run, evaluate and the linear twin apply it).")
+    p.add_argument("--controller", required=True, metavar="F", help="the feedback controller file (.npz)")
+    p.add_argument("--shaper", choices=["none", "zv", "zvd", "zvdd", "ei"], default="zv")
+    p.add_argument("--shaper-modes", type=_positive_int, default=1, metavar="N",
+                   help="the N slowest closed-loop modes (default 1)")
+    p.add_argument("--shaper-at", choices=["start", "target"], default="start")
+    p.add_argument("--feedforward", choices=["none", "rigid"], default="rigid")
+    p.add_argument("--out", type=_path, required=True, metavar="FILE.npz")
+    p.set_defaults(func=_cmd_shape)

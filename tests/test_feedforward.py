@@ -1,0 +1,130 @@
+"""Feedforward, two-degree-of-freedom controllers and moves planned within the motor budget.
+
+MuJoCo is the truth: the rigid feedforward equals its inverse dynamics with the links held
+straight; a planned move's torque on the nonlinear arm stays within the budget it was planned for."""
+
+import json
+import math
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from flexsim.cli import main
+from flexsim.controller_files import load_controller, read_controller
+from flexsim.errors import SpecError
+from flexsim.evaluation.suite import suite_from_dict
+from flexsim.feedforward import RigidArmModel
+from flexsim.loop_analysis import arm_variant
+from flexsim.mujoco_arm import MujocoArm
+from flexsim.planning import plan_move
+from flexsim.shaping import ShapedReference, zv
+from flexsim.sim import Reference, RunOptions, run_closed_loop
+from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+from flexsim.two_dof import TwoDof
+
+ROOT = Path(__file__).resolve().parent.parent
+RECOMMENDED = ROOT / "controllers" / "recommended.npz"
+
+
+@pytest.fixture(scope="module")
+def motors():
+    return load_arm_spec(MOTORS_ARM_SPEC_PATH)
+
+
+@pytest.fixture(scope="module")
+def arm(motors):
+    return MujocoArm.from_spec(motors)
+
+
+def test_rigid_feedforward_is_mujocos_inverse_dynamics_with_the_links_straight(motors):
+    spec = arm_variant(motors, 0.2, 1.0, 3e-4, 1.1)            # payload, hub and rotors all in it
+    arm = MujocoArm.from_spec(spec, 4)
+    m, d = arm.model, mujoco.MjData(arm.model)
+    dofs = [int(m.jnt_dofadr[m.joint(j).id]) for j in ("shoulder", "elbow")]
+    model = RigidArmModel.from_spec(spec)
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        th, qd, qdd = rng.uniform(-3, 3, 2), rng.normal(0, 2, 2), rng.normal(0, 5, 2)
+        d.qpos[:], d.qvel[:], d.qacc[:] = 0.0, 0.0, 0.0
+        d.qpos[arm.shoulder], d.qpos[arm.elbow] = th
+        d.qvel[dofs], d.qacc[dofs] = qd, qdd
+        mujoco.mj_inverse(m, d)
+        np.testing.assert_allclose(model.torque(th, qd, qdd)[0], d.qfrc_inverse[dofs], rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("profile", ["quintic", "septic", "shaped"])
+def test_reference_derivatives_are_the_references_own(profile):
+    base = Reference((0.1, -0.3), (0.9, 0.4), "septic" if profile == "septic" else "quintic", 0.8)
+    ref = ShapedReference(base, zv(17.5, 0.2)) if profile == "shaped" else base
+    t = np.linspace(0.01, ref.end_time_s + 0.1, 400)
+    h = 1e-5
+    r, v, a = ref.derivatives(t)
+    np.testing.assert_allclose(v, (ref(t + h) - ref(t - h)) / (2 * h), atol=1e-6)
+    np.testing.assert_allclose(a, (ref(t + h) - 2 * ref(t) + ref(t - h)) / h**2, atol=2e-3)
+    with pytest.raises(SpecError, match="step"):
+        Reference((0, 0), (1, 1), "step").derivatives(t)
+
+
+def test_feedforward_takes_what_the_shaper_leaves_on_mujoco(motors, arm):
+    """0 → (30°, 30°) in 1 s, recommended controller: the ZV-shaped move rings less with the rigid
+    feedforward (the feedback no longer has to supply the move's torque)."""
+    K, _ = load_controller(RECOMMENDED)
+    base = Reference((0.0, 0.0), (math.radians(30), math.radians(30)), "quintic", 1.0)
+    residual = {}
+    for ff in ("none", "rigid"):
+        ref, feedforward = TwoDof(shaper="zv", feedforward=ff).apply(motors, K, base, 1000.0)
+        r = run_closed_loop(motors, arm, K, ref, RunOptions(duration_s=2.2), feedforward=feedforward)
+        residual[ff] = float(np.abs(r.v_tip[r.time_s > ref.end_time_s]).max())
+        assert np.abs(r.reference[-1] - r.theta[-1]).max() < 1.7e-4
+        if feedforward is not None:                              # the twin has it too
+            np.testing.assert_allclose(r.linear["torque"], r.torque, atol=0.02)
+    assert residual["rigid"] < 0.6 * residual["none"] and residual["rigid"] < 2e-5
+
+
+def test_a_planned_move_stays_within_its_budget_on_mujoco_and_settles(motors, arm):
+    K, _ = load_controller(RECOMMENDED)
+    start, target = (0.0, 0.0), (math.radians(60), math.radians(60))
+    plan = plan_move(motors, K, start, target, 0.2)
+    r = run_closed_loop(motors, arm, K, plan.reference, RunOptions(duration_s=2.5), feedforward=plan.feedforward)
+    assert np.abs(r.torque).max() <= 0.2                           # unclipped, on the nonlinear arm
+    assert np.abs(r.reference[-1] - r.theta[-1]).max() < 1.7e-4
+    floor = plan_move(motors, K, start, target, 0.2, min_move_time_s=1.1 * plan.move_time_s)
+    assert floor.move_time_s == pytest.approx(1.1 * plan.move_time_s)       # a floor above the plan is kept
+    again = plan_move(motors, K, start, target, 0.2, min_move_time_s=0.9 * plan.move_time_s)
+    assert again.move_time_s == pytest.approx(plan.move_time_s, rel=3e-3)    # below it, the same least time
+    with pytest.raises(SpecError, match="within 0.2 N·m even in 0.3 s"):
+        plan_move(motors, K, start, target, 0.2, max_move_time_s=0.3)   # none that fast: refused, by name
+
+
+def test_shape_writes_a_two_dof_file_that_run_applies_and_flags_override(tmp_path, capsys):
+    out = tmp_path / "rec_zv.npz"
+    assert main(["shape", "--controller", str(RECOMMENDED), "--shaper", "zv", "--feedforward", "rigid",
+                 "--out", str(out)]) == 0
+    capsys.readouterr()
+    K, record = read_controller(out)
+    assert TwoDof.from_record(record) == TwoDof(shaper="zv", feedforward="rigid")
+    args = ["run", "--controller", str(out), "--start", "0,0", "--target", "10deg,10deg", "--duration", "1.5",
+            "--out", str(tmp_path / "r.rrd"), "--json"]
+    assert main(args) == 0
+    own = json.loads(capsys.readouterr().out)["reference"]
+    assert own["shaper"]["kind"] == "zv" and own["feedforward"]["kind"] == "rigid" and own["added_s"] > 0.1
+    assert main(args + ["--shaper", "none", "--feedforward", "none"]) == 0
+    plain = json.loads(capsys.readouterr().out)["reference"]
+    assert plain["shaper"] is None and plain["feedforward"] is None and plain["added_s"] == 0.0
+
+
+def test_planned_suite_cases_succeed_within_their_budget_and_say_when_the_move_ends(tmp_path):
+    from flexsim.evaluation import evaluate
+
+    fam = {"name": "limits", "kind": "move", "profile": "optimal", "move_time_s": 0.5,
+           "moves_deg": [[[0, 0], [60, 60]]], "torque_limit_nm": 0.2}
+    suite = suite_from_dict({"suite": {"name": "planned", "arm_spec": "models/two_link_motors.toml", "duration_s": 2.5},
+                             "family": [fam]}, source=str(ROOT / "s.toml"))
+    row, = evaluate([str(RECOMMENDED)], suite, tmp_path / "out")
+    assert row["success"] and row["within_limits"] and row["feedforward"]
+    assert 0.5 < row["reference_end_s"] < 1.0 and row["peak_torque_nm"] <= 0.2
+    with pytest.raises(SpecError, match="torque_limit_nm"):
+        suite_from_dict({"suite": {"name": "x", "arm_spec": "models/two_link_motors.toml"},
+                         "family": [dict(fam, torque_limit_nm=None)]}, source="s.toml")
