@@ -29,7 +29,7 @@ import flexsim.envs  # noqa: F401  (registers the environment)
 from flexsim.control_laws import ControlLaw, LinearLaw
 from flexsim.controller_files import read_controller
 from flexsim.envs.policy import ControllerPolicy
-from flexsim.evaluation.runner import case_run
+from flexsim.evaluation.cases import case_run
 from flexsim.lockstep import run_lockstep
 from flexsim.sim import ClosedLoopRun, prepare_run
 

@@ -41,7 +41,8 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from flexsim.evaluation import evaluate, fast_path_error  # noqa: E402
-from flexsim.evaluation.runner import case_run, run_cases  # noqa: E402
+from flexsim.evaluation.cases import case_run  # noqa: E402
+from flexsim.evaluation.runner import run_cases  # noqa: E402
 from flexsim.evaluation.suite import suite_from_dict  # noqa: E402
 from flexsim.resources import PROJECT_ROOT  # noqa: E402
 from flexsim.sim import prepare_run, run_closed_loops  # noqa: E402

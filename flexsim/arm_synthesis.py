@@ -216,11 +216,13 @@ def synthesize_collocated(spec: ArmSpec, method: str, rate_hz=DEFAULT_RATE_HZ, k
 
     ``pd``: τ = kp e + kd s e/(s/pole + 1) per joint; without ``kd_nms_rad``, kd is tuned for the
     largest first-mode damping of the nominal loop sampled at ``rate_hz``.
-    ``tuned``: :func:`flexsim.collocated.tune_over_grid` on the spec's full-order FEM over the
+    ``tuned``: :func:`flexsim.collocated_tuning.tune_over_grid` on the spec's full-order FEM over the
     θ2 × payload × E grid, sampled at ``rate_hz``; refused unless every grid point meets the
     targets.
     """
-    from .collocated import PlantSet, collocated_controller, pd_controller, tune_over_grid, tune_pd
+    from . import collocated_tuning
+    from .collocated import collocated_controller, pd_controller
+    from .collocated_tuning import PlantSet, tune_pd
 
     if method not in COLLOCATED_METHODS:
         raise SpecError(f"method {method!r}: must be one of {', '.join(COLLOCATED_METHODS)}")
@@ -234,7 +236,7 @@ def synthesize_collocated(spec: ArmSpec, method: str, rate_hz=DEFAULT_RATE_HZ, k
                                     f"{rate_hz:g} Hz (kp and pole held)"}
         K, gains = pd_controller(kp_nm_rad, kd_nms_rad, pole_rad_s)
     else:
-        gains, info = tune_over_grid(spec, rate_hz, progress=progress)
+        gains, info = collocated_tuning.tune_over_grid(spec, rate_hz, progress=progress)
         if not info["grid_met"]:
             misses = info["rounds"][-1]["grid_misses"]
             raise SynthesisError(f"tuned: after {len(info['rounds'])} rounds {len(misses)} grid points still miss a "

@@ -15,7 +15,7 @@ from gymnasium.utils.env_checker import check_env
 import flexsim.envs  # noqa: F401
 from flexsim.envs.policy import ControllerPolicy
 from flexsim.errors import SpecError
-from flexsim.evaluation.runner import case_run
+from flexsim.evaluation.cases import case_run
 from flexsim.sim import run_closed_loops
 
 ROOT = Path(__file__).resolve().parent.parent

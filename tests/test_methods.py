@@ -53,3 +53,36 @@ def test_a_registered_toy_method_is_synthesized_and_its_options_checked(toy, tmp
     assert "--terms does not apply to --method toy (its options: --reads)" in capsys.readouterr().err
     with pytest.raises(Exception, match="registered twice"):
         methods.register(toy)
+
+
+@pytest.fixture
+def ring_family():
+    """A toy scenario family: moves from one configuration out to a ring of targets."""
+    import math
+
+    from flexsim.evaluation import suite
+
+    @suite.family_kind("ring", keys=("centre_deg", "radius_deg", "points"))
+    def _ring(fam, where):
+        c = fam.get("centre_deg", [0, 0])
+        r, n = fam.get("radius_deg", 10), fam.get("points", 4)
+        start = tuple(math.radians(x) for x in c)
+        return [(start, (math.radians(c[0] + r * math.cos(2 * math.pi * k / n)),
+                         math.radians(c[1] + r * math.sin(2 * math.pi * k / n)))) for k in range(n)], None
+    yield
+    del suite.FAMILY_KINDS["ring"]
+
+
+def test_a_registered_toy_family_expands_with_the_common_keys_parsed_once(ring_family):
+    from flexsim.evaluation.suite import suite_from_dict
+
+    s = suite_from_dict({"suite": {"name": "toy", "arm_spec": "models/two_link_motors.toml"},
+                         "family": [{"name": "ring", "kind": "ring", "centre_deg": [30, 60], "radius_deg": 5,
+                                     "points": 3, "draws": 2, "payload_kg": [0, 0.1], "noise_std_rad": 1e-5}]},
+                        source="s.toml")
+    assert [c.case_id for c in s.cases] == [f"ring-{k:03d}" for k in range(6)] and s.kinds == {"ring": "ring"}
+    assert all(c.noise_std_rad == 1e-5 and 0 <= c.payload_kg <= 0.1 for c in s.cases)
+    assert len({c.payload_kg for c in s.cases}) == 6                      # drawn per case
+    with pytest.raises(Exception, match="'ring'"):                      # the kind is offered by name
+        suite_from_dict({"suite": {"arm_spec": "models/two_link_motors.toml"},
+                         "family": [{"name": "x", "kind": "nope"}]}, source="s.toml")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-from flexsim.evaluation.runner import SETTLE_TOL_RAD, _settle_time
+from flexsim.evaluation.rows import SETTLE_TOL_RAD, _settle_time
 from flexsim.metrics import joint_metrics, manoeuvre_metrics, tip_metrics, torque_metrics
 
 DT = 1e-5

@@ -15,7 +15,8 @@ import pytest
 from flexsim.cli import main
 from flexsim.errors import SynthesisError
 from flexsim.evaluation import load_suite
-from flexsim.evaluation.runner import _row_values, case_key
+from flexsim.evaluation.rows import _row_values
+from flexsim.evaluation.runner import case_key
 from flexsim.strict_json import dumps
 from flexsim.synthesis.verify import BOUND_TOLERANCE, hinf_norm, verify
 
@@ -35,13 +36,14 @@ def test_verification_refuses_a_bound_1_percent_below_the_true_norm():
 
 def test_a_tuned_design_that_missed_a_grid_point_is_refused(monkeypatch):
     import flexsim.collocated as col
+    import flexsim.collocated_tuning as tuning
     from flexsim.arm_synthesis import synthesize_collocated
     from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
     def missed(spec, rate_hz, progress=None):
         gains = col.DEFAULT_START
         return gains, {"grid_met": False, "rounds": [{"grid_misses": [(math.radians(60), 0.2, 0.8)]}]}
-    monkeypatch.setattr(col, "tune_over_grid", missed)
+    monkeypatch.setattr(tuning, "tune_over_grid", missed)
     with pytest.raises(SynthesisError, match="θ2 = 60°, payload 0.2 kg, E × 0.8"):
         synthesize_collocated(load_arm_spec(MOTORS_ARM_SPEC_PATH), "tuned")
 

@@ -28,7 +28,7 @@ def _paint(img, pts, color, radius):
 def draw_arm(episode):
     """An (H, W, 3) uint8 image of the episode's arm now."""
     ep = episode
-    m, d = ep.model, ep.data
+    d = ep.data
     n = ep.arm.segments
     xy = np.array([[d.site(f"link{k}_s{i}").xpos[:2] for i in range(n + 2)] for k in (1, 2)]).reshape(-1, 2)
     L1, L2 = ep.L1, ep.L2

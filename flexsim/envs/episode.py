@@ -31,7 +31,7 @@ class Episode:
     """A case set up for stepping: ``k`` samples done of ``nsamples``."""
 
     def __init__(self, case, arm_spec_path, torque_budget_nm, fast=False):
-        from ..evaluation.runner import case_setting
+        from ..evaluation.cases import case_setting
         from ..sim import loop_signals
 
         self.case = case

@@ -23,7 +23,8 @@ def fast_path_error(controller, suite: Suite, ncases=3):
     paths — the fast path is only a valid stand-in where it does."""
     from ..controller_files import controller_id
     from ..sim import run_closed_loops
-    from .runner import _row_values, case_run
+    from .cases import case_run
+    from .rows import _row_values
 
     cases = suite.cases[::max(1, len(suite.cases) // ncases)][:ncases]
     acc = run_closed_loops([case_run(controller, c, suite.arm_spec, False) for c in cases])

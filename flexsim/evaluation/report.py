@@ -188,7 +188,7 @@ def record_worst_cases(controllers, rows, suite: Suite, out_dir, fast=False):
     from ..record import record_run
     from ..sim import run_closed_loops
     from ..controller_files import controller_id
-    from .runner import case_run
+    from .cases import case_run
 
     written = {}
     cases = {c.case_id: c for c in suite.cases}

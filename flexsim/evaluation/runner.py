@@ -34,105 +34,17 @@ from .suite import Case, Suite
 __all__ = ["run_case", "run_cases", "evaluate",
            "SETTLE_TOL_RAD", "DEFAULT_BATCH"]
 
-#: A joint is settled when its error stays below this (0.01°).
-SETTLE_TOL_RAD = 1.7e-4
-
 #: Version of what a row means; part of every row's key, so a resumed evaluation never mixes rows
 #: of two meanings. 2: under a torque budget success means stable and settled with the torque
 #: clipped at the budget (``time_at_limit_s`` says how long), not "never touched the budget". 4: a row
 #: says when its (shaped) reference ends and what shaping added, and whether a feedforward ran.
 ROW_VERSION = 4
 
-from .fast_path import FAST_TIMESTEP_S  # noqa: E402  (the fast path's timestep, used by _arm)
+from .cases import _controller, case_run  # noqa: E402
+from .rows import SETTLE_TOL_RAD, _row_values  # noqa: E402
 
 #: Cases per lock-step batch (a batch is also the unit of work sent to a process or a Dask worker).
 DEFAULT_BATCH = 16
-
-
-@functools.lru_cache(maxsize=32)
-def _arm(spec_path, payload_kg, e_factor, beta, hub, armature_factor, fast):
-    from ..loop_analysis import arm_variant
-    from ..mujoco_arm import MujocoArm
-    from ..spec import load_arm_spec
-
-    spec = load_arm_spec(spec_path)
-    spec = arm_variant(spec, spec.payload_mass_kg if payload_kg is None else payload_kg, e_factor, hub,
-                       armature_factor, beta)
-    options = {"integrator": "discrete", "timestep_s": FAST_TIMESTEP_S} if fast else {}
-    return spec, MujocoArm.from_spec(spec, **options)
-
-
-@functools.lru_cache(maxsize=8)
-def _controller(path):
-    from ..controller_files import read_controller
-
-    return read_controller(path)
-
-
-def _settle_time(t, err, after_s):
-    """First time after ``after_s`` from which every joint error stays below the tolerance."""
-    bad = np.nonzero(np.any(err >= SETTLE_TOL_RAD, axis=1) | (t < after_s))[0]
-    if not bad.size:
-        return float(t[0])
-    return None if bad[-1] == len(t) - 1 else float(t[bad[-1] + 1])
-
-
-def case_run(controller_path, case: Case, arm_spec_path, fast=False):
-    """The :class:`flexsim.sim.ClosedLoopRun` of one case (its arm variant, controller, reference
-    and options)."""
-    from ..controller_files import check_rate
-    from ..sim import ClosedLoopRun
-    from ..two_dof import TwoDof
-
-    K, record = _controller(str(controller_path))
-    check_rate(record, case.rate_hz)
-    spec, arm, ref, options = case_setting(case, arm_spec_path, fast)
-    plan = TwoDof.from_record(record) if hasattr(K, "A") else TwoDof()
-    ff = None
-    known = _known_arm(str(arm_spec_path), case.payload_kg)    # the nominal arm with the case's payload
-    if case.profile == "optimal":    # the fastest move within the budget, planned for this controller
-        from ..errors import SpecError
-        from ..planning import plan_move
-
-        if not hasattr(K, "A"):
-            raise SpecError(f"case {case.case_id}: a planned move ('optimal') is planned on the linear loop; "
-                            f"{controller_id(controller_path)} is a control law without a linear form")
-        planned = plan_move(known, K, ref.start_rad, ref.target_rad, case.torque_limit_nm, case.rate_hz,
-                            case.delay_samples, "septic", plan if plan.active else None,
-                            min_move_time_s=case.move_time_s)
-        ref, ff = planned.reference, planned.feedforward
-    elif plan.active:
-        ref, ff = plan.apply(known, K, ref, case.rate_hz, case.delay_samples)
-    return ClosedLoopRun(spec, arm, K, ref, options, ff)
-
-
-@functools.lru_cache(maxsize=32)
-def _known_arm(spec_path, payload_kg):
-    """What a two-degree-of-freedom controller knows of a case's arm: the nominal spec, the payload."""
-    from ..loop_analysis import arm_variant
-    from ..spec import load_arm_spec
-
-    spec = load_arm_spec(spec_path)
-    return spec if payload_kg is None else arm_variant(spec, payload_kg, 1.0)
-
-
-def case_setting(case: Case, arm_spec_path, fast=False):
-    """What a case is, controller aside: (arm spec variant, its MuJoCo arm, reference, run options).
-    The evaluation and the Gymnasium environment (:mod:`flexsim.envs`) build a case's run from this."""
-    from ..sim import Reference, RunOptions, TorqueDisturbance
-
-    spec, arm = _arm(str(arm_spec_path), case.payload_kg, case.e_factor, case.stiffness_damping_s,
-                     case.hub_inertia_kg_m2, case.armature_factor, bool(fast))
-    dist = TorqueDisturbance(case.disturbance[0], case.disturbance[1], tuple(case.disturbance[2:])) \
-        if case.disturbance else None
-    options = RunOptions(duration_s=case.duration_s, rate_hz=case.rate_hz, noise_std_rad=case.noise_std_rad,
-                         seed=case.seed, torque_limit_nm=case.torque_limit_nm, disturbance=dist,
-                         delay_samples=case.delay_samples, shape_every=10**9)
-    # an 'optimal' case is planned per controller (case_run); without one, its septic shape at the
-    # family's move time stands in (the Gymnasium environment)
-    ref = Reference(tuple(case.start_rad), tuple(case.target_rad),
-                    "septic" if case.profile == "optimal" else case.profile, case.move_time_s)
-    return spec, arm, ref, options
 
 
 def run_cases(items, arm_spec_path, fast=False, nthread=1) -> list:
@@ -164,44 +76,6 @@ def run_cases(items, arm_spec_path, fast=False, nthread=1) -> list:
 def run_case(controller_path, case: Case, arm_spec_path, fast=False) -> dict:
     """One case alone (a batch of one): its result row."""
     return run_cases([(controller_path, case)], arm_spec_path, fast)[0]
-
-
-def _row_values(case, r):
-    """A case's row. A diverged run (:func:`flexsim.mujoco_arm.diverged`: a reset, NaN, runaway
-    tip or joint) has ``diverged`` and ``diverged_at_s`` and no metrics: its truncated trace says
-    nothing about how the controller moves the arm, and must not feed the report's worst columns."""
-    ref, dist = r.reference_spec, r.options.disturbance
-    limit = case.torque_limit_nm
-    row = dict(error=None if r.stable else r.message, stable=bool(r.stable), diverged=not r.stable,
-               diverged_at_s=None if r.stable else (float(len(r.time_s)) / case.rate_hz),
-               reference_end_s=float(ref.end_time_s), reference_added_s=float(getattr(ref, "added_s", 0.0)),
-               feedforward=r.feedforward is not None)
-    if not r.stable:
-        row.update(within_limits=False, time_at_limit_s=None, settled=False, settling_time_s=None,
-                   final_error_rad=None, residual_tip_m=None, tip_peak_m=None, peak_torque_nm=None, energy_n2m2s=None,
-                   linear_final_error_rad=None, success=False)
-        return row
-    err = np.abs(r.reference - r.theta)
-    end = ref.end_time_s if dist is None else dist.start_s + dist.duration_s
-    settle = _settle_time(r.time_s, err, end) if len(r.time_s) else None
-    peak = float(np.abs(r.torque).max()) if len(r.torque) else math.nan
-    row.update(
-        # a real motor saturates: the run clips the torque at the budget; the row says how long
-        # the torque sat there, and the case succeeds if the arm still settles, bounded
-        within_limits=bool(limit is None or peak <= limit * (1 + 1e-9)),
-        time_at_limit_s=(float(np.sum(np.any(np.abs(r.torque) >= 0.999 * limit, axis=1)) / case.rate_hz)
-                         if limit is not None and len(r.torque) else 0.0),
-        settled=settle is not None,
-        settling_time_s=None if settle is None else settle - end,
-        final_error_rad=float(err[-1].max()) if len(err) else None,
-        residual_tip_m=float(np.abs(r.v_tip[r.time_s > end]).max()) if np.any(r.time_s > end) else None,
-        tip_peak_m=float(np.abs(r.v_tip).max()) if len(r.v_tip) else None,
-        peak_torque_nm=peak,
-        energy_n2m2s=float(np.sum(r.torque**2) / case.rate_hz),
-        linear_final_error_rad=(float(np.abs(r.reference[-1] - r.linear["theta"][-1]).max())
-                                if r.linear else None))
-    row["success"] = bool(row["stable"] and row["within_limits"] and row["settled"])
-    return row
 
 
 def _row_path(out, controller_stem, case_id, key):
