@@ -100,6 +100,11 @@ def atomic_path(path):
         os.chmod(tmp, 0o666 & ~umask)   # mkstemp makes 0600; give the file ordinary permissions
         check_destination(path)         # nothing became a link or a directory meanwhile
         os.replace(tmp, path)
+    except OSError as exc:              # a full disk, a quota, a vanished folder: one line, nothing left
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise SpecError(f"output {str(path)!r} could not be written: {exc.strerror or exc}; free some space or "
+                        f"choose another path (nothing was left half written)") from None
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)

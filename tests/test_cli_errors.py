@@ -159,3 +159,28 @@ def test_nonsense_is_warned_about(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "family 'long': the move (0.5 s) is not over before the run ends" in err
     assert "family 'late': the pulse starts at 0.4 s, after the run ends" in err
+
+
+@pytest.mark.parametrize("argv", [
+    ["synth", "--method", "pd", "--out", "{tmp}/pd.npz"],
+    ["modes", "--plot", "{tmp}/m.png"],
+    ["evaluate", "--controllers", "controllers/pd.npz", "--suite", "{tmp}/s.toml", "--out", "{tmp}/ev"],
+])
+def test_a_full_disk_is_one_line_and_leaves_nothing(argv, tmp_path, capsys, monkeypatch):
+    """ENOSPC while a file is written: one line naming the file, exit 2, no temporary left."""
+    import errno
+
+    import flexsim.atomic as atomic
+
+    (tmp_path / "s.toml").write_text('[suite]\nname = "one"\narm_spec = "models/two_link_motors.toml"\n'
+                                     'duration_s = 0.2\n[[family]]\nname = "m"\nkind = "move"\nmove_time_s = 0.1\n'
+                                     'moves_deg = [[[30, 60], [31, 61]]]\n')
+
+    def full(src, dst):
+        raise OSError(errno.ENOSPC, "No space left on device")
+    monkeypatch.setattr(atomic.os, "replace", full)
+    assert main([a.replace("{tmp}", str(tmp_path)) for a in argv]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()                # progress lines may come first
+    assert "No space left on device" in lines[-1] and ": error: output " in lines[-1]
+    assert not any("Traceback" in line for line in lines)
+    assert not [p for p in tmp_path.rglob(".*") if p.is_file()]             # no temporary file left

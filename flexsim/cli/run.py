@@ -155,14 +155,7 @@ def _run_command(args, recorder):
         if args.torque_limit is None:
             raise SpecError("--profile optimal: plans the fastest move within the motor budget; give it with "
                             "--torque-limit NM")
-        if not linear:
-            raise SpecError(f"--profile optimal: the move is planned on the linear loop, and {args.controller!r} is a "
-                            f"control law without one")
-        from ..planning import plan_move
-
-        planned = plan_move(spec, K, reference.start_rad, reference.target_rad, args.torque_limit, args.rate,
-                            args.delay_samples, "septic", plan if plan.active else None,
-                            min_move_time_s=args.move_time_min)
+        planned = plan.plan(spec, K, reference, args.torque_limit, args.rate, args.delay_samples, args.move_time_min)
         reference, feedforward = planned.reference, planned.feedforward
     else:
         reference, feedforward = plan.apply(spec, K, reference, args.rate, args.delay_samples)

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import functools
 
-from ..controller_files import controller_id
 from .fast_path import FAST_TIMESTEP_S
 from .suite import Case
 
@@ -47,15 +46,7 @@ def case_run(controller_path, case: Case, arm_spec_path, fast=False):
     ff = None
     known = _known_arm(str(arm_spec_path), case.payload_kg)    # the nominal arm with the case's payload
     if case.profile == "optimal":    # the fastest move within the budget, planned for this controller
-        from ..errors import SpecError
-        from ..planning import plan_move
-
-        if not hasattr(K, "A"):
-            raise SpecError(f"case {case.case_id}: a planned move ('optimal') is planned on the linear loop; "
-                            f"{controller_id(controller_path)} is a control law without a linear form")
-        planned = plan_move(known, K, ref.start_rad, ref.target_rad, case.torque_limit_nm, case.rate_hz,
-                            case.delay_samples, "septic", plan if plan.active else None,
-                            min_move_time_s=case.move_time_s)
+        planned = plan.plan(known, K, ref, case.torque_limit_nm, case.rate_hz, case.delay_samples, case.move_time_s)
         ref, ff = planned.reference, planned.feedforward
     elif plan.active:
         ref, ff = plan.apply(known, K, ref, case.rate_hz, case.delay_samples)
