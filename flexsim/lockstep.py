@@ -17,7 +17,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import mujoco
-import mujoco.rollout
 import numpy as np
 
 from .control_laws import ControlLaw, LinearLaw
@@ -25,8 +24,6 @@ from .mujoco_arm import MujocoArm, diverged
 
 __all__ = ["LoopInputs", "LoopTrace", "run_lockstep", "size_signature", "sample_step", "measurements"]
 
-_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
-_CONTROL = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED
 
 
 @dataclass(frozen=True)
@@ -216,167 +213,7 @@ def _law_signals(law, kept):
 
 
 def _run_group(runs, nthread):
-    arms = [r.arm for r in runs]
-    m0 = arms[0].model
-    nb, substeps = len(runs), runs[0].substeps
-    nq, nv, nu = m0.nq, m0.nv, m0.nu
-    i1, i2 = int(arms[0].shoulder), int(arms[0].elbow)
-    dof1, dof2 = (int(m0.jnt_dofadr[m0.joint(j).id]) for j in ("shoulder", "elbow"))
-    v_adr = arms[0].v_tip_sensor
-    nstate = mujoco.mj_stateSize(m0, _STATE)
-    q_off = mujoco.mj_stateSize(m0, mujoco.mjtState.mjSTATE_TIME)     # state = [time, qpos, qvel, …]
-    h = float(m0.opt.timestep)
-    dt = runs[0].sample_period_s
+    """A lock-step group of several arms (:class:`flexsim._lockstep_batch.Batch`)."""
+    from ._lockstep_batch import Batch
 
-    # Initial states and the first v_tip reading (mj_forward at rest).
-    X = np.empty((nb, nstate))
-    v_meas = np.empty(nb)
-    for j, r in enumerate(runs):
-        d = mujoco.MjData(r.arm.model)
-        d.qpos[:] = r.start_qpos
-        mujoco.mj_forward(r.arm.model, d)
-        mujoco.mj_getState(r.arm.model, d, X[j], _STATE)
-        v_meas[j] = d.sensordata[v_adr]
-
-    # Controllers: one contraction per distinct sampled controller; z = [x_k; y] per arm.
-    ctrl_groups, laws = {}, []
-    for j, r in enumerate(runs):
-        if not isinstance(r.controller, LinearLaw):
-            laws.append((j, r.controller))            # a general law: its own update, arm by arm
-            continue
-        Ad, Bd, Cd, Dd = r.controller.matrices
-        key = (Ad.shape, Bd.shape, Ad.tobytes(), Bd.tobytes(), Cd.tobytes(), Dd.tobytes())
-        ctrl_groups.setdefault(key, []).append(j)
-    ctrl = []
-    for rows in ctrl_groups.values():
-        Ad, Bd, Cd, Dd = runs[rows[0]].controller.matrices
-        step = np.block([[Ad, Bd], [Cd, Dd]])
-        # Contiguous rows as a slice: views instead of fancy-index copies every sample.
-        index = slice(rows[0], rows[-1] + 1) if rows == list(range(rows[0], rows[-1] + 1)) else np.asarray(rows)
-        ctrl.append((index, step, Ad.shape[0], runs[rows[0]].measures_v_tip, np.zeros((len(rows), step.shape[1]))))
-
-    nmax = max(r.nsamples for r in runs)
-    lengths = np.array([r.nsamples for r in runs])
-    meas_ref = np.zeros((nb, nmax, 2))
-    dist = np.zeros((nb, nmax, 2))
-    refs = np.zeros((nb, nmax, 2)) if laws else None
-    for j, r in enumerate(runs):
-        meas_ref[j, :r.nsamples] = r.measured_reference
-        if laws:
-            refs[j, :r.nsamples] = r.measured_reference if r.reference is None else r.reference
-        if r.disturbance is not None:
-            dist[j, :r.nsamples] = r.disturbance
-    limit = np.array([np.inf if r.torque_limit_nm is None else r.torque_limit_nm for r in runs])[:, None]
-    has_ff = any(r.feedforward is not None for r in runs)
-    if has_ff:                                   # feedforward rows: their sum is clipped, after the delay
-        ff = np.zeros((nb, nmax, 2))
-        for j, r in enumerate(runs):
-            if r.feedforward is not None:
-                ff[j, :r.nsamples] = r.feedforward
-        with_ff = np.array([r.feedforward is not None for r in runs])[:, None]
-        post_limit, limit = np.where(with_ff, limit, np.inf), np.where(with_ff, np.inf, limit)
-    delayed = np.array([r.delay_samples for r in runs]) == 1
-    every = np.array([max(1, int(r.shape_every)) for r in runs])
-
-    theta = np.zeros((nb, nmax, 2))
-    v_tip = np.zeros((nb, nmax))
-    torque = np.zeros((nb, nmax, 2))
-    shape_qpos = [[] for _ in runs]
-    failed_at = [None] * nb
-    u = np.zeros((nb, nu))
-    held = np.zeros((nb, nu))                    # the torque waiting one sample (delay_samples = 1)
-    L2 = np.array([a.link2_length_m for a in arms])
-
-    active = np.arange(nb)
-    everyone = True                              # all arms still running: plain slices below
-    models = [a.model for a in arms]
-    models_active = models
-    datas = [mujoco.MjData(m0) for _ in range(max(1, nthread))]
-    # One rollout object for the whole group (nthread = 0: no pool, the calling thread), called with
-    # skip_checks: every array below is already of the exact shape and contiguous.
-    pool = mujoco.rollout.Rollout(nthread=nthread if nthread > 1 else 0)
-    st = np.empty((nb, substeps, nstate))
-    sd = np.empty((nb, substeps, m0.nsensordata))
-    control = np.zeros((nb, substeps, nu + nv))  # torques and disturbance, held over the substeps
-    any_delay, all_delay = bool(delayed.any()), bool(delayed.all())
-    shape_every = int(every.min())
-    joint_columns = [q_off + i1, q_off + i2]
-    has_limit = bool(np.isfinite(limit).any())
-    has_dist = any(r.disturbance is not None for r in runs)
-    next_end = int(lengths.min())
-    try:
-        for k in range(nmax):
-            theta[:, k] = X[:, joint_columns]
-            if k % shape_every == 0:
-                q = X[:, q_off:q_off + nq]
-                for j in active:
-                    if k % every[j] == 0:
-                        shape_qpos[j].append(q[j].copy())
-            # --- measure, control (one einsum per controller) ----------------------------------
-            for rows, step, nk, with_v, z in ctrl:
-                np.subtract(meas_ref[rows, k], theta[rows, k], out=z[:, nk:nk + 2])
-                if with_v:
-                    z[:, nk + 2] = v_meas[rows]
-                out = np.einsum("kj,ij->ki", z, step)
-                z[:, :nk] = out[:, :nk]
-                u[rows] = out[:, nk:]
-            for j, law in laws:
-                if failed_at[j] is None and k < lengths[j]:
-                    u[j] = law.update(measurements(k * dt, theta[j, k].copy(), meas_ref[j, k], refs[j, k], v_meas[j]))
-            if has_limit:
-                np.clip(u, -limit, limit, out=u)
-            if not any_delay:
-                applied = u
-            elif all_delay:
-                applied = held.copy()
-                held[:] = u
-            else:
-                applied = np.where(delayed[:, None], held, u)
-                held[:] = u
-            if has_ff:
-                applied = applied + ff[:, k]
-                np.clip(applied, -post_limit, post_limit, out=applied)
-            torque[:, k] = applied
-            control[:, :, :nu] = applied[:, None, :]
-            if has_dist:
-                control[:, :, nu + dof1] = dist[:, k, 0:1]
-                control[:, :, nu + dof2] = dist[:, k, 1:2]
-            # --- hold the torques over the substeps of every active arm, in C ------------------
-            na = len(active)
-            if everyone:
-                pool.rollout(models, datas, X, control, control_spec=_CONTROL, nstep=substeps, state=st,
-                             sensordata=sd, skip_checks=True)
-                X[:] = st[:, -1]
-                v_tip[:, k] = sd[:, 0, v_adr]             # sensors of the first substep: at sample k
-                v_meas[:] = sd[:, -1, v_adr]              # what the controller reads at k + 1
-            else:
-                pool.rollout(models_active, datas, np.ascontiguousarray(X[active]),
-                             np.ascontiguousarray(control[active]), control_spec=_CONTROL, nstep=substeps,
-                             state=st[:na], sensordata=sd[:na], skip_checks=True)
-                X[active] = st[:na, -1]
-                v_tip[active, k] = sd[:na, 0, v_adr]
-                v_meas[active] = sd[:na, -1, v_adr]
-            # --- divergence (every sample) and completion ---------------------------------------
-            bad = diverged(X[active, 0], (k + 1) * substeps * h, v_meas[active], X[active][:, joint_columns],
-                           L2[active])
-            if not bad.any() and k + 1 < next_end:
-                continue
-            done = (lengths[active] == k + 1) | bad
-            for j in active[bad]:
-                failed_at[j] = k                   # samples 0 … k − 1 are the arm's; k's step is not
-            if done.any():
-                active = active[~done]
-                if not len(active):
-                    break
-                everyone = False
-                models_active = [models[j] for j in active]
-                next_end = int(lengths[active].min())
-    finally:
-        pool.close()
-    traces = []
-    for j, r in enumerate(runs):
-        n = r.nsamples if failed_at[j] is None else failed_at[j]
-        rows = shape_qpos[j][:(n + every[j] - 1) // every[j]]
-        traces.append(LoopTrace(theta[j, :n].copy(), v_tip[j, :n].copy(), torque[j, :n].copy(),
-                                np.array(rows).reshape(len(rows), nq), failed_at[j], _law_signals(r.controller, n)))
-    return traces
+    return Batch(runs, nthread).run()

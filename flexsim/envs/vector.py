@@ -9,6 +9,7 @@ from gymnasium.vector import VectorEnv
 from gymnasium.vector.utils import batch_space
 from gymnasium.vector.vector_env import AutoresetMode
 
+from .._lockstep_batch import _CONTROL, _STATE
 from ..errors import SpecError
 from ..lockstep import size_signature
 from ..mujoco_arm import diverged
@@ -17,8 +18,6 @@ from .flexible_arm import FlexibleArmEnv
 
 __all__ = ["FlexibleArmVectorEnv"]
 
-_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
-_CONTROL = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED
 
 
 class _Group:

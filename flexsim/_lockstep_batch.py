@@ -1,0 +1,234 @@
+"""The lock-step batch of :func:`flexsim.lockstep.run_lockstep`: K arms of one model size and one
+physics step per sample, advanced together — one einsum per distinct linear controller, one
+``mujoco.rollout`` call for every arm's substeps, the divergence rule on every sample.
+
+A :class:`Batch` holds the arrays of the whole run; :meth:`Batch.run` is the per-sample loop, each
+of its stages one method (record, control, actuate, physics, check). The arithmetic is the lean
+path's (:func:`flexsim.lockstep._run_one`) row by row, so an arm's numbers do not depend on which
+other arms share its batch (tested to the bit).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import mujoco.rollout
+import numpy as np
+
+from .control_laws import LinearLaw
+from .mujoco_arm import diverged
+
+_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+_CONTROL = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED
+
+
+def _padded(runs, nmax, get):
+    """(K, nmax, 2) of ``get(run)`` per run (zeros past its end and where it is None)."""
+    out = np.zeros((len(runs), nmax, 2))
+    for j, r in enumerate(runs):
+        a = get(r)
+        if a is not None:
+            out[j, :r.nsamples] = a
+    return out
+
+
+class Batch:
+    """One lock-step group's state; ``Batch(runs, nthread).run()`` gives their traces."""
+
+    def __init__(self, runs, nthread):
+        self.runs = runs
+        arm = runs[0].arm
+        m0 = arm.model
+        self.nb, self.substeps = len(runs), runs[0].substeps
+        self.nq, self.nu = m0.nq, m0.nu
+        self.dofs = tuple(int(m0.jnt_dofadr[m0.joint(j).id]) for j in ("shoulder", "elbow"))
+        self.v_adr = arm.v_tip_sensor
+        self.q_off = mujoco.mj_stateSize(m0, mujoco.mjtState.mjSTATE_TIME)   # state = [time, qpos, qvel, …]
+        self.joint_columns = [self.q_off + int(arm.shoulder), self.q_off + int(arm.elbow)]
+        self.h, self.dt = float(m0.opt.timestep), runs[0].sample_period_s
+        self._start_states(m0)
+        self._controllers()
+        self._inputs()
+        self._outputs(m0, nthread)
+
+    # --- set-up ---------------------------------------------------------------------------------
+
+    def _start_states(self, m0):
+        """Initial states and the first v_tip reading (mj_forward at rest)."""
+        self.X = np.empty((self.nb, mujoco.mj_stateSize(m0, _STATE)))
+        self.v_meas = np.empty(self.nb)
+        for j, r in enumerate(self.runs):
+            d = mujoco.MjData(r.arm.model)
+            d.qpos[:] = r.start_qpos
+            mujoco.mj_forward(r.arm.model, d)
+            mujoco.mj_getState(r.arm.model, d, self.X[j], _STATE)
+            self.v_meas[j] = d.sensordata[self.v_adr]
+
+    def _controllers(self):
+        """One contraction per distinct linear controller (z = [x_k; y] per arm); general laws apart."""
+        groups, self.laws = {}, []
+        for j, r in enumerate(self.runs):
+            if not isinstance(r.controller, LinearLaw):
+                self.laws.append((j, r.controller))            # a general law: its own update, arm by arm
+                continue
+            Ad, Bd, Cd, Dd = r.controller.matrices
+            groups.setdefault((Ad.shape, Bd.shape, Ad.tobytes(), Bd.tobytes(), Cd.tobytes(), Dd.tobytes()), []).append(j)
+        self.ctrl = []
+        for rows in groups.values():
+            Ad, Bd, Cd, Dd = self.runs[rows[0]].controller.matrices
+            step = np.block([[Ad, Bd], [Cd, Dd]])
+            # Contiguous rows as a slice: views instead of fancy-index copies every sample.
+            index = slice(rows[0], rows[-1] + 1) if rows == list(range(rows[0], rows[-1] + 1)) else np.asarray(rows)
+            self.ctrl.append((index, step, Ad.shape[0], self.runs[rows[0]].measures_v_tip,
+                              np.zeros((len(rows), step.shape[1]))))
+
+    def _inputs(self):
+        runs = self.runs
+        self.nmax = max(r.nsamples for r in runs)
+        self.lengths = np.array([r.nsamples for r in runs])
+        self.meas_ref = _padded(runs, self.nmax, lambda r: r.measured_reference)
+        self.dist = _padded(runs, self.nmax, lambda r: r.disturbance)
+        self.has_dist = any(r.disturbance is not None for r in runs)
+        self.refs = _padded(runs, self.nmax, lambda r: r.measured_reference if r.reference is None else r.reference) \
+            if self.laws else None
+        limit = np.array([np.inf if r.torque_limit_nm is None else r.torque_limit_nm for r in runs])[:, None]
+        self.has_ff = any(r.feedforward is not None for r in runs)
+        if self.has_ff:                          # feedforward rows: their sum is clipped, after the delay
+            self.ff = _padded(runs, self.nmax, lambda r: r.feedforward)
+            with_ff = np.array([r.feedforward is not None for r in runs])[:, None]
+            self.post_limit, limit = np.where(with_ff, limit, np.inf), np.where(with_ff, np.inf, limit)
+        self.limit, self.has_limit = limit, bool(np.isfinite(limit).any())
+        self.delayed = np.array([r.delay_samples for r in runs]) == 1
+        self.any_delay, self.all_delay = bool(self.delayed.any()), bool(self.delayed.all())
+        self.every = np.array([max(1, int(r.shape_every)) for r in runs])
+        self.shape_every = int(self.every.min())
+        self.L2 = np.array([r.arm.link2_length_m for r in runs])
+
+    def _outputs(self, m0, nthread):
+        nb, nmax = self.nb, self.nmax
+        self.theta, self.v_tip, self.torque = np.zeros((nb, nmax, 2)), np.zeros((nb, nmax)), np.zeros((nb, nmax, 2))
+        self.shape_qpos = [[] for _ in self.runs]
+        self.failed_at = [None] * nb
+        self.u = np.zeros((nb, self.nu))
+        self.held = np.zeros((nb, self.nu))          # the torque waiting one sample (delay_samples = 1)
+        self.active = np.arange(nb)
+        self.everyone = True                         # all arms still running: plain slices below
+        self.models = [r.arm.model for r in self.runs]
+        self.models_active = self.models
+        self.datas = [mujoco.MjData(m0) for _ in range(max(1, nthread))]
+        # One rollout object for the whole group (nthread = 0: no pool, the calling thread), called
+        # with skip_checks: every array below is already of the exact shape and contiguous.
+        self.pool = mujoco.rollout.Rollout(nthread=nthread if nthread > 1 else 0)
+        self.st = np.empty((nb, self.substeps, self.X.shape[1]))
+        self.sd = np.empty((nb, self.substeps, m0.nsensordata))
+        self.control = np.zeros((nb, self.substeps, self.nu + m0.nv))   # torques and disturbance, held
+        self.next_end = int(self.lengths.min())
+
+    # --- one sample -----------------------------------------------------------------------------
+
+    def record(self, k):
+        self.theta[:, k] = self.X[:, self.joint_columns]
+        if k % self.shape_every == 0:
+            q = self.X[:, self.q_off:self.q_off + self.nq]
+            for j in self.active:
+                if k % self.every[j] == 0:
+                    self.shape_qpos[j].append(q[j].copy())
+
+    def compute(self, k):
+        """Measure and control: one einsum per linear controller, then the general laws."""
+        from .lockstep import measurements
+
+        theta, u = self.theta, self.u
+        for rows, step, nk, with_v, z in self.ctrl:
+            np.subtract(self.meas_ref[rows, k], theta[rows, k], out=z[:, nk:nk + 2])
+            if with_v:
+                z[:, nk + 2] = self.v_meas[rows]
+            out = np.einsum("kj,ij->ki", z, step)
+            z[:, :nk] = out[:, :nk]
+            u[rows] = out[:, nk:]
+        for j, law in self.laws:
+            if self.failed_at[j] is None and k < self.lengths[j]:
+                u[j] = law.update(measurements(k * self.dt, theta[j, k].copy(), self.meas_ref[j, k], self.refs[j, k],
+                                               self.v_meas[j]))
+
+    def actuate(self, k):
+        """The torques applied at sample k: limited, delayed, the feedforward added; into the controls."""
+        u = self.u
+        if self.has_limit:
+            np.clip(u, -self.limit, self.limit, out=u)
+        if not self.any_delay:
+            applied = u
+        elif self.all_delay:
+            applied = self.held.copy()
+            self.held[:] = u
+        else:
+            applied = np.where(self.delayed[:, None], self.held, u)
+            self.held[:] = u
+        if self.has_ff:
+            applied = applied + self.ff[:, k]
+            np.clip(applied, -self.post_limit, self.post_limit, out=applied)
+        self.torque[:, k] = applied
+        self.control[:, :, :self.nu] = applied[:, None, :]
+        if self.has_dist:
+            self.control[:, :, self.nu + self.dofs[0]] = self.dist[:, k, 0:1]
+            self.control[:, :, self.nu + self.dofs[1]] = self.dist[:, k, 1:2]
+
+    def physics(self, k):
+        """Hold the torques over the substeps of every active arm, in C."""
+        active, v = self.active, self.v_adr
+        if self.everyone:
+            self.pool.rollout(self.models, self.datas, self.X, self.control, control_spec=_CONTROL,
+                              nstep=self.substeps, state=self.st, sensordata=self.sd, skip_checks=True)
+            self.X[:] = self.st[:, -1]
+            self.v_tip[:, k] = self.sd[:, 0, v]        # sensors of the first substep: at sample k
+            self.v_meas[:] = self.sd[:, -1, v]         # what the controller reads at k + 1
+        else:
+            na = len(active)
+            self.pool.rollout(self.models_active, self.datas, np.ascontiguousarray(self.X[active]),
+                              np.ascontiguousarray(self.control[active]), control_spec=_CONTROL, nstep=self.substeps,
+                              state=self.st[:na], sensordata=self.sd[:na], skip_checks=True)
+            self.X[active] = self.st[:na, -1]
+            self.v_tip[active, k] = self.sd[:na, 0, v]
+            self.v_meas[active] = self.sd[:na, -1, v]
+
+    def check(self, k):
+        """Divergence (every sample) and completion; True when no arm is left."""
+        active = self.active
+        bad = diverged(self.X[active, 0], (k + 1) * self.substeps * self.h, self.v_meas[active],
+                       self.X[active][:, self.joint_columns], self.L2[active])
+        if not bad.any() and k + 1 < self.next_end:
+            return False
+        done = (self.lengths[active] == k + 1) | bad
+        for j in active[bad]:
+            self.failed_at[j] = k                  # samples 0 … k − 1 are the arm's; k's step is not
+        if done.any():
+            self.active = active[~done]
+            if not len(self.active):
+                return True
+            self.everyone = False
+            self.models_active = [self.models[j] for j in self.active]
+            self.next_end = int(self.lengths[self.active].min())
+        return False
+
+    # --- the run ----------------------------------------------------------------------------------
+
+    def run(self):
+        from .lockstep import LoopTrace, _law_signals
+
+        try:
+            for k in range(self.nmax):
+                self.record(k)
+                self.compute(k)
+                self.actuate(k)
+                self.physics(k)
+                if self.check(k):
+                    break
+        finally:
+            self.pool.close()
+        traces = []
+        for j, r in enumerate(self.runs):
+            n = r.nsamples if self.failed_at[j] is None else self.failed_at[j]
+            rows = self.shape_qpos[j][:(n + self.every[j] - 1) // self.every[j]]
+            traces.append(LoopTrace(self.theta[j, :n].copy(), self.v_tip[j, :n].copy(), self.torque[j, :n].copy(),
+                                    np.array(rows).reshape(len(rows), self.nq), self.failed_at[j],
+                                    _law_signals(r.controller, n)))
+        return traces

@@ -1,0 +1,109 @@
+"""What an evaluation row says, value by value, on hand-made traces whose every answer is known:
+settling after the move (or after the pulse), to the sample; residual tip after the end only; the
+peak over the run; time at the torque limit; energy; final error at the trace's end; a diverged
+run's row carrying no metric at all."""
+
+import types
+
+import numpy as np
+import pytest
+
+from flexsim.evaluation.rows import SETTLE_TOL_RAD, _row_values, _settle_time
+
+RATE = 1000.0
+
+
+def _trace(err1, err2=None, v_tip=None, torque=None, end=0.3, pulse=None, added=0.0, stable=True, ff=None):
+    t = np.arange(len(err1)) / RATE
+    ref = np.full((t.size, 2), 0.5)
+    err = np.column_stack([err1, np.zeros(t.size) if err2 is None else err2])
+    ref_spec = types.SimpleNamespace(end_time_s=end, added_s=added)
+    dist = None if pulse is None else types.SimpleNamespace(start_s=pulse[0], duration_s=pulse[1])
+    return types.SimpleNamespace(reference_spec=ref_spec, options=types.SimpleNamespace(disturbance=dist),
+                                 reference=ref, theta=ref - err, time_s=t,
+                                 v_tip=np.zeros(t.size) if v_tip is None else v_tip,
+                                 torque=np.zeros((t.size, 2)) if torque is None else torque,
+                                 linear={"theta": ref - 2 * err}, stable=stable, message="diverged at …",
+                                 feedforward=ff)
+
+
+def _case(limit=None):
+    return types.SimpleNamespace(torque_limit_nm=limit, rate_hz=RATE)
+
+
+def test_settling_is_measured_after_the_move_to_the_sample():
+    err = np.full(2000, 1e-2)
+    err[700:] = 1e-5                                         # in the band from sample 700 on
+    row = _row_values(_case(), _trace(err, end=0.3))
+    assert row["settled"] and row["settling_time_s"] == pytest.approx(0.7 - 0.3, abs=1e-12)
+    err2 = np.full(2000, 1e-5)
+    err2[:1200] = -1e-2                                      # the elbow settles later, from below
+    row = _row_values(_case(), _trace(err, err2, end=0.3))
+    assert row["settling_time_s"] == pytest.approx(1.2 - 0.3, abs=1e-12)
+    early = np.full(2000, 1e-5)                             # in the band all along: settled at the end
+    assert _row_values(_case(), _trace(early, end=0.3))["settling_time_s"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_band_is_strict_and_the_last_sample_counts():
+    t = np.arange(100) / RATE
+    err = np.full((100, 2), 0.0)
+    err[50, 0] = SETTLE_TOL_RAD                              # at the band's edge: outside
+    assert _settle_time(t, err, 0.0) == pytest.approx(0.051)
+    err[50, 0] = 0.999 * SETTLE_TOL_RAD
+    assert _settle_time(t, err, 0.0) == pytest.approx(0.0)
+    err[-1, 1] = 1.0                                         # out again at the very end: not settled
+    assert _settle_time(t, err, 0.0) is None
+    row = _row_values(_case(), _trace(np.r_[np.zeros(1999), 1e-3]))
+    assert not row["settled"] and row["settling_time_s"] is None and not row["success"]
+
+
+def test_after_a_pulse_settling_counts_from_the_pulses_end():
+    err = np.full(2000, 1e-2)
+    err[900:] = 0.0
+    row = _row_values(_case(), _trace(err, end=0.0, pulse=(0.2, 0.3)))     # the pulse ends at 0.5 s
+    assert row["settling_time_s"] == pytest.approx(0.9 - 0.5, abs=1e-12)
+
+
+def test_tip_final_error_torque_and_energy_are_what_the_trace_holds():
+    n = 2000
+    v = np.zeros(n)
+    v[100] = -5e-3                                           # during the move: the peak, not residual
+    v[600] = 2e-4                                            # after the move (end 0.3 s): residual
+    tau = np.zeros((n, 2))
+    tau[10:20, 0] = 0.2                                      # 10 samples at the limit
+    tau[30, 1] = -0.1998
+    tau[40, 1] = 0.1                                         # below the limit's 0.999
+    err = np.full(n, 1e-5)
+    err[-1] = -3e-5
+    row = _row_values(_case(0.2), _trace(err, v_tip=v, torque=tau, end=0.3, added=0.18, ff=np.zeros((n, 2))))
+    assert row["tip_peak_m"] == pytest.approx(5e-3) and row["residual_tip_m"] == pytest.approx(2e-4)
+    assert row["time_at_limit_s"] == pytest.approx(11 / RATE)
+    assert row["peak_torque_nm"] == pytest.approx(0.2) and row["within_limits"]
+    assert row["energy_n2m2s"] == pytest.approx((10 * 0.04 + 0.1998**2 + 0.01) / RATE)
+    assert row["final_error_rad"] == pytest.approx(3e-5)
+    assert row["linear_final_error_rad"] == pytest.approx(6e-5)
+    assert row["reference_end_s"] == 0.3 and row["reference_added_s"] == 0.18 and row["feedforward"] is True
+    assert row["success"]
+
+
+@pytest.mark.parametrize("peak,within", [(0.2 * (1 + 1e-10), True), (0.2 * 1.001, False), (0.25, False)])
+def test_within_limits_allows_rounding_only(peak, within):
+    tau = np.zeros((2000, 2))
+    tau[5] = peak
+    row = _row_values(_case(0.2), _trace(np.zeros(2000), torque=tau))
+    assert row["within_limits"] is within and row["success"] is within
+
+
+def test_without_a_budget_no_time_at_limit_and_no_limit_check():
+    tau = np.full((2000, 2), 50.0)
+    row = _row_values(_case(None), _trace(np.zeros(2000), torque=tau))
+    assert row["within_limits"] and row["time_at_limit_s"] == 0.0
+
+
+def test_a_diverged_run_has_its_time_and_no_metric():
+    row = _row_values(_case(0.2), _trace(np.zeros(1234), stable=False))
+    assert row["diverged"] and not row["stable"] and not row["success"]
+    assert row["diverged_at_s"] == pytest.approx(1.234) and row["error"] == "diverged at …"
+    metrics = ("settling_time_s", "final_error_rad", "residual_tip_m", "tip_peak_m", "peak_torque_nm",
+               "energy_n2m2s", "linear_final_error_rad", "time_at_limit_s")
+    assert all(row[k] is None for k in metrics) and not row["settled"] and not row["within_limits"]
