@@ -17,28 +17,86 @@ def _print_progress(done, total, rate, eta):
         print(file=sys.stderr)
 
 
-def _cmd_evaluate(args):
-    from pathlib import Path
-
-    from ..atomic import write_text_atomic
-    from ..evaluation import evaluate, load_suite, report_markdown
-    from ..evaluation.fast_path import check_fast_path
-    from ..evaluation.report import plot_boxes, plot_workspace, record_worst_cases
+def _controllers_of(args):
+    """--controllers as a checked list: importable, existing, unique by name."""
+    from ..controller_files import controller_id
     from ..evaluation.runner import _check_controllers
-
-    import logging
 
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     if not controllers:
         raise SpecError("--controllers: give one or more controller files, comma-separated")
     _check_controllers(controllers)
-    # A diverging case is a row (stable = false, with the reason), not a stream of MuJoCo warnings.
-    logging.getLogger("flexsim.mujoco").setLevel(logging.ERROR)
-    from ..controller_files import controller_id
-
     if len({controller_id(c) for c in controllers}) != len(controllers):
         raise SpecError("--controllers: two controllers share a name (a file's stem, an object's name); rows are "
                         "stored by it")
+    return controllers
+
+
+def _check_fast(controllers, suite):
+    """--fast must earn its place: per controller, a few cases on both paths first."""
+    from ..evaluation.fast_path import check_fast_path
+
+    print("--fast: checking the discrete integrator against the accurate path on 3 cases per controller …",
+          file=sys.stderr, flush=True)
+
+    def show(e):
+        print(f"  {e['controller']}: joint angles within {e['max_theta_diff_rad']:.2g} rad, tip deflection within "
+              f"{100 * e['max_tip_diff_rel']:.2g} % of its peak, settling times within "
+              f"{e['max_settling_diff_s']:.2g} s ({', '.join(e['cases'])})"
+              + ("" if e["agree"] else f"; OUTCOME DIFFERS on {', '.join(e['disagree'])}"), file=sys.stderr)
+    return check_fast_path(controllers, suite, report=show)
+
+
+def _interruptible(run):
+    """``run()`` with SIGTERM stopping it as Ctrl-C does, and Ctrl-C stopping it even where the
+    process was started with SIGINT ignored (a background job of a non-interactive shell inherits
+    that, and Python then installs no KeyboardInterrupt)."""
+    import signal
+
+    def terminated(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, terminated)
+    previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        return run()
+    except KeyboardInterrupt:
+        print(file=sys.stderr)                          # end the progress line
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGINT, previous_int)
+
+
+def _outputs(controllers, rows, suite, out, fast, args):
+    """Figures, worst-case recordings and the report; (report text, files, worst cases)."""
+    from pathlib import Path
+
+    from ..atomic import write_text_atomic
+    from ..evaluation import report_markdown
+    from ..evaluation.report import plot_boxes, plot_workspace, record_worst_cases
+
+    files = []
+    if plot_boxes(rows, out / "boxplots.png") is not False:
+        files.append(out / "boxplots.png")
+    if plot_workspace(rows, suite, out / "workspace.png"):
+        files.append(out / "workspace.png")
+    worst = record_worst_cases(controllers, rows, suite, out, fast=args.fast)
+    files += [Path(p) for _, p in worst.values()]
+    text = report_markdown(rows, suite, fast=fast, files=[f.relative_to(out) for f in files])
+    write_text_atomic(out / "report.md", text)
+    return text, files, worst
+
+
+def _cmd_evaluate(args):
+    import logging
+    from pathlib import Path
+
+    from ..evaluation import evaluate, load_suite
+
+    controllers = _controllers_of(args)
+    # A diverging case is a row (stable = false, with the reason), not a stream of MuJoCo warnings.
+    logging.getLogger("flexsim.mujoco").setLevel(logging.ERROR)
     if args.scheduler is not None:
         from ..evaluation.runner import _check_scheduler_address
 
@@ -54,45 +112,10 @@ def _cmd_evaluate(args):
     print(f"evaluating {len(controllers)} controller(s) × {len(suite.cases)} cases of {suite.name!r} on "
           f"{suite.arm_spec.name} ({'FAST: discrete integrator' if args.fast else 'accurate physics'}), "
           f"lock-step batches of up to {args.batch} on {where}; rows in {out / 'rows'}", file=sys.stderr, flush=True)
-    fast = None
-    if args.fast:
-        # The fast path must earn its place: per controller, a few cases on both paths first.
-        print("--fast: checking the discrete integrator against the accurate path on 3 cases per controller …",
-              file=sys.stderr, flush=True)
-
-        def show(e):
-            print(f"  {e['controller']}: joint angles within {e['max_theta_diff_rad']:.2g} rad, tip deflection within "
-                  f"{100 * e['max_tip_diff_rel']:.2g} % of its peak, settling times within "
-                  f"{e['max_settling_diff_s']:.2g} s ({', '.join(e['cases'])})"
-                  + ("" if e["agree"] else f"; OUTCOME DIFFERS on {', '.join(e['disagree'])}"), file=sys.stderr)
-        fast = check_fast_path(controllers, suite, report=show)
-    import signal
-
-    def terminated(signum, frame):                       # SIGTERM stops it as Ctrl-C does
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, terminated)
-    # Ctrl-C stops it even where the process was started with SIGINT ignored (a background job of
-    # a non-interactive shell inherits that, and Python then installs no KeyboardInterrupt)
-    previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        rows = evaluate(controllers, suite, out, workers=workers, progress=_print_progress, scheduler=args.scheduler,
-                        fast=args.fast, batch=args.batch)
-    except KeyboardInterrupt:
-        print(file=sys.stderr)                          # end the progress line
-        raise
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-        signal.signal(signal.SIGINT, previous_int)
-    files = []
-    if plot_boxes(rows, out / "boxplots.png") is not False:
-        files.append(out / "boxplots.png")
-    if plot_workspace(rows, suite, out / "workspace.png"):
-        files.append(out / "workspace.png")
-    worst = record_worst_cases(controllers, rows, suite, out, fast=args.fast)
-    files += [Path(p) for _, p in worst.values()]
-    text = report_markdown(rows, suite, fast=fast, files=[f.relative_to(out) for f in files])
-    write_text_atomic(out / "report.md", text)
+    fast = _check_fast(controllers, suite) if args.fast else None
+    rows = _interruptible(lambda: evaluate(controllers, suite, out, workers=workers, progress=_print_progress,
+                                           scheduler=args.scheduler, fast=args.fast, batch=args.batch))
+    text, files, worst = _outputs(controllers, rows, suite, out, fast, args)
     if args.json:
         _print_json({"suite": suite.name, "rows": rows, "report": str(out / "report.md"),
                      "results": str(out / "results.parquet"), "fast_error": fast,

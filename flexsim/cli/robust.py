@@ -12,6 +12,42 @@ from ._common import _fmt, _grid, _png, _print_json, _rate
 
 # --- robust ---------------------------------------------------------------------------------------
 
+def _plots(args, record, spec, K, data):
+    """The heat map at ``--plot`` and the nominal point's S, T, KS beside it; the latter's path."""
+    from pathlib import Path
+
+    from ..margins import nominal_sensitivities
+    from ..plots import plot_robustness, plot_sensitivities
+
+    name = record.get("name", args.controller)
+    plot_robustness(data, args.plot, title=f"{name} on {spec.name}: full-order FEM, its own damping")
+    f_hz, curves = nominal_sensitivities(spec, K, args.rate, args.delay_samples)
+    sigma = str(Path(args.plot).with_name(Path(args.plot).stem + "_sigma.png"))
+    delay = f", {args.delay_samples}-sample delay" if args.delay_samples else ""
+    plot_sensitivities(f_hz, curves, sigma, title=f"{name} on {spec.name} at its own configuration: sampled at "
+                                                  f"{args.rate:g} Hz{delay}, full-order FEM")
+    return sigma
+
+
+def _print_loops(data):
+    """One block per loop analysed: stable points, least damping, slowest pole, margins."""
+    for key in ("continuous", "sampled"):
+        summ = data[key]
+        if not summ:
+            continue
+        label = key if key == "continuous" else f"sampled at {summ['rate_hz']:g} Hz" + (
+            f", {summ['delay_samples']}-sample delay" if summ.get("delay_samples") else "")
+        extra = f", max |z| {summ['max_abs_z']:.6f}" if key == "sampled" else ""
+        print(f"  {label:<20} stable {summ['stable']}/{summ['total']}, min ζ(modes 1,2) "
+              f"{_fmt(summ['min_zeta_flex12'], '.4f')}, slowest pole Re {_fmt(summ['max_pole_real'], '.4g')} 1/s{extra}")
+        if key == "sampled" and "min_disk_margin" in summ:
+            delay_ms = summ["min_delay_margin_s"]
+            print(f"  {'':<20} least disk margin {_fmt(summ['min_disk_margin'], '.3f')} (±"
+                  f"{_fmt(summ['min_disk_gain_margin_db'], '.2f')} dB, ±{_fmt(summ['min_disk_phase_margin_deg'], '.1f')}°"
+                  f" at each torque input), least delay margin "
+                  f"{'none below Nyquist' if delay_ms is None else f'{1e3 * delay_ms:.3g} ms'}")
+
+
 def _cmd_robust(args):
     from ..controller_files import load_controller
     from ..loop_analysis import GridSpec, robustness_grid
@@ -35,39 +71,13 @@ def _cmd_robust(args):
     data = rep.to_dict() | {"controller": args.controller, "time_s": time.perf_counter() - t0,
                             "controller_gains": controller_gains(K, args.rate)}
     if args.plot:
-        from pathlib import Path
-
-        from ..margins import nominal_sensitivities
-        from ..plots import plot_robustness, plot_sensitivities
-
-        name = record.get("name", args.controller)
-        plot_robustness(data, args.plot, title=f"{name} on {spec.name}: full-order FEM, its own damping")
-        f_hz, curves = nominal_sensitivities(spec, K, args.rate, args.delay_samples)
-        sigma = str(Path(args.plot).with_name(Path(args.plot).stem + "_sigma.png"))
-        delay = f", {args.delay_samples}-sample delay" if args.delay_samples else ""
-        plot_sensitivities(f_hz, curves, sigma, title=f"{name} on {spec.name} at its own configuration: sampled at "
-                                                      f"{args.rate:g} Hz{delay}, full-order FEM")
-        data["plot"], data["plot_sigma"] = args.plot, sigma
+        data["plot"], data["plot_sigma"] = args.plot, _plots(args, record, spec, K, data)
     if args.json:
         _print_json(data)
         return 0
     print(f"{record.get('name', args.controller)} on {spec.name} (full-order FEM, its own damping, "
           f"θ1 = {math.degrees(grid.theta1_rad):.0f}°), {grid.size} points of θ2 × payload × E:")
-    for key in ("continuous", "sampled"):
-        summ = data[key]
-        if not summ:
-            continue
-        label = key if key == "continuous" else f"sampled at {summ['rate_hz']:g} Hz" + (
-            f", {summ['delay_samples']}-sample delay" if summ.get("delay_samples") else "")
-        extra = f", max |z| {summ['max_abs_z']:.6f}" if key == "sampled" else ""
-        print(f"  {label:<20} stable {summ['stable']}/{summ['total']}, min ζ(modes 1,2) "
-              f"{_fmt(summ['min_zeta_flex12'], '.4f')}, slowest pole Re {_fmt(summ['max_pole_real'], '.4g')} 1/s{extra}")
-        if key == "sampled" and "min_disk_margin" in summ:
-            delay_ms = summ["min_delay_margin_s"]
-            print(f"  {'':<20} least disk margin {_fmt(summ['min_disk_margin'], '.3f')} (±"
-                  f"{_fmt(summ['min_disk_gain_margin_db'], '.2f')} dB, ±{_fmt(summ['min_disk_phase_margin_deg'], '.1f')}°"
-                  f" at each torque input), least delay margin "
-                  f"{'none below Nyquist' if delay_ms is None else f'{1e3 * delay_ms:.3g} ms'}")
+    _print_loops(data)
     g = data["controller_gains"]
     print(f"  controller: high-frequency gain {_fmt(g['hf_gain_nm_rad'][0], '.3g')} / {_fmt(g['hf_gain_nm_rad'][1], '.3g')} "
           f"N·m/rad, DC stiffness {_fmt(g['dc_stiffness_nm_rad'][0], '.3g')} / {_fmt(g['dc_stiffness_nm_rad'][1], '.3g')} "

@@ -148,44 +148,38 @@ def _cmd_synth_registered(args, method):
     return 0
 
 
-def _cmd_synth(args):
-    from ..arm_synthesis import save_controller, synthesize, synthesize_collocated
-    from ..design import load_design_spec
-    from ..methods import get_method
+def _cmd_synth_collocated(args):
+    """pd, tuned: the collocated designs on the motor preset."""
+    from pathlib import Path
+
+    from ..arm_synthesis import save_controller, synthesize_collocated
     from ..spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
-    method = get_method(args.method)
-    _check_synth_options(args, method)
-    if args.method == "robust":
-        return _cmd_synth_robust(args)
-    if args.method == "lqg":
-        return _cmd_synth_lqg(args)
-    if args.method not in ("pd", "tuned", "h2", "hinf", "mixed"):
-        return _cmd_synth_registered(args, method)
-    if args.method in ("pd", "tuned"):
-        spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
-        out = _synth_out(args, args.method)
-        what = ("PD (kd tuned for first-mode damping)" if args.kd is None else "PD") if args.method == "pd" else \
-            "multi-model tuned collocated controller (a few minutes)"
-        print(f"{what} for {spec.name}, sampled at {args.rate:g} Hz ...", file=sys.stderr, flush=True)
-        from pathlib import Path
-
-        d = synthesize_collocated(spec, args.method, rate_hz=args.rate, kp_nm_rad=args.kp or (1.0, 1.0),
-                                  kd_nms_rad=args.kd, pole_rad_s=args.derivative_pole or 2000.0,
-                                  name=Path(out).stem,
-                                  progress=lambda msg: print(msg, file=sys.stderr, flush=True))
-        save_controller(out, d)
-        r = d.record
-        if args.json:
-            _print_json({"name": r["name"], "method": r["method"], "gains": r["gains"], "verification": r["verification"],
-                         "file": out, "time_s": r["time_s"]})
-            return 0
-        print(f"{d.name}: gains {json.dumps(r['gains'])}")
-        print(f"  on the spec's own full-order FEM ({spec.name}, nominal configuration):")
-        print("\n".join(_verification_lines(r["verification"])))
-        print(f"  {r['time_s']:.1f} s; wrote {out}; check the workspace with: flexsim robust --controller {out}")
+    spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
+    out = _synth_out(args, args.method)
+    what = ("PD (kd tuned for first-mode damping)" if args.kd is None else "PD") if args.method == "pd" else \
+        "multi-model tuned collocated controller (a few minutes)"
+    print(f"{what} for {spec.name}, sampled at {args.rate:g} Hz ...", file=sys.stderr, flush=True)
+    d = synthesize_collocated(spec, args.method, rate_hz=args.rate, kp_nm_rad=args.kp or (1.0, 1.0),
+                              kd_nms_rad=args.kd, pole_rad_s=args.derivative_pole or 2000.0, name=Path(out).stem,
+                              progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    save_controller(out, d)
+    r = d.record
+    if args.json:
+        _print_json({"name": r["name"], "method": r["method"], "gains": r["gains"], "verification": r["verification"],
+                     "file": out, "time_s": r["time_s"]})
         return 0
-    spec = load_arm_spec(args.config)
+    print(f"{d.name}: gains {json.dumps(r['gains'])}")
+    print(f"  on the spec's own full-order FEM ({spec.name}, nominal configuration):")
+    print("\n".join(_verification_lines(r["verification"])))
+    print(f"  {r['time_s']:.1f} s; wrote {out}; check the workspace with: flexsim robust --controller {out}")
+    return 0
+
+
+def _design_of(args):
+    """The design spec, with --order applied (4 rigid + 8 weight states + 2 per flexible mode)."""
+    from ..design import load_design_spec
+
     design = load_design_spec(args.design)
     if args.order is not None:
         flex = (args.order - 12) // 2
@@ -193,6 +187,16 @@ def _cmd_synth(args):
             raise SpecError(f"--order {args.order}: the design order is 4 rigid + 8 weight states + 2 per "
                             f"flexible mode, so an even number >= 12")
         design = type(design)(**{**design.to_dict(), "flexible_modes": flex}, source=design.source)
+    return design
+
+
+def _cmd_synth_lmi(args):
+    """h2, hinf, mixed: the paper's LMI designs."""
+    from ..arm_synthesis import save_controller, synthesize
+    from ..spec import load_arm_spec
+
+    spec = load_arm_spec(args.config)
+    design = _design_of(args)
     if args.method != "mixed" and args.n is not None:
         raise SpecError("--n applies to --method mixed only")
     n = args.n if args.n is not None else 5.0
@@ -201,9 +205,8 @@ def _cmd_synth(args):
           flush=True)
     d = synthesize(spec, design, args.method, n=n, rate_hz=args.rate)
     save_controller(out, d)
-    summary = _synth_summary(d) | {"file": out, "verification": d.record["verification"]}
     if args.json:
-        _print_json(summary)
+        _print_json(_synth_summary(d) | {"file": out, "verification": d.record["verification"]})
         return 0
     r = d.record
     print(f"{d.name}: γ = {_fmt(r['gamma'])} (bound {_fmt(r['gamma_bound'])}), ν = {_fmt(r['nu'])} "
@@ -214,6 +217,17 @@ def _cmd_synth(args):
     print("\n".join(_verification_lines(r["verification"])))
     print(f"  solver {r['solver']['status']}, {r['solver']['iterations']} iterations, {r['time_s']:.1f} s; wrote {out}")
     return 0
+
+
+def _cmd_synth(args):
+    from ..methods import get_method
+
+    method = get_method(args.method)
+    _check_synth_options(args, method)
+    handler = {"robust": _cmd_synth_robust, "lqg": _cmd_synth_lqg, "pd": _cmd_synth_collocated,
+               "tuned": _cmd_synth_collocated, "h2": _cmd_synth_lmi, "hinf": _cmd_synth_lmi,
+               "mixed": _cmd_synth_lmi}.get(args.method)
+    return handler(args) if handler is not None else _cmd_synth_registered(args, method)
 
 
 def _register_synth(add):
