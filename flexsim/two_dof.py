@@ -13,6 +13,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+import numpy as np
+
 from .errors import SpecError
 
 __all__ = ["TwoDof", "SHAPER_KINDS"]
@@ -29,8 +31,10 @@ class TwoDof:
     shaper : {"none", "zv", "zvd", "zvdd", "ei"}
     shaper_modes : int
         Shape for this many of the slowest closed-loop modes (convolved).
-    shaper_at : {"start", "target"}
-        The configuration whose closed-loop modes the shaper cancels.
+    shaper_at : {"start", "target", "path"}
+        The configuration whose closed-loop modes the shaper cancels; ``path``: those at the start,
+        halfway and at the target (each distinct mode once), their shapers convolved — robust to
+        the loop changing along the move.
     feedforward : {"none", "rigid"}
         ``rigid``: the rigid arm's inverse-dynamics torque of the (shaped) reference.
     """
@@ -47,8 +51,8 @@ class TwoDof:
             raise SpecError(f"two_dof shaper {self.shaper!r}: one of {', '.join(SHAPER_KINDS)}")
         if isinstance(self.shaper_modes, bool) or not isinstance(self.shaper_modes, int) or self.shaper_modes < 1:
             raise SpecError(f"two_dof shaper_modes {self.shaper_modes!r}: a whole number >= 1")
-        if self.shaper_at not in ("start", "target"):
-            raise SpecError(f"two_dof shaper_at {self.shaper_at!r}: 'start' or 'target'")
+        if self.shaper_at not in ("start", "target", "path"):
+            raise SpecError(f"two_dof shaper_at {self.shaper_at!r}: 'start', 'target' or 'path'")
         if self.feedforward not in FEEDFORWARDS:
             raise SpecError(f"two_dof feedforward {self.feedforward!r}: one of {', '.join(FEEDFORWARDS)}")
 
@@ -93,8 +97,13 @@ class TwoDof:
             from .shaping import ShapedReference, closed_loop_modes, design_shaper
 
             Kss = K.to_statespace() if hasattr(K, "to_statespace") else K
-            at = reference.start_rad if self.shaper_at == "start" else reference.target_rad
-            modes = closed_loop_modes(spec, Kss, rate_hz, at, delay_samples)[:self.shaper_modes]
+            a, b = np.asarray(reference.start_rad), np.asarray(reference.target_rad)
+            where = {"start": [a], "target": [b], "path": [a, (a + b) / 2, b]}[self.shaper_at]
+            modes = []
+            for at in where:                # the same mode twice (the arm depends on cos θ2): once
+                for w, z in closed_loop_modes(spec, Kss, rate_hz, tuple(at), delay_samples)[:self.shaper_modes]:
+                    if not any(abs(w - w0) <= 1e-3 * w0 and abs(z - z0) <= 1e-3 for w0, z0 in modes):
+                        modes.append((w, z))
             reference = ShapedReference(reference, design_shaper(self.shaper, modes))
         ff = None
         if self.feedforward == "rigid" and getattr(reference, "profile", "") not in ("step",) \

@@ -128,3 +128,19 @@ def test_planned_suite_cases_succeed_within_their_budget_and_say_when_the_move_e
     with pytest.raises(SpecError, match="torque_limit_nm"):
         suite_from_dict({"suite": {"name": "x", "arm_spec": "models/two_link_motors.toml"},
                          "family": [dict(fam, torque_limit_nm=None)]}, source="s.toml")
+
+
+def test_a_path_shaper_cancels_the_modes_at_both_ends(motors):
+    from flexsim.shaping import closed_loop_modes
+
+    K, _ = load_controller(RECOMMENDED)
+    base = Reference((math.radians(30), math.radians(60)), (math.radians(90), math.radians(-60)), "quintic", 1.0)
+    ref, _ = TwoDof(shaper="zv", shaper_at="path").apply(motors, K, base, 1000.0)
+    # θ2 = ±60° have the same modes (the arm depends on cos θ2): the start's and the halfway θ2 = 0's
+    ends = [closed_loop_modes(motors, K, 1000.0, at)[0] for at in (base.start_rad, (math.radians(60), 0.0))]
+    assert abs(ends[0][0] - ends[1][0]) > 0.5                       # two distinct modes
+    assert len(ref.shaper.amplitudes) == 4 and sum(ref.shaper.amplitudes) == pytest.approx(1.0)
+    half_periods = sum(math.pi / (w * math.sqrt(1 - z * z)) for w, z in ends)
+    assert ref.added_s == pytest.approx(half_periods, rel=1e-9)
+    for w, z in ends:                                    # no residual at either end's mode
+        assert ref.shaper.residual(w, z) < 1e-9

@@ -257,8 +257,9 @@ def _register_run(add):
     p.add_argument("--shaper", choices=["none", "zv", "zvd", "zvdd", "ei"], default=None,
                    help="shape the reference for the closed loop's rigid modes (the controller on the spec's FEM, "
                         "with its payload; default: the controller file's own two_dof rule, else none)")
-    p.add_argument("--shaper-at", choices=["start", "target"], default=None,
-                   help="the configuration whose closed-loop modes the shaper is designed for (default start)")
+    p.add_argument("--shaper-at", choices=["start", "target", "path"], default=None,
+                   help="the configuration whose closed-loop modes the shaper is designed for (default start; path: "
+                        "the start's, halfway's and target's, convolved)")
     p.add_argument("--shaper-modes", type=_positive_int, default=None, metavar="N",
                    help="shape for the N slowest closed-loop modes (default 1: the slowest carries the ringing; "
                         "each more adds half its period)")

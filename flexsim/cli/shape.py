@@ -42,7 +42,8 @@ def register(add):
     p.add_argument("--shaper", choices=["none", "zv", "zvd", "zvdd", "ei"], default="zv")
     p.add_argument("--shaper-modes", type=_positive_int, default=1, metavar="N",
                    help="the N slowest closed-loop modes (default 1)")
-    p.add_argument("--shaper-at", choices=["start", "target"], default="start")
+    p.add_argument("--shaper-at", choices=["start", "target", "path"], default="start",
+                   help="whose closed-loop modes: the move's start, its target, or both (path)")
     p.add_argument("--feedforward", choices=["none", "rigid"], default="rigid")
     p.add_argument("--out", type=_path, required=True, metavar="FILE.npz")
     p.set_defaults(func=_cmd_shape)
