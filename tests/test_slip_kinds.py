@@ -5,6 +5,7 @@ writes, which arm and which joint."""
 import json
 import math
 import os
+import stat
 import types
 from pathlib import Path
 
@@ -138,3 +139,31 @@ def test_an_asymmetric_disturbance_moves_the_joint_it_pushes(tmp_path, capsys):
     assert elbow["theta2"]["peak_deviation_rad"] > 2 * elbow["theta1"]["peak_deviation_rad"]
     assert shoulder["theta1"]["peak_deviation_rad"] > shoulder["theta2"]["peak_deviation_rad"]
     assert elbow["theta2"]["peak_deviation_rad"] > 4 * shoulder["theta2"]["peak_deviation_rad"]
+
+
+def test_an_atomic_write_has_ordinary_permissions(tmp_path):
+    """mkstemp makes 0600: the file written gets 0666 less the umask, as open() would give it."""
+    from flexsim import atomic
+
+    old = os.umask(0o027)
+    try:
+        atomic.write_text_atomic(tmp_path / "a.txt", "x")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(os.stat(tmp_path / "a.txt").st_mode) == 0o640
+
+
+def test_a_folder_that_takes_no_file_is_refused_before_any_work(tmp_path, monkeypatch):
+    """Permissions do not tell everything (a read-only mount): the destination check tries a file
+    in the folder itself, and only there."""
+    import tempfile
+
+    from flexsim import atomic
+    from flexsim.errors import SpecError
+
+    def refuse(*a, **k):
+        raise OSError(30, "Read-only file system")
+    monkeypatch.setattr(tempfile, "TemporaryFile", refuse)
+    with pytest.raises(SpecError, match="cannot be written: Read-only file system"):
+        atomic.check_destination(tmp_path / "x.json")
+    assert atomic.check_destination(tmp_path / "new" / "deeper" / "x.json")   # a folder still to make: checked above
