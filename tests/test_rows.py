@@ -107,3 +107,27 @@ def test_a_diverged_run_has_its_time_and_no_metric():
     metrics = ("settling_time_s", "final_error_rad", "residual_tip_m", "tip_peak_m", "peak_torque_nm",
                "energy_n2m2s", "linear_final_error_rad", "time_at_limit_s")
     assert all(row[k] is None for k in metrics) and not row["settled"] and not row["within_limits"]
+
+
+def test_the_edges_of_each_definition():
+    # in the band only from the move's end: settled at once (settling time 0), not before the end
+    err = np.r_[np.full(300, 1e-2), np.full(1700, 1e-5)]
+    assert _row_values(_case(), _trace(err, end=0.3))["settling_time_s"] == pytest.approx(0.0, abs=1e-12)
+    # the torque limit counts from 0.999 of the budget, the check allows rounding (1e-9) only
+    tau = np.zeros((2000, 2))
+    tau[5, 0], tau[6, 0] = 0.1995, 0.2 * (1 + 1e-9)
+    row = _row_values(_case(0.2), _trace(np.zeros(2000), torque=tau))
+    assert row["time_at_limit_s"] == pytest.approx(1 / RATE) and row["within_limits"]
+    # a trace that ends before the move does: no residual to speak of
+    short = _row_values(_case(), _trace(np.zeros(301), end=0.3))         # its last sample at the end exactly
+    assert short["residual_tip_m"] is None and short["tip_peak_m"] == 0.0
+    # the linear twin's final error is taken at the end of a moving reference
+    r = _trace(np.zeros(2000))
+    r.reference = r.reference + np.linspace(0, 1, 2000)[:, None]
+    r.theta = r.reference.copy()
+    r.linear = {"theta": r.reference - 1e-4}
+    assert _row_values(_case(), r)["linear_final_error_rad"] == pytest.approx(1e-4)
+    # a reference that was not shaped added nothing
+    plain = _trace(np.zeros(2000))
+    plain.reference_spec = types.SimpleNamespace(end_time_s=0.3)
+    assert _row_values(_case(), plain)["reference_added_s"] == 0.0
