@@ -69,6 +69,7 @@ def test_tip_final_error_torque_and_energy_are_what_the_trace_holds():
     v = np.zeros(n)
     v[100] = -5e-3                                           # during the move: the peak, not residual
     v[600] = 2e-4                                            # after the move (end 0.3 s): residual
+    v[300] = 1e-3                                            # at the end itself: not yet residual
     tau = np.zeros((n, 2))
     tau[10:20, 0] = 0.2                                      # 10 samples at the limit
     tau[30, 1] = -0.1998
