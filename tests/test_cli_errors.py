@@ -181,6 +181,7 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(argv, tmp_path, capsys, monk
     monkeypatch.setattr(atomic.os, "replace", full)
     assert main([a.replace("{tmp}", str(tmp_path)) for a in argv]) == 2
     lines = capsys.readouterr().err.strip().splitlines()                # progress lines may come first
-    assert "No space left on device" in lines[-1] and ": error: output " in lines[-1]
+    assert "could not be written: No space left on device; free some space" in lines[-1]
+    assert ": error: output " in lines[-1]
     assert not any("Traceback" in line for line in lines)
     assert not [p for p in tmp_path.rglob(".*") if p.is_file()]             # no temporary file left

@@ -141,16 +141,28 @@ def test_an_asymmetric_disturbance_moves_the_joint_it_pushes(tmp_path, capsys):
     assert elbow["theta2"]["peak_deviation_rad"] > 4 * shoulder["theta2"]["peak_deviation_rad"]
 
 
-def test_an_atomic_write_has_ordinary_permissions(tmp_path):
+@pytest.mark.parametrize("umask,mode", [(0o022, 0o644), (0o027, 0o640), (0o002, 0o664)])
+def test_an_atomic_write_has_ordinary_permissions(tmp_path, umask, mode):
     """mkstemp makes 0600: the file written gets 0666 less the umask, as open() would give it."""
     from flexsim import atomic
 
-    old = os.umask(0o027)
+    old = os.umask(umask)
     try:
         atomic.write_text_atomic(tmp_path / "a.txt", "x")
     finally:
         os.umask(old)
-    assert stat.S_IMODE(os.stat(tmp_path / "a.txt").st_mode) == 0o640
+    assert stat.S_IMODE(os.stat(tmp_path / "a.txt").st_mode) == mode
+
+
+def test_a_destination_under_a_file_or_with_an_impossible_name_is_refused(tmp_path):
+    from flexsim import atomic
+    from flexsim.errors import SpecError
+
+    (tmp_path / "notes.txt").write_text("x")
+    with pytest.raises(SpecError, match="cannot be checked \\(Not a directory\\)"):
+        atomic.check_destination(tmp_path / "notes.txt" / "out.json")
+    with pytest.raises(SpecError, match="cannot be checked"):
+        atomic.check_destination(tmp_path / ("x" * 300 + ".json"))         # ENAMETOOLONG from lstat
 
 
 def test_a_folder_that_takes_no_file_is_refused_before_any_work(tmp_path, monkeypatch):
