@@ -121,6 +121,28 @@ def _cmd_run(args):
             recorder.cancel()           # a no-op once it has recorded
 
 
+def _planned_reference(args, spec, K, record, reference, linear):
+    """The move as it runs: shaped and fed forward by the controller's own rule (flags override),
+    or planned within --torque-limit (--profile optimal); (reference, feedforward, planned)."""
+    import dataclasses
+
+    from ..two_dof import TwoDof
+
+    if args.shaper not in (None, "none") and not linear:
+        raise SpecError(f"--shaper {args.shaper}: the shaper is designed on the closed loop's linear model, and "
+                        f"{args.controller!r} is a control law without one; run it with --shaper none")
+    plan = TwoDof.from_record(record) if linear else TwoDof()          # the controller's own, if it has one
+    plan = dataclasses.replace(plan, **{k: getattr(args, k) for k in ("shaper", "shaper_modes", "shaper_at",
+                                                                        "feedforward") if getattr(args, k) is not None})
+    if args.profile != "optimal":
+        return (*plan.apply(spec, K, reference, args.rate, args.delay_samples), None)
+    if args.torque_limit is None:
+        raise SpecError("--profile optimal: plans the fastest move within the motor budget; give it with "
+                        "--torque-limit NM")
+    planned = plan.plan(spec, K, reference, args.torque_limit, args.rate, args.delay_samples, args.move_time_min)
+    return planned.reference, planned.feedforward, planned
+
+
 def _run_command(args, recorder):
     from ..controller_files import read_controller
     from ..mujoco_arm import MujocoArm
@@ -140,25 +162,7 @@ def _run_command(args, recorder):
     arm = MujocoArm.from_spec(spec, args.segments)
     reference = _reference_from_args(spec, args)
     linear = hasattr(K, "A")                # a state space; a general control law has no linear form
-    if args.shaper not in (None, "none") and not linear:
-        raise SpecError(f"--shaper {args.shaper}: the shaper is designed on the closed loop's linear model, and "
-                        f"{args.controller!r} is a control law without one; run it with --shaper none")
-    import dataclasses
-
-    from ..two_dof import TwoDof
-
-    plan = TwoDof.from_record(record) if linear else TwoDof()          # the controller's own, if it has one
-    plan = dataclasses.replace(plan, **{k: getattr(args, k) for k in ("shaper", "shaper_modes", "shaper_at",
-                                                                        "feedforward") if getattr(args, k) is not None})
-    planned = None
-    if args.profile == "optimal":
-        if args.torque_limit is None:
-            raise SpecError("--profile optimal: plans the fastest move within the motor budget; give it with "
-                            "--torque-limit NM")
-        planned = plan.plan(spec, K, reference, args.torque_limit, args.rate, args.delay_samples, args.move_time_min)
-        reference, feedforward = planned.reference, planned.feedforward
-    else:
-        reference, feedforward = plan.apply(spec, K, reference, args.rate, args.delay_samples)
+    reference, feedforward, planned = _planned_reference(args, spec, K, record, reference, linear)
     out = args.out or f"runs/{controller_id(args.controller)}.rrd"
     from ..atomic import check_destination
 

@@ -67,6 +67,26 @@ def _cmd_sweep_robust(args):
     return 0
 
 
+def _sweep_figures(res, rows, out):
+    """The trade-off (Fig. 7) and the step responses (Fig. 5–7) of the paper's designs."""
+    from ..linear_loop import step_responses
+    from ..plots import plot_pareto, plot_step_responses
+
+    mixed_rows = [r for r in rows if r["design"].startswith("n=")]
+    plot_pareto(mixed_rows, out / "pareto.png", res["nu0"])
+    arm = res["plants"].arm_full
+    responses = {}
+    t = None
+    for label, d in [("H2", res["h2"]), ("H∞", res["hinf"])] + [(f"n={n:g}", d) for n, d in res["mixed"]
+                                                               if not isinstance(d, Exception)]:
+        t, y = step_responses(arm, d.controller, duration_s=3.0)
+        responses[label] = y
+    plot_step_responses(t, {k: v for k, v in responses.items() if k.startswith("n=")}, out / "steps_mixed.png",
+                        "mixed H2/H∞ designs: linear closed loop on the full FEM plant (Fig. 7)")
+    plot_step_responses(t, {k: responses[k] for k in ("H2", "H∞")}, out / "steps_h2_hinf.png",
+                        "H2 and H∞ designs: linear closed loop on the full FEM plant (Fig. 5–6)")
+
+
 def _cmd_sweep(args):
     from pathlib import Path
 
@@ -78,8 +98,6 @@ def _cmd_sweep(args):
     from ..arm_synthesis import paper_workflow, save_controller
     from ..atomic import write_text_atomic
     from ..design import load_design_spec
-    from ..linear_loop import step_responses
-    from ..plots import plot_pareto, plot_step_responses
     from ..spec import load_arm_spec
 
     spec = load_arm_spec(args.config)
@@ -97,19 +115,7 @@ def _cmd_sweep(args):
             rows.append({"design": label, "n": float(label[2:]), "error": str(d)})
             continue
         rows.append({"design": label} | _synth_summary(d))
-    mixed_rows = [r for r in rows if r["design"].startswith("n=")]
-    plot_pareto(mixed_rows, out / "pareto.png", res["nu0"])
-    arm = res["plants"].arm_full
-    responses = {}
-    t = None
-    for label, d in [("H2", res["h2"]), ("H∞", res["hinf"])] + [(f"n={n:g}", d) for n, d in res["mixed"]
-                                                               if not isinstance(d, Exception)]:
-        t, y = step_responses(arm, d.controller, duration_s=3.0)
-        responses[label] = y
-    plot_step_responses(t, {k: v for k, v in responses.items() if k.startswith("n=")}, out / "steps_mixed.png",
-                        "mixed H2/H∞ designs: linear closed loop on the full FEM plant (Fig. 7)")
-    plot_step_responses(t, {k: responses[k] for k in ("H2", "H∞")}, out / "steps_h2_hinf.png",
-                        "H2 and H∞ designs: linear closed loop on the full FEM plant (Fig. 5–6)")
+    _sweep_figures(res, rows, out)
     if args.save:
         for d in [res["h2"], res["hinf"]] + [d for _, d in res["mixed"] if not isinstance(d, Exception)]:
             save_controller(Path(args.save) / f"{d.name}.npz", d)
