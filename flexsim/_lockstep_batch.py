@@ -10,6 +10,8 @@ other arms share its batch (tested to the bit).
 
 from __future__ import annotations
 
+import copy
+
 import mujoco
 import mujoco.rollout
 import numpy as np
@@ -65,13 +67,21 @@ class Batch:
 
     def _controllers(self):
         """One contraction per distinct linear controller (z = [x_k; y] per arm); general laws apart."""
-        groups, self.laws = {}, []
+        groups, self.laws, shared = {}, [], {}
         for j, r in enumerate(self.runs):
+            if getattr(r.controller, "batched", False):      # one copy for every arm that runs this law
+                shared.setdefault(id(r.law_template if r.law_template is not None else r.controller), []).append(j)
+                continue
             if not isinstance(r.controller, LinearLaw):
                 self.laws.append((j, r.controller))            # a general law: its own update, arm by arm
                 continue
             Ad, Bd, Cd, Dd = r.controller.matrices
             groups.setdefault((Ad.shape, Bd.shape, Ad.tobytes(), Bd.tobytes(), Cd.tobytes(), Dd.tobytes()), []).append(j)
+        self.batched = []
+        for rows in shared.values():
+            law = copy.deepcopy(self.runs[rows[0]].law_template or self.runs[rows[0]].controller)
+            law.reset_batch(self.runs[rows[0]].sample_period_s, len(rows))
+            self.batched.append((np.asarray(rows), law))
         self.ctrl = []
         for rows in groups.values():
             Ad, Bd, Cd, Dd = self.runs[rows[0]].controller.matrices
@@ -89,7 +99,7 @@ class Batch:
         self.dist = _padded(runs, self.nmax, lambda r: r.disturbance)
         self.has_dist = any(r.disturbance is not None for r in runs)
         self.refs = _padded(runs, self.nmax, lambda r: r.measured_reference if r.reference is None else r.reference) \
-            if self.laws else None
+            if self.laws or self.batched else None
         limit = np.array([np.inf if r.torque_limit_nm is None else r.torque_limit_nm for r in runs])[:, None]
         self.has_ff = any(r.feedforward is not None for r in runs)
         if self.has_ff:                          # feedforward rows: their sum is clipped, after the delay
@@ -145,6 +155,10 @@ class Batch:
             out = np.einsum("kj,ij->ki", z, step)
             z[:, :nk] = out[:, :nk]
             u[rows] = out[:, nk:]
+        for rows, law in self.batched:      # every row each sample: a finished arm's torque is never applied
+            th, mr, rf = theta[rows, k], self.meas_ref[rows, k], self.refs[rows, k]
+            u[rows] = law.update_batch({"t_s": np.full(len(rows), k * self.dt), "theta_rad": th + (rf - mr),
+                                        "reference_rad": rf, "error_rad": mr - th, "v_tip_m": self.v_meas[rows]})
         for j, law in self.laws:
             if self.failed_at[j] is None and k < self.lengths[j]:
                 u[j] = law.update(measurements(k * self.dt, theta[j, k].copy(), self.meas_ref[j, k], self.refs[j, k],

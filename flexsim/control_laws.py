@@ -30,7 +30,8 @@ import numpy as np
 
 from .errors import SpecError
 
-__all__ = ["MEASUREMENTS", "ControlLaw", "LinearLaw", "CallableLaw", "GainScheduledLaw", "as_law", "fresh_law"]
+__all__ = ["MEASUREMENTS", "ControlLaw", "BatchedControlLaw", "LinearLaw", "CallableLaw", "GainScheduledLaw", "as_law",
+           "fresh_law"]
 
 #: What a law's ``update`` receives at every sample: name → unit and meaning.
 MEASUREMENTS = {
@@ -86,6 +87,34 @@ class ControlLaw(ABC):
         except (OSError, TypeError):
             source = type(self).__qualname__
         return hashlib.sha256((source + repr(sorted(self.record.items()))).encode()).hexdigest()[:16]
+
+
+class BatchedControlLaw(ControlLaw):
+    """A law that serves many arms at once: the lock-step engine gives all the arms of a batch that
+    run the same law object *one* copy, reset with their number, and calls :meth:`update_batch`
+    once per sample with every measurement stacked (leading axis: the arms) — one vectorized call
+    (a neural network's forward pass, say) instead of one per arm. Alone, an arm runs it as a batch
+    of one. Rows must not mix: row i of the torques may depend only on row i of the measurements
+    and of the law's own state, so that an arm's run does not depend on its batch (the engine's
+    promise, tested).
+    """
+
+    batched = True
+
+    @abstractmethod
+    def reset_batch(self, sample_period_s, n_arms):
+        """Prepare ``n_arms`` runs sampled every ``sample_period_s`` seconds."""
+
+    @abstractmethod
+    def update_batch(self, measured) -> np.ndarray:
+        """Torques (n_arms, 2) from :data:`MEASUREMENTS` stacked: ``t_s`` (n,), ``theta_rad`` (n, 2), …"""
+
+    def reset(self, sample_period_s):
+        self.reset_batch(sample_period_s, 1)
+
+    def update(self, measured):
+        stacked = {k: np.asarray(v, float)[None] for k, v in measured.items()}
+        return np.asarray(self.update_batch(stacked), float).reshape(-1, 2)[0]
 
 
 class LinearLaw(ControlLaw):

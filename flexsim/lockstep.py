@@ -52,6 +52,7 @@ class LoopInputs:
     delay_samples: int = 0
     shape_every: int = 10**9
     feedforward: np.ndarray | None = None
+    law_template: object = None            # the law object the run was given (a batched law's batch key)
 
     @property
     def nsamples(self):

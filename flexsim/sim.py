@@ -246,12 +246,13 @@ def prepare_run(run: ClosedLoopRun) -> LoopInputs:
     dt = 1.0 / options.rate_hz
     arm = run.arm.for_sample_period(dt)
     t, ref, measured_ref, dist = loop_signals(run.reference, options)
-    law = fresh_law(as_law(run.controller), arm.substeps(dt) * arm.timestep_s)
+    template = as_law(run.controller)
+    law = fresh_law(template, arm.substeps(dt) * arm.timestep_s)
     ff = None if run.feedforward is None else np.asarray(run.feedforward(t), float).reshape(len(t), 2)
     return LoopInputs(arm=arm, substeps=arm.substeps(dt), controller=law, measured_reference=measured_ref,
                       reference=ref, start_qpos=arm.rest_qpos(run.reference.start_rad), disturbance=dist,
                       torque_limit_nm=options.torque_limit_nm, delay_samples=options.delay_samples,
-                      shape_every=options.shape_every, feedforward=ff)
+                      shape_every=options.shape_every, feedforward=ff, law_template=template)
 
 
 def run_closed_loops(runs, linear_twin=True, nthread=1) -> list:

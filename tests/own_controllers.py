@@ -39,3 +39,28 @@ PD_CALLABLE = PDStep()
 def p_law(t_s, measured):
     """A stateless proportional law on the encoder angles: a plain function."""
     return 0.5 * (measured["reference_rad"] - measured["theta_rad"])
+
+
+from flexsim.control_laws import BatchedControlLaw  # noqa: E402
+
+
+class FilteredP(BatchedControlLaw):
+    """τ = kp · x with x a first-order filter of the error, for many arms in one numpy call."""
+
+    reads_v_tip = False
+    calls = 0
+
+    def reset_batch(self, sample_period_s, n_arms):
+        import numpy as np
+
+        self.x = np.zeros((n_arms, 2))
+        self.a = sample_period_s / (sample_period_s + 0.002)
+        FilteredP.calls = 0
+
+    def update_batch(self, measured):
+        FilteredP.calls += 1
+        self.x = self.x + self.a * (measured["error_rad"] - self.x)
+        return 0.8 * self.x
+
+
+FILTERED_P = FilteredP()

@@ -142,3 +142,22 @@ def test_example_scheduled_runs_and_its_recording_shows_the_schedule(tmp_path):
     entities = read_recording(out)
     assert entities["/controller/schedule/theta2"]["rows"] == 2000
     assert any(n.startswith("controller: schedule") for n in blueprint_names(out))
+
+
+def test_a_batched_law_serves_a_whole_batch_in_one_call_and_each_arm_is_as_alone():
+    from own_controllers import FILTERED_P, FilteredP
+
+    from flexsim.evaluation.cases import case_run
+    from flexsim.sim import run_closed_loops
+
+    suite = _suite()
+    runs = [case_run("own_controllers:FILTERED_P", c, suite.arm_spec) for c in suite.cases]
+    assert all(r.controller is runs[0].controller for r in runs)          # one law object for the batch
+    together = run_closed_loops(runs, linear_twin=False)
+    n = len(together[0].time_s)
+    assert FilteredP.calls == n                                           # one call per sample, all arms
+    for r, t in zip(runs, together):
+        alone = run_closed_loops([r], linear_twin=False)[0]
+        np.testing.assert_array_equal(alone.theta, t.theta)
+        np.testing.assert_array_equal(alone.torque, t.torque)
+    assert FILTERED_P.batched and together[0].stable
