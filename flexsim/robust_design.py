@@ -316,6 +316,21 @@ def initial_model_set(spec, conditions, grid, targets, weights, measure_v_tip, s
     return ms
 
 
+def _say(progress, message):
+    if progress:
+        progress(message)
+
+
+def _add_misses(ms, misses, most):
+    """Add up to ``most`` of the grid points the design missed to the model set; how many were new."""
+    added = 0
+    for p in misses:
+        if added >= most:
+            break
+        added += ms.add(p)
+    return added
+
+
 def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec = GridSpec(),
                   targets: RobustTargets = RobustTargets(), weights: RobustWeights = RobustWeights(),
                   measure_v_tip=False, terms=3, start: CollocatedGains = None, rounds=4, add_per_round=6,
@@ -336,14 +351,12 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
         # (seen: 23 % short at 3.2 1/s), but does from the design with the nominal target at twice
         # the everywhere target.
         easier = dataclasses.replace(targets, nominal_decay_rate_1_s=2.0 * targets.decay_rate_1_s)
-        if progress:
-            progress(f"continuation: first with the nominal decay target at {easier.nominal_decay_rate_1_s:g} 1/s")
+        _say(progress, f"continuation: first with the nominal decay target at {easier.nominal_decay_rate_1_s:g} 1/s")
         _, start_x, _ = design_robust(spec, conditions, grid, easier, weights, measure_v_tip, terms, start=start,
                                       rounds=1, add_per_round=add_per_round, options=options,
                                       design_conditions=design_conditions, margin=margin, spread=spread,
                                       progress=progress)
-        if progress:
-            progress(f"continuation: then {targets.nominal_decay_rate_1_s:g} 1/s from there")
+        _say(progress, f"continuation: then {targets.nominal_decay_rate_1_s:g} 1/s from there")
     structure = CollocatedStructure(terms, targets.dc_stiffness_nm_rad * margin, targets.max_pole_rad_s,
                                     tip_feedback=measure_v_tip, start=start)
     design_targets = with_margin(targets, margin)
@@ -354,9 +367,8 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
     history = []
     result = None
     for r in range(rounds):
-        if progress:
-            progress(f"round {r + 1}: {len(ms.points)} arm variants x {len(design_conditions)} loop conditions "
-                     f"= {len(ms.plants)} plants")  # design conditions
+        _say(progress, f"round {r + 1}: {len(ms.points)} arm variants x {len(design_conditions)} loop conditions "
+                       f"= {len(ms.plants)} plants")
         result = hinfstruct(ms.plants, structure, structure.nmeas, 2, region=ms.regions,
                             controller_gain_max=design_targets.hf_gain_nm_rad, controller_gain_inputs=[0, 1],
                             start=x, options=options)
@@ -367,18 +379,10 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
                         "parameters": [float(v) for v in x],
                         "grid_misses": [list(p) for p in check["misses"]],
                         "conditions": check["conditions"]})
-        if progress:
-            progress(f"  worst-case gamma {result.gamma:.4g}; grid misses: " +
-                     ", ".join(f"{c['misses']} at {LoopCondition(c['rate_hz'], c['delay_samples']).label()}"
-                               for c in check["conditions"]))
-        if not check["misses"]:
-            break
-        added = 0
-        for p in check["misses"]:
-            if added >= add_per_round:
-                break
-            added += ms.add(p)
-        if not added:
+        _say(progress, f"  worst-case gamma {result.gamma:.4g}; grid misses: " +
+             ", ".join(f"{c['misses']} at {LoopCondition(c['rate_hz'], c['delay_samples']).label()}"
+                       for c in check["conditions"]))
+        if not check["misses"] or not _add_misses(ms, check["misses"], add_per_round):
             break
     info = {"rounds": history, "result": result.to_dict(), "plants": ms.labels, "time_s": time.perf_counter() - t0,
             "targets": targets.to_dict(), "design_margin": margin, "weights": weights.to_dict(),
