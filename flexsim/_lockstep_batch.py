@@ -17,6 +17,7 @@ import mujoco.rollout
 import numpy as np
 
 from .control_laws import LinearLaw
+from .lockstep import LoopTrace, _law_signals, measurements
 from .mujoco_arm import diverged
 
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -145,8 +146,6 @@ class Batch:
 
     def compute(self, k):
         """Measure and control: one einsum per linear controller, then the general laws."""
-        from .lockstep import measurements
-
         theta, u = self.theta, self.u
         for rows, step, nk, with_v, z in self.ctrl:
             np.subtract(self.meas_ref[rows, k], theta[rows, k], out=z[:, nk:nk + 2])
@@ -226,8 +225,6 @@ class Batch:
     # --- the run ----------------------------------------------------------------------------------
 
     def run(self):
-        from .lockstep import LoopTrace, _law_signals
-
         try:
             for k in range(self.nmax):
                 self.record(k)

@@ -129,9 +129,9 @@ def plan_move(spec, K, start_rad, target_rad, budget_nm, rate_hz=1000.0, delay_s
                         f"{max_move_time_s:g} s (the linear loop asks {peak_hi:.3g} N·m): the controller's own torque "
                         f"exceeds the budget; raise the budget")
     lo, n = min_move_time_s, 1
-    peak_lo, *_ = _peak(*args, lo, *rest)
+    peak_lo, ref_lo, ff_lo = _peak(*args, lo, *rest)
     if peak_lo <= limit:
-        return PlannedMove(*_peak(*args, lo, *rest)[1:], lo, peak_lo, float(budget_nm), 2)
+        return PlannedMove(ref_lo, ff_lo, lo, peak_lo, float(budget_nm), 2)
     best = (hi, peak_hi, ref, ff)
     while hi - lo > rtol * hi:
         mid = np.sqrt(lo * hi)                         # torque ~ 1/T²: bisect in log time

@@ -106,8 +106,8 @@ class TwoDof:
                         modes.append((w, z))
             reference = ShapedReference(reference, design_shaper(self.shaper, modes))
         ff = None
-        if self.feedforward == "rigid" and getattr(reference, "profile", "") not in ("step",) \
-                and not str(getattr(reference, "profile", "")).startswith("step+"):   # a step has no θ̈ to feed
+        base = getattr(reference, "base", reference)              # a shaped reference's own profile
+        if self.feedforward == "rigid" and base.profile != "step":   # a step has no θ̈ to feed
             from .feedforward import RigidFeedforward
 
             ff = RigidFeedforward(spec, reference)

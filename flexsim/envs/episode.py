@@ -66,28 +66,36 @@ class Episode:
         self.v_prev, self.v_meas = self.v_meas, float(self.data.sensordata[self.v_adr])
         self.last_obs = None
 
-    def observation(self):
-        """The observation at sample ``k`` (:data:`OBSERVATION`)."""
-        d, k = self.data, self.k
-        theta = np.array([d.qpos[self.i1], d.qpos[self.i2]])
-        if k < self.nsamples:
-            r, noise = self.reference[k], self.reference[k] - self.measured_reference[k]
-        else:
-            r, noise = self.final_reference, 0.0
-        return np.array([*(theta + noise), d.qvel[self.dofs[0]], d.qvel[self.dofs[1]], self.v_meas,
-                         (self.v_meas - self.v_prev) / self.dt, *r])
+    def joints(self):
+        """True joint angles and rates now, from the stepped ``MjData``."""
+        d = self.data
+        return (np.array([d.qpos[self.i1], d.qpos[self.i2]]),
+                np.array([d.qvel[self.dofs[0]], d.qvel[self.dofs[1]]]))
+
+    def reference_now(self):
+        """The reference at sample ``k`` (held at the end after the last sample)."""
+        return self.reference[self.k] if self.k < self.nsamples else self.final_reference
+
+    def observation(self, theta=None, rates=None):
+        """The observation at sample ``k`` (:data:`OBSERVATION`), from the true joint angles and
+        rates (default: this episode's ``MjData``; the vector environment passes its own state)."""
+        if theta is None:
+            theta, rates = self.joints()
+        k = self.k
+        noise = self.reference[k] - self.measured_reference[k] if k < self.nsamples else 0.0
+        return np.array([*(theta + noise), rates[0], rates[1], self.v_meas, (self.v_meas - self.v_prev) / self.dt,
+                         *self.reference_now()])
 
     def info(self):
         return {"case_id": self.case.case_id, "family": self.case.family, "time_s": self.k * self.dt,
                 "sample_period_s": self.dt, "torque_nm": np.array(self.torque), "v_tip_m": self.v_at_sample}
 
 
-def reward_terms(ep, torque, weights):
-    """The reward's terms after a step: tracking error at the new sample (true angles), tip
-    deflection, the torque applied; each −dt·weight·square."""
-    d, k = ep.data, min(ep.k, ep.nsamples - 1)
-    r = ep.reference[k] if ep.k < ep.nsamples else ep.final_reference
-    e1, e2 = r[0] - d.qpos[ep.i1], r[1] - d.qpos[ep.i2]
+def reward_terms(ep, theta, torque, weights):
+    """The reward's terms after a step: tracking error at the new sample (true angles ``theta``),
+    tip deflection, the torque applied; each −dt·weight·square."""
+    r = ep.reference_now()
+    e1, e2 = r[0] - theta[0], r[1] - theta[1]
     return {"tracking": -ep.dt * weights["tracking"] * float(e1 * e1 + e2 * e2),
             "vibration": -ep.dt * weights["vibration"] * ep.v_meas * ep.v_meas,
             "effort": -ep.dt * weights["effort"] * float(torque[0] ** 2 + torque[1] ** 2)}

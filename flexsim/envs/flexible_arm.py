@@ -152,9 +152,10 @@ class FlexibleArmEnv(gym.Env):
             ep.failed = True
             info = ep.info() | {"diverged": True}
             return obs_before, self.divergence_penalty, True, False, info
-        terms = reward_terms(ep, u, self.reward_weights)
+        theta, rates = ep.joints()
+        terms = reward_terms(ep, theta, u, self.reward_weights)
         info = ep.info() | {f"reward_{name}": value for name, value in terms.items()}
-        ep.last_obs = obs = ep.observation()
+        ep.last_obs = obs = ep.observation(theta, rates)
         return obs, terms["tracking"] + terms["vibration"] + terms["effort"], False, ep.k >= ep.nsamples, info
 
     def render(self):

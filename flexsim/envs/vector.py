@@ -13,7 +13,7 @@ from .._lockstep_batch import _CONTROL, _STATE
 from ..errors import SpecError
 from ..lockstep import size_signature
 from ..mujoco_arm import diverged
-from .episode import Episode, OBSERVATION
+from .episode import Episode, OBSERVATION, reward_terms
 from .flexible_arm import FlexibleArmEnv
 
 __all__ = ["FlexibleArmVectorEnv"]
@@ -128,18 +128,13 @@ class FlexibleArmVectorEnv(VectorEnv):
             for i, (j, ep) in enumerate(zip(g.rows, g.episodes)):
                 if restart[j]:
                     continue
-                d = g.X[i]
-                theta = d[g.theta_cols]
                 if ep.failed:
                     terminated[j], rewards[j] = True, penalty
                     continue
-                k = min(ep.k, ep.nsamples - 1)
-                r = ep.reference[k] if ep.k < ep.nsamples else ep.final_reference
-                e = r - theta
-                terms["tracking"][j] = -ep.dt * weights["tracking"] * float(e[0] * e[0] + e[1] * e[1])
-                terms["vibration"][j] = -ep.dt * weights["vibration"] * ep.v_meas * ep.v_meas
-                terms["effort"][j] = -ep.dt * weights["effort"] * float(ep.torque[0] ** 2 + ep.torque[1] ** 2)
-                rewards[j] = terms["tracking"][j] + terms["vibration"][j] + terms["effort"][j]
+                arm_terms = reward_terms(ep, g.X[i][g.theta_cols], ep.torque, weights)
+                for name, value in arm_terms.items():
+                    terms[name][j] = value
+                rewards[j] = arm_terms["tracking"] + arm_terms["vibration"] + arm_terms["effort"]
         truncated = np.array([ep.k >= ep.nsamples and not ep.failed for ep in self.episodes]) & ~restart
         self._ended = terminated | truncated
         infos = self._infos()
@@ -205,17 +200,7 @@ class FlexibleArmVectorEnv(VectorEnv):
             g.episodes[i].failed = True
         for i, ep in enumerate(g.episodes):
             if keep[i] and not ep.failed:
-                ep.last_obs = self._observation(g, i, ep)
-
-    def _observation(self, g, i, ep):
-        x = g.X[i]
-        theta = x[g.theta_cols]
-        if ep.k < ep.nsamples:
-            r, noise = ep.reference[ep.k], ep.reference[ep.k] - ep.measured_reference[ep.k]
-        else:
-            r, noise = ep.final_reference, 0.0
-        rates = x[g.rate_cols]
-        return np.array([*(theta + noise), rates[0], rates[1], ep.v_meas, (ep.v_meas - ep.v_prev) / ep.dt, *r])
+                ep.last_obs = ep.observation(g.X[i][g.theta_cols], g.X[i][g.rate_cols])
 
     def _observations(self):
         return np.array([ep.last_obs for ep in self.episodes]).reshape(self.num_envs, len(OBSERVATION))
