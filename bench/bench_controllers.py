@@ -59,7 +59,7 @@ def main():
             r = run_closed_loop(presets["motors"], arm, K, ref, RunOptions(duration_s=2.5, rate_hz=RATE),
                                 linear_twin=False)
             m = r.metrics
-            settle = [m[j]["settling_time_s"] for j in ("theta1", "theta2")]
+            settle = [m[j]["settling_time_2pct_s"] for j in ("theta1", "theta2")]
             row.update(mujoco="ok", settling_s=None if None in settle else max(settle),
                        final_error_rad=float(np.abs(r.reference[-1] - r.theta[-1]).max()),
                        residual_tip_mm=1e3 * m["tip"]["residual_peak_m"],

@@ -42,7 +42,7 @@ def score(rows):
     for r in rows:
         fam[r["family"]][0] += bool(r["success"])
         fam[r["family"]][1] += 1
-    settle = [r["settling_time_s"] for r in rows if r["success"] and r.get("settling_time_s") is not None]
+    settle = [r["settling_after_move_s"] for r in rows if r["success"] and r.get("settling_after_move_s") is not None]
     return {"success": sum(v[0] for v in fam.values()), "total": sum(v[1] for v in fam.values()),
             "families_half": sum(2 * v[0] >= v[1] for v in fam.values()), "families": len(fam),
             "per_family": {k: f"{v[0]}/{v[1]}" for k, v in sorted(fam.items())},

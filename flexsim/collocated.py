@@ -184,24 +184,35 @@ class CollocatedStructure(Structure):
     pole ``≤ max_pole_rad_s`` (no pole far above the sample rate: such a pole only adds noise gain).
 
     With ``tip_feedback`` the controller also reads v_tip (its third input, m) and adds, per joint,
-    ``k_tip·s/(s/p_tip + 1)·v_tip`` (tip-rate feedback; k_tip signed, in N·m·s/m).
+    ``k_tip·s/(s/p_tip + 1)·v_tip`` (tip-rate feedback; k_tip signed, in N·m·s/m). With
+    ``tip_rolloff_rad_s`` = q that term is also low-passed, ``·1/(s/q + 1)²``, and p_tip ≤ q: the
+    tip feedback then acts on the slow payload dynamics only and leaves the flexible modes to the
+    collocated terms (a non-collocated feedback that damps them depends on their shapes, which
+    inertia at the joints changes).
     """
 
     def __init__(self, terms=3, dc_stiffness_nm_rad=0.33, max_pole_rad_s=2000.0, tip_feedback=False,
-                 start: CollocatedGains = None):
+                 start: CollocatedGains = None, tip_rolloff_rad_s=None, lowpass_terms=0):
         self.terms = int(terms)
+        self.lowpass = int(lowpass_terms)
         self.dc_min = float(dc_stiffness_nm_rad)
         self.max_pole = float(max_pole_rad_s)
         self.tip = bool(tip_feedback)
         self.nmeas = 3 if self.tip else 2
         self.ncon = 2
-        self.per = 1 + 2 * self.terms
+        self.per = 1 + 2 * self.terms + 2 * self.lowpass
         self.nparams = 2 * self.per + (4 if self.tip else 0)
-        self.name = f"collocated ({self.terms} derivative terms per joint{', tip-rate feedback' if self.tip else ''})"
+        self.rolloff = None if tip_rolloff_rad_s is None else float(tip_rolloff_rad_s)
+        if self.rolloff is not None and not (self.tip and math.isfinite(self.rolloff) and self.rolloff > 10.0):
+            raise SpecError(f"tip_rolloff_rad_s {tip_rolloff_rad_s!r}: needs tip_feedback and a finite value > 10 rad/s")
+        tip = (f", tip-rate feedback rolled off at {self.rolloff:g} rad/s" if self.rolloff
+               else ", tip-rate feedback" if self.tip else "")
+        lag = f", {self.lowpass} low-pass" if self.lowpass else ""
+        self.name = f"collocated ({self.terms} derivative{lag} terms per joint{tip})"
         self.start = start
 
     def gains(self, x):
-        return _gains_from_x(np.asarray(x, float)[:2 * self.per], (self.terms, 0))
+        return _gains_from_x(np.asarray(x, float)[:2 * self.per], (self.terms, self.lowpass))
 
     def tip_terms(self, x):
         """(k_tip per joint in N·m·s/m, p_tip per joint in rad/s), or None."""
@@ -216,6 +227,8 @@ class CollocatedStructure(Structure):
             return A, B, C, D
         (k1, k2), (p1, p2) = self.tip_terms(x)
         n = A.shape[0]
+        if self.rolloff:
+            return self._rolled_off(A, B, C, D, (k1, k2), (p1, p2))
         A2 = scipy.linalg.block_diag(A, np.diag([-p1, -p2]))
         B2 = np.zeros((n + 2, 3))
         B2[:n, :2] = B
@@ -224,16 +237,40 @@ class CollocatedStructure(Structure):
         D2 = np.hstack([D, [[k1 * p1], [k2 * p2]]])
         return A2, B2, C2, D2
 
+    def _rolled_off(self, A, B, C, D, k, p):
+        """Per joint k·p·s/(s + p)·q²/(s + q)² from v_tip: states (high-pass, two low-passes)."""
+        q, n = self.rolloff, A.shape[0]
+        blocks, Bt, Ct = [], [], []
+        for j in range(2):
+            kp = k[j] * p[j]
+            # x1' = −p x1 + v;  y1 = kp (v − p x1);  x2' = q (y1 − x2);  x3' = q (x2 − x3);  τ_j += x3
+            blocks.append(np.array([[-p[j], 0.0, 0.0], [-q * kp * p[j], -q, 0.0], [0.0, q, -q]]))
+            Bt.append(np.array([1.0, q * kp, 0.0]))
+            c = np.zeros((2, 3))
+            c[j, 2] = 1.0
+            Ct.append(c)
+        A2 = scipy.linalg.block_diag(A, *blocks)
+        B2 = np.zeros((n + 6, 3))
+        B2[:n, :2] = B
+        B2[n:, 2] = np.concatenate(Bt)
+        C2 = np.hstack([C] + Ct)
+        D2 = np.hstack([D, np.zeros((2, 1))])
+        return A2, B2, C2, D2
+
     def initial(self, rng=None):
         start = self.start or DEFAULT_START
-        if _terms(start) != (self.terms, 0):
+        if _terms(start)[0] != self.terms:
             start = _spread_start(self.terms, self.max_pole)
+        lag = [(0.05, float(b)) for b in np.geomspace(1.0, 10.0, self.lowpass)]
         g = CollocatedGains(*(JointGains(max(j.kp_nm_rad, self.dc_min * 1.05), j.derivative_nms_rad,
-                                         tuple(min(p, 0.9 * self.max_pole) for p in j.poles_rad_s))
+                                         tuple(min(p, 0.9 * self.max_pole) for p in j.poles_rad_s),
+                                         (tuple(j.lowpass_nm_rad) + tuple(k for k, _ in lag))[:self.lowpass],
+                                         (tuple(j.lowpass_poles_rad_s) + tuple(b for _, b in lag))[:self.lowpass])
                               for j in (start.shoulder, start.elbow)))
         x = _x_from_gains(g)
         if self.tip:
-            x = np.concatenate([x, [0.0, 0.0, math.log(300.0), math.log(300.0)]])
+            p0 = math.log(min(300.0, 0.5 * self.rolloff) if self.rolloff else 300.0)
+            x = np.concatenate([x, [0.0, 0.0, p0, p0]])
         if rng is not None:
             x = x + rng.normal(scale=0.3, size=x.size)
         lo, hi = self.bounds()
@@ -247,16 +284,21 @@ class CollocatedStructure(Structure):
             for _ in range(self.terms):
                 lo += [math.log(1e-6), math.log(0.5)]
                 hi += [math.log(10.0), math.log(self.max_pole)]
+            for _ in range(self.lowpass):         # lag terms: stiffness below a slow corner
+                lo += [math.log(1e-6), math.log(0.05)]
+                hi += [math.log(100.0), math.log(50.0)]
         if self.tip:
             lo += [-20.0, -20.0, math.log(10.0), math.log(10.0)]
-            hi += [20.0, 20.0, math.log(self.max_pole), math.log(self.max_pole)]
+            top = math.log(self.rolloff or self.max_pole)
+            hi += [20.0, 20.0, top, top]
         return np.array(lo), np.array(hi)
 
     def describe(self, x):
         d = {"structure": self.name, "gains": self.gains(x).to_dict()}
         if self.tip:
             (k1, k2), (p1, p2) = self.tip_terms(x)
-            d["tip_feedback"] = {"gain_nms_m": [float(k1), float(k2)], "pole_rad_s": [float(p1), float(p2)]}
+            d["tip_feedback"] = {"gain_nms_m": [float(k1), float(k2)], "pole_rad_s": [float(p1), float(p2)],
+                                 **({"rolloff_rad_s": self.rolloff} if self.rolloff else {})}
         return d
 
     def controller(self, x, name="K_robust"):

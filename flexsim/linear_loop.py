@@ -43,7 +43,7 @@ def closed_loop(arm, K):
     A, B, C = (np.asarray(M, float) for M in (arm.A, arm.B, arm.C))
     Cy, Dyr = measurement_matrices(C, controller_layout(K))
     Ak, Bk, Ck, Dk = (np.asarray(M, float) for M in (K.A, K.B, K.C, K.D))
-    n, nk = A.shape[0], Ak.shape[0]
+    nk = Ak.shape[0]
     Acl = np.block([[A + B @ Dk @ Cy, B @ Ck], [Bk @ Cy, Ak]])
     Bcl = np.vstack([B @ Dk @ Dyr, Bk @ Dyr])
     Ccl = np.vstack([np.hstack([C, np.zeros((3, nk))]), np.hstack([Dk @ Cy, Ck])])

@@ -29,7 +29,7 @@ def joint_metrics(t, y, start, target, settle_band=0.02):
     Returns
     -------
     dict
-        ``rise_time_s``, ``settling_time_s`` (None if never settled), ``overshoot_pct``,
+        ``rise_time_s``, ``settling_time_2pct_s`` (None if never settled), ``overshoot_pct``,
         ``steady_state_error_rad`` (mean error over the last 5 % of the run), ``final_rad``.
     """
     t, y = np.asarray(t, float), np.asarray(y, float)
@@ -38,7 +38,7 @@ def joint_metrics(t, y, start, target, settle_band=0.02):
     tail = y[int(0.95 * len(y)):]
     out["steady_state_error_rad"] = float(target - tail.mean())
     if abs(step) < 1e-12:
-        out.update(rise_time_s=None, settling_time_s=None, overshoot_pct=None,
+        out.update(rise_time_s=None, settling_time_2pct_s=None, overshoot_pct=None,
                    peak_deviation_rad=float(np.abs(y - target).max()))
         return out
     frac = (y - start) / step
@@ -47,11 +47,11 @@ def joint_metrics(t, y, start, target, settle_band=0.02):
     out["overshoot_pct"] = float(max(0.0, 100 * (frac.max() - 1)))
     outside = np.nonzero(np.abs(frac - 1) > settle_band)[0]
     if not outside.size:
-        out["settling_time_s"] = float(t[0])
+        out["settling_time_2pct_s"] = float(t[0])
     elif outside[-1] == len(t) - 1:
-        out["settling_time_s"] = None
+        out["settling_time_2pct_s"] = None
     else:
-        out["settling_time_s"] = float(t[outside[-1] + 1])
+        out["settling_time_2pct_s"] = float(t[outside[-1] + 1])
     return out
 
 

@@ -33,39 +33,18 @@ import control
 import numpy as np
 
 from .collocated import CollocatedGains, CollocatedStructure
-from .errors import SpecError, SynthesisError
+from .errors import SynthesisError
 from .fem import arm_fem
 from .linear_sim import delay_chain, zoh_discretize
-from .loop_analysis import GridSpec, arm_variant, controller_gains, robustness_grid
+from .loop_analysis import GridSpec, arm_variant, controller_gains
+from .robust_targets import (DEFAULT_CONDITIONS, SPREAD_CONDITIONS, SPREAD_CORNERS, LoopCondition, RobustTargets, _key,
+                             check_targets, hardest_conditions, with_margin)
 from .spec import ArmSpec
 from .synthesis.structured import DampingBand, StructuredOptions, hinfstruct
 
-__all__ = ["LoopCondition", "RobustWeights", "RobustTargets", "DEFAULT_CONDITIONS", "arm_generalized_plant",
-           "design_robust", "check_targets", "synthesize_robust"]
-
-
-@dataclass(frozen=True)
-class LoopCondition:
-    """How the loop runs: controller clock and computation delay (samples)."""
-
-    rate_hz: float
-    delay_samples: int = 0
-
-    def __post_init__(self):
-        if not (math.isfinite(self.rate_hz) and self.rate_hz > 0):
-            raise SpecError(f"loop condition rate {self.rate_hz!r} Hz: must be a finite number > 0")
-        if self.delay_samples not in (0, 1):
-            raise SpecError(f"loop condition delay {self.delay_samples!r} samples: 0 or 1")
-
-    def label(self):
-        return f"{self.rate_hz:g} Hz" + (f", {self.delay_samples}-sample delay" if self.delay_samples else "")
-
-    def to_dict(self):
-        return {"rate_hz": self.rate_hz, "delay_samples": self.delay_samples}
-
-
-#: The loops a controller must hold: a one-sample delay at 1 kHz, a 500 Hz clock, 1 kHz.
-DEFAULT_CONDITIONS = (LoopCondition(1000.0, 1), LoopCondition(500.0, 0), LoopCondition(1000.0, 0))
+__all__ = ["LoopCondition", "RobustWeights", "RobustTargets", "DEFAULT_CONDITIONS", "SPREAD_CORNERS",
+           "SPREAD_CONDITIONS", "arm_generalized_plant", "design_robust", "check_targets", "synthesize_robust",
+           "hardest_conditions", "with_margin"]
 
 
 @dataclass(frozen=True)
@@ -77,28 +56,6 @@ class RobustWeights:
     tip_per_m: float = 20.0          # z: per m of tip deflection
     disturbance_nm: float = 0.05     # w: N·m of input torque per unit
     noise_rad: float = 1e-3          # w: rad of encoder noise per unit
-
-    def to_dict(self):
-        return dict(self.__dict__)
-
-
-@dataclass(frozen=True)
-class RobustTargets:
-    """What a robust design must hold at every grid point under every loop condition (the
-    design itself aims a margin beyond them, see :func:`design_robust`)."""
-
-    decay_rate_1_s: float = 1.0               # slowest pole, every point and condition
-    # at the spec's own configuration: the issue asks 2 1/s; the suite's 0.01°-in-1.5 s settling
-    # asks more of the unloaded arm (measured: 31/60 successes at 2 1/s, 51/60 at 3.2 1/s)
-    nominal_decay_rate_1_s: float = 3.2
-    zeta: float = 0.05                        # poles up to between flexible modes 2 and 3
-    hf_gain_nm_rad: float = 50.0              # per joint, over the Nyquist band
-    dc_stiffness_nm_rad: float = 0.3          # per joint
-    max_pole_rad_s: float = 2000.0            # derivative poles
-    # at the spread points beyond the grid (hub inertia, armature: off-nominal arms, designs with
-    # ``spread`` only): stable with this much decay and damping
-    spread_decay_rate_1_s: float = 0.5
-    spread_zeta: float = 0.03
 
     def to_dict(self):
         return dict(self.__dict__)
@@ -156,18 +113,6 @@ def arm_generalized_plant(fem, condition: LoopCondition, weights: RobustWeights 
     return control.ss(Ad, Bfull, Cfull, Dfull, dt, inputs=inputs, outputs=outputs, name="arm_robust_plant")
 
 
-def _key(point):
-    th2, m, e, *extra = point
-    return (round(math.cos(th2), 9), float(m), float(e)) + tuple(float(v) for v in extra)
-
-
-#: Points of the suite's parameter spread beyond the grid (hub inertia kg·m², armature factor): a
-#: design that reads v_tip is not collocated, and must be held to them explicitly. A middle hub
-#: inertia too: the recommended design is unstable from 2e-4 kg·m² (3 % of the shoulder's
-#: inertia) up, so the corners alone do not bound it.
-SPREAD_CORNERS = ((2e-3, 0.7), (2e-3, 1.3), (0.0, 0.7), (0.0, 1.3), (4e-4, 1.0))
-
-
 @dataclass
 class _ModelSet:
     spec: ArmSpec
@@ -178,6 +123,7 @@ class _ModelSet:
     theta1_rad: float
     nominal: tuple
     h2: bool = False
+    spread_conditions: tuple = SPREAD_CONDITIONS
     points: list = field(default_factory=list)
     plants: list = field(default_factory=list)
     regions: list = field(default_factory=list)
@@ -203,7 +149,7 @@ class _ModelSet:
             band = DampingBand(t.spread_decay_rate_1_s, t.spread_zeta, (0.0, _flex_band(fem)))
         else:
             band = DampingBand(t.nominal_decay_rate_1_s if nominal else t.decay_rate_1_s, t.zeta, (0.0, _flex_band(fem)))
-        for c in self.conditions:
+        for c in (self.spread_conditions if len(point) > 3 else self.conditions):
             self.plants.append(arm_generalized_plant(fem, c, self.weights, self.measure_v_tip, self.h2))
             self.regions.append(band)
             self.labels.append({"theta2_rad": point[0], "payload_kg": point[1], "e_factor": point[2],
@@ -212,95 +158,14 @@ class _ModelSet:
         return True
 
 
-def check_targets(spec: ArmSpec, K, conditions=DEFAULT_CONDITIONS, grid: GridSpec = GridSpec(),
-                  targets: RobustTargets = RobustTargets(), margin=1.0, spread=None):
-    """Every grid point under every loop condition against the targets (divided by ``margin``
-    for the hard floor, so margin > 1 checks the issue's own figures).
-
-    Returns
-    -------
-    dict
-        Per condition the stable count, least ζ of modes 1–2, slowest pole (all and nominal),
-        and ``misses``: the grid points (θ2, payload, E) that miss a target; ``gains``: the
-        controller's high-frequency gain and DC stiffness per joint.
-    """
-    nominal = (float(spec.initial_angles_rad[1]), spec.payload_mass_kg, 1.0)
-    out = {"conditions": [], "misses": []}
-    for c in conditions:
-        rep = robustness_grid(spec, K, grid, rate_hz=c.rate_hz, continuous=False, delay_samples=c.delay_samples)
-        summ = rep.summary("sampled")
-        misses, nominal_decay = [], None
-        for p in rep.points:
-            a = p["sampled"]
-            pt = (p["theta2_rad"], p["payload_kg"], p["e_factor"])
-            is_nom = _key(pt) == _key(nominal)          # ±θ2: one plant, so both are nominal
-            decay_target = (targets.nominal_decay_rate_1_s if is_nom else targets.decay_rate_1_s) / margin
-            zeta_ok = a.stable and min(a.zeta_flex[:2]) >= targets.zeta / margin
-            if is_nom:
-                nominal_decay = -a.max_pole_real
-            if not (a.stable and zeta_ok and -a.max_pole_real >= decay_target):
-                misses.append(pt)
-        out["conditions"].append({**c.to_dict(), "stable": summ["stable"], "total": summ["total"],
-                                  "min_zeta_flex12": summ["min_zeta_flex12"],
-                                  "max_pole_real": summ["max_pole_real"], "nominal_decay_rate_1_s": nominal_decay,
-                                  "misses": len(misses)})
-        out["misses"] += [m for m in misses if all(_key(m) != _key(q) for q in out["misses"])]
-    if spread:
-        out["spread"] = _check_spread(spec, K, conditions, grid, targets, spread)
-        out["misses"] += out["spread"]["misses"]
-    out["gains"] = controller_gains(K, max(c.rate_hz for c in conditions))
-    return out
-
-
-def _check_spread(spec, K, conditions, grid, targets, spread):
-    """The spread points (hub inertia × armature) × payload × E × θ2 of the grid, every
-    condition: stable, the spread ζ and decay targets (off-nominal arms)."""
-    from .loop_analysis import analyze_loop
-
-    misses, worst_zeta, worst_decay, n = [], math.inf, math.inf, 0
-    th = sorted({round(abs(a), 12) for a in grid.theta2_rad})
-    for hub, arm in spread:
-        for m in (min(grid.payload_kg), max(grid.payload_kg)):
-            for e in (min(grid.e_factor), max(grid.e_factor)):
-                variant = arm_variant(spec, m, e, hub, arm)
-                for a in th:
-                    fem = arm_fem(variant, (grid.theta1_rad, a))
-                    for c in conditions:
-                        r = analyze_loop(variant, K, c.rate_hz, fem=fem, delay_samples=c.delay_samples)
-                        n += 1
-                        z = min(r.zeta_flex[:2]) if r.stable else -math.inf
-                        worst_zeta, worst_decay = min(worst_zeta, z), min(worst_decay, -r.max_pole_real)
-                        if not (r.stable and z >= targets.spread_zeta and
-                                -r.max_pole_real >= targets.spread_decay_rate_1_s):
-                            pt = (a, m, e, hub, arm)
-                            if all(_key(pt) != _key(q) for q in misses):
-                                misses.append(pt)
-    return {"loops": n, "misses": misses, "min_zeta_flex12": worst_zeta, "min_decay_rate_1_s": worst_decay}
-
-
-def with_margin(targets: RobustTargets, margin):
-    """The targets a design aims at: every floor raised and every cap lowered by ``margin``, so
-    that the grid points between the design set's land on the right side."""
-    return dataclasses.replace(
-        targets, decay_rate_1_s=targets.decay_rate_1_s * margin,
-        nominal_decay_rate_1_s=targets.nominal_decay_rate_1_s * margin, zeta=targets.zeta * margin,
-        hf_gain_nm_rad=targets.hf_gain_nm_rad / margin, dc_stiffness_nm_rad=targets.dc_stiffness_nm_rad * margin,
-        spread_decay_rate_1_s=targets.spread_decay_rate_1_s * margin, spread_zeta=targets.spread_zeta * margin)
-
-
-def hardest_conditions(conditions, chosen=None):
-    """The loops a design set holds: ``chosen``, else all but those at the top rate without delay
-    (a controller holding 1 kHz with a delay holds 1 kHz too; every round's grid check says so)."""
-    top = max(d.rate_hz for d in conditions)
-    return tuple(chosen or [c for c in conditions if c.delay_samples or c.rate_hz < top] or conditions)
-
-
-def initial_model_set(spec, conditions, grid, targets, weights, measure_v_tip, spread=None, h2=False):
+def initial_model_set(spec, conditions, grid, targets, weights, measure_v_tip, spread=None, h2=False,
+                      spread_conditions=SPREAD_CONDITIONS):
     """The design set a robust design starts from: the grid's corners (payload × E × θ2 in
     {0, the largest |θ2|}), the spec's own configuration, and the spread points at the payload
     corners; each under every loop condition, with its pole region."""
     nominal = (float(spec.initial_angles_rad[1]), spec.payload_mass_kg, 1.0)
-    ms = _ModelSet(spec, tuple(conditions), weights, targets, measure_v_tip, grid.theta1_rad, nominal, h2)
+    ms = _ModelSet(spec, tuple(conditions), weights, targets, measure_v_tip, grid.theta1_rad, nominal, h2,
+                   tuple(spread_conditions))
     pay = sorted({min(grid.payload_kg), max(grid.payload_kg)})
     ef = sorted({min(grid.e_factor), max(grid.e_factor)})
     th = [0.0, max(abs(a) for a in grid.theta2_rad)]
@@ -335,7 +200,7 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
                   targets: RobustTargets = RobustTargets(), weights: RobustWeights = RobustWeights(),
                   measure_v_tip=False, terms=3, start: CollocatedGains = None, rounds=4, add_per_round=6,
                   options: StructuredOptions | None = None, design_conditions=None, start_x=None, margin=1.03,
-                  spread=None, progress=None):
+                  spread=None, tip_rolloff_rad_s=None, progress=None):
     """Robust collocated design (with tip-rate feedback if ``measure_v_tip``) over the grid.
 
     Returns
@@ -355,10 +220,10 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
         _, start_x, _ = design_robust(spec, conditions, grid, easier, weights, measure_v_tip, terms, start=start,
                                       rounds=1, add_per_round=add_per_round, options=options,
                                       design_conditions=design_conditions, margin=margin, spread=spread,
-                                      progress=progress)
+                                      tip_rolloff_rad_s=tip_rolloff_rad_s, progress=progress)
         _say(progress, f"continuation: then {targets.nominal_decay_rate_1_s:g} 1/s from there")
     structure = CollocatedStructure(terms, targets.dc_stiffness_nm_rad * margin, targets.max_pole_rad_s,
-                                    tip_feedback=measure_v_tip, start=start)
+                                    tip_feedback=measure_v_tip, start=start, tip_rolloff_rad_s=tip_rolloff_rad_s)
     design_targets = with_margin(targets, margin)
     design_conditions = hardest_conditions(conditions, design_conditions)
     ms = initial_model_set(spec, design_conditions, grid, design_targets, weights, measure_v_tip, spread)

@@ -16,7 +16,7 @@ from pathlib import Path
 from .errors import SpecError
 from .resources import MODELS_DIR
 
-__all__ = ["LinkSpec", "ArmSpec", "load_arm_spec", "arm_spec_from_dict", "DEFAULT_ARM_SPEC_PATH",
+__all__ = ["LinkSpec", "ArmSpec", "load_arm_spec", "arm_spec_from_dict", "arm_spec_as_dict", "DEFAULT_ARM_SPEC_PATH",
            "DAMPED_ARM_SPEC_PATH", "MOTORS_ARM_SPEC_PATH"]
 
 DEFAULT_ARM_SPEC_PATH = MODELS_DIR / "two_link.toml"
@@ -127,7 +127,7 @@ class ArmSpec:
 
     def replace(self, **changes) -> "ArmSpec":
         """A copy with some fields changed, validated like a freshly loaded spec."""
-        return arm_spec_from_dict(_to_dict(dataclasses.replace(self, **changes)), source=self.source)
+        return arm_spec_from_dict(arm_spec_as_dict(dataclasses.replace(self, **changes)), source=self.source)
 
 
 # --- loading and validation -------------------------------------------------------------------
@@ -161,7 +161,15 @@ _SECTIONS = {
 }
 
 
-def _to_dict(spec: ArmSpec) -> dict:
+def arm_spec_as_dict(spec: ArmSpec) -> dict:
+    """The spec in the TOML layout (every key, the inverse of :func:`arm_spec_from_dict`).
+
+    Examples
+    --------
+    >>> spec = load_arm_spec()
+    >>> arm_spec_from_dict(arm_spec_as_dict(spec)) == spec.replace(source=None)
+    True
+    """
     return {
         "arm": {"name": spec.name, "gravity": spec.gravity,
                 "initial_angles_rad": list(spec.initial_angles_rad)},
@@ -292,8 +300,38 @@ def read_toml(path, what, option, example):
         raise SpecError(f"{path}: not valid TOML ({exc})") from None
 
 
+def _with_base(path: Path, seen=()) -> dict:
+    """The TOML layout of ``path``, on top of the file its top-level ``base`` names (looked up
+    beside it, then among the presets in ``models/``): every table of the file replaces the base's
+    keys one by one. An overlay without its own ``[arm] name`` is named after its file."""
+    data = read_toml(path, "arm spec file", "--config", "models/two_link.toml")
+    if "base" not in data:
+        return data
+    base = data.pop("base")
+    if not isinstance(base, str) or not base:
+        raise SpecError(f"{path}: base = {base!r}: must name an arm spec file, e.g. base = \"two_link_damped.toml\"")
+    found = next((c for c in (path.parent / base, MODELS_DIR / base) if c.is_file()), None)
+    if found is None:
+        raise SpecError(f"{path}: base {base!r} not found beside it nor in {MODELS_DIR}; name an existing arm spec "
+                        f"file (relative to this one), e.g. \"two_link_damped.toml\"")
+    chain = seen + (path.resolve(),)
+    if found.resolve() in chain:
+        raise SpecError(f"{path}: base {base!r} leads back to {found}: the chain of bases is a loop; "
+                        f"end it at a file without 'base'")
+    merged = _with_base(found, chain)
+    for table, body in data.items():
+        merged[table] = {**merged[table], **body} if isinstance(body, dict) and isinstance(merged.get(table), dict) \
+            else body
+    if "name" not in data.get("arm", {}):
+        merged.setdefault("arm", {})["name"] = path.stem
+    return merged
+
+
 def load_arm_spec(path: str | Path | None = None) -> ArmSpec:
     """Load an arm specification from a TOML file (default: ``models/two_link.toml``).
+
+    A file may start from another, ``base = "two_link_damped.toml"``, and list only what differs
+    (the presets ``two_link_damped.toml`` and ``two_link_motors.toml`` do).
 
     Parameters
     ----------
@@ -311,5 +349,4 @@ def load_arm_spec(path: str | Path | None = None) -> ArmSpec:
         :func:`arm_spec_from_dict`).
     """
     path = Path(path) if path is not None else DEFAULT_ARM_SPEC_PATH
-    data = read_toml(path, "arm spec file", "--config", "models/two_link.toml")
-    return arm_spec_from_dict(data, source=str(path))
+    return arm_spec_from_dict(_with_base(path), source=str(path))

@@ -90,7 +90,7 @@ def test_diverged_rows_have_no_metrics_and_their_own_column(tmp_path):
     fine = next(r for r in rows if r["family"] == "fine")
     assert slow["diverged"] and not slow["stable"] and not slow["success"]
     assert slow["diverged_at_s"] < 3.0
-    for key in ("final_error_rad", "peak_torque_nm", "residual_tip_m", "settling_time_s", "energy_n2m2s"):
+    for key in ("final_error_rad", "peak_torque_nm", "residual_tip_m", "settling_after_move_s", "energy_n2m2s"):
         assert slow[key] is None, key
     assert not fine["diverged"] and fine["peak_torque_nm"] is not None
     total = next(s for s in summary_rows(rows) if s["family"] is None)

@@ -21,7 +21,7 @@ def test_first_order_step():
     y = 0.5 + 1.5 * (1 - np.exp(-t / tau))                   # from 0.5 to 2.0 rad
     m = joint_metrics(t, y, 0.5, 2.0)
     assert m["rise_time_s"] == pytest.approx(tau * math.log(9), abs=2 * DT)
-    assert m["settling_time_s"] == pytest.approx(tau * math.log(50), abs=2 * DT)
+    assert m["settling_time_2pct_s"] == pytest.approx(tau * math.log(50), abs=2 * DT)
     assert m["overshoot_pct"] == 0.0
     tail = t[int(0.95 * len(t)):]
     assert m["steady_state_error_rad"] == pytest.approx(1.5 * np.mean(np.exp(-tail / tau)), rel=1e-6)
@@ -46,13 +46,13 @@ def test_second_order_step(zeta):
     # between its extrema (t_k = kπ/ωd), from the last extremum outside the band
     k = max(k for k in range(1, 200) if abs(y(k * math.pi / wd) - 1) > 0.02)
     ts = scipy.optimize.brentq(lambda s: abs(y(s) - 1) - 0.02, k * math.pi / wd, (k + 1) * math.pi / wd)
-    assert m["settling_time_s"] == pytest.approx(ts, abs=2 * DT)
+    assert m["settling_time_2pct_s"] == pytest.approx(ts, abs=2 * DT)
 
 
 def test_never_settled_and_no_move():
     t = np.arange(0, 1.0, 1e-3)
     m = joint_metrics(t, 1 - np.exp(-t), 0.0, 1.0)            # still 37 % off at the end
-    assert m["settling_time_s"] is None
+    assert m["settling_time_2pct_s"] is None
     still = joint_metrics(t, 0.3 + 0.01 * np.sin(t), 0.3, 0.3)
     assert still["rise_time_s"] is None and still["peak_deviation_rad"] == pytest.approx(0.01 * np.sin(1.0 - 1e-3),
                                                                                              rel=1e-3)
@@ -81,8 +81,8 @@ def test_manoeuvre_metrics_keeps_the_joints_apart():
     t = np.arange(0, 2.0, 1e-3)
     theta = np.column_stack([1 - np.exp(-t / 0.1), 0.5 * (1 - np.exp(-t / 0.3))])
     m = manoeuvre_metrics(t, theta, np.zeros_like(t), np.zeros((t.size, 2)), (0.0, 0.0), (1.0, 0.5), 0.5)
-    assert m["theta1"]["settling_time_s"] == pytest.approx(0.1 * math.log(50), abs=2e-3)
-    assert m["theta2"]["settling_time_s"] == pytest.approx(0.3 * math.log(50), abs=2e-3)
+    assert m["theta1"]["settling_time_2pct_s"] == pytest.approx(0.1 * math.log(50), abs=2e-3)
+    assert m["theta2"]["settling_time_2pct_s"] == pytest.approx(0.3 * math.log(50), abs=2e-3)
 
 
 def test_evaluation_settling_is_the_band_after_the_move():
@@ -107,7 +107,7 @@ def test_sample_exact_definitions():
     assert m["rise_time_s"] == pytest.approx(0.72 - 0.08, abs=1e-12)
     y = np.array([0.0, 0.5, 1.1, 1.03, 1.01, 1.0, 1.0])
     ts = np.arange(7) * 0.1
-    assert joint_metrics(ts, y, 0.0, 1.0)["settling_time_s"] == pytest.approx(0.4)     # last outside: 0.3 s
+    assert joint_metrics(ts, y, 0.0, 1.0)["settling_time_2pct_s"] == pytest.approx(0.4)     # last outside: 0.3 s
     v = np.array([3.0, -4.0, 0.0, 0.0])
     assert tip_metrics(np.arange(4.0), v)["rms_m"] == pytest.approx(math.sqrt(25 / 4))
     one = torque_metrics(np.array([0.0]), np.array([[0.2, -0.1]]))
@@ -124,9 +124,9 @@ def test_boundaries_and_odd_samplings():
     early = np.array([0.2, 0.6, 0.95, 1.0, 1.0])         # past 10 % at t = 0: t10 = t[0]
     assert joint_metrics(t, early, 0.0, 1.0)["rise_time_s"] == pytest.approx(0.25 + 0.3 / 0.35 * 0.25)
     inside = joint_metrics(t, np.array([0.99, 1.0, 1.01, 1.0, 0.995]), 0.0, 1.0)
-    assert inside["settling_time_s"] == 0.0 and inside["final_rad"] == 0.995
+    assert inside["settling_time_2pct_s"] == 0.0 and inside["final_rad"] == 0.995
     far = joint_metrics(np.arange(100.0), np.full(100, 0.3), 0.0, 1.0)
-    assert far["steady_state_error_rad"] == pytest.approx(0.7) and far["settling_time_s"] is None
+    assert far["steady_state_error_rad"] == pytest.approx(0.7) and far["settling_time_2pct_s"] is None
     tt = np.arange(20001) * 1e-4                          # t = 1 s exactly on the grid
     v = np.where(tt <= 1.0, 5e-3, 1e-3)                   # the move's last sample is 5 mm
     assert tip_metrics(tt, v, 1.0)["residual_peak_m"] == pytest.approx(1e-3)

@@ -2,7 +2,6 @@
 of the sampled loop, with and without the computation delay), controller gains in closed form,
 and the committed robust controllers against the issue's targets on the full grid."""
 
-import json
 import math
 
 import numpy as np
@@ -106,8 +105,6 @@ def test_synthesize_robust_writes_a_verified_record(tmp_path):
     """The whole path of ``flexsim synth --method robust`` on a one-point grid and one loop,
     warm-started from the committed design: a record with the shared fields, the worst-case γ
     equal to the largest per-plant γ, and a file that reads back."""
-    import math
-
     from flexsim.controller_files import read_controller, save_controller
     from flexsim.loop_analysis import GridSpec
     from flexsim.robust_design import LoopCondition, synthesize_robust

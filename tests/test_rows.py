@@ -35,13 +35,13 @@ def test_settling_is_measured_after_the_move_to_the_sample():
     err = np.full(2000, 1e-2)
     err[700:] = 1e-5                                         # in the band from sample 700 on
     row = _row_values(_case(), _trace(err, end=0.3))
-    assert row["settled"] and row["settling_time_s"] == pytest.approx(0.7 - 0.3, abs=1e-12)
+    assert row["settled"] and row["settling_after_move_s"] == pytest.approx(0.7 - 0.3, abs=1e-12)
     err2 = np.full(2000, 1e-5)
     err2[:1200] = -1e-2                                      # the elbow settles later, from below
     row = _row_values(_case(), _trace(err, err2, end=0.3))
-    assert row["settling_time_s"] == pytest.approx(1.2 - 0.3, abs=1e-12)
+    assert row["settling_after_move_s"] == pytest.approx(1.2 - 0.3, abs=1e-12)
     early = np.full(2000, 1e-5)                             # in the band all along: settled at the end
-    assert _row_values(_case(), _trace(early, end=0.3))["settling_time_s"] == pytest.approx(0.0, abs=1e-12)
+    assert _row_values(_case(), _trace(early, end=0.3))["settling_after_move_s"] == pytest.approx(0.0, abs=1e-12)
 
 
 def test_the_band_is_strict_and_the_last_sample_counts():
@@ -54,14 +54,14 @@ def test_the_band_is_strict_and_the_last_sample_counts():
     err[-1, 1] = 1.0                                         # out again at the very end: not settled
     assert _settle_time(t, err, 0.0) is None
     row = _row_values(_case(), _trace(np.r_[np.zeros(1999), 1e-3]))
-    assert not row["settled"] and row["settling_time_s"] is None and not row["success"]
+    assert not row["settled"] and row["settling_after_move_s"] is None and not row["success"]
 
 
 def test_after_a_pulse_settling_counts_from_the_pulses_end():
     err = np.full(2000, 1e-2)
     err[900:] = 0.0
     row = _row_values(_case(), _trace(err, end=0.0, pulse=(0.2, 0.3)))     # the pulse ends at 0.5 s
-    assert row["settling_time_s"] == pytest.approx(0.9 - 0.5, abs=1e-12)
+    assert row["settling_after_move_s"] == pytest.approx(0.9 - 0.5, abs=1e-12)
 
 
 def test_tip_final_error_torque_and_energy_are_what_the_trace_holds():
@@ -105,7 +105,7 @@ def test_a_diverged_run_has_its_time_and_no_metric():
     row = _row_values(_case(0.2), _trace(np.zeros(1234), stable=False))
     assert row["diverged"] and not row["stable"] and not row["success"]
     assert row["diverged_at_s"] == pytest.approx(1.234) and row["error"] == "diverged at …"
-    metrics = ("settling_time_s", "final_error_rad", "residual_tip_m", "tip_peak_m", "peak_torque_nm",
+    metrics = ("settling_after_move_s", "final_error_rad", "residual_tip_m", "tip_peak_m", "peak_torque_nm",
                "energy_n2m2s", "linear_final_error_rad", "time_at_limit_s")
     assert all(row[k] is None for k in metrics) and not row["settled"] and not row["within_limits"]
 
@@ -113,7 +113,7 @@ def test_a_diverged_run_has_its_time_and_no_metric():
 def test_the_edges_of_each_definition():
     # in the band only from the move's end: settled at once (settling time 0), not before the end
     err = np.r_[np.full(300, 1e-2), np.full(1700, 1e-5)]
-    assert _row_values(_case(), _trace(err, end=0.3))["settling_time_s"] == pytest.approx(0.0, abs=1e-12)
+    assert _row_values(_case(), _trace(err, end=0.3))["settling_after_move_s"] == pytest.approx(0.0, abs=1e-12)
     # the torque limit counts from 0.999 of the budget, the check allows rounding (1e-9) only
     tau = np.zeros((2000, 2))
     tau[5, 0], tau[6, 0] = 0.1995, 0.2 * (1 + 1e-9)

@@ -110,6 +110,19 @@ def test_noisy_cases_have_their_own_seeds_and_edits_invalidate_keys(tmp_path):
     assert case_key(ctrl, noisy[0], suite.arm_spec) != k0
 
 
+def test_an_edit_to_an_overlays_base_invalidates_keys(tmp_path):
+    # the rows of an arm built on a base must be recomputed when the base changes, though the
+    # overlay's own bytes did not
+    case = load_suite().cases[0]
+    base, arm = tmp_path / "base.toml", tmp_path / "arm.toml"
+    base.write_text((ROOT / "models" / "two_link.toml").read_text())
+    arm.write_text('base = "base.toml"\n[arm]\nname = "arm"\n')
+    ctrl = ROOT / "controllers" / "pd.npz"
+    k0 = case_key(ctrl, case, arm)
+    base.write_text(base.read_text().replace("stiffness_damping_s = 0.0", "stiffness_damping_s = 3e-5"))
+    assert case_key(ctrl, case, arm) != k0
+
+
 def test_rows_with_non_finite_values_are_strict_json():
     text = dumps({"peak_torque_nm": math.nan, "x": math.inf})
     json.loads(text, parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))

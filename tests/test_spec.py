@@ -5,6 +5,7 @@ import math
 import pytest
 
 from flexsim.errors import SpecError
+from flexsim.resources import PROJECT_ROOT as ROOT
 from flexsim.spec import arm_spec_from_dict, load_arm_spec
 
 
@@ -101,3 +102,52 @@ def test_replace_validates(paper_spec):
     assert paper_spec.replace(payload_mass_kg=0.05).payload_mass_kg == 0.05
     with pytest.raises(SpecError, match="payload_mass_kg"):
         paper_spec.replace(payload_mass_kg=-1.0)
+
+
+# --- presets as overlays ----------------------------------------------------------------------------
+
+def _paper_dict():
+    import tomllib
+    return tomllib.loads((ROOT / "models" / "two_link.toml").read_text())
+
+
+def test_presets_are_the_paper_arm_plus_their_differences():
+    # built by hand from the paper preset: the overlays must give exactly this, every other key the paper's
+    from flexsim.spec import DAMPED_ARM_SPEC_PATH, MOTORS_ARM_SPEC_PATH
+    d = _paper_dict()
+    d["arm"]["name"] = "two_link_damped"
+    d["damping"]["stiffness_damping_s"] = 2e-5
+    damped = arm_spec_from_dict(d)
+    d["arm"]["name"] = "two_link_motors"
+    d["inertia"].update(shoulder_armature_kg_m2=1e-4, elbow_armature_kg_m2=2.5e-5)
+    motors = arm_spec_from_dict(d)
+    assert load_arm_spec(DAMPED_ARM_SPEC_PATH).replace(source=None) == damped
+    assert load_arm_spec(MOTORS_ARM_SPEC_PATH).replace(source=None) == motors
+    assert motors.link1 == load_arm_spec().link1 and motors.payload_mass_kg == 0.0
+
+
+def test_user_overlay_on_a_preset(tmp_path):
+    # base is found beside the file, else among the presets; a table replaces only the keys it lists
+    f = tmp_path / "heavy.toml"
+    f.write_text('base = "two_link_motors.toml"\n[inertia]\npayload_mass_kg = 0.1\n[link2]\nthickness_m = 0.0012\n')
+    spec = load_arm_spec(f)
+    assert spec.name == "heavy" and spec.payload_mass_kg == 0.1 and spec.shoulder_armature_kg_m2 == 1e-4
+    assert spec.link2.thickness_m == 0.0012 and spec.link2.length_m == 0.3 and spec.stiffness_damping_s == 2e-5
+    (tmp_path / "heavier.toml").write_text('base = "heavy.toml"\n[arm]\nname = "h2"\n[inertia]\npayload_mass_kg = 0.2\n')
+    spec = load_arm_spec(tmp_path / "heavier.toml")
+    assert spec.name == "h2" and spec.payload_mass_kg == 0.2 and spec.link2.thickness_m == 0.0012
+
+
+@pytest.mark.parametrize("text, words", [
+    ('base = "nowhere.toml"\n', ["nowhere.toml", "not found"]),
+    ('base = 3\n', ["base = 3", "must name"]),
+    ('base = "loop.toml"\n', ["loop", "chain of bases"]),
+    ('base = "two_link.toml"\n[inertia]\npayload_kg = 0.1\n', ["payload_kg", "payload_mass_kg"]),
+])
+def test_bad_overlay_is_one_line(tmp_path, text, words):
+    f = tmp_path / "loop.toml"
+    f.write_text(text)
+    with pytest.raises(SpecError) as e:
+        load_arm_spec(f)
+    msg = str(e.value)
+    assert "\n" not in msg and all(w in msg for w in words)

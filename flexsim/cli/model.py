@@ -101,7 +101,7 @@ def _cmd_compare(args):
     fem = arm_fem(spec, elements=args.elements)
     arm = MujocoArm.from_spec(spec, args.segments)
     modes = compare_modes(spec, arm, fem)
-    response = compare_response(spec, arm, fem, args.amplitude, args.duration)
+    response = compare_response(spec, arm, fem, args.amplitude_deg, args.duration)
     sweep = None
     if args.sweep:
         def progress(i, n, a):
@@ -113,7 +113,7 @@ def _cmd_compare(args):
     summary = {
         "segments": arm.segments, "elements": fem.elements_per_link, "timestep_s": arm.timestep_s,
         "modes": {"fem_hz": modes.fem_hz, "mujoco_hz": modes.mujoco_hz, "rel_err": modes.rel_err},
-        "response": {"amplitude_deg": args.amplitude, "duration_s": args.duration,
+        "response": {"amplitude_deg": args.amplitude_deg, "duration_s": args.duration,
                      "joint_excursion_deg": response.joint_excursion_deg, "nrmse": response.nrmse},
         "plot": str(png), "recording": str(rrd),
     }
@@ -129,7 +129,7 @@ def _cmd_compare(args):
     for k, (a, b, e) in enumerate(zip(modes.fem_hz, modes.mujoco_hz, modes.rel_err), 1):
         print(f"{k:>4}  {a:>10.3f}  {b:>11.3f}  {100 * e:>7.3f}%")
     nr = response.nrmse
-    print(f"pulse of {args.amplitude:g} deg per joint over {args.duration:g} s: NRMSE theta1 "
+    print(f"pulse of {args.amplitude_deg:g} deg per joint over {args.duration:g} s: NRMSE theta1 "
           f"{100 * nr['theta1']:.2f}%, theta2 {100 * nr['theta2']:.2f}%, v_tip {100 * nr['v_tip']:.2f}%")
     for r in sweep or []:
         nr = r.nrmse
@@ -146,7 +146,7 @@ def _register_compare(add):
     p.add_argument("--config", metavar="F", help="arm spec TOML (default models/two_link.toml)")
     p.add_argument("--segments", type=_segments, metavar="N", help="MuJoCo segments per link, 2-60 (default: spec)")
     p.add_argument("--elements", type=_elements, metavar="N", help="FEM elements per link, 2-200 (default: spec)")
-    p.add_argument("--amplitude", type=float, default=DEFAULT_AMPLITUDE_DEG, metavar="DEG",
+    p.add_argument("--amplitude-deg", type=float, default=DEFAULT_AMPLITUDE_DEG, metavar="DEG",
                    help=f"rigid joint excursion of the pulse, degrees per joint (default {DEFAULT_AMPLITUDE_DEG})")
     p.add_argument("--duration", type=_duration, default=1.0, metavar="T", help="seconds simulated (default 1)")
     p.add_argument("--sweep", action="store_true", help="also sweep the amplitude from 0.01 to 30 deg")

@@ -28,7 +28,7 @@ def _metrics_table(m, lin=None):
     lines = [f"  {'':<34} {'MuJoCo':>24} {'linear FEM':>24}"]
     for j in ("theta1", "theta2"):
         lines += [row(f"{j} rise time (10-90%)", (j, "rise_time_s"), unit="s"),
-                  row(f"{j} settling time (2%)", (j, "settling_time_s"), unit="s"),
+                  row(f"{j} settling time (2%)", (j, "settling_time_2pct_s"), unit="s"),
                   row(f"{j} overshoot", (j, "overshoot_pct"), unit="%"),
                   row(f"{j} steady-state error", (j, "steady_state_error_rad"), 180 / math.pi, "deg")]
     lines += [row("tip deflection peak", ("tip", "peak_m"), 1e3, "mm"),

@@ -37,8 +37,8 @@ def fast_path_error(controller, suite: Suite, ncases=3):
         ra, rf = _row_values(c, a), _row_values(c, f)
         if any(ra[k] != rf[k] for k in ("stable", "settled", "success")):
             disagree.append(c.case_id)
-        if ra["settling_time_s"] is not None and rf["settling_time_s"] is not None:
-            dsettle = max(dsettle, abs(ra["settling_time_s"] - rf["settling_time_s"]))
+        if ra["settling_after_move_s"] is not None and rf["settling_after_move_s"] is not None:
+            dsettle = max(dsettle, abs(ra["settling_after_move_s"] - rf["settling_after_move_s"]))
     return {"cases": [c.case_id for c in cases], "controller": controller_id(controller),
             "timestep_s": fst[0].info["timestep_s"], "max_theta_diff_rad": dth, "max_tip_diff_rel": dtip,
             "max_settling_diff_s": dsettle, "agree": not disagree, "disagree": disagree}

@@ -18,7 +18,7 @@ from .suite import Suite
 __all__ = ["report_markdown", "plot_boxes", "plot_workspace", "worst_case", "record_worst_cases"]
 
 #: Box-plot panels: row key, label, scale to the plotted unit.
-_BOX_METRICS = (("settling_time_s", "settling time (s)", 1.0), ("final_error_rad", "final error (rad)", 1.0),
+_BOX_METRICS = (("settling_after_move_s", "settling time (s)", 1.0), ("final_error_rad", "final error (rad)", 1.0),
                 ("residual_tip_m", "residual tip vibration (mm)", 1e3), ("peak_torque_nm", "peak torque (N·m)", 1.0))
 
 
@@ -35,13 +35,13 @@ def summary_rows(rows):
 
         def vals(k):
             return [r[k] for r in sel if r.get(k) is not None]
-        settle = vals("settling_time_s")
+        settle = vals("settling_after_move_s")
         out.append({"controller": ctrl, "family": fam, "success": sum(r["success"] for r in sel), "cases": len(sel),
                     "diverged": sum(bool(r.get("diverged", not r.get("stable", True))) for r in sel),
                     "settling_median_s": statistics.median(settle) if settle else None,
-                    "settling_worst_s": (None if any(r.get("settling_time_s") is None for r in sel)
+                    "settling_worst_s": (None if any(r.get("settling_after_move_s") is None for r in sel)
                                          else max(settle) if settle else None),
-                    "unsettled": sum(r.get("settling_time_s") is None and not r.get("diverged") for r in sel),
+                    "unsettled": sum(r.get("settling_after_move_s") is None and not r.get("diverged") for r in sel),
                     "final_error_worst_rad": max(vals("final_error_rad"), default=None),
                     "residual_tip_worst_m": max(vals("residual_tip_m"), default=None),
                     "tip_peak_worst_m": max(vals("tip_peak_m"), default=None),
@@ -92,10 +92,10 @@ def plot_boxes(rows, path):
         data = [[scale * r[key] for r in rows if r["controller"] == c and r.get(key) is not None
                  and math.isfinite(r[key])] for c in ctrls]
         ax.boxplot([d if d else [math.nan] for d in data], tick_labels=ctrls, showfliers=True)
-        ax.set_yscale("log" if key != "settling_time_s" else "linear")
+        ax.set_yscale("log" if key != "settling_after_move_s" else "linear")
         ax.set_title(label, fontsize=10)
         ax.tick_params(axis="x", rotation=30, labelsize=8)
-        if key == "settling_time_s":
+        if key == "settling_after_move_s":
             missing = [sum(1 for r in rows if r["controller"] == c and r.get(key) is None) for c in ctrls]
             ax.set_title(f"{label}\nnot settled: " + ", ".join(f"{c} {m}" for c, m in zip(ctrls, missing) if m)
                          if any(missing) else label, fontsize=9)
@@ -117,7 +117,7 @@ def plot_workspace(rows, suite: Suite, path):
     by = {(r["controller"], r["case_id"]): r for r in rows}
     fig, axes = plt.subplots(len(ctrls), len(fams), figsize=(6.5 * len(fams), 1.4 + 1.7 * len(ctrls)),
                              squeeze=False, layout="constrained")
-    vmax = max([r["settling_time_s"] for r in rows if r.get("settling_time_s") is not None] + [0.1])
+    vmax = max([r["settling_after_move_s"] for r in rows if r.get("settling_after_move_s") is not None] + [0.1])
     image = None
     for j, fam in enumerate(fams):
         cases = [c for c in suite.cases if c.family == fam]
@@ -136,8 +136,8 @@ def plot_workspace(rows, suite: Suite, path):
                 if r is None:
                     continue
                 a, b = sizes.index(_size_label(c)), th2.index(round(math.degrees(c.start_rad[1])))
-                if r["success"] and r.get("settling_time_s") is not None:
-                    grid[a, b] = r["settling_time_s"]
+                if r["success"] and r.get("settling_after_move_s") is not None:
+                    grid[a, b] = r["settling_after_move_s"]
                 else:
                     why = ("✗" if not r.get("stable") else "limit" if not r.get("within_limits", True)
                            else "unsettled")
@@ -176,7 +176,7 @@ def worst_case(rows, controller):
     def badness(r):
         fe = r.get("final_error_rad")
         fe = math.inf if fe is None or not math.isfinite(fe) else fe
-        st = r.get("settling_time_s")
+        st = r.get("settling_after_move_s")
         return (not r.get("stable", False), not r.get("within_limits", True), not r.get("settled", False),
                 fe if not r.get("settled", False) else (st if st is not None else 0.0))
     return max(sel, key=badness)

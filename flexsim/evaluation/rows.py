@@ -32,7 +32,7 @@ def _row_values(case, r):
                reference_end_s=float(ref.end_time_s), reference_added_s=float(getattr(ref, "added_s", 0.0)),
                feedforward=r.feedforward is not None)
     if not r.stable:
-        row.update(within_limits=False, time_at_limit_s=None, settled=False, settling_time_s=None,
+        row.update(within_limits=False, time_at_limit_s=None, settled=False, settling_after_move_s=None,
                    final_error_rad=None, residual_tip_m=None, tip_peak_m=None, peak_torque_nm=None, energy_n2m2s=None,
                    linear_final_error_rad=None, success=False)
         return row
@@ -47,7 +47,7 @@ def _row_values(case, r):
         time_at_limit_s=(float(np.sum(np.any(np.abs(r.torque) >= 0.999 * limit, axis=1)) / case.rate_hz)
                          if limit is not None and len(r.torque) else 0.0),
         settled=settle is not None,
-        settling_time_s=None if settle is None else settle - end,
+        settling_after_move_s=None if settle is None else settle - end,
         final_error_rad=float(err[-1].max()) if len(err) else None,
         residual_tip_m=float(np.abs(r.v_tip[r.time_s > end]).max()) if np.any(r.time_s > end) else None,
         tip_peak_m=float(np.abs(r.v_tip).max()) if len(r.v_tip) else None,

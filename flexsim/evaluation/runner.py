@@ -37,8 +37,10 @@ __all__ = ["run_case", "run_cases", "evaluate",
 #: Version of what a row means; part of every row's key, so a resumed evaluation never mixes rows
 #: of two meanings. 2: under a torque budget success means stable and settled with the torque
 #: clipped at the budget (``time_at_limit_s`` says how long), not "never touched the budget". 4: a row
-#: says when its (shaped) reference ends and what shaping added, and whether a feedforward ran.
-ROW_VERSION = 4
+#: says when its (shaped) reference ends and what shaping added, and whether a feedforward ran. 5: the
+#: settling time is ``settling_after_move_s`` (0.01° band, from the reference's end), apart from
+#: ``flexsim run``'s ``settling_time_2pct_s`` (2 % band, from t = 0).
+ROW_VERSION = 5
 
 from .cases import _controller, case_run  # noqa: E402
 from .rows import SETTLE_TOL_RAD, _row_values  # noqa: E402
@@ -110,13 +112,21 @@ def _digest(path, size, mtime_ns):
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
+def _spec_digest(path):
+    """The arm spec's content as loaded: an overlay and every file it stands on (``base``), so an
+    edit to a base invalidates the rows of the arms built on it."""
+    from ..spec import arm_spec_as_dict, load_arm_spec
+
+    return arm_spec_as_dict(load_arm_spec(path))
+
+
 def case_key(controller_path, case: Case, arm_spec_path, fast=False):
     """What a stored row was computed from: the case as the suite defines it, the controller
     file's and the arm spec's contents, and the path (fast or accurate). A row whose key differs
     (the suite, the controller or the spec was edited) is recomputed on resume, never reused."""
     import hashlib
 
-    text = json.dumps([case.to_dict(), _file_digest(str(controller_path)), _file_digest(str(arm_spec_path)),
+    text = json.dumps([case.to_dict(), _file_digest(str(controller_path)), _spec_digest(arm_spec_path),
                        bool(fast), ROW_VERSION], sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 

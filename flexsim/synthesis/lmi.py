@@ -31,6 +31,7 @@ plain formulation, and within 0.01 % of SLICOT on regular plants):
 from __future__ import annotations
 
 import time
+from typing import NamedTuple
 
 import control
 import numpy as np
@@ -44,88 +45,110 @@ from .verify import BOUND_TOLERANCE, verify
 
 __all__ = ["PoleRegion", "SynthesisResult", "hinfsyn_lmi", "h2syn_lmi", "h2hinfsyn", "LmiOptions"]
 
-def _synthesize(P, nmeas, ncon, nz_inf, nz2, *, objective, gamma_max=None, nu_max=None,
-                h2_weight=1.0, region=None, options=None, method):
-    t0 = time.perf_counter()
-    options = options or LmiOptions()
-    region = region or PoleRegion()
-    full = partition(P, nmeas, ncon)
-    nz = full.C1.shape[0]
-    if nz_inf + nz2 != nz:
-        raise SynthesisError(f"z∞ ({nz_inf}) and z2 ({nz2}) outputs do not add up to the plant's {nz} "
-                             f"performance outputs (outputs must be ordered [z∞; z2; y])")
-    regularity = _check_plant(full)
-    solves = []
+class _Attempt(NamedTuple):
+    """One verified solve: the controller, its verification, the bounds in original units, and
+    the solution it came from (for re-solves in other coordinates)."""
 
-    def attempt(cond, scaling, zs, penalty_weight):
+    controller: control.StateSpace
+    check: object
+    gamma_bound: float | None
+    nu_bound: float | None
+    solution: dict | None
+
+
+class _Synthesis:
+    """One LMI synthesis on plant P: solves at output scalings, penalty refinement, balancing
+    re-solves and the stall retries, every solve verified on the original plant."""
+
+    def __init__(self, P, nmeas, ncon, nz_inf, nz2, objective, gamma_max, nu_max, h2_weight, region, options,
+                 method):
+        self.P, self.nmeas, self.ncon, self.nz_inf, self.nz2 = P, nmeas, ncon, nz_inf, nz2
+        self.objective, self.gamma_max, self.nu_max, self.h2_weight = objective, gamma_max, nu_max, h2_weight
+        self.options = options or LmiOptions()
+        self.region = region or PoleRegion()
+        self.method = method
+        self.full = partition(P, nmeas, ncon)
+        nz = self.full.C1.shape[0]
+        if nz_inf + nz2 != nz:
+            raise SynthesisError(f"z∞ ({nz_inf}) and z2 ({nz2}) outputs do not add up to the plant's {nz} "
+                                 f"performance outputs (outputs must be ordered [z∞; z2; y])")
+        self.regularity = _check_plant(self.full)
+        self.solves = []
+
+    def attempt(self, cond, scaling, zs, penalty_weight) -> _Attempt:
         """One solve (and reconstruction, verification on the original plant) of the plant whose
         z∞ rows are scaled by zs[0] and z2 rows by zs[1]; bounds returned in original units."""
         s_inf, s_2 = zs
-        gmax = None if gamma_max is None else gamma_max * s_inf
-        nmax = None if nu_max is None else nu_max * s_2
-        weight = h2_weight * (s_inf / s_2) ** 2
+        gmax = None if self.gamma_max is None else self.gamma_max * s_inf
+        nmax = None if self.nu_max is None else self.nu_max * s_2
+        weight = self.h2_weight * (s_inf / s_2) ** 2
         # The margin on [[Y, I], [I, X]] trades optimality for a well-conditioned reconstruction:
         # start small, and grow it only if the reconstructed controller fails verification.
-        margin = options.pp_margin
+        margin = self.options.pp_margin
         while True:
-            f, gamma, Q, nu2_scale = _solve_problem(cond, scaling, nz_inf, nz2, objective, gmax, nmax,
-                                                    weight, region, options, margin, method, solves,
-                                                    penalty_weight)
+            f, gamma, Q, nu2_scale = _solve_problem(cond, scaling, self.nz_inf, self.nz2, self.objective, gmax, nmax,
+                                                    weight, self.region, self.options, margin, self.method,
+                                                    self.solves, penalty_weight)
+            last = self.solves[-1]
             solution = {"X": np.array(f.X.value), "Y": np.array(f.Y.value), "cond": cond, "scaling": scaling,
-                        "zs": zs, "penalty_weight": solves[-1]["penalty_weight"],
-                        "objective": solves[-1]["objective"], "trace_term": solves[-1]["trace_term"]}
+                        "zs": zs, "penalty_weight": last["penalty_weight"], "objective": last["objective"],
+                        "trace_term": last["trace_term"]}
             gamma_bound = float(np.sqrt(max(gamma.value, 0.0))) / s_inf if gamma is not None else None
             nu_bound = float(np.sqrt(max(np.trace(Q.value), 0) / nu2_scale)) / s_2 if Q is not None else None
             try:
-                Ak, Bk, Ck, Dk, cond_number = _reconstruct(f, cond)
-                Ak, Bk, Ck, Dk = scaling.controller_back(Ak, Bk, Ck, Dk)
-                Ak, Bk, Ck, Dk = _undo_d22(Ak, Bk, Ck, Dk, full.D22)
-                K = control.ss(Ak, Bk, Ck, Dk, inputs=list(P.output_labels[P.noutputs - nmeas:]),
-                               outputs=list(P.input_labels[P.ninputs - ncon:]), name=f"K_{method}")
-                check = verify(P, K, nmeas, ncon, nz_inf, nz2, gamma_bound=gamma_bound, nu_bound=nu_bound,
-                               what=method, reconstruction_condition=cond_number)
-                # A solve accepted at a loose tolerance can break the very bound that was asked for.
-                if nu_max is not None and check.nu > nu_max * (1 + BOUND_TOLERANCE):
-                    raise SynthesisError(f"{method}: the solver stalled: its controller has ν = {check.nu:.6g} "
-                                         f"> nu_max = {nu_max:.6g}")
-                if gamma_max is not None and check.gamma > gamma_max * (1 + BOUND_TOLERANCE):
-                    raise SynthesisError(f"{method}: the solver stalled: its controller has γ = {check.gamma:.6g} "
-                                         f"> gamma_max = {gamma_max:.6g}")
-                return K, check, gamma_bound, nu_bound, solution
+                return self._verified(f, cond, scaling, gamma_bound, nu_bound, solution)
             except SynthesisError:
-                if margin * 100 > options.max_pp_margin:
+                if margin * 100 > self.options.max_pp_margin:
                     raise
                 margin *= 100
 
-    def solve_scaled(zs):
+    def _verified(self, f, cond, scaling, gamma_bound, nu_bound, solution) -> _Attempt:
+        P, method = self.P, self.method
+        Ak, Bk, Ck, Dk, cond_number = _reconstruct(f, cond)
+        Ak, Bk, Ck, Dk = scaling.controller_back(Ak, Bk, Ck, Dk)
+        Ak, Bk, Ck, Dk = _undo_d22(Ak, Bk, Ck, Dk, self.full.D22)
+        K = control.ss(Ak, Bk, Ck, Dk, inputs=list(P.output_labels[P.noutputs - self.nmeas:]),
+                       outputs=list(P.input_labels[P.ninputs - self.ncon:]), name=f"K_{method}")
+        check = verify(P, K, self.nmeas, self.ncon, self.nz_inf, self.nz2, gamma_bound=gamma_bound,
+                       nu_bound=nu_bound, what=method, reconstruction_condition=cond_number)
+        # A solve accepted at a loose tolerance can break the very bound that was asked for.
+        if self.nu_max is not None and check.nu > self.nu_max * (1 + BOUND_TOLERANCE):
+            raise SynthesisError(f"{method}: the solver stalled: its controller has ν = {check.nu:.6g} "
+                                 f"> nu_max = {self.nu_max:.6g}")
+        if self.gamma_max is not None and check.gamma > self.gamma_max * (1 + BOUND_TOLERANCE):
+            raise SynthesisError(f"{method}: the solver stalled: its controller has γ = {check.gamma:.6g} "
+                                 f"> gamma_max = {self.gamma_max:.6g}")
+        return _Attempt(K, check, gamma_bound, nu_bound, solution)
+
+    def solve_scaled(self, zs) -> _Attempt:
         """Solve at output scaling zs, then refine the trace penalty if it weighs on the objective."""
-        p = _scale_outputs(full, nz_inf, zs)
-        cond, scaling = condition(p, options.time_scaling)
+        options = self.options
+        cond, scaling = condition(_scale_outputs(self.full, self.nz_inf, zs), options.time_scaling)
         # First solve: the penalty weight is absolute (the conditioned plant has norms near 1).
-        best = attempt(cond, scaling, zs, options.penalty)
+        best = self.attempt(cond, scaling, zs, options.penalty)
         # Refinement: if the penalty's share of the objective exceeds its nominal relative size,
         # solve again with the weight scaled to the objective found, so small-norm and singular
         # problems (where X, Y grow large) reach their optimum. Kept only if it verifies and is better.
-        last = solves[-1]
+        last = self.solves[-1]
         share = last["penalty_weight"] * last["trace_term"] / max(abs(last["objective"]), 1e-300)
         if share > 1e-3 and options.refine:
             weight = options.penalty * max(abs(last["objective"]), 1e-300) / max(last["trace_term"], 1e-300)
             try:
-                refined = attempt(cond, scaling, zs, weight)
-                if _score(refined, objective) <= _score(best, objective):
+                refined = self.attempt(cond, scaling, zs, weight)
+                if _score(refined, self.objective) <= _score(best, self.objective):
                     best = refined
             except SynthesisError:
                 pass
-        return balance(best) if options.refine else best
+        return self.balance(best) if options.refine else best
 
-    def balance(best):
+    def balance(self, best: _Attempt) -> _Attempt:
         """Singular plants: their optimum lies at X or Y → ∞, where the interior-point solve
         stalls in the given coordinates. Re-solve in the state coordinates that balance the
         solution found (T⁻¹ Y T⁻ᵀ = Tᵀ X T = Σ), while the verified norm improves."""
+        options, objective = self.options, self.objective
         for _ in range(options.balance_rounds):
-            sol = best[4]
-            spread = max(_spread(sol["X"]), _spread(sol["Y"]))
-            if not spread > options.balance_spread:
+            sol = best.solution
+            if not max(_spread(sol["X"]), _spread(sol["Y"])) > options.balance_spread:
                 break
             T = _balancing_transform(sol["X"], sol["Y"])
             if T is None:
@@ -136,7 +159,7 @@ def _synthesize(P, nmeas, ncon, nz_inf, nz2, *, objective, gamma_max=None, nu_ma
                     float(np.trace(T.T @ sol["X"] @ T) + np.trace(np.linalg.solve(T, np.linalg.solve(T, sol["Y"]).T)))
                     / len(T), 1e-300)
             try:
-                candidate = attempt(_transform_states(sol["cond"], T), sol["scaling"], sol["zs"], weight)
+                candidate = self.attempt(_transform_states(sol["cond"], T), sol["scaling"], sol["zs"], weight)
             except SynthesisError:
                 break
             if not _score(candidate, objective) < _score(best, objective) * (1 - 1e-4):
@@ -146,36 +169,49 @@ def _synthesize(P, nmeas, ncon, nz_inf, nz2, *, objective, gamma_max=None, nu_ma
             best = candidate
         return best
 
-    try:
+    def first(self) -> _Attempt:
+        """The solve at unit scaling; a stall is often a badly scaled objective (norms of hundreds
+        beside the −I of w): where a solve is cheap, the performance outputs scaled down by decades."""
         t_first = time.perf_counter()
         try:
-            K, check, gamma_bound, nu_bound, _ = solve_scaled((1.0, 1.0))
+            return self.solve_scaled((1.0, 1.0))
         except SynthesisError as exc:
-            # A stall is often a badly scaled objective (norms of hundreds beside the −I of w):
-            # where a solve is cheap, try the performance outputs scaled down by decades.
-            if "stalled" not in str(exc) or not options.refine or time.perf_counter() - t_first > 5.0:
+            if "stalled" not in str(exc) or not self.options.refine or time.perf_counter() - t_first > 5.0:
                 raise
             for z in (1e-1, 1e-2, 1e-3):
                 try:
-                    K, check, gamma_bound, nu_bound, _ = solve_scaled((z, z))
-                    break
+                    return self.solve_scaled((z, z))
                 except SynthesisError:
                     continue
-            else:
-                raise exc from None
-        # Objective scaling: the LMIs are best conditioned when the norms sought are near 1 (the
-        # −γ²I block of Eq. 16 beside the −I of w). Far from 1, scale the performance outputs by
-        # the norms found and solve again; the better verified controller is kept.
-        zs = (1.0 / check.gamma if nz_inf and check.gamma else 1.0, 1.0 / check.nu if nz2 and check.nu else 1.0)
-        if options.refine and max(abs(np.log10(z)) for z in zs) > 1.0 and all(np.isfinite(zs)):
-            try:
-                scaled = solve_scaled(zs)
-                if _score(scaled, objective) <= _score((K, check, gamma_bound, nu_bound, None), objective):
-                    K, check, gamma_bound, nu_bound, _ = scaled
-            except SynthesisError:
-                pass
-    except SynthesisError as exc:
-        raise _explain(exc, P, nmeas, ncon, nz_inf, nz2, objective, gamma_max, nu_max, regularity, options) from None
+            raise exc from None
+
+    def run(self) -> _Attempt:
+        try:
+            best = self.first()
+            # Objective scaling: the LMIs are best conditioned when the norms sought are near 1 (the
+            # −γ²I block of Eq. 16 beside the −I of w). Far from 1, scale the performance outputs by
+            # the norms found and solve again; the better verified controller is kept.
+            check = best.check
+            zs = (1.0 / check.gamma if self.nz_inf and check.gamma else 1.0,
+                  1.0 / check.nu if self.nz2 and check.nu else 1.0)
+            if self.options.refine and max(abs(np.log10(z)) for z in zs) > 1.0 and all(np.isfinite(zs)):
+                try:
+                    scaled = self.solve_scaled(zs)
+                    if _score(scaled, self.objective) <= _score(best, self.objective):
+                        best = scaled
+                except SynthesisError:
+                    pass
+            return best
+        except SynthesisError as exc:
+            raise _explain(exc, self.P, self.nmeas, self.ncon, self.nz_inf, self.nz2, self.objective, self.gamma_max,
+                           self.nu_max, self.regularity, self.options) from None
+
+
+def _synthesize(P, nmeas, ncon, nz_inf, nz2, *, objective, gamma_max=None, nu_max=None,
+                h2_weight=1.0, region=None, options=None, method):
+    t0 = time.perf_counter()
+    job = _Synthesis(P, nmeas, ncon, nz_inf, nz2, objective, gamma_max, nu_max, h2_weight, region, options, method)
+    K, check, gamma_bound, nu_bound, _ = job.run()
     # Certified bounds: never below the verified norms (the verification tolerance covers the
     # solver's and the norm computation's own; the record says which was used).
     lmi_gamma, lmi_nu = gamma_bound, nu_bound
@@ -183,12 +219,13 @@ def _synthesize(P, nmeas, ncon, nz_inf, nz2, *, objective, gamma_max=None, nu_ma
         gamma_bound = max(gamma_bound, check.gamma * (1 + NORM_TOLERANCE))
     if nu_bound is not None and check.nu is not None:
         nu_bound = max(nu_bound, check.nu * (1 + NORM_TOLERANCE))
+    solves = job.solves
     return SynthesisResult(
         controller=K, closed_loop=check.closed_loop, gamma=check.gamma, nu=check.nu, gamma_bound=gamma_bound,
         nu_bound=nu_bound, status=solves[-1]["status"], iterations=sum(s["iterations"] for s in solves),
         solve_time_s=sum(s["solve_time_s"] for s in solves), time_s=time.perf_counter() - t0,
         max_pole_real=check.max_pole_real, method=method, solves=solves, lmi_gamma_bound=lmi_gamma,
-        lmi_nu_bound=lmi_nu, bound_tolerance=BOUND_TOLERANCE, regularity=regularity)
+        lmi_nu_bound=lmi_nu, bound_tolerance=BOUND_TOLERANCE, regularity=job.regularity)
 
 
 #: Relative accuracy of the recomputed norms (SLICOT's ab13dd at tol 1e-7; Gramian H2 norm): a

@@ -240,6 +240,50 @@ def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=
     t0 = time.perf_counter()
     options = options or StructuredOptions()
     plants = [plants] if isinstance(plants, control.StateSpace) else list(plants)
+    nz_inf, mode, discrete = _problem_shape(plants, structure, nmeas, ncon, nz2, gamma_max, nu_max)
+    weights = tuple(weights) if weights is not None else (1.0, 1.0)
+    structure = as_structure(structure, nmeas, ncon, discrete=discrete)
+    if isinstance(region, (list, tuple)):
+        if len(region) != len(plants):
+            raise SynthesisError(f"hinfstruct: {len(region)} pole regions for {len(plants)} plants; give one region, "
+                                 f"or one per plant")
+        band = [DampingBand.from_region(r) for r in region]
+    else:
+        band = DampingBand.from_region(region)
+    prob = _Problem(plants, structure, nmeas, ncon, nz_inf, nz2, band, controller_gain_max, options,
+                    controller_gain_inputs)
+
+    firsts = []
+    if start is not None:
+        x = structure.from_controller(start) if isinstance(start, control.StateSpace) else np.asarray(start, float)
+        if x is None:
+            raise SynthesisError(f"start controller: structure {structure.name!r} cannot represent it")
+        firsts.append(x)
+    if lmi_start:
+        firsts.append(_lmi_start(plants, structure, nmeas, ncon, nz2, mode))
+    rng = np.random.default_rng(options.seed)
+    starts = firsts + [structure.initial(None)] + [structure.initial(rng) for _ in range(max(options.starts - 1, 0))]
+    starts = starts[:max(options.starts, len(firsts))]
+
+    best, log, counts = None, [], [0, 0]          # counts: SQP iterations, frequency rounds
+    for k, x0 in enumerate(starts):
+        try:
+            found = _one_start(prob, k, np.asarray(x0, float), mode, gamma_max, nu_max, weights, log, counts)
+        except (np.linalg.LinAlgError, ValueError, SynthesisError) as exc:
+            log.append({"start": k, "outcome": f"failed: {exc}"})
+            continue
+        if found is not None and (best is None or found[1] < best[1]):
+            best = found
+    if best is None:
+        raise SynthesisError(f"hinfstruct: no start reached a controller meeting the constraints on all "
+                             f"{len(plants)} plants ({'; '.join(str(e) for e in log)})")
+    return _verified(prob, plants, best[0], mode, nmeas, ncon, nz_inf, nz2, gamma_max, nu_max, counts[0],
+                     counts[1], log, t0)
+
+
+def _problem_shape(plants, structure, nmeas, ncon, nz2, gamma_max, nu_max):
+    """(z∞ outputs, mode "hinf" | "h2" | "mixed", discrete?) of a model set, or a SynthesisError
+    saying what does not fit."""
     if not plants:
         raise SynthesisError("hinfstruct: no plants given")
     dts = {None if P.isctime() else float(P.dt) for P in plants}
@@ -266,79 +310,49 @@ def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=
             mode = "h2"
         elif nu_max is not None:
             mode = "hinf"
-    weights = tuple(weights) if weights is not None else (1.0, 1.0)
-    discrete = None not in dts
-    structure = as_structure(structure, nmeas, ncon, discrete=discrete)
-    if isinstance(region, (list, tuple)):
-        if len(region) != len(plants):
-            raise SynthesisError(f"hinfstruct: {len(region)} pole regions for {len(plants)} plants; give one region, "
-                                 f"or one per plant")
-        band = [DampingBand.from_region(r) for r in region]
-    else:
-        band = DampingBand.from_region(region)
-    prob = _Problem(plants, structure, nmeas, ncon, nz_inf, nz2, band, controller_gain_max, options,
-                    controller_gain_inputs)
+    return nz_inf, mode, None not in dts
 
-    firsts = []
-    if start is not None:
-        x = structure.from_controller(start) if isinstance(start, control.StateSpace) else np.asarray(start, float)
-        if x is None:
-            raise SynthesisError(f"start controller: structure {structure.name!r} cannot represent it")
-        firsts.append(x)
-    if lmi_start:
-        firsts.append(_lmi_start(plants, structure, nmeas, ncon, nz2, mode))
-    rng = np.random.default_rng(options.seed)
-    starts = firsts + [structure.initial(None)] + [structure.initial(rng) for _ in range(max(options.starts - 1, 0))]
-    starts = starts[:max(options.starts, len(firsts))]
 
-    best, log, iterations, rounds_done = None, [], 0, 0
-    for k, x0 in enumerate(starts):
-        try:
-            x, it = _stabilize(prob, np.asarray(x0, float))
-            iterations += it
-            if prob.constraint_values(x).min() < -1e-6:
-                log.append({"start": k, "outcome": "pole constraints not met",
-                            "worst_violation": float(-prob.constraint_values(x).min())})
-                continue
-            prob.active = [np.zeros(0) for _ in prob.plants]
-            prob._cache = (None, None)
-            obj, g, nu, exact = _worst(prob, x, mode, weights)
-            misses = 0
-            for r in range(options.rounds):
-                rounds_done += 1
-                prob.refresh_active(x, [e[1] for e in exact])
-                x_new, it = _solve_round(prob, x, mode, gamma_max, nu_max, weights)
-                iterations += it
-                x_new, obj_new, g_new, nu_new, exact_new = _backtrack(prob, x, obj, x_new, mode, weights)
-                if options.progress:
-                    options.progress(f"start {k + 1}, round {r + 1}: worst-case {mode} objective {obj_new:.6g}")
-                # an SQP step may cut a pole constraint's corner: only a step that keeps every
-                # pole where the constraints put it counts (else verification refuses the result)
-                improved = (obj_new < obj and _bounds_ok(g_new, nu_new, gamma_max, nu_max)
-                            and prob.constraint_values(x_new).min() >= -1e-6)
-                if not improved:
-                    # the step's own peaks join the active sets; two misses in a row end the start
-                    prob.refresh_active(x_new, [e[1] for e in exact_new])
-                    misses += 1
-                    if misses >= 2:
-                        break
-                    continue
-                misses = 0
-                gain = (obj - obj_new) / max(abs(obj), 1e-300)
-                x, obj, g, nu, exact = x_new, obj_new, g_new, nu_new, exact_new
-                if gain < options.tol:
-                    break
-            log.append({"start": k, "outcome": "ok", "objective": _finite(obj), "gamma": _finite(g),
-                        "nu": _finite(nu)})
-            if _bounds_ok(g, nu, gamma_max, nu_max) and (best is None or obj < best[1]):
-                best = (x, obj)
-        except (np.linalg.LinAlgError, ValueError, SynthesisError) as exc:
-            log.append({"start": k, "outcome": f"failed: {exc}"})
-    if best is None:
-        raise SynthesisError(f"hinfstruct: no start reached a controller meeting the constraints on all "
-                             f"{len(plants)} plants ({'; '.join(str(e) for e in log)})")
-    return _verified(prob, plants, best[0], mode, nmeas, ncon, nz_inf, nz2, gamma_max, nu_max, iterations,
-                     rounds_done, log, t0)
+def _one_start(prob, k, x0, mode, gamma_max, nu_max, weights, log, counts):
+    """One start: reach the pole region (phase 1), then frequency-refinement rounds of SQP on the
+    worst case. Returns (x, objective) if it ends within the bounds, else None; ``log`` gets its
+    outcome and ``counts`` its iterations and rounds."""
+    x, it = _stabilize(prob, x0)
+    counts[0] += it
+    if prob.constraint_values(x).min() < -1e-6:
+        log.append({"start": k, "outcome": "pole constraints not met",
+                    "worst_violation": float(-prob.constraint_values(x).min())})
+        return None
+    prob.active = [np.zeros(0) for _ in prob.plants]
+    prob._cache = (None, None)
+    obj, g, nu, exact = _worst(prob, x, mode, weights)
+    misses = 0
+    for r in range(prob.options.rounds):
+        counts[1] += 1
+        prob.refresh_active(x, [e[1] for e in exact])
+        x_new, it = _solve_round(prob, x, mode, gamma_max, nu_max, weights)
+        counts[0] += it
+        x_new, obj_new, g_new, nu_new, exact_new = _backtrack(prob, x, obj, x_new, mode, weights)
+        if prob.options.progress:
+            prob.options.progress(f"start {k + 1}, round {r + 1}: worst-case {mode} objective {obj_new:.6g}")
+        # an SQP step may cut a pole constraint's corner: only a step that keeps every
+        # pole where the constraints put it counts (else verification refuses the result)
+        improved = (obj_new < obj and _bounds_ok(g_new, nu_new, gamma_max, nu_max)
+                    and prob.constraint_values(x_new).min() >= -1e-6)
+        if not improved:
+            # the step's own peaks join the active sets; two misses in a row end the start
+            prob.refresh_active(x_new, [e[1] for e in exact_new])
+            misses += 1
+            if misses >= 2:
+                break
+            continue
+        misses = 0
+        gain = (obj - obj_new) / max(abs(obj), 1e-300)
+        x, obj, g, nu, exact = x_new, obj_new, g_new, nu_new, exact_new
+        if gain < prob.options.tol:
+            break
+    log.append({"start": k, "outcome": "ok", "objective": _finite(obj), "gamma": _finite(g), "nu": _finite(nu)})
+    return (x, obj) if _bounds_ok(g, nu, gamma_max, nu_max) else None
 
 
 def _lmi_start(plants, structure, nmeas, ncon, nz2, mode):
