@@ -286,14 +286,7 @@ def arm_fem(spec: ArmSpec, theta_rad=None, elements: int | None = None) -> FemMo
     FemModel
         With coordinates ordered as the paper's Eq. 1, inputs (tau1, tau2).
     """
-    n = spec.elements_per_link if elements is None else elements
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise SpecError(f"elements = {n!r}: must be a whole number >= 1")
-    n = int(n)
-    theta = tuple(float(t) for t in (spec.initial_angles_rad if theta_rad is None else theta_rad))
-    if len(theta) != 2 or not all(np.isfinite(theta)):
-        raise SpecError(f"theta = {theta_rad!r}: must be two finite angles in radians")
-    L1, L2 = spec.link1.length_m, spec.link2.length_m
+    n, theta = _fem_arguments(spec, theta_rad, elements)
     nd = 2 * n
     ndof = 2 * (nd + 1)
     i_th1, i_th2 = 0, nd + 1
@@ -305,40 +298,9 @@ def arm_fem(spec: ArmSpec, theta_rad=None, elements: int | None = None) -> FemMo
         r[i] = 1.0
         return r
 
-    c2 = np.cos(theta[1])
-    # Rows (over q̇) of the velocities of the linearized kinematics at zero deflection.
-    # Link 1, point x: (x θ̇1 + v̇1(x)) along link 1's normal n1.
-    x1, w1, r1 = _link_quadrature(spec.link1, n)
-    V1 = np.zeros((len(x1), ndof))
-    V1[:, i_th1] = x1
-    V1[:, d1] = r1
-    # Elbow: speed a along n1; link 2 root frame rate α̇2 = θ̇1 + φ̇1(L1) + θ̇2.
-    a = L1 * unit(i_th1) + unit(d1[-2])
-    alpha2 = unit(i_th1) + unit(d1[-1]) + unit(i_th2)
-    # Link 2, point x: a·n1 + b(x)·n2 with b = x α̇2 + v̇2(x); n1·n2 = cos θ2.
-    x2, w2, r2 = _link_quadrature(spec.link2, n)
-    Bx = np.outer(x2, alpha2)
-    Bx[:, d2] += r2
-    b_tip = L2 * alpha2 + unit(d2[-2])
-    alpha_tip = alpha2 + unit(d2[-1])
-
-    def point_mass(m, b):
-        """Mass m moving with a·n1 + b·n2: |v|² = a² + 2ab cos θ2 + b²."""
-        return m * (np.outer(a, a) + c2 * (np.outer(a, b) + np.outer(b, a)) + np.outer(b, b))
-
-    mu1, mu2 = spec.link1.mass_per_length_kg_m, spec.link2.mass_per_length_kg_m
-    M = mu1 * (V1.T * w1) @ V1
-    B_int = w2 @ Bx
-    M += mu2 * (L2 * np.outer(a, a) + c2 * (np.outer(a, B_int) + np.outer(B_int, a)) + (Bx.T * w2) @ Bx)
-    M += spec.hub_inertia_kg_m2 * np.outer(unit(i_th1), unit(i_th1))
-    M += spec.shoulder_armature_kg_m2 * np.outer(unit(i_th1), unit(i_th1))
-    M += spec.elbow_armature_kg_m2 * np.outer(unit(i_th2), unit(i_th2))
-    M += spec.elbow_motor_mass_kg * np.outer(a, a)
-    housing = unit(i_th1) + unit(d1[-1])
-    M += spec.elbow_motor_inertia_kg_m2 * np.outer(housing, housing)
-    M += point_mass(spec.payload_mass_kg, b_tip)
-    M += spec.payload_inertia_kg_m2 * np.outer(alpha_tip, alpha_tip)
-    M = 0.5 * (M + M.T)
+    # Elbow: speed a along link 1's normal n1 (rows over q̇ of the linearized kinematics).
+    a = spec.link1.length_m * unit(i_th1) + unit(d1[-2])
+    M = _mass_matrix(spec, n, float(np.cos(theta[1])), a, unit, (i_th1, i_th2, d1, d2))
 
     K = np.zeros((ndof, ndof))
     K[np.ix_(d1, d1)] = link_stiffness(spec.link1, n)
@@ -359,6 +321,55 @@ def arm_fem(spec: ArmSpec, theta_rad=None, elements: int | None = None) -> FemMo
         D = D + Mphi @ np.diag(2 * spec.modal_damping_ratio * m.omega_rad_s) @ Mphi.T
         model = FemModel(M, 0.5 * (D + D.T), K, F, rows, tuple(names), ("tau1", "tau2"), 2, theta, n, spec)
     return model
+
+
+def _fem_arguments(spec, theta_rad, elements):
+    """(elements per link, (θ1, θ2)) checked: a whole number ≥ 1 and two finite angles."""
+    n = spec.elements_per_link if elements is None else elements
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise SpecError(f"elements = {n!r}: must be a whole number >= 1")
+    theta = tuple(float(t) for t in (spec.initial_angles_rad if theta_rad is None else theta_rad))
+    if len(theta) != 2 or not all(np.isfinite(theta)):
+        raise SpecError(f"theta = {theta_rad!r}: must be two finite angles in radians")
+    return int(n), theta
+
+
+def _mass_matrix(spec, n, c2, a, unit, dofs):
+    """The consistent mass matrix: both links by quadrature of their kinetic energy, the hub,
+    the rotors, the elbow motor and the payload (c2 = cos θ2, a the elbow's velocity row)."""
+    i_th1, i_th2, d1, d2 = dofs
+    # Link 1, point x: (x θ̇1 + v̇1(x)) along link 1's normal n1.
+    x1, w1, r1 = _link_quadrature(spec.link1, n)
+    V1 = np.zeros((len(x1), a.size))
+    V1[:, i_th1] = x1
+    V1[:, d1] = r1
+    # Link 2 root frame rate α̇2 = θ̇1 + φ̇1(L1) + θ̇2; point x: a·n1 + b(x)·n2 with
+    # b = x α̇2 + v̇2(x); n1·n2 = cos θ2.
+    alpha2 = unit(i_th1) + unit(d1[-1]) + unit(i_th2)
+    x2, w2, r2 = _link_quadrature(spec.link2, n)
+    Bx = np.outer(x2, alpha2)
+    Bx[:, d2] += r2
+    b_tip = spec.link2.length_m * alpha2 + unit(d2[-2])
+    alpha_tip = alpha2 + unit(d2[-1])
+
+    def point_mass(m, b):
+        """Mass m moving with a·n1 + b·n2: |v|² = a² + 2ab cos θ2 + b²."""
+        return m * (np.outer(a, a) + c2 * (np.outer(a, b) + np.outer(b, a)) + np.outer(b, b))
+
+    mu1, mu2 = spec.link1.mass_per_length_kg_m, spec.link2.mass_per_length_kg_m
+    M = mu1 * (V1.T * w1) @ V1
+    B_int = w2 @ Bx
+    M += mu2 * (spec.link2.length_m * np.outer(a, a) + c2 * (np.outer(a, B_int) + np.outer(B_int, a))
+                + (Bx.T * w2) @ Bx)
+    M += spec.hub_inertia_kg_m2 * np.outer(unit(i_th1), unit(i_th1))
+    M += spec.shoulder_armature_kg_m2 * np.outer(unit(i_th1), unit(i_th1))
+    M += spec.elbow_armature_kg_m2 * np.outer(unit(i_th2), unit(i_th2))
+    M += spec.elbow_motor_mass_kg * np.outer(a, a)
+    housing = unit(i_th1) + unit(d1[-1])
+    M += spec.elbow_motor_inertia_kg_m2 * np.outer(housing, housing)
+    M += point_mass(spec.payload_mass_kg, b_tip)
+    M += spec.payload_inertia_kg_m2 * np.outer(alpha_tip, alpha_tip)
+    return 0.5 * (M + M.T)
 
 
 def _output_rows(spec, theta, n, ndof, i_th1, i_th2, d1, d2, a, unit):

@@ -149,10 +149,7 @@ def _run_one(run):
     law = run.controller
     linear = isinstance(law, LinearLaw)
     if linear:
-        Ad, Bd, Cd, Dd = law.matrices
-        nk = Ad.shape[0]
-        step = np.block([[Ad, Bd], [Cd, Dd]])
-        z = np.zeros((1, step.shape[1]))
+        step, z, nk = _linear_update(law)
     meas_ref = run.measured_reference
     ref = meas_ref if run.reference is None else run.reference
     dist = run.disturbance
@@ -162,14 +159,10 @@ def _run_one(run):
     every = max(1, int(run.shape_every))
     L2 = arm.link2_length_m
     dt = run.sample_period_s
-    theta = np.zeros((n, 2))
-    v_tip = np.zeros(n)
-    torque = np.zeros((n, 2))
+    theta, v_tip, torque = np.zeros((n, 2)), np.zeros(n), np.zeros((n, 2))
     shape_qpos = []
     held = np.zeros(2)
-    d = mujoco.MjData(m)
-    d.qpos[:] = run.start_qpos
-    mujoco.mj_forward(m, d)
+    d = _data_at(m, run.start_qpos)
     v_meas = d.sensordata[v_adr]
     h = float(m.opt.timestep)
     failed_at = None
@@ -203,10 +196,30 @@ def _run_one(run):
         if diverged(d.time, (k + 1) * substeps * h, v_meas, (d.qpos[i1], d.qpos[i2]), L2):
             failed_at = k                          # samples 0 … k − 1 are the arm's; k's step is not
             break
-    kept = n if failed_at is None else failed_at
+    return [_trace(theta, v_tip, torque, shape_qpos, every, n if failed_at is None else failed_at, failed_at,
+                   m.nq, law)]
+
+
+def _data_at(m, qpos):
+    d = mujoco.MjData(m)
+    d.qpos[:] = qpos
+    mujoco.mj_forward(m, d)
+    return d
+
+
+def _linear_update(law):
+    """One sample of a linear law as one product: [x⁺; u] = [[A, B], [C, D]] [x; y] on a row z
+    whose first ``nk`` entries are the state."""
+    Ad, Bd, Cd, Dd = law.matrices
+    step = np.block([[Ad, Bd], [Cd, Dd]])
+    return step, np.zeros((1, step.shape[1])), Ad.shape[0]
+
+
+def _trace(theta, v_tip, torque, shape_qpos, every, kept, failed_at, nq, law):
+    """The first ``kept`` samples as a :class:`LoopTrace` (a diverged run keeps the arm's own)."""
     rows = shape_qpos[:(kept + every - 1) // every]
-    return [LoopTrace(theta[:kept].copy(), v_tip[:kept].copy(), torque[:kept].copy(),
-                      np.array(rows).reshape(len(rows), m.nq), failed_at, _law_signals(law, kept))]
+    return LoopTrace(theta[:kept].copy(), v_tip[:kept].copy(), torque[:kept].copy(),
+                     np.array(rows).reshape(len(rows), nq), failed_at, _law_signals(law, kept))
 
 
 def _law_signals(law, kept):

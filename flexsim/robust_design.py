@@ -234,9 +234,17 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
     for r in range(rounds):
         _say(progress, f"round {r + 1}: {len(ms.points)} arm variants x {len(design_conditions)} loop conditions "
                        f"= {len(ms.plants)} plants")
-        result = hinfstruct(ms.plants, structure, structure.nmeas, 2, region=ms.regions,
-                            controller_gain_max=design_targets.hf_gain_nm_rad, controller_gain_inputs=[0, 1],
-                            start=x, options=options)
+        try:
+            result = hinfstruct(ms.plants, structure, structure.nmeas, 2, region=ms.regions,
+                                controller_gain_max=design_targets.hf_gain_nm_rad, controller_gain_inputs=[0, 1],
+                                start=x, options=options)
+        except SynthesisError as exc:
+            if result is None:
+                raise
+            # the grown set is out of reach from the last design: keep that one (its misses stand)
+            history[-1]["next_round"] = f"failed on {len(ms.plants)} plants: {exc}"
+            _say(progress, f"  round {r + 1} failed; the design of round {r} is kept ({exc})")
+            break
         x = result.parameters
         K = structure.controller(x)
         check = check_targets(spec, K, conditions, grid, targets, spread=spread)

@@ -213,6 +213,30 @@ def arm_spec_from_dict(data: dict, source: str | None = None) -> ArmSpec:
         On an unknown section or key, a missing link field, or a value outside its allowed range.
     """
     where = f"{source}: " if source else ""
+    _check_layout(data, where)
+    links = [_link(data.get(name), name, where) for name in ("link1", "link2")]
+    kwargs = _arm_keys(data.get("arm", {}), where)
+    for key in _INERTIA_KEYS:
+        if key in data.get("inertia", {}):
+            kwargs[key] = _number(f"{where}inertia.{key}", data["inertia"][key], nonnegative=True)
+    for key in _DAMPING_KEYS:
+        if key in data.get("damping", {}):
+            kwargs[key] = _number(f"{where}damping.{key}", data["damping"][key], nonnegative=True)
+    limits = {"elements_per_link": (2, 200, "the FEM is dense: 200 elements per link take minutes"),
+              "segments_per_link": (2, 60, "MuJoCo's cost per simulated second grows as segments^3.3")}
+    for key in _MODEL_KEYS:
+        if key in data.get("discretization", {}):
+            value = _count(f"{where}discretization.{key}", data["discretization"][key])
+            low, high, why = limits[key]
+            if not low <= value <= high:
+                raise SpecError(f"{where}discretization.{key} = {value!r}: must be {low} … {high} ({why}; 10 is "
+                                f"the default)")
+            kwargs[key] = value
+    return ArmSpec(link1=links[0], link2=links[1], source=source, **kwargs)
+
+
+def _check_layout(data, where):
+    """Only known sections, each a table of known keys (a misspelt one is named with its fix)."""
     for section, body in data.items():
         if section not in _SECTIONS:
             raise SpecError(f"{where}unknown section [{section}]{_suggest(section, _SECTIONS)}; "
@@ -224,26 +248,28 @@ def arm_spec_from_dict(data: dict, source: str | None = None) -> ArmSpec:
                 raise SpecError(f"{where}unknown key {section}.{key}{_suggest(key, _SECTIONS[section])}; "
                                 f"allowed: {', '.join(_SECTIONS[section])}")
 
-    links = []
-    for name in ("link1", "link2"):
-        body = data.get(name)
-        if body is None:
-            raise SpecError(f"{where}missing section [{name}] with keys {', '.join(sorted(_LINK_KEYS))}")
-        missing = sorted(_LINK_KEYS - set(body))
-        if missing:
-            raise SpecError(f"{where}[{name}] is missing {', '.join(missing)}")
-        values = {k: _number(f"{where}{name}.{k}", body[k], positive=True) for k in sorted(_LINK_KEYS)}
-        for k, v in values.items():
-            low, high, unit = _LINK_RANGES[k]
-            if not low <= v <= high:
-                raise SpecError(f"{where}{name}.{k} = {v!r}: outside {low:g} … {high:g} for a robot arm's link; "
-                                f"the value is in {unit} — a unit slip?")
-        if values["thickness_m"] > values["length_m"] / 10:
-            raise SpecError(f"{where}{name}.thickness_m = {values['thickness_m']!r} m for a {values['length_m']!r} m "
-                            f"link: a beam is thin (thickness ≤ length/10); a unit slip?")
-        links.append(LinkSpec(**values))
 
-    arm = data.get("arm", {})
+def _link(body, name, where) -> LinkSpec:
+    """One link's section: every key present, positive, within a robot arm's range, a thin beam."""
+    if body is None:
+        raise SpecError(f"{where}missing section [{name}] with keys {', '.join(sorted(_LINK_KEYS))}")
+    missing = sorted(_LINK_KEYS - set(body))
+    if missing:
+        raise SpecError(f"{where}[{name}] is missing {', '.join(missing)}")
+    values = {k: _number(f"{where}{name}.{k}", body[k], positive=True) for k in sorted(_LINK_KEYS)}
+    for k, v in values.items():
+        low, high, unit = _LINK_RANGES[k]
+        if not low <= v <= high:
+            raise SpecError(f"{where}{name}.{k} = {v!r}: outside {low:g} … {high:g} for a robot arm's link; "
+                            f"the value is in {unit} — a unit slip?")
+    if values["thickness_m"] > values["length_m"] / 10:
+        raise SpecError(f"{where}{name}.thickness_m = {values['thickness_m']!r} m for a {values['length_m']!r} m "
+                        f"link: a beam is thin (thickness ≤ length/10); a unit slip?")
+    return LinkSpec(**values)
+
+
+def _arm_keys(arm, where) -> dict:
+    """The [arm] section: name, gravity, initial angles (radians, within ±π)."""
     kwargs = {}
     if "name" in arm:
         if not isinstance(arm["name"], str) or not arm["name"]:
@@ -262,23 +288,7 @@ def arm_spec_from_dict(data: dict, source: str | None = None) -> ArmSpec:
             if abs(a) > math.pi:
                 raise SpecError(f"{where}arm.initial_angles_rad[{i}] = {a!r}: must lie in [-pi, pi]")
         kwargs["initial_angles_rad"] = angles
-    for key in _INERTIA_KEYS:
-        if key in data.get("inertia", {}):
-            kwargs[key] = _number(f"{where}inertia.{key}", data["inertia"][key], nonnegative=True)
-    for key in _DAMPING_KEYS:
-        if key in data.get("damping", {}):
-            kwargs[key] = _number(f"{where}damping.{key}", data["damping"][key], nonnegative=True)
-    limits = {"elements_per_link": (2, 200, "the FEM is dense: 200 elements per link take minutes"),
-              "segments_per_link": (2, 60, "MuJoCo's cost per simulated second grows as segments^3.3")}
-    for key in _MODEL_KEYS:
-        if key in data.get("discretization", {}):
-            value = _count(f"{where}discretization.{key}", data["discretization"][key])
-            low, high, why = limits[key]
-            if not low <= value <= high:
-                raise SpecError(f"{where}discretization.{key} = {value!r}: must be {low} … {high} ({why}; 10 is "
-                                f"the default)")
-            kwargs[key] = value
-    return ArmSpec(link1=links[0], link2=links[1], source=source, **kwargs)
+    return kwargs
 
 
 def read_toml(path, what, option, example):

@@ -128,7 +128,8 @@ def _cmd_evaluate(args):
     return 0
 
 
-def _register_evaluate(add):
+def register(add):
+    """Add ``evaluate``: ``add(name, help)`` returns a subparser."""
     p = add("evaluate", "Run controllers over a scenario suite on the nonlinear MuJoCo arm: success, settling, "
                         "residual vibration, torque; resumable.")
     p.add_argument("--controllers", required=True, metavar="F1,F2,...", help="controller files or package.module:object references, comma-separated")
@@ -146,8 +147,3 @@ def _register_evaluate(add):
     p.add_argument("--out", type=_path, default="runs/evaluate", metavar="DIR", help="rows, results.parquet, report.md")
     p.add_argument("--json", action="store_true", help="print the rows as JSON on stdout")
     p.set_defaults(func=_cmd_evaluate)
-
-
-def register(add):
-    """Add this group's subcommands: ``add(name, help)`` returns a subparser."""
-    _register_evaluate(add)

@@ -87,7 +87,8 @@ def _cmd_robust(args):
     return 0
 
 
-def _register_robust(add):
+def register(add):
+    """Add ``robust``: ``add(name, help)`` returns a subparser."""
     p = add("robust", "Closed-loop poles of a controller over θ2 × payload × E on the spec's full-order FEM, "
                       "continuous and sampled.")
     p.add_argument("--controller", required=True, metavar="F",
@@ -105,8 +106,3 @@ def _register_robust(add):
                                                      "values of S, T and KS at the spec's configuration")
     p.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
     p.set_defaults(func=_cmd_robust)
-
-
-def register(add):
-    """Add this group's subcommands: ``add(name, help)`` returns a subparser."""
-    _register_robust(add)

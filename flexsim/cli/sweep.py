@@ -137,7 +137,8 @@ def _cmd_sweep(args):
     return 0
 
 
-def _register_sweep(add):
+def register(add):
+    """Add ``sweep``: ``add(name, help)`` returns a subparser."""
     p = add("sweep", "The paper's workflow: H2, H∞ and mixed designs over n (Fig. 7 trade-off); with --robust, "
                      "the trade-off as the worst case over the robust design's model set.")
     p.add_argument("--n", type=_parse_ns, default=None, metavar="N1,N2,...",
@@ -157,8 +158,3 @@ def _register_sweep(add):
     p.add_argument("--save", type=_path, metavar="DIR", help="also save every controller into DIR")
     p.add_argument("--json", action="store_true", help="print the table as JSON on stdout")
     p.set_defaults(func=_cmd_sweep)
-
-
-def register(add):
-    """Add this group's subcommands: ``add(name, help)`` returns a subparser."""
-    _register_sweep(add)

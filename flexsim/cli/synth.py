@@ -116,8 +116,7 @@ def _cmd_synth_lqg(args):
     info = r["lqg"]
     print(f"{d.name}: {info['design_states']}-state design (rigid + {info['flexible_modes']} flexible modes), "
           f"controller order {r['controller_order']}")
-    print(f"  on the spec's own full-order FEM ({spec.name}, nominal configuration):")
-    print("\n".join(_verification_lines(r["verification"])))
+    _print_verification(spec, r, "nominal configuration")
     print("  over the grid (an LQG is made for one model):")
     _grid_check_lines(r["grid_check"])
     _gains_line(r["controller_gains"])
@@ -170,10 +169,14 @@ def _cmd_synth_collocated(args):
                      "file": out, "time_s": r["time_s"]})
         return 0
     print(f"{d.name}: gains {json.dumps(r['gains'])}")
-    print(f"  on the spec's own full-order FEM ({spec.name}, nominal configuration):")
-    print("\n".join(_verification_lines(r["verification"])))
+    _print_verification(spec, r, "nominal configuration")
     print(f"  {r['time_s']:.1f} s; wrote {out}; check the workspace with: flexsim robust --controller {out}")
     return 0
+
+
+def _print_verification(spec, record, where):
+    print(f"  on the spec's own full-order FEM ({spec.name}, {where}):")
+    print("\n".join(_verification_lines(record["verification"])))
 
 
 def _design_of(args):
@@ -213,8 +216,7 @@ def _cmd_synth_lmi(args):
           f"(bound {_fmt(r['nu_bound'])}) on the {r['order']}-state design plant")
     print(f"  all FEM modes with the design's damping ({r['full_order']} states): stable = {r['stable_full_order']}, "
           f"γ = {_fmt(r['gamma_full_order'])}, ν = {_fmt(r['nu_full_order'])}")
-    print(f"  on the spec's own full-order FEM ({spec.name}, its own damping, weights excluded):")
-    print("\n".join(_verification_lines(r["verification"])))
+    _print_verification(spec, r, "its own damping, weights excluded")
     print(f"  solver {r['solver']['status']}, {r['solver']['iterations']} iterations, {r['time_s']:.1f} s; wrote {out}")
     return 0
 
@@ -230,7 +232,8 @@ def _cmd_synth(args):
     return handler(args) if handler is not None else _cmd_synth_registered(args, method)
 
 
-def _register_synth(add):
+def register(add):
+    """Add ``synth``: ``add(name, help)`` returns a subparser."""
     from ..methods import METHODS
 
     p = add("synth", "Synthesize an arm controller by one of the registered methods (--method); each verified on "
@@ -263,8 +266,3 @@ def _register_synth(add):
                                                    "--out controllers/NAME.npz replaces a committed one")
     p.add_argument("--json", action="store_true", help="print a summary as JSON on stdout")
     p.set_defaults(func=_cmd_synth)
-
-
-def register(add):
-    """Add this group's subcommands: ``add(name, help)`` returns a subparser."""
-    _register_synth(add)

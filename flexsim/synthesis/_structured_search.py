@@ -289,84 +289,99 @@ def _stabilize(prob: _Problem, x0):
     return res.x[:-1], int(res.nit)
 
 
-def _solve_round(prob: _Problem, x0, mode, gamma_max, nu_max, weights):
-    """One SLSQP run on the epigraph over the current active frequency sets (exact Jacobians)."""
-    e = prob.evaluate(x0)
-    use_g, use_n = prob.nz_inf > 0, prob.nz2 > 0
-    g0 = max((sg.max() for sg in e["sigma"] if sg.size), default=1.0) if use_g else 1.0
-    n0 = max(e["nu"]) if use_n else 1.0
-    gs = g0 if math.isfinite(g0) and g0 > 1e-12 else 1.0
-    ns = n0 if math.isfinite(n0) and n0 > 1e-12 else 1.0
-    nx = x0.size
-    it = nx + (1 if use_g else 0)          # index of tn
+def _epigraph_rows(values, J, col, bound, z, nx):
+    """Rows t − value ≥ 0 (and bound − t ≥ 0) of the epigraph variable in column ``col``."""
+    rows = [np.clip(z[col] - values, -1e3, 1e3)]
+    jac = np.zeros((values.size, z.size))
+    jac[:, :nx] = -J
+    jac[:, col] = 1.0
+    jacs = [jac]
+    if bound is not None:
+        rows.append(np.array([bound - z[col]]))
+        jb = np.zeros((1, z.size))
+        jb[0, col] = -1.0
+        jacs.append(jb)
+    return rows, jacs
 
-    def objective(z):
-        if mode == "hinf":
-            return z[nx]
-        if mode == "h2":
-            return z[it]
-        return weights[0] * z[nx] ** 2 + weights[1] * z[it] ** 2
 
-    def objective_jac(z):
+class _Epigraph:
+    """The SQP model of one round: z = [x; t∞ (scaled γ); t2 (scaled ν)], minimize the mode's
+    objective of (t∞, t2) subject to the pole and gain constraints and σ̄ ≤ t∞ at every active
+    frequency of every plant (ν ≤ t2 for every plant)."""
+
+    def __init__(self, prob: _Problem, x0, mode, gamma_max, nu_max, weights):
+        self.prob, self.mode, self.weights = prob, mode, weights
+        self.gamma_max, self.nu_max = gamma_max, nu_max
+        e = prob.evaluate(x0)
+        self.use_g, self.use_n = prob.nz_inf > 0, prob.nz2 > 0
+        self.g0 = max((sg.max() for sg in e["sigma"] if sg.size), default=1.0) if self.use_g else 1.0
+        self.n0 = max(e["nu"]) if self.use_n else 1.0
+        self.gs = self.g0 if math.isfinite(self.g0) and self.g0 > 1e-12 else 1.0
+        self.ns = self.n0 if math.isfinite(self.n0) and self.n0 > 1e-12 else 1.0
+        self.nx = x0.size
+        self.it = self.nx + (1 if self.use_g else 0)          # index of t2
+        self._last = {}
+
+    def objective(self, z):
+        if self.mode == "hinf":
+            return z[self.nx]
+        if self.mode == "h2":
+            return z[self.it]
+        return self.weights[0] * z[self.nx] ** 2 + self.weights[1] * z[self.it] ** 2
+
+    def objective_jac(self, z):
         g = np.zeros(z.size)
-        if mode == "hinf":
-            g[nx] = 1.0
-        elif mode == "h2":
-            g[it] = 1.0
+        if self.mode == "hinf":
+            g[self.nx] = 1.0
+        elif self.mode == "h2":
+            g[self.it] = 1.0
         else:
-            g[nx], g[it] = 2 * weights[0] * z[nx], 2 * weights[1] * z[it]
+            g[self.nx], g[self.it] = 2 * self.weights[0] * z[self.nx], 2 * self.weights[1] * z[self.it]
         return g
 
-    def epigraph(values, J, col, bound, z):
-        """Rows t − value ≥ 0 (and bound − t ≥ 0) of the epigraph variable in column ``col``."""
-        rows = [np.clip(z[col] - values, -1e3, 1e3)]
-        jac = np.zeros((values.size, z.size))
-        jac[:, :nx] = -J
-        jac[:, col] = 1.0
-        jacs = [jac]
-        if bound is not None:
-            rows.append(np.array([bound - z[col]]))
-            jb = np.zeros((1, z.size))
-            jb[0, col] = -1.0
-            jacs.append(jb)
-        return rows, jacs
-
-    last = {}
-
-    def parts(z):
-        # SLSQP asks for the values and the Jacobian at the same point, one after the other
-        if "z" in last and np.array_equal(last["z"], z):
-            return last["parts"]
+    def constraints(self, z):
+        """(values, Jacobian) of every constraint row at z; SLSQP asks for both at the same point,
+        one after the other, so the last is kept."""
+        if "z" in self._last and np.array_equal(self._last["z"], z):
+            return self._last["parts"]
+        nx, prob = self.nx, self.prob
         x = z[:nx]
         e = prob.evaluate(x)
         c, J = prob.constraints(x)
         rows, jacs = [np.clip(c, -1e3, 1e3)], [np.hstack([J, np.zeros((J.shape[0], z.size - nx))])]
-        if use_g:
-            r, j = epigraph(np.concatenate(e["sigma"]) / gs, np.vstack(e["sigma_J"]) / gs, nx,
-                            None if gamma_max is None else gamma_max / gs, z)
+        if self.use_g:
+            r, j = _epigraph_rows(np.concatenate(e["sigma"]) / self.gs, np.vstack(e["sigma_J"]) / self.gs, nx,
+                                  None if self.gamma_max is None else self.gamma_max / self.gs, z, nx)
             rows += r
             jacs += j
-        if use_n:
-            r, j = epigraph(np.nan_to_num(np.array(e["nu"]) / ns, nan=1e3, posinf=1e3), np.vstack(e["nu_J"]) / ns,
-                            it, None if nu_max is None else nu_max / ns, z)
+        if self.use_n:
+            r, j = _epigraph_rows(np.nan_to_num(np.array(e["nu"]) / self.ns, nan=1e3, posinf=1e3),
+                                  np.vstack(e["nu_J"]) / self.ns, self.it,
+                                  None if self.nu_max is None else self.nu_max / self.ns, z, nx)
             rows += r
             jacs += j
-        last["z"], last["parts"] = np.array(z, copy=True), (np.concatenate(rows), np.vstack(jacs))
-        return last["parts"]
+        self._last["z"], self._last["parts"] = np.array(z, copy=True), (np.concatenate(rows), np.vstack(jacs))
+        return self._last["parts"]
 
-    z0 = [x0]
-    if use_g:
-        z0.append([g0 / gs * 1.001 if math.isfinite(g0) else 1.0])
-    if use_n:
-        z0.append([n0 / ns * 1.001 if math.isfinite(n0) else 1.0])
-    z0 = np.concatenate(z0)
-    bounds = _bounds_list(prob.structure) + [(0.0, None)] * (z0.size - nx)
+    def start(self, x0):
+        z0 = [x0]
+        if self.use_g:
+            z0.append([self.g0 / self.gs * 1.001 if math.isfinite(self.g0) else 1.0])
+        if self.use_n:
+            z0.append([self.n0 / self.ns * 1.001 if math.isfinite(self.n0) else 1.0])
+        return np.concatenate(z0)
 
-    res = scipy.optimize.minimize(objective, z0, jac=objective_jac, method="SLSQP",
-                                  constraints=[{"type": "ineq", "fun": lambda z: parts(z)[0],
-                                                "jac": lambda z: parts(z)[1]}],
+
+def _solve_round(prob: _Problem, x0, mode, gamma_max, nu_max, weights):
+    """One SLSQP run on the epigraph over the current active frequency sets (exact Jacobians)."""
+    model = _Epigraph(prob, x0, mode, gamma_max, nu_max, weights)
+    z0 = model.start(x0)
+    bounds = _bounds_list(prob.structure) + [(0.0, None)] * (z0.size - model.nx)
+    res = scipy.optimize.minimize(model.objective, z0, jac=model.objective_jac, method="SLSQP",
+                                  constraints=[{"type": "ineq", "fun": lambda z: model.constraints(z)[0],
+                                                "jac": lambda z: model.constraints(z)[1]}],
                                   bounds=bounds, options={"maxiter": prob.options.max_iterations, "ftol": 1e-10})
-    x = res.x[:nx]
+    x = res.x[:model.nx]
     if not np.all(np.isfinite(x)):
         return x0, int(res.nit)
     return x, int(res.nit)
