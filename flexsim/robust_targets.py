@@ -93,6 +93,25 @@ def check_targets(spec: ArmSpec, K, conditions=DEFAULT_CONDITIONS, grid: GridSpe
     """Every grid point under every loop condition against the targets (divided by ``margin``
     for the hard floor, so margin > 1 checks the issue's own figures).
 
+    Parameters
+    ----------
+    spec : ArmSpec
+        The arm; every point is its full-order FEM (its own damping) at that variant.
+    K : control.StateSpace
+        Continuous controller, inputs (e1, e2[, v_tip]), outputs (tau1, tau2).
+    conditions : tuple of LoopCondition
+        The sampled loops checked (rate, computation delay).
+    grid : GridSpec
+        θ2 × payload × E.
+    targets : RobustTargets
+    margin : float
+        Divides every floor (the design's own margin, or 1 for the targets as stated).
+    spread : sequence of (hub inertia kg·m², armature factor), optional
+        Also check these arm variants (every payload and E corner, every |θ2|) against the spread
+        targets, in ``spread_conditions``.
+    spread_conditions : tuple of LoopCondition
+        The loops the spread points are held in (default: the suite's spread family, 1 kHz).
+
     Returns
     -------
     dict

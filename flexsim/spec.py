@@ -164,6 +164,15 @@ _SECTIONS = {
 def arm_spec_as_dict(spec: ArmSpec) -> dict:
     """The spec in the TOML layout (every key, the inverse of :func:`arm_spec_from_dict`).
 
+    Parameters
+    ----------
+    spec : ArmSpec
+
+    Returns
+    -------
+    dict
+        Sections ``arm``, ``link1``, ``link2``, ``inertia``, ``damping``, ``discretization``.
+
     Examples
     --------
     >>> spec = load_arm_spec()

@@ -288,6 +288,14 @@ def test_a_damaged_row_is_computed_again_and_a_lost_one_is_an_error(tmp_path, mo
     victim = next((tmp_path / "out" / "rows" / "recommended").glob("moves-000-*.json"))
     victim.write_text("[]\n")                                              # valid JSON, not a row
     assert _strip(evaluate([REC], suite, tmp_path / "out")) == _strip(first)
+    # a row of another meaning (a field renamed, one more field) under the same key: computed again
+    row = json.loads(victim.read_text())
+    for edit in ({"settling_time_s": row["settling_after_move_s"]}, {"extra": 1}):
+        stale = {k: v for k, v in row.items() if k not in ("settling_after_move_s",) or "extra" in edit}
+        victim.write_text(json.dumps({**stale, **edit, "success": "yes"}) + "\n")
+        assert _strip(evaluate([REC], suite, tmp_path / "out")) == _strip(first)
+        again = json.loads(victim.read_text())
+        assert set(again) == set(row) and {**again, "wall_s": 0} == {**row, "wall_s": 0}
     real = runner.write_text_atomic
     monkeypatch.setattr(runner, "write_text_atomic",
                         lambda p, text: None if "bump-000" in str(p) else real(p, text))   # a writer that loses one

@@ -8,7 +8,7 @@ import types
 import numpy as np
 import pytest
 
-from flexsim.evaluation.rows import SETTLE_TOL_RAD, _row_values, _settle_time
+from flexsim.evaluation.rows import SETTLE_TOL_RAD, CaseRow, _row_values, _settle_time
 
 RATE = 1000.0
 
@@ -132,3 +132,17 @@ def test_the_edges_of_each_definition():
     plain = _trace(np.zeros(2000))
     plain.reference_spec = types.SimpleNamespace(end_time_s=0.3)
     assert _row_values(_case(), plain)["reference_added_s"] == 0.0
+
+
+def test_every_row_has_every_field_of_the_typed_row():
+    # the settled, the unsettled and the diverged run: each row is a whole CaseRow once named
+    ident = dict(controller="c", controller_name="c", controller_file="c.npz", case_id="x-000", family="x", fast=False)
+    err = np.full(1000, 1e-2)
+    err[500:] = 0.0
+    for trace in (_trace(err), _trace(np.full(1000, 1e-2)), _trace(err, stable=False)):
+        row = CaseRow(**ident, **_row_values(_case(), trace)).to_dict()
+        assert CaseRow.from_dict(row).to_dict() == row
+    with pytest.raises(ValueError, match="success"):
+        CaseRow(**ident, success=True, stable=True, settled=False, within_limits=True)
+    with pytest.raises(ValueError, match="missing.*settling_after_move_s"):
+        CaseRow.from_dict({k: v for k, v in row.items() if k != "settling_after_move_s"})

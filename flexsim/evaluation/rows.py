@@ -3,11 +3,100 @@ settling time after the move, the residual and peak tip deflection, torques and 
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SETTLE_TOL_RAD"]
+__all__ = ["SETTLE_TOL_RAD", "CaseRow"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class CaseRow:
+    """What one case of one controller came to: the one definition of a result row's fields
+    (stored as strict JSON, one file per row; ``None`` where a value does not exist, e.g. every
+    metric of a diverged run).
+
+    Attributes
+    ----------
+    controller, controller_name, controller_file : str
+        The controller's id (file stem or reference), the name its record gives, its file.
+    case_id, family : str
+    case_key : str or None
+        What the row was computed from (:func:`flexsim.evaluation.runner.case_key`); set when stored.
+    fast : bool
+        MuJoCo's fast path (discrete integrator at 1 ms) instead of the accurate one.
+    error : str or None
+        Why the run failed (divergence, a bad controller or case), else None.
+    stable, diverged : bool
+        The run stayed bounded; it diverged (a reset, NaN, a runaway tip or joint).
+    diverged_at_s : float or None
+    success : bool
+        Stable, settled and within the torque budget.
+    settled, within_limits : bool
+    settling_after_move_s : float or None
+        From the end of the reference (or disturbance) until every joint stays within 0.01°.
+    time_at_limit_s : float or None
+        Time the torque sat at the case's budget (clipped).
+    final_error_rad, linear_final_error_rad : float or None
+        Largest joint error at the end, on MuJoCo and on the linear twin (FEM).
+    residual_tip_m, tip_peak_m : float or None
+        Largest tip deflection after the move, and over the run.
+    peak_torque_nm : float or None
+    energy_n2m2s : float or None
+        ∫ ‖τ‖² dt.
+    reference_end_s, reference_added_s : float or None
+        When the (shaped) reference ends, and what shaping added.
+    feedforward : bool or None
+        A feedforward torque ran.
+    wall_s : float or None
+        Wall time per case of its batch.
+    """
+
+    controller: str
+    controller_name: str
+    controller_file: str
+    case_id: str
+    family: str
+    fast: bool
+    case_key: str | None = None
+    error: str | None = None
+    stable: bool = False
+    diverged: bool = False
+    diverged_at_s: float | None = None
+    success: bool = False
+    settled: bool = False
+    within_limits: bool = False
+    settling_after_move_s: float | None = None
+    time_at_limit_s: float | None = None
+    final_error_rad: float | None = None
+    linear_final_error_rad: float | None = None
+    residual_tip_m: float | None = None
+    tip_peak_m: float | None = None
+    peak_torque_nm: float | None = None
+    energy_n2m2s: float | None = None
+    reference_end_s: float | None = None
+    reference_added_s: float | None = None
+    feedforward: bool | None = None
+    wall_s: float | None = None
+
+    def __post_init__(self):
+        if self.success and not (self.stable and self.settled and self.within_limits):
+            raise ValueError(f"row {self.controller}/{self.case_id}: success without stable, settled and within limits")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "CaseRow":
+        """A stored row, every field present and no other (else ValueError: a row of another
+        version or someone else's file, to be computed again)."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        if not isinstance(data, dict) or set(data) != names:
+            got = set(data) if isinstance(data, dict) else set()
+            raise ValueError(f"not a result row: missing {sorted(names - got)}, unknown {sorted(got - names)}")
+        return cls(**data)
 
 #: A joint is settled when its error stays below this (0.01°).
 SETTLE_TOL_RAD = 1.7e-4

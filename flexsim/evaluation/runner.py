@@ -43,7 +43,7 @@ __all__ = ["run_case", "run_cases", "evaluate",
 ROW_VERSION = 5
 
 from .cases import _controller, case_run  # noqa: E402
-from .rows import SETTLE_TOL_RAD, _row_values  # noqa: E402
+from .rows import SETTLE_TOL_RAD, CaseRow, _row_values  # noqa: E402
 
 #: Cases per lock-step batch (a batch is also the unit of work sent to a process or a Dask worker).
 DEFAULT_BATCH = 16
@@ -57,22 +57,18 @@ def run_cases(items, arm_spec_path, fast=False, nthread=1) -> list:
     t0 = time.perf_counter()
     rows, runs, where = [None] * len(items), [], []
     for i, (c, case) in enumerate(items):
-        row = {"controller": controller_id(c), "controller_name": _controller(str(c))[1].get("name", controller_id(c)),
-               "controller_file": str(c), "case_id": case.case_id,
-               "family": case.family, "fast": bool(fast), "error": None}
-        rows[i] = row
+        rows[i] = {"controller": controller_id(c), "controller_name": _controller(str(c))[1].get("name", controller_id(c)),
+                   "controller_file": str(c), "case_id": case.case_id, "family": case.family, "fast": bool(fast)}
         try:
             runs.append(case_run(c, case, arm_spec_path, fast))
             where.append(i)
         except FlexsimError as exc:
-            row.update(stable=False, success=False, error=str(exc))
+            rows[i].update(stable=False, success=False, error=str(exc))
     results = run_closed_loops(runs, linear_twin=True, nthread=nthread) if runs else []
     for i, r in zip(where, results):
         rows[i].update(_row_values(items[i][1], r))
     wall = (time.perf_counter() - t0) / max(len(items), 1)
-    for row in rows:
-        row["wall_s"] = wall
-    return rows
+    return [CaseRow(**row, wall_s=wall).to_dict() for row in rows]
 
 
 def run_case(controller_path, case: Case, arm_spec_path, fast=False) -> dict:
@@ -136,10 +132,10 @@ def _stored_row(out, controller_path, case, key):
     if not p.is_file():
         return None
     try:
-        row = json.loads(p.read_text())
-    except ValueError:                                  # not ours, or damaged: computed again
+        row = CaseRow.from_dict(json.loads(p.read_text())).to_dict()
+    except (ValueError, TypeError):                     # not ours, damaged or of another version: computed again
         return None
-    return row if isinstance(row, dict) and row.get("case_key") == key else None
+    return row if row["case_key"] == key else None
 
 
 def _describe(m):
