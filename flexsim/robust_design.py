@@ -127,6 +127,9 @@ class _ModelSet:
     points: list = field(default_factory=list)
     plants: list = field(default_factory=list)
     regions: list = field(default_factory=list)
+    #: per plant: held to its pole region only (the spread points: off-nominal arms that must stay
+    #: stable, whose lightly damped norms would otherwise steer the criterion)
+    constraint_only: list = field(default_factory=list)
     labels: list = field(default_factory=list)
     _fem: dict = field(default_factory=dict)
 
@@ -152,9 +155,10 @@ class _ModelSet:
         for c in (self.spread_conditions if len(point) > 3 else self.conditions):
             self.plants.append(arm_generalized_plant(fem, c, self.weights, self.measure_v_tip, self.h2))
             self.regions.append(band)
+            self.constraint_only.append(len(point) > 3)
             self.labels.append({"theta2_rad": point[0], "payload_kg": point[1], "e_factor": point[2],
-                                **({"hub_inertia_kg_m2": point[3], "armature_factor": point[4]}
-                                   if len(point) > 3 else {}), **c.to_dict()})
+                                **({"hub_inertia_kg_m2": point[3], "armature_factor": point[4],
+                                    "in_objective": False} if len(point) > 3 else {}), **c.to_dict()})
         return True
 
 
@@ -237,7 +241,8 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
         try:
             result = hinfstruct(ms.plants, structure, structure.nmeas, 2, region=ms.regions,
                                 controller_gain_max=design_targets.hf_gain_nm_rad, controller_gain_inputs=[0, 1],
-                                start=x, options=options)
+                                start=x, options=options,
+                                constraint_only=ms.constraint_only if any(ms.constraint_only) else None)
         except SynthesisError as exc:
             if result is None:
                 raise

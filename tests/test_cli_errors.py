@@ -2,6 +2,7 @@
 and the destination untouched."""
 
 import os
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -143,6 +144,25 @@ def test_sigterm_mid_write_leaves_no_file(tmp_path):
     rc = subprocess.run([sys.executable, "-c", code], capture_output=True).returncode
     assert rc == 128 + 15
     assert list(tmp_path.iterdir()) == []
+
+
+def test_sigterm_mid_write_still_reaches_the_programs_own_handler(tmp_path):
+    """A program that handles SIGTERM itself (a server flushing its state) still gets the signal
+    when flexsim's write cleans up: the temporary goes, then the program's handler runs."""
+    import subprocess
+    import sys
+
+    target, note = tmp_path / "out.json", tmp_path / "handler-ran"
+    code = ("import os, signal, sys\n"
+            "from flexsim.atomic import atomic_path\n"
+            f"signal.signal(signal.SIGTERM, lambda s, f: open({str(note)!r}, 'w').write(str(s)))\n"
+            f"with atomic_path({str(target)!r}) as tmp:\n"
+            "    tmp.write_bytes(b'half')\n"
+            "    os.kill(os.getpid(), signal.SIGTERM)\n")
+    rc = subprocess.run([sys.executable, "-c", code], capture_output=True).returncode
+    assert rc == 128 + 15
+    assert note.read_text() == str(int(signal.SIGTERM))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["handler-ran"]
 
 
 def test_nonsense_is_warned_about(tmp_path, capsys):

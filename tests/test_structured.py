@@ -63,6 +63,30 @@ def test_two_plant_worst_case_is_no_worse_than_each_single_plant_optimum_on_both
     assert r.gamma >= max(p.hinf_opt, hinfsyn_lmi(plants[1], p.ny, p.nu).gamma) * (1 - 1e-6)
 
 
+def test_a_constraint_only_plant_is_held_stable_but_left_out_of_the_worst_case():
+    # 1/(s(s+1)) with the input disturbance scaled 1 and 3: with the second plant constraint-only
+    # the worst case is the first plant's own optimum (a PD reaches it alone), the second's loop
+    # is stable and its norm, recomputed here, is reported but not counted
+    G = control.ss([[0.0, 1.0], [0.0, -1.0]], [[0.0], [1.0]], [[1.0, 0.0]], 0)
+
+    def plant(g):
+        return control.ss(G.A, [[0, 0, 0], [0, g, g]], [[-1, 0], [0, 0], [-1, 0]],
+                          [[1, 0, 0], [0, 0, 0.1], [1, 0, 0]])
+
+    pd, o = Pid(1, 1, integral=False), StructuredOptions(starts=1)
+    both = hinfstruct([plant(1.0), plant(3.0)], pd, 1, 1, options=o)
+    alone = hinfstruct(plant(1.0), pd, 1, 1, options=o)
+    held = hinfstruct([plant(1.0), plant(3.0)], pd, 1, 1, options=o, constraint_only=[False, True],
+                      region=DampingBand(min_decay_rate=0.05))
+    assert held.gamma == pytest.approx(alone.gamma, rel=1e-3) and held.gamma < both.gamma * (1 - 1e-3)
+    cl = plant(3.0).lft(held.controller, nu=1, ny=1)
+    assert np.linalg.eigvals(np.asarray(cl.A)).real.max() <= -0.05 * (1 - 1e-3)
+    assert held.gammas[1] == pytest.approx(control.linfnorm(cl[:2, :], tol=1e-10)[0], rel=1e-6)
+    assert held.gammas[1] > held.gamma
+    with pytest.raises(SynthesisError, match="at least one plant"):
+        hinfstruct([plant(1.0), plant(3.0)], pd, 1, 1, options=o, constraint_only=[True, True])
+
+
 def test_pole_constraints_hold_on_poles_computed_here():
     p = load_compleib("AC4")
     # AC4 keeps an open-loop pole at −0.05 no controller moves: the decay floor sits below it

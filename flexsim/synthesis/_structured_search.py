@@ -24,8 +24,10 @@ if TYPE_CHECKING:                                  # annotations only (no import
 
 class _Problem:
     def __init__(self, plants, structure: Structure, nmeas, ncon, nz_inf, nz2, band: DampingBand,
-                 gain_max, options: StructuredOptions, gain_inputs=None):
+                 gain_max, options: StructuredOptions, gain_inputs=None, constraint_only=None):
         self.plants = [_Plant(P, nmeas, ncon, nz_inf, nz2, options.grid_points) for P in plants]
+        # plants held to their pole regions only: no active frequencies, no H2 norm in the objective
+        self.in_objective = [True] * len(plants) if constraint_only is None else [not c for c in constraint_only]
         self.dt = self.plants[0].dt
         self.structure = structure
         self.nz_inf, self.nz2 = nz_inf, nz2
@@ -106,7 +108,10 @@ class _Problem:
                 sig, sJ = np.zeros(0), np.zeros((0, np_))
             res["sigma"].append(sig)
             res["sigma_J"].append(sJ)
-            if self.nz2:
+            if self.nz2 and not self.in_objective[i]:
+                res["nu"].append(0.0)
+                res["nu_J"].append(np.zeros(np_))
+            elif self.nz2:
                 stable = bool(poles.size == 0 or (np.isfinite(poles).all() and poles.real.max() < 0))
                 nu, nJ = p.h2_and_gradient(Kd, dK, cl) if stable else (math.inf, np.zeros(np_))
                 if not math.isfinite(nu):
@@ -224,6 +229,8 @@ class _Problem:
         """Each plant's active set: the dense grid, the exact peaks of every round so far, and
         points beside the dense-grid local maxima of σ̄ (where a peak between grid points hides)."""
         for i, p in enumerate(self.plants):
+            if not self.in_objective[i]:
+                continue
             Kd = self.controller(x, p.dt)
             sig = p.sigma(_freq_response(Kd, p.s(p.grid)), p.grid)
             new = [p.grid]
@@ -243,7 +250,10 @@ class _Problem:
     def exact_hinf(self, x):
         """Per plant (norm, peak frequency) by SLICOT on the closed loop (inf if unstable)."""
         res = []
-        for p in self.plants:
+        for p, counted in zip(self.plants, self.in_objective):
+            if not counted:
+                res.append((0.0, None))            # not in the objective: γ ≥ 0 adds nothing to the max
+                continue
             cl = p.loop(self.controller(x, p.dt))
             res.append(_exact_hinf(cl, p, self.nz_inf))
         return res

@@ -182,7 +182,7 @@ from ._structured_search import (_Problem, _backtrack, _bounds_ok, _solve_round,
 
 def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=None, weights=None,
                region=None, controller_gain_max=None, controller_gain_inputs=None, start=None, lmi_start=False,
-               options: StructuredOptions | None = None) -> StructuredResult:
+               constraint_only=None, options: StructuredOptions | None = None) -> StructuredResult:
     """Fixed-structure controller minimizing the worst case over ``plants`` (see the module notes).
 
     Parameters
@@ -213,6 +213,11 @@ def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=
     lmi_start : bool
         Full-order structures on one continuous plant: start from the LMI optimum
         (:func:`~flexsim.synthesis.hinfsyn_lmi` / ``h2syn_lmi``).
+    constraint_only : sequence of bool, optional
+        One per plant: True holds that plant's closed loop to its pole region (and stability) but
+        leaves it out of the worst case minimized and reported (``gamma``, ``nu``); its own norms
+        are still in ``gammas`` / ``nus``. For off-nominal plants that must stay stable, whose
+        norms would otherwise steer the whole design.
     options : StructuredOptions, optional
 
     Returns
@@ -250,8 +255,13 @@ def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=
         band = [DampingBand.from_region(r) for r in region]
     else:
         band = DampingBand.from_region(region)
+    if constraint_only is not None:
+        constraint_only = [bool(c) for c in constraint_only]
+        if len(constraint_only) != len(plants) or all(constraint_only):
+            raise SynthesisError(f"hinfstruct: constraint_only has {len(constraint_only)} entries for {len(plants)} "
+                                 f"plants and must leave at least one plant in the objective")
     prob = _Problem(plants, structure, nmeas, ncon, nz_inf, nz2, band, controller_gain_max, options,
-                    controller_gain_inputs)
+                    controller_gain_inputs, constraint_only)
 
     firsts = []
     if start is not None:
@@ -422,8 +432,9 @@ def _verified(prob, plants, x, mode, nmeas, ncon, nz_inf, nz2, gamma_max, nu_max
                 A_, B_, C_, D_ = (np.asarray(M, float) for M in (sub.A, sub.B, sub.C, sub.D))
                 W = scipy.linalg.solve_discrete_lyapunov(A_, B_ @ B_.T)
                 nus.append(math.sqrt(max(float(np.trace(C_ @ W @ C_.T) + np.sum(D_ * D_)), 0.0)))
-    gamma = max(gammas) if gammas else None
-    nu = max(nus) if nus else None
+    counted = [i for i in range(len(plants)) if prob.in_objective[i]]
+    gamma = max(gammas[i] for i in counted) if gammas else None
+    nu = max(nus[i] for i in counted) if nus else None
     if not _bounds_ok(gamma, nu, gamma_max, nu_max):
         raise SynthesisError(f"hinfstruct: verification: worst-case norms (γ {gamma}, ν {nu}) exceed the bounds "
                              f"(γ ≤ {gamma_max}, ν ≤ {nu_max})")
