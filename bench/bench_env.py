@@ -33,7 +33,7 @@ from flexsim.evaluation.cases import case_run
 from flexsim.lockstep import run_lockstep
 from flexsim.sim import ClosedLoopRun, prepare_run
 
-CONTROLLER = "controllers/recommended.npz"
+CONTROLLER = "controllers/robust.npz"          # a feedback file (the recommended one shapes its reference)
 CASE = "moves-005"
 
 

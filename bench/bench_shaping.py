@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/bench_shaping.py [--e-factor 1.0]
 
-The recommended controller on the motor preset (10 segments, 1 kHz), the two moves of the
+The robust feedback design (controllers/robust.npz, the recommended one before the spread design) on the motor preset (10 segments, 1 kHz), the two moves of the
 shaping issue (0 → (30°, 30°) and (30°, 60°) → (90°, −60°), quintic in 1 s), each unshaped and
 with each shaper designed from the closed-loop modes at the start configuration (of the nominal
 arm: with --e-factor the arm that runs differs from the one the shaper was designed for). Prints
@@ -48,7 +48,7 @@ def main():
     design_spec = nominal if args.payload is None else arm_variant(nominal, args.payload, 1.0)
     run_spec = arm_variant(design_spec, design_spec.payload_mass_kg, args.e_factor)
     arm = MujocoArm.from_spec(run_spec)
-    K, _ = load_controller("controllers/recommended.npz")
+    K, _ = load_controller("controllers/robust.npz")
     print(f"| move | shaper | residual tip peak (mm) | added (s) | final joint error (rad) |  (E × {args.e_factor:g}"
           f"{'' if args.payload is None else f', payload {args.payload:g} kg'}, {args.profile} {args.move_time:g} s, "
           f"feedforward {args.feedforward})")
@@ -74,7 +74,7 @@ def workspace(args):
 
     spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
     arm = MujocoArm.from_spec(spec)
-    K, _ = load_controller("controllers/recommended.npz")
+    K, _ = load_controller("controllers/robust.npz")
     cases = [c for c in load_suite().cases if c.family == "workspace"]
     print(f"| shaper | worst residual tip peak (mm) over {len(cases)} workspace moves | worst added (s) |")
     print("|---|---|---|")

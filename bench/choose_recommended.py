@@ -3,8 +3,8 @@
 Every candidate runs the standard suite on MuJoCo (`flexsim evaluate`); the one with the most
 successes wins (ties: more families at least half successful, then the faster median settling).
 Its file is copied to controllers/recommended.npz (and .json) with a ``chosen_by`` block in its
-record: the suite, every candidate's counts, the date. The previous recommended controller is
-kept as controllers/tuned.npz when it is the tuned design (``flexsim synth --method tuned``).
+record: the suite, every candidate's counts, the date. Candidates may be two-degree-of-freedom
+files (``flexsim shape``): a controller is what a user evaluates, its reference shaping included.
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/choose_recommended.py \
         controllers/robust.npz controllers/tuned.npz controllers/pd.npz [--write]
@@ -33,6 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from flexsim.atomic import atomic_path, write_text_atomic  # noqa: E402
+from flexsim.controller_files import controller_id  # noqa: E402
 from flexsim.evaluation import evaluate, load_suite  # noqa: E402
 from flexsim.strict_json import dumps  # noqa: E402
 
@@ -58,11 +59,10 @@ def main():
     suite = load_suite(args.suite)
     with tempfile.TemporaryDirectory() as out:
         rows = evaluate([Path(c) for c in args.candidates], suite, Path(out))
-    by = defaultdict(list)                  # rows name the controller by its record's name
+    by = defaultdict(list)                  # rows name the controller by its file (controller_id)
     for r in rows:
         by[r["controller"]].append(r)
-    table = {c: score(by[json.loads(Path(c).with_suffix(".json").read_text()).get("name", Path(c).stem)])
-             for c in args.candidates}
+    table = {c: score(by[controller_id(c)]) for c in args.candidates}
     for c, s in table.items():
         print(f"{c:<36} {s['success']:>2}/{s['total']}  families ≥ half: {s['families_half']}/{s['families']}  "
               f"median settling {s['median_settling_s']}  {s['per_family']}")

@@ -26,7 +26,7 @@ from flexsim.loop_analysis import GridSpec, controller_gains, robustness_grid  #
 from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-CONTROLLERS = ["recommended", "recommended_2dof", "tuned", "lqg", "pd", "h2", "hinf", "mixed_n5"]
+CONTROLLERS = ["recommended", "robust_spread", "robust", "robust_2dof", "tuned", "lqg", "pd", "h2", "hinf", "mixed_n5"]
 LOOPS = ((1000.0, 1), (500.0, 0), (1000.0, 0))
 
 

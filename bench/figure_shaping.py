@@ -3,7 +3,7 @@ ZV-shaped with rigid feedforward — MuJoCo and the linear FEM twin — and the 
 
     .venv/bin/python bench/figure_shaping.py [--out docs/images/tip_shaping.png]
 
-The recommended controller on the motor preset (10 segments, 1 kHz), 0 → (30°, 30°) quintic in 1 s,
+The robust feedback design (controllers/robust.npz, the recommended one before the spread design) on the motor preset (10 segments, 1 kHz), 0 → (30°, 30°) quintic in 1 s,
 the shaper designed from the controller's closed-loop slowest mode at the start (the same rule as
 ``flexsim run --shaper zv --feedforward rigid``). OPENBLAS_NUM_THREADS=1.
 """
@@ -36,7 +36,7 @@ def main():
 
     spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
     arm = MujocoArm.from_spec(spec)
-    K, _ = load_controller("controllers/recommended.npz")
+    K, _ = load_controller("controllers/robust.npz")
     base = Reference((0.0, 0.0), (math.radians(30), math.radians(30)), "quintic", 1.0)
     fig, ax = plt.subplots(figsize=(9, 4.2), constrained_layout=True)
     colors = {"unshaped": "#7f7f7f", "ZV": "#1f77b4", "ZV + rigid feedforward": "#d62728"}

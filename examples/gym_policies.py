@@ -40,7 +40,8 @@ def main():
     parser.add_argument("--families", default="moves,noise", help="suite families to draw cases from")
     args = parser.parse_args()
     env = gym.make("flexsim/FlexibleArm-v0", families=args.families.split(","))
-    recommended = ControllerPolicy(CONTROLLERS_DIR / "recommended.npz")
+    # the recommended controller shapes its reference in the engine; here the case gives the reference
+    recommended = ControllerPolicy(CONTROLLERS_DIR / "recommended.npz", feedback_only=True)
     rng = np.random.default_rng(0)
     budget = env.action_space.high
 

@@ -86,6 +86,7 @@ register(ControllerMethod("pd", "collocated PD baseline (kd tuned for first-mode
 register(ControllerMethod("tuned", "collocated multi-term controller tuned on pole targets over θ2 × payload × E",
                           "flexsim.arm_synthesis:synthesize_collocated", "own"))
 register(ControllerMethod("robust", "structured H∞ over the model set, sampled, with the computation delay",
-                          "flexsim.robust_design:synthesize_robust", "own", ("reads", "terms", "delay_samples")))
+                          "flexsim.robust_design:synthesize_robust", "own",
+                          ("reads", "terms", "delay_samples", "spread", "nominal_decay", "start")))
 register(ControllerMethod("lqg", "LQR on a Kalman filter, discrete at the run's rate (the field's yardstick)",
                           "flexsim.lqg:synthesize_lqg", "own", ("reads", "delay_samples")))

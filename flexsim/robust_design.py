@@ -253,26 +253,31 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
         x = result.parameters
         K = structure.controller(x)
         check = check_targets(spec, K, conditions, grid, targets, spread=spread)
+        spread_misses = check.get("spread", {}).get("misses", [])
         history.append({"set_size": len(ms.points), "plants": len(ms.plants), "gamma": result.gamma,
                         "parameters": [float(v) for v in x],
                         "grid_misses": [list(p) for p in check["misses"]],
+                        "spread_misses": [list(p) for p in spread_misses],
+                        **({"spread": {k: v for k, v in check["spread"].items() if k != "misses"}} if spread else {}),
                         "conditions": check["conditions"]})
         _say(progress, f"  worst-case gamma {result.gamma:.4g}; grid misses: " +
              ", ".join(f"{c['misses']} at {LoopCondition(c['rate_hz'], c['delay_samples']).label()}"
-                       for c in check["conditions"]))
-        if not check["misses"] or not _add_misses(ms, check["misses"], add_per_round):
+                       for c in check["conditions"]) + (f"; spread misses: {len(spread_misses)}" if spread else ""))
+        misses = check["misses"] + spread_misses
+        if not misses or not _add_misses(ms, misses, add_per_round):
             break
     info = {"rounds": history, "result": result.to_dict(), "plants": ms.labels, "time_s": time.perf_counter() - t0,
             "targets": targets.to_dict(), "design_margin": margin, "weights": weights.to_dict(),
             "conditions": [c.to_dict() for c in conditions],
             "design_conditions": [c.to_dict() for c in design_conditions], "grid_met": not history[-1]["grid_misses"],
+            "spread_met": not history[-1]["spread_misses"],
             "final_check": history[-1]}
     return structure, x, info
 
 
 def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEFAULT_CONDITIONS,
                       targets: RobustTargets = RobustTargets(), weights: RobustWeights = RobustWeights(),
-                      grid: GridSpec = GridSpec(), name="robust", start_x=None, progress=None):
+                      grid: GridSpec = GridSpec(), name="robust", start_x=None, spread=None, progress=None):
     """:func:`design_robust`, refused unless every grid point meets every target under every
     loop condition, as an :class:`~flexsim.arm_synthesis.ArmDesign` with its record.
 
@@ -294,6 +299,10 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
         The controller's name in its record.
     start_x : array_like, optional
         Parameters to start from (skips the continuation).
+    spread : sequence of (hub inertia kg·m², armature factor), optional
+        Also hold these arm variants (the suite's parameter spread, e.g. :data:`SPREAD_CORNERS`)
+        stable with the spread targets in the spread's loop, as constraints only; what they still
+        miss is in the record (``spread_check``), not a refusal: the grid's targets decide.
     progress : callable, optional
         Called with one line of text per step.
 
@@ -310,7 +319,7 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
 
     t0 = time.perf_counter()
     structure, x, info = design_robust(spec, conditions, grid, targets, weights, measure_v_tip, terms,
-                                       start_x=start_x, progress=progress)
+                                       start_x=start_x, spread=spread, progress=progress)
     if not info["grid_met"]:
         misses = info["final_check"]["grid_misses"]
         raise SynthesisError(f"robust: {len(misses)} grid points still miss a target after {len(info['rounds'])} "
@@ -322,7 +331,10 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
               "per_plant": [{**lab, "gamma": g} for lab, g in zip(info["plants"], info["result"]["gammas"])],
               "rounds": info["rounds"], "targets": info["targets"], "weights": info["weights"],
               "conditions": info["conditions"], "design_conditions": info["design_conditions"],
-              "grid_check": info["final_check"]["conditions"], "time_s": info["time_s"]}
+              "grid_check": info["final_check"]["conditions"], "time_s": info["time_s"],
+              **({"spread_points": [list(p) for p in spread], "spread_conditions": [c.to_dict() for c in SPREAD_CONDITIONS],
+                  "spread_check": {**info["final_check"].get("spread", {}),
+                                   "misses": info["final_check"]["spread_misses"]}} if spread else {})}
     record = controller_record(spec, K, "robust", name, rate, t0, **structure.describe(x), robust=robust,
                                controller_gains=controller_gains(K, rate))
     return ArmDesign("robust", K, record)

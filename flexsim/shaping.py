@@ -154,7 +154,10 @@ def closed_loop_modes(spec, K, rate_hz=1000.0, theta_rad=None, delay_samples=0, 
     fem = arm_fem(spec, theta_rad)
     a = analyze_loop(spec, K, rate_hz, theta_rad=theta_rad, fem=fem, delay_samples=delay_samples)
     if not a.stable:
-        raise SpecError("the sampled loop is unstable at that configuration: nothing to shape for")
+        where = f" at {rate_hz:g} Hz" + (f" with a {delay_samples}-sample delay" if delay_samples else "")
+        raise SpecError(f"the sampled loop{where} is unstable at that configuration (slowest pole "
+                        f"{a.max_pole_real:+.3g} 1/s on the linear FEM): the arm would diverge, and there is "
+                        f"nothing to shape for; run the controller at a rate its loop holds")
     with np.errstate(divide="ignore"):
         s = np.log(a.poles.astype(complex)) * rate_hz
     first_flex = float(fem.modes.omega_rad_s[0])

@@ -18,7 +18,8 @@ from flexsim.mujoco_arm import JOINT_BOUND_RAD, MujocoArm, diverged
 from flexsim.sim import ClosedLoopRun, Reference, RunOptions, prepare_run, run_closed_loops
 from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
-REC = "controllers/recommended.npz"
+REC = "controllers/robust.npz"          # a feedback controller: what runs is what diverges
+REC_2DOF = "controllers/recommended.npz"   # shapes its reference from the loop it runs in
 
 
 def test_the_rule():
@@ -77,6 +78,12 @@ def test_run_at_2_hz_exits_2_saying_diverged(tmp_path, capsys):
     assert code == 2
     assert "diverged" in err.splitlines()[-1]
     assert json.loads(out)["stable"] is False
+    # a two-degree-of-freedom controller designs its shaper from that loop first: refused before
+    # any step, in one line saying why
+    assert main(["run", "--controller", REC_2DOF, "--rate", "2", "--out", str(tmp_path / "s.rrd")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "at 2 Hz is unstable" in err and "would diverge" in err
+    assert not (tmp_path / "s.rrd").exists()
 
 
 def test_diverged_rows_have_no_metrics_and_their_own_column(tmp_path):
@@ -97,7 +104,7 @@ def test_diverged_rows_have_no_metrics_and_their_own_column(tmp_path):
     assert total["diverged"] == 1 and total["unsettled"] == 1          # fine did not settle in 0.2 s either
     assert total["peak_torque_nm"] == pytest.approx(fine["peak_torque_nm"])
     md = report_markdown(rows, suite)
-    assert "| diverged |" in md and "| recommended | **all** | 0/2 | 1 |" in md
+    assert "| diverged |" in md and "| robust | **all** | 0/2 | 1 |" in md
 
 
 def test_run_stable_says_bounded_and_linear_loop_apart(tmp_path, capsys):

@@ -25,7 +25,7 @@ from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 from flexsim.two_dof import TwoDof
 
 ROOT = Path(__file__).resolve().parent.parent
-RECOMMENDED = ROOT / "controllers" / "recommended.npz"
+RECOMMENDED = ROOT / "controllers" / "robust.npz"   # a feedback file (the recommended one already shapes and feeds forward)
 
 
 @pytest.fixture(scope="module")
@@ -68,7 +68,7 @@ def test_reference_derivatives_are_the_references_own(profile):
 
 
 def test_feedforward_takes_what_the_shaper_leaves_on_mujoco(motors, arm):
-    """0 → (30°, 30°) in 1 s, recommended controller: the ZV-shaped move rings less with the rigid
+    """0 → (30°, 30°) in 1 s, robust feedback design: the ZV-shaped move rings less with the rigid
     feedforward (the feedback no longer has to supply the move's torque)."""
     K, _ = load_controller(RECOMMENDED)
     base = Reference((0.0, 0.0), (math.radians(30), math.radians(30)), "quintic", 1.0)

@@ -19,7 +19,8 @@ from flexsim.evaluation.cases import case_run
 from flexsim.sim import run_closed_loops
 
 ROOT = Path(__file__).resolve().parent.parent
-RECOMMENDED = str(ROOT / "controllers" / "recommended.npz")
+RECOMMENDED = str(ROOT / "controllers" / "robust.npz")      # the recommended feedback before the spread design: a pure feedback file
+TWO_DOF = str(ROOT / "controllers" / "recommended.npz")
 
 
 @pytest.fixture(scope="module")
@@ -82,6 +83,13 @@ def test_the_recommended_controller_as_a_policy_is_the_engines_run_to_the_bit(en
     np.testing.assert_array_equal(ep["torque"], run.torque)
     np.testing.assert_array_equal(ep["v_tip"], run.v_tip)
     np.testing.assert_array_equal(ep["obs"][:n, 6:8], run.reference)
+
+
+def test_a_two_degree_of_freedom_file_is_refused_unless_its_feedback_is_asked_for(env):
+    with pytest.raises(SpecError, match="two-degree-of-freedom.*feedback_only=True"):
+        ControllerPolicy(TWO_DOF)
+    ep = _episode(env, "moves-005", ControllerPolicy(TWO_DOF, feedback_only=True), steps=50)
+    assert len(ep["torque"]) == 50 and np.all(np.isfinite(ep["torque"]))
 
 
 def test_reward_terms_are_the_metrics_terms(env):

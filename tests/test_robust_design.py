@@ -12,7 +12,8 @@ from flexsim.controller_files import load_controller
 from flexsim.fem import arm_fem
 from flexsim.loop_analysis import GridSpec, analyze_loop, controller_gains, loop_matrices
 from flexsim.resources import CONTROLLERS_DIR
-from flexsim.robust_design import DEFAULT_CONDITIONS, LoopCondition, RobustWeights, arm_generalized_plant, check_targets
+from flexsim.robust_design import (DEFAULT_CONDITIONS, LoopCondition, RobustTargets, RobustWeights, arm_generalized_plant,
+                                   check_targets)
 from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 from flexsim.synthesis.structured import closed_loop_poles
 from flexsim.synthesis.structures import tustin
@@ -66,13 +67,14 @@ def test_delay_and_rate_change_the_loop_as_expected(spec):
         loop_matrices(fem.state_space(), K, None, 1)
 
 
-@pytest.mark.parametrize("name", ["robust", "recommended"])
+@pytest.mark.parametrize("name", ["robust", "robust_spread", "recommended"])
 def test_committed_robust_controllers_hold_the_targets_on_the_full_grid(spec, name):
     """The issue's figures, computed here by the loop analysis (not read from the record): on the
     motor preset's full-order FEM, its own damping, 132 grid points, three loops."""
     K, record = load_controller(CONTROLLERS_DIR / f"{name}.npz")
     assert record["method"] == "robust"
-    check = check_targets(spec, K, DEFAULT_CONDITIONS, GridSpec())
+    # the issue's figures: ζ ≥ 0.05, decay ≥ 1 1/s everywhere and ≥ 2 1/s at (π/6, π/3)
+    check = check_targets(spec, K, DEFAULT_CONDITIONS, GridSpec(), RobustTargets(nominal_decay_rate_1_s=2.0))
     for c in check["conditions"]:
         assert c["stable"] == c["total"] == 132, c
         assert c["min_zeta_flex12"] >= 0.05, c
@@ -85,6 +87,30 @@ def test_committed_robust_controllers_hold_the_targets_on_the_full_grid(spec, na
     # the record's claim agrees with the check
     assert record["robust"]["gamma_worst_case"] > 0
     assert [c["stable"] for c in record["robust"]["grid_check"]] == [132, 132, 132]
+
+
+def test_the_recommended_feedback_holds_every_spread_draw_of_the_suite(spec):
+    """The suite's own parameter draws (hub inertia, rotors, payload, E, β), read from the suite
+    file, each analysed at its move's start and target in the loop the family runs (1 kHz): the
+    committed recommended feedback is stable at every one; the design it was refined from (its
+    tip feedback damping modes 1–2 through their shapes, which a hub inertia changes) is not."""
+    import math
+
+    from flexsim.evaluation import load_suite
+    from flexsim.loop_analysis import arm_variant
+
+    spread = [c for c in load_suite().cases if c.family == "spread"]
+    assert len(spread) == 8 and max(c.hub_inertia_kg_m2 for c in spread) > 1e-3
+    for name, holds in (("recommended", True), ("robust", False)):
+        K, _ = load_controller(CONTROLLERS_DIR / f"{name}.npz")
+        stable = []
+        for c in spread:
+            v = arm_variant(spec, c.payload_kg, c.e_factor, c.hub_inertia_kg_m2, c.armature_factor,
+                            c.stiffness_damping_s)
+            stable += [analyze_loop(v, K, c.rate_hz, theta_rad=th, delay_samples=c.delay_samples).stable
+                       for th in (c.start_rad, c.target_rad)]
+        assert all(stable) if holds else sum(stable) <= 2, (name, stable)
+    assert math.isfinite(spread[0].rate_hz)
 
 
 def test_recommended_was_chosen_by_the_suite():
@@ -122,3 +148,18 @@ def test_synthesize_robust_writes_a_verified_record(tmp_path):
     save_controller(tmp_path / "tiny.npz", d)
     K, rec = read_controller(tmp_path / "tiny.npz")
     assert rec["name"] == "tiny" and K.nstates == d.controller.nstates
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--method", "pd", "--spread"], ["--spread does not apply to --method pd"]),
+    (["--method", "lqg", "--nominal-decay", "2"], ["--nominal-decay does not apply"]),
+    (["--method", "robust", "--start", "controllers/pd.npz"], ["--start controllers/pd.npz", "not a robust controller"]),
+    (["--method", "robust", "--terms", "3", "--start", "controllers/robust.npz"], ["3 terms", "same --reads and --terms"]),
+])
+def test_robust_synthesis_options_are_refused_in_one_line(tmp_path, capsys, argv, words):
+    from flexsim.cli import main
+
+    assert main(["synth", *argv, "--out", str(tmp_path / "x.npz")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and all(w in err for w in words), err
+    assert not (tmp_path / "x.npz").exists()

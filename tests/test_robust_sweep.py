@@ -42,7 +42,7 @@ def _h2_discrete(P, K, nz_inf, nz2):
 
 def test_tradeoff_bounds_hold_and_gamma_falls_as_n_grows():
     spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
-    start = read_controller("controllers/recommended.npz")[1]["robust"]["rounds"][-1]["parameters"]
+    start = read_controller("controllers/robust.npz")[1]["robust"]["rounds"][-1]["parameters"]
     ns = (1.2, 4.0)
     res = robust_tradeoff(spec, ns=ns, conditions=CONDITIONS, grid=GRID, start_x=start,
                           options=StructuredOptions(starts=1, rounds=1, max_iterations=6, grid_points=60))

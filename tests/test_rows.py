@@ -146,3 +146,17 @@ def test_every_row_has_every_field_of_the_typed_row():
         CaseRow(**ident, success=True, stable=True, settled=False, within_limits=True)
     with pytest.raises(ValueError, match="missing.*settling_after_move_s"):
         CaseRow.from_dict({k: v for k, v in row.items() if k != "settling_after_move_s"})
+
+
+def test_the_report_counts_diverged_unsettled_and_not_run_apart():
+    from flexsim.evaluation.report import summary_rows
+
+    ident = dict(controller="c", controller_name="c", controller_file="c.npz", family="x", fast=False)
+    ok = CaseRow(**ident, case_id="x-0", stable=True, settled=True, within_limits=True, success=True,
+                 settling_after_move_s=0.4).to_dict()
+    slow = CaseRow(**ident, case_id="x-1", stable=True, within_limits=True).to_dict()
+    gone = CaseRow(**ident, case_id="x-2", diverged=True, diverged_at_s=0.3, error="diverged at t = 0.3 s").to_dict()
+    refused = CaseRow(**ident, case_id="x-3", error="no septic move within 0.2 N·m").to_dict()
+    total = next(s for s in summary_rows([ok, slow, gone, refused]) if s["family"] is None)
+    assert (total["success"], total["diverged"], total["unsettled"], total["not_run"]) == (1, 1, 1, 1)
+    assert total["settling_median_s"] == 0.4 and total["settling_worst_s"] is None

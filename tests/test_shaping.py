@@ -81,14 +81,14 @@ def test_shaped_reference_and_convolution():
 
 
 def test_shaping_cuts_the_residual_tip_on_mujoco(tmp_path, capsys):
-    """The recommended controller, 0 → (30°, 30°) in 1 s: ZVD on the slowest closed-loop mode at
+    """The robust feedback design (the recommended one before the spread design), 0 → (30°, 30°) in 1 s: ZVD on the slowest closed-loop mode at
     the start leaves under a tenth of the unshaped residual tip vibration, on MuJoCo and on the
     linear twin alike (measured 0.38 → 0.019 mm)."""
     import json
 
     out = {}
     for shaper in ("none", "zvd"):
-        assert main(["run", "--controller", "controllers/recommended.npz", "--start", "0,0", "--target", "30deg,30deg",
+        assert main(["run", "--controller", "controllers/robust.npz", "--start", "0,0", "--target", "30deg,30deg",
                      "--duration", "2.5", "--shaper", shaper, "--json", "--out", str(tmp_path / f"{shaper}.rrd")]) == 0
         out[shaper] = json.loads(capsys.readouterr().out)
     assert out["zvd"]["tip"]["residual_peak_m"] < 0.1 * out["none"]["tip"]["residual_peak_m"]
@@ -97,6 +97,6 @@ def test_shaping_cuts_the_residual_tip_on_mujoco(tmp_path, capsys):
     ref = out["zvd"]["reference"]
     assert ref["added_s"] < 0.4 and ref["end_s"] == pytest.approx(1.0 + ref["added_s"])
     spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
-    K, _ = load_controller("controllers/recommended.npz")
+    K, _ = load_controller("controllers/robust.npz")
     w, z = closed_loop_modes(spec, K, 1000.0, (0.0, 0.0))[0]
     assert ref["shaper"]["modes"] == [{"omega_rad_s": pytest.approx(w), "zeta": pytest.approx(z)}]

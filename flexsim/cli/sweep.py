@@ -23,7 +23,7 @@ def _cmd_sweep_robust(args):
     spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
     out = Path(args.out)
     start = None
-    start_file = args.start or ("controllers/recommended.npz" if args.terms == 4 else None)
+    start_file = args.start or ("controllers/robust.npz" if args.terms == 4 else None)
     if start_file:
         from ..controller_files import read_controller
 
@@ -147,7 +147,7 @@ def register(add):
                    help="the trade-off over the model set (arm variants × loop conditions) with the robust "
                         "designs' structure and pole regions, on models/two_link_motors.toml (tens of minutes)")
     p.add_argument("--start", metavar="F.npz", help="--robust: warm-start the designs from this robust controller "
-                                                     "(default controllers/recommended.npz with --terms 4)")
+                                                     "(default controllers/robust.npz with --terms 4)")
     p.add_argument("--grid", type=_grid, metavar="'theta2=.. payload=.. e=..'",
                    help="--robust: the model set's grid (default: flexsim robust's 132 points)")
     p.add_argument("--terms", type=_bounded(int, 1, 6), default=4, metavar="N",

@@ -36,7 +36,8 @@ def _synth_out(args, name):
 #: Method-specific ``synth`` options, as argparse destinations and the flags a user typed.
 _SYNTH_OPTIONS = {"n": "--n", "order": "--order", "design": "--design", "kp": "--kp", "kd": "--kd",
                   "derivative_pole": "--derivative-pole", "reads": "--reads", "terms": "--terms",
-                  "delay_samples": "--delay-samples"}
+                  "delay_samples": "--delay-samples", "spread": "--spread", "nominal_decay": "--nominal-decay",
+                  "start": "--start"}
 
 
 def _check_synth_options(args, method):
@@ -51,7 +52,7 @@ def _cmd_synth_robust(args):
     from pathlib import Path
 
     from ..arm_synthesis import save_controller
-    from ..robust_design import DEFAULT_CONDITIONS, LoopCondition, synthesize_robust
+    from ..robust_design import DEFAULT_CONDITIONS, SPREAD_CORNERS, LoopCondition, RobustTargets, synthesize_robust
     from ..spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
     spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
@@ -61,10 +62,15 @@ def _cmd_synth_robust(args):
         conditions = DEFAULT_CONDITIONS
     else:
         conditions = (LoopCondition(args.rate, args.delay_samples or 0),)
-    print(f"robust structured H∞ design ({reads}, {terms} terms per joint) for {spec.name} over the grid, "
-          f"loops: {', '.join(c.label() for c in conditions)} (several minutes) ...", file=sys.stderr, flush=True)
+    targets = RobustTargets(nominal_decay_rate_1_s=args.nominal_decay or RobustTargets().nominal_decay_rate_1_s)
+    start = _robust_start(args.start, reads == "theta+tip", terms) if args.start else None
+    print(f"robust structured H∞ design ({reads}, {terms} terms per joint) for {spec.name} over the grid"
+          f"{' and the suite spread' if args.spread else ''}, loops: {', '.join(c.label() for c in conditions)}, "
+          f"nominal decay {targets.nominal_decay_rate_1_s:g} 1/s (several minutes) ...", file=sys.stderr, flush=True)
     d = synthesize_robust(spec, measure_v_tip=reads == "theta+tip", terms=terms, conditions=conditions,
-                          name=Path(out).stem, progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+                          targets=targets, name=Path(out).stem, start_x=start,
+                          spread=SPREAD_CORNERS if args.spread else None,
+                          progress=lambda msg: print(msg, file=sys.stderr, flush=True))
     save_controller(out, d)
     r = d.record
     if args.json:
@@ -72,11 +78,33 @@ def _cmd_synth_robust(args):
                      "grid_check": r["robust"]["grid_check"], "controller_gains": r["controller_gains"],
                      "verification": r["verification"], "file": out, "time_s": r["time_s"]})
         return 0
-    print(f"{d.name}: worst-case γ {_fmt(r['robust']['gamma_worst_case'])} over {len(r['robust']['per_plant'])} plants")
+    held = sum(1 for q in r["robust"]["per_plant"] if q.get("in_objective") is False)
+    print(f"{d.name}: worst-case γ {_fmt(r['robust']['gamma_worst_case'])} over {len(r['robust']['per_plant']) - held} "
+          f"plants" + (f" (and {held} spread plants held stable, not in the criterion)" if held else ""))
     _grid_check_lines(r["robust"]["grid_check"])
+    if "spread_check" in r["robust"]:
+        sc = r["robust"]["spread_check"]
+        print(f"  spread ({sc['loops']} loops at 1 kHz): least ζ(modes 1,2) {_fmt(sc['min_zeta_flex12'], '.4f')}, "
+              f"least decay {_fmt(sc['min_decay_rate_1_s'], '.4g')} 1/s, {len(sc['misses'])} points missed")
     _gains_line(r["controller_gains"])
     print(f"  {r['time_s']:.1f} s; wrote {out}")
     return 0
+
+
+def _robust_start(path, tip, terms):
+    """The parameters of a robust controller file, for a warm start of the same structure."""
+    from ..collocated import CollocatedStructure
+    from ..controller_files import read_controller
+
+    _, record = read_controller(path)
+    rounds = (record.get("robust") or {}).get("rounds") or []
+    x = rounds[-1].get("parameters") if rounds else None
+    nparams = CollocatedStructure(terms, tip_feedback=tip).nparams
+    if record.get("method") != "robust" or x is None or len(x) != nparams:
+        raise SpecError(f"--start {path}: not a robust controller of this structure ({'theta+tip' if tip else 'theta'}, "
+                        f"{terms} terms: {nparams} parameters); pass a file written by flexsim synth --method robust "
+                        f"with the same --reads and --terms")
+    return x
 
 
 def _grid_check_lines(checks):
@@ -248,6 +276,14 @@ def register(add):
                    help="robust: design for one loop (--rate, this delay) instead of the default three "
                         "(1 kHz with a one-sample delay, 500 Hz, 1 kHz); lqg: the delay of the loop it is "
                         "designed for (default 1)")
+    p.add_argument("--spread", action="store_const", const=True, default=None,
+                   help="robust: also hold the suite's parameter spread (hub inertia to 2e-3 kg·m², rotors × 0.7–1.3) "
+                        "stable at 1 kHz, as constraints; what it still misses is recorded")
+    p.add_argument("--nominal-decay", type=_bounded(float, 0, 100, low_open=True, unit=" 1/s"), default=None,
+                   metavar="RATE", help="robust: slowest-pole decay asked at the spec's configuration, 1/s (default 3.2; "
+                                        "with --spread 2.8 is the most reached)")
+    p.add_argument("--start", type=_path, default=None, metavar="F.npz",
+                   help="robust: warm-start from this robust controller file (same --reads and --terms)")
     p.add_argument("--rate", type=_rate, default=1000.0, metavar="HZ",
                    help="sample rate of the sampled-data verification (and of the pd/tuned design); default 1000")
     p.add_argument("--kp", type=_pair, metavar="K1,K2", help="pd: proportional gains, N·m/rad (default 1,1)")

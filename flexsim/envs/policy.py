@@ -24,13 +24,29 @@ class ControllerPolicy:
     ----------
     controller : str, path, state space or ControlLaw
         A controller file (``controllers/*.npz``), anything :func:`~flexsim.control_laws.as_law` takes.
+    feedback_only : bool
+        A two-degree-of-freedom file (``flexsim shape``: its record's ``two_dof``) shapes the
+        reference and feeds forward in the engine; the environment's reference is the case's own,
+        so such a file is refused unless this says to use its feedback alone.
+
+    Raises
+    ------
+    SpecError
+        A two-degree-of-freedom file without ``feedback_only``.
     """
 
-    def __init__(self, controller):
+    def __init__(self, controller, feedback_only=False):
         if isinstance(controller, str) or hasattr(controller, "__fspath__"):
             from ..controller_files import read_controller
+            from ..errors import SpecError
 
-            controller, _ = read_controller(controller)
+            path = controller
+            controller, record = read_controller(path)
+            if record.get("two_dof") and not feedback_only:
+                raise SpecError(f"{path}: a two-degree-of-freedom controller (its reference shaped, "
+                                f"{record['two_dof'].get('feedforward', 'no')} feedforward); the environment's reference "
+                                f"is the case's: pass feedback_only=True to run its feedback alone, or its feedback "
+                                f"file ({record.get('feedback_from', 'feedback_from in its record')})")
         self.template = as_law(controller)
         self.law = None
 

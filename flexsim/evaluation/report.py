@@ -26,6 +26,12 @@ def _fmt(x, spec=".3g"):
     return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
 
 
+def _not_run(row):
+    """A case refused before its first step (its error says why: a move no plan fits in the
+    budget, a loop too unstable to shape for): neither diverged nor unsettled."""
+    return row.get("error") is not None and not row.get("diverged")
+
+
 def summary_rows(rows):
     """Per controller (family None = all) and per (controller, family): the report's numbers."""
     keys = sorted({(r["controller"], r["family"]) for r in rows})
@@ -41,7 +47,9 @@ def summary_rows(rows):
                     "settling_median_s": statistics.median(settle) if settle else None,
                     "settling_worst_s": (None if any(r.get("settling_after_move_s") is None for r in sel)
                                          else max(settle) if settle else None),
-                    "unsettled": sum(r.get("settling_after_move_s") is None and not r.get("diverged") for r in sel),
+                    "unsettled": sum(r.get("settling_after_move_s") is None and not r.get("diverged")
+                                     and not _not_run(r) for r in sel),
+                    "not_run": sum(_not_run(r) for r in sel),
                     "final_error_worst_rad": max(vals("final_error_rad"), default=None),
                     "residual_tip_worst_m": max(vals("residual_tip_m"), default=None),
                     "tip_peak_worst_m": max(vals("tip_peak_m"), default=None),
@@ -64,13 +72,16 @@ def report_markdown(rows, suite: Suite, fast=None, files=()) -> str:
                   f"{_fmt(e['max_settling_diff_s'], '.2g')} s, same outcomes: {'yes' if e['agree'] else 'NO'}.", ""]
     if fast:
         lines += ["The fast path adds numerical damping ζ ≈ hω/2 to every mode: not for free vibration.", ""]
-    lines += ["Diverged runs (MuJoCo reset, NaN, runaway tip or joint) are counted apart and feed no other column.", "",
+    lines += ["Diverged runs (MuJoCo reset, NaN, runaway tip or joint) are counted apart and feed no other column; "
+              "a case \"not run\" was refused before its first step (its row's error says why).", "",
               "| controller | family | success | diverged | settling median (s) | settling worst (s) | final error worst "
               "(rad) | residual tip worst (mm) | tip during the move, worst (mm) | shaping added, worst (s) | "
               "peak torque (N·m) | energy median (N²·m²·s) |",
               "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in summary_rows(rows):
-        worst = f"{s['unsettled']} not settled" if s["unsettled"] else _fmt(s["settling_worst_s"])
+        parts = ([f"{s['unsettled']} not settled"] if s["unsettled"] else []) + (
+            [f"{s['not_run']} not run"] if s["not_run"] else [])
+        worst = ", ".join(parts) if parts else _fmt(s["settling_worst_s"])
         tip = None if s["residual_tip_worst_m"] is None else 1e3 * s["residual_tip_worst_m"]
         lines.append(f"| {s['controller']} | {s['family'] or '**all**'} | {s['success']}/{s['cases']} | {s['diverged']} | "
                      f"{_fmt(s['settling_median_s'])} | {worst} | {_fmt(s['final_error_worst_rad'])} | {_fmt(tip)} | "
