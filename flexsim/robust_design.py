@@ -200,6 +200,16 @@ def _add_misses(ms, misses, most):
     return added
 
 
+def _round_record(ms, result, x, check):
+    """What a round of the design leaves in the record: the set, γ, the parameters, the misses."""
+    spread = check.get("spread")
+    return {"set_size": len(ms.points), "plants": len(ms.plants), "gamma": result.gamma,
+            "parameters": [float(v) for v in x], "grid_misses": [list(p) for p in check["misses"]],
+            "spread_misses": [list(p) for p in (spread or {}).get("misses", [])],
+            **({"spread": {k: v for k, v in spread.items() if k != "misses"}} if spread else {}),
+            "conditions": check["conditions"]}
+
+
 def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec = GridSpec(),
                   targets: RobustTargets = RobustTargets(), weights: RobustWeights = RobustWeights(),
                   measure_v_tip=False, terms=3, start: CollocatedGains = None, rounds=4, add_per_round=6,
@@ -251,19 +261,13 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
             _say(progress, f"  round {r + 1} failed; the design of round {r} is kept ({exc})")
             break
         x = result.parameters
-        K = structure.controller(x)
-        check = check_targets(spec, K, conditions, grid, targets, spread=spread)
-        spread_misses = check.get("spread", {}).get("misses", [])
-        history.append({"set_size": len(ms.points), "plants": len(ms.plants), "gamma": result.gamma,
-                        "parameters": [float(v) for v in x],
-                        "grid_misses": [list(p) for p in check["misses"]],
-                        "spread_misses": [list(p) for p in spread_misses],
-                        **({"spread": {k: v for k, v in check["spread"].items() if k != "misses"}} if spread else {}),
-                        "conditions": check["conditions"]})
+        check = check_targets(spec, structure.controller(x), conditions, grid, targets, spread=spread)
+        history.append(_round_record(ms, result, x, check))
         _say(progress, f"  worst-case gamma {result.gamma:.4g}; grid misses: " +
              ", ".join(f"{c['misses']} at {LoopCondition(c['rate_hz'], c['delay_samples']).label()}"
-                       for c in check["conditions"]) + (f"; spread misses: {len(spread_misses)}" if spread else ""))
-        misses = check["misses"] + spread_misses
+                       for c in check["conditions"]) + (f"; spread misses: {len(history[-1]['spread_misses'])}"
+                                                        if spread else ""))
+        misses = check["misses"] + check.get("spread", {}).get("misses", [])
         if not misses or not _add_misses(ms, misses, add_per_round):
             break
     info = {"rounds": history, "result": result.to_dict(), "plants": ms.labels, "time_s": time.perf_counter() - t0,
