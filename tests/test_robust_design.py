@@ -67,7 +67,17 @@ def test_delay_and_rate_change_the_loop_as_expected(spec):
         loop_matrices(fem.state_space(), K, None, 1)
 
 
-@pytest.mark.parametrize("name", ["robust", "robust_spread", "recommended"])
+def test_the_recommended_feedback_is_the_committed_spread_design():
+    # one feedback, two files: the full-grid check below runs on the recommended one only
+    K, record = load_controller(CONTROLLERS_DIR / "recommended.npz")
+    Ks, _ = load_controller(CONTROLLERS_DIR / "robust_spread.npz")
+    for a, b in zip((K.A, K.B, K.C, K.D), (Ks.A, Ks.B, Ks.C, Ks.D)):
+        np.testing.assert_array_equal(a, b)
+    assert record["two_dof"]["shaper"] == "zv" and record["two_dof"]["shaper_at"] == "target"
+    assert record["robust"]["spread_check"]["loops"] == 120
+
+
+@pytest.mark.parametrize("name", ["robust", "recommended"])
 def test_committed_robust_controllers_hold_the_targets_on_the_full_grid(spec, name):
     """The issue's figures, computed here by the loop analysis (not read from the record): on the
     motor preset's full-order FEM, its own damping, 132 grid points, three loops."""
