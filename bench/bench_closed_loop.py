@@ -26,7 +26,7 @@ import mujoco
 from flexsim.arm_synthesis import load_controller
 from flexsim.mujoco_arm import MujocoArm
 from flexsim.record import record_run
-from flexsim.sim import Reference, RunOptions, run_closed_loop
+from flexsim.mujoco_loop import Reference, RunOptions, run_closed_loop
 from flexsim.spec import DAMPED_ARM_SPEC_PATH, load_arm_spec
 
 

@@ -25,7 +25,7 @@ from flexsim.arm_synthesis import load_controller  # noqa: E402
 from flexsim.errors import SimulationDiverged  # noqa: E402
 from flexsim.loop_analysis import GridSpec, analyze_loop, robustness_grid  # noqa: E402
 from flexsim.mujoco_arm import MujocoArm  # noqa: E402
-from flexsim.sim import Reference, RunOptions, run_closed_loop  # noqa: E402
+from flexsim.mujoco_loop import Reference, RunOptions, run_closed_loop  # noqa: E402
 from flexsim.spec import DAMPED_ARM_SPEC_PATH, DEFAULT_ARM_SPEC_PATH, MOTORS_ARM_SPEC_PATH, load_arm_spec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent

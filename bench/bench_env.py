@@ -31,7 +31,7 @@ from flexsim.controller_files import read_controller
 from flexsim.envs.policy import ControllerPolicy
 from flexsim.evaluation.cases import case_run
 from flexsim.lockstep import run_lockstep
-from flexsim.sim import ClosedLoopRun, prepare_run
+from flexsim.mujoco_loop import ClosedLoopRun, prepare_run
 
 CONTROLLER = "controllers/robust.npz"          # a feedback file (the recommended one shapes its reference)
 CASE = "moves-005"

@@ -24,7 +24,7 @@ from flexsim.loop_analysis import arm_variant  # noqa: E402
 from flexsim.mujoco_arm import MujocoArm  # noqa: E402
 from flexsim.shaping import ShapedReference, closed_loop_modes, design_shaper  # noqa: E402
 from flexsim.feedforward import RigidFeedforward  # noqa: E402
-from flexsim.sim import ClosedLoopRun, Reference, RunOptions, run_closed_loops  # noqa: E402
+from flexsim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, run_closed_loops  # noqa: E402
 from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec  # noqa: E402
 
 MOVES = {"0 → (30°, 30°)": ((0.0, 0.0), (30.0, 30.0)), "(30°, 60°) → (90°, −60°)": ((30.0, 60.0), (90.0, -60.0))}

@@ -19,7 +19,7 @@ import numpy as np  # noqa: E402
 
 from flexsim.controller_files import load_controller  # noqa: E402
 from flexsim.mujoco_arm import MujocoArm  # noqa: E402
-from flexsim.sim import Reference, RunOptions, run_closed_loop  # noqa: E402
+from flexsim.mujoco_loop import Reference, RunOptions, run_closed_loop  # noqa: E402
 from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec  # noqa: E402
 from flexsim.two_dof import TwoDof  # noqa: E402
 

@@ -21,7 +21,7 @@ from flexsim.control_laws import GainScheduledLaw
 from flexsim.design import load_design_spec
 from flexsim.mujoco_arm import MujocoArm
 from flexsim.record import record_run
-from flexsim.sim import Reference, RunOptions, run_closed_loop
+from flexsim.mujoco_loop import Reference, RunOptions, run_closed_loop
 from flexsim.spec import DAMPED_ARM_SPEC_PATH, load_arm_spec
 
 POINTS_DEG = (-60.0, 60.0)

@@ -20,7 +20,7 @@ from flexsim.arm_synthesis import synthesize_collocated
 from flexsim.fem import arm_fem
 from flexsim.mujoco_arm import MujocoArm
 from flexsim.record import record_run
-from flexsim.sim import Reference, RunOptions, run_closed_loop
+from flexsim.mujoco_loop import Reference, RunOptions, run_closed_loop
 from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
 

@@ -1,4 +1,4 @@
-"""The lock-step batch of :func:`flexsim.lockstep.run_lockstep`: K arms of one model size and one
+"""The lock-step batch of :func:`flexsim.lockstep.run_lockstep`: N arms of one model size and one
 physics step per sample, advanced together — one einsum per distinct linear controller, one
 ``mujoco.rollout`` call for every arm's substeps, the divergence rule on every sample.
 
@@ -25,7 +25,7 @@ _CONTROL = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED
 
 
 def _padded(runs, nmax, get):
-    """(K, nmax, 2) of ``get(run)`` per run (zeros past its end and where it is None)."""
+    """(N, nmax, 2) of ``get(run)`` per run (zeros past its end and where it is None)."""
     out = np.zeros((len(runs), nmax, 2))
     for j, r in enumerate(runs):
         a = get(r)

@@ -1,4 +1,4 @@
-"""The closed-loop engine: K arms advanced together, sample by sample (lock-step).
+"""The closed-loop engine: N arms advanced together, sample by sample (lock-step).
 
 At every sample each arm's sampled controller is updated — one ``numpy.einsum`` per distinct
 controller for all the arms that use it — and one ``mujoco.rollout`` call then holds the torques
@@ -8,7 +8,7 @@ not depend on which other arms share its batch: a case run alone, in a batch of 
 process or on a Dask worker gives the same bits (tested). A group of one arm takes a lean path
 (:func:`_run_one`: the same einsum, ``mj_step`` instead of a rollout, no batch bookkeeping).
 
-This module knows MuJoCo and arrays only. :mod:`flexsim.sim` prepares the runs (references,
+This module knows MuJoCo and arrays only. :mod:`flexsim.mujoco_loop` prepares the runs (references,
 noise, discretized controllers), and turns the traces into results (linear twin, metrics, shapes).
 """
 
@@ -28,16 +28,16 @@ __all__ = ["LoopInputs", "LoopTrace", "run_lockstep", "size_signature", "sample_
 
 @dataclass(frozen=True)
 class LoopInputs:
-    """Everything one arm's loop needs, prepared by :func:`flexsim.sim.prepare_run`.
+    """Everything one arm's loop needs, prepared by :func:`flexsim.mujoco_loop.prepare_run`.
 
     ``arm`` has a timestep dividing the sample period (``substeps`` physics steps per sample);
     ``controller`` is the run's own :class:`~flexsim.control_laws.ControlLaw`, reset (a
     :class:`~flexsim.control_laws.LinearLaw` is batched with one einsum per distinct controller);
-    ``measured_reference`` is r − noise at every sample (K, 2) so the error is
+    ``measured_reference`` is r − noise at every sample (N, 2) so the error is
     measured_reference − θ; ``reference`` r itself (what a general law reads); ``disturbance`` the
-    external joint torques (K, 2) or None; ``delay_samples`` 0 or 1 (a torque computed at sample k
+    external joint torques (N, 2) or None; ``delay_samples`` 0 or 1 (a torque computed at sample k
     is applied from sample k + delay; zero before the first one arrives); ``feedforward`` motor
-    torques (K, 2) planned ahead, added to the feedback's at the sample they are meant for (after
+    torques (N, 2) planned ahead, added to the feedback's at the sample they are meant for (after
     its delay), the sum clipped at the torque limit.
     """
 

@@ -6,7 +6,7 @@ damping, no reduction. It is analysed
 
 - in continuous time (what the design sees): poles of the plant × controller loop;
 - in sampled data at a rate (what the MuJoCo runs close): the exact zero-order hold of the
-  full-order FEM plant and the controller discretized as :func:`flexsim.sim.run_closed_loop` does
+  full-order FEM plant and the controller discretized as :func:`flexsim.mujoco_loop.run_closed_loop` does
   (Tustin), closed sample to sample.
 
 For each, :func:`analyze_loop` reports stability, the slowest pole and the damping ratio of the

@@ -24,7 +24,7 @@ from .loop_analysis import analyze_loop
 from .metrics import joint_metrics
 from .mujoco_arm import MujocoArm
 from .plots import plot_step_responses
-from .sim import Reference, RunOptions, run_closed_loop
+from .mujoco_loop import Reference, RunOptions, run_closed_loop
 from .spec import load_arm_spec
 
 __all__ = ["reproduce_paper"]

@@ -53,7 +53,7 @@ class PlannedMove:
 def _peak(spec, fems, Kd, reads_v_tip, start, target, T, profile, plan, K, rate_hz, delay_samples, settle_s):
     """The largest motor torque of the move over the loop linearized at each configuration of ``fems``."""
     from .linear_loop import simulate_sampled_loop
-    from .sim import Reference
+    from .mujoco_loop import Reference
 
     ref, ff = plan.apply(spec, K, Reference(start, target, profile, T), rate_hz, delay_samples)
     dt = 1.0 / rate_hz

@@ -2,7 +2,7 @@
 library (rerun-sdk: about 0.35 s, more than a third of a short run's start-up) and the FEM stack
 (scipy) happens on the second core while this process imports MuJoCo and simulates. The finished
 :class:`RunResult` goes to it through a pipe; it adds the linear FEM twin if asked
-(:func:`flexsim.sim.with_linear_twin`), writes the ``.rrd`` with
+(:func:`flexsim.mujoco_loop.with_linear_twin`), writes the ``.rrd`` with
 :func:`flexsim.record.record_run` (atomic, as always) and answers with the error or None and the
 twin.
 
@@ -83,7 +83,7 @@ def start():
         os.close(to_child_w)
         os.close(from_child_r)
         from . import record                            # the import this process exists to overlap
-        from . import fem, sim                          # noqa: F401 - unpickling the result, the twin
+        from . import fem, mujoco_loop                  # noqa: F401 - unpickling the result, the twin
 
         with os.fdopen(to_child_r, "rb") as f:
             try:
@@ -92,7 +92,7 @@ def start():
                 os._exit(0)
         try:
             if twin is not None:
-                result = sim.with_linear_twin(result, *twin)
+                result = mujoco_loop.with_linear_twin(result, *twin)
             record.record_run(result, path, title=title)
             reply = (None, result.linear, result.linear_metrics)
         except Exception as exc:                        # noqa: BLE001 - sent to the parent, which reports it

@@ -11,7 +11,7 @@ Pure functions and frozen data; the closed-loop engine only samples the shaped r
   full-order FEM at a configuration, with its payload) below the arm's first open-loop flexible
   mode — the closed-loop rigid modes whose ringing carries the links' bending past the end of a
   move; :func:`design_shaper` shapes for all of them.
-- :class:`ShapedReference`: a :class:`flexsim.sim.Reference` convolved with a shaper (what
+- :class:`ShapedReference`: a :class:`flexsim.mujoco_loop.Reference` convolved with a shaper (what
   ``flexsim run --shaper`` runs); its ``end_time_s`` includes the time the shaping adds.
 
 The residual vibration of a unit impulse sequence on a mode (ω, ζ) after its last impulse, as a
@@ -181,7 +181,7 @@ def design_shaper(kind, modes, v_tol=0.05) -> Shaper:
 
 @dataclass(frozen=True)
 class ShapedReference:
-    """A reference (:class:`flexsim.sim.Reference`) convolved with a :class:`Shaper`:
+    """A reference (:class:`flexsim.mujoco_loop.Reference`) convolved with a :class:`Shaper`:
     r(t) = start + Σ A_i (r₀(t − t_i) − start), each term starting at its impulse."""
 
     base: object

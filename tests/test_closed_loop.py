@@ -13,7 +13,7 @@ from flexsim.cli import main
 from flexsim.errors import SimulationDiverged, SpecError
 from flexsim.mujoco_arm import MujocoArm
 from flexsim.record import read_recording, record_run
-from flexsim.sim import Reference, RunOptions, run_closed_loop
+from flexsim.mujoco_loop import Reference, RunOptions, run_closed_loop
 from flexsim.spec import DAMPED_ARM_SPEC_PATH, load_arm_spec
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -15,7 +15,7 @@ from flexsim.evaluation import evaluate
 from flexsim.evaluation.report import report_markdown, summary_rows
 from flexsim.evaluation.suite import suite_from_dict
 from flexsim.mujoco_arm import JOINT_BOUND_RAD, MujocoArm, diverged
-from flexsim.sim import ClosedLoopRun, Reference, RunOptions, prepare_run, run_closed_loops
+from flexsim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, prepare_run, run_closed_loops
 from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
 REC = "controllers/robust.npz"          # a feedback controller: what runs is what diverges

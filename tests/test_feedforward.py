@@ -20,7 +20,7 @@ from flexsim.loop_analysis import arm_variant
 from flexsim.mujoco_arm import MujocoArm
 from flexsim.planning import plan_move
 from flexsim.shaping import ShapedReference, zv
-from flexsim.sim import Reference, RunOptions, run_closed_loop
+from flexsim.mujoco_loop import Reference, RunOptions, run_closed_loop
 from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 from flexsim.two_dof import TwoDof
 

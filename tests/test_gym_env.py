@@ -16,7 +16,7 @@ import flexsim.envs  # noqa: F401
 from flexsim.envs.policy import ControllerPolicy
 from flexsim.errors import SpecError
 from flexsim.evaluation.cases import case_run
-from flexsim.sim import run_closed_loops
+from flexsim.mujoco_loop import run_closed_loops
 
 ROOT = Path(__file__).resolve().parent.parent
 RECOMMENDED = str(ROOT / "controllers" / "robust.npz")      # the recommended feedback before the spread design: a pure feedback file
@@ -185,7 +185,7 @@ def test_render_draws_the_arm_without_opengl_and_with_egl(tmp_path):
 
 
 def test_flexsim_never_imports_gymnasium():
-    code = "import sys, flexsim.cli, flexsim.sim, flexsim.evaluation; print('gymnasium' in sys.modules)"
+    code = "import sys, flexsim.cli, flexsim.mujoco_loop, flexsim.evaluation; print('gymnasium' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert out.stdout.strip() == "False"
 

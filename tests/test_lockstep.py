@@ -14,7 +14,7 @@ from flexsim.collocated import pd_controller
 from flexsim.loop_analysis import arm_variant
 from flexsim.lockstep import size_signature
 from flexsim.mujoco_arm import MujocoArm
-from flexsim.sim import ClosedLoopRun, Reference, RunOptions, TorqueDisturbance, prepare_run, run_closed_loops
+from flexsim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, TorqueDisturbance, prepare_run, run_closed_loops
 from flexsim.spec import load_arm_spec
 
 ROOT = Path(__file__).resolve().parent.parent

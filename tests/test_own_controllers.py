@@ -148,7 +148,7 @@ def test_a_batched_law_serves_a_whole_batch_in_one_call_and_each_arm_is_as_alone
     from own_controllers import FILTERED_P, FilteredP
 
     from flexsim.evaluation.cases import case_run
-    from flexsim.sim import run_closed_loops
+    from flexsim.mujoco_loop import run_closed_loops
 
     suite = _suite()
     runs = [case_run("own_controllers:FILTERED_P", c, suite.arm_spec) for c in suite.cases]

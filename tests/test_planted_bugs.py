@@ -10,7 +10,7 @@ import pytest
 from flexsim.errors import SynthesisError
 from flexsim.fem import arm_shape
 from flexsim.record import record_run, to_view_xy
-from flexsim.sim import Reference, rigid_shape
+from flexsim.mujoco_loop import Reference, rigid_shape
 
 
 def test_quintic_comes_to_rest_at_both_ends():
@@ -51,7 +51,7 @@ def test_recording_reads_back_channel_by_channel(tmp_path):
     """θ1 ≠ θ2 and τ1 ≠ τ2 in the run: a swapped channel in the recording is caught."""
     from rerun.chunk import RrdReader
 
-    from flexsim.sim import RunResult
+    from flexsim.mujoco_loop import RunResult
 
     k = 200
     t = np.arange(k) * 1e-3
@@ -101,7 +101,7 @@ def test_mujoco_arm_shape_at_rest_is_the_rigid_arm(paper_spec):
     """The shapes a run records (MuJoCo sites) at rest, at a configuration, against the rigid arm
     computed by hand: root, elbow and tip where trigonometry puts them."""
     from flexsim.mujoco_arm import MujocoArm
-    from flexsim.sim import _shapes
+    from flexsim.mujoco_loop import _shapes
 
     arm = MujocoArm.from_spec(paper_spec)
     th1, th2 = math.radians(-40), math.radians(110)
@@ -121,7 +121,7 @@ def test_recorded_arm_views_read_back_against_the_shapes(tmp_path):
     from rerun.chunk import RrdReader
 
     from flexsim.record import magnify_deflection
-    from flexsim.sim import RunResult
+    from flexsim.mujoco_loop import RunResult
 
     k = 50
     t = np.arange(k) * 1e-3

@@ -78,7 +78,7 @@ def test_demo_recording_shows_the_arm_in_the_web_viewer(tmp_path):
     from flexsim.arm_synthesis import load_controller
     from flexsim.mujoco_arm import MujocoArm
     from flexsim.record import COLORS, record_run
-    from flexsim.sim import Reference, RunOptions, run_closed_loop
+    from flexsim.mujoco_loop import Reference, RunOptions, run_closed_loop
     from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
     spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)

@@ -9,7 +9,7 @@ import pytest
 from flexsim.cli import main
 from flexsim.controller_files import load_controller
 from flexsim.shaping import ShapedReference, closed_loop_modes, design_shaper, ei, zv, zvd, zvdd
-from flexsim.sim import Reference
+from flexsim.mujoco_loop import Reference
 from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
 

@@ -10,7 +10,7 @@ import pytest
 from flexsim.controller_files import read_controller
 from flexsim.errors import SpecError
 from flexsim.mujoco_arm import MujocoArm
-from flexsim.sim import ClosedLoopRun, Reference, RunOptions, prepare_run, run_closed_loops
+from flexsim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, prepare_run, run_closed_loops
 from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
 

@@ -12,7 +12,7 @@ from flexsim.arm_synthesis import load_controller
 from flexsim.collocated import CollocatedGains, collocated_controller
 from flexsim.loop_analysis import GridSpec, analyze_loop, robustness_grid
 from flexsim.mujoco_arm import MujocoArm
-from flexsim.sim import Reference, RunOptions, TorqueDisturbance, run_closed_loop
+from flexsim.mujoco_loop import Reference, RunOptions, TorqueDisturbance, run_closed_loop
 from flexsim.spec import DAMPED_ARM_SPEC_PATH, DEFAULT_ARM_SPEC_PATH, MOTORS_ARM_SPEC_PATH, load_arm_spec
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -69,9 +69,9 @@ def _late_disturbance_warning(args):
 
 def _run_one(spec, arm, K, record, args, reference, out, recorder=None, feedforward=None):
     from ..errors import SimulationDiverged
-    from ..sim import RunOptions, run_closed_loop
+    from ..mujoco_loop import RunOptions, run_closed_loop
 
-    from ..sim import TorqueDisturbance
+    from ..mujoco_loop import TorqueDisturbance
 
     dist = TorqueDisturbance(args.disturbance[0], args.disturbance[1], tuple(args.disturbance[2:])) \
         if getattr(args, "disturbance", None) else None
@@ -90,7 +90,7 @@ def _run_one(spec, arm, K, record, args, reference, out, recorder=None, feedforw
         recorded = recorder.record(result, out, title, twin=(spec, K) if twin_there else None) if recorder else None
         if recorded is None:
             from ..record import record_run
-            from ..sim import with_linear_twin
+            from ..mujoco_loop import with_linear_twin
 
             if twin_there:
                 result = with_linear_twin(result, spec, K)
@@ -101,7 +101,7 @@ def _run_one(spec, arm, K, record, args, reference, out, recorder=None, feedforw
 
 
 def _reference_from_args(spec, args):
-    from ..sim import Reference
+    from ..mujoco_loop import Reference
 
     start = args.start or spec.initial_angles_rad
     target = args.target or (start[0] + math.radians(30), start[1] + math.radians(30))

@@ -32,7 +32,7 @@ class Episode:
 
     def __init__(self, case, arm_spec_path, torque_budget_nm, fast=False):
         from ..evaluation.cases import case_setting
-        from ..sim import loop_signals
+        from ..mujoco_loop import loop_signals
 
         self.case = case
         spec, arm, reference, options = case_setting(case, arm_spec_path, fast)

@@ -33,10 +33,10 @@ def _controller(path):
 
 
 def case_run(controller_path, case: Case, arm_spec_path, fast=False):
-    """The :class:`flexsim.sim.ClosedLoopRun` of one case (its arm variant, controller, reference
+    """The :class:`flexsim.mujoco_loop.ClosedLoopRun` of one case (its arm variant, controller, reference
     and options)."""
     from ..controller_files import check_rate
-    from ..sim import ClosedLoopRun
+    from ..mujoco_loop import ClosedLoopRun
     from ..two_dof import TwoDof
 
     K, record = _controller(str(controller_path))
@@ -66,7 +66,7 @@ def _known_arm(spec_path, payload_kg):
 def case_setting(case: Case, arm_spec_path, fast=False):
     """What a case is, controller aside: (arm spec variant, its MuJoCo arm, reference, run options).
     The evaluation and the Gymnasium environment (:mod:`flexsim.envs`) build a case's run from this."""
-    from ..sim import Reference, RunOptions, TorqueDisturbance
+    from ..mujoco_loop import Reference, RunOptions, TorqueDisturbance
 
     spec, arm = _arm(str(arm_spec_path), case.payload_kg, case.e_factor, case.stiffness_damping_s,
                      case.hub_inertia_kg_m2, case.armature_factor, bool(fast))

@@ -22,7 +22,7 @@ def fast_path_error(controller, suite: Suite, ncases=3):
     (s), and ``agree``: whether every case has the same outcome (stable, settled, success) on both
     paths — the fast path is only a valid stand-in where it does."""
     from ..controller_files import controller_id
-    from ..sim import run_closed_loops
+    from ..mujoco_loop import run_closed_loops
     from .cases import case_run
     from .rows import _row_values
 

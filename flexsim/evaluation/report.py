@@ -197,7 +197,7 @@ def record_worst_cases(controllers, rows, suite: Suite, out_dir, fast=False):
     """Re-run each controller's worst case alone with shapes and write ``worst-<stem>.rrd``;
     returns {controller stem: (case id, path)}."""
     from ..record import record_run
-    from ..sim import run_closed_loops
+    from ..mujoco_loop import run_closed_loops
     from ..controller_files import controller_id
     from .cases import case_run
 

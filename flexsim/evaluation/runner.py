@@ -52,7 +52,7 @@ DEFAULT_BATCH = 16
 def run_cases(items, arm_spec_path, fast=False, nthread=1) -> list:
     """Cases ``items`` = [(controller path, :class:`Case`), …] in one lock-step batch on the
     nonlinear MuJoCo arm (and its linear twin): a result row (strict JSON) for each, in order."""
-    from ..sim import run_closed_loops
+    from ..mujoco_loop import run_closed_loops
 
     t0 = time.perf_counter()
     rows, runs, where = [None] * len(items), [], []
