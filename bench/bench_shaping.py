@@ -41,6 +41,10 @@ def main():
                     help="rigid: the rigid arm's inverse-dynamics torque of the (shaped) reference added")
     ap.add_argument("--profile", default="quintic", choices=["quintic", "septic"])
     ap.add_argument("--move-time", type=float, default=1.0)
+    ap.add_argument("--controller", default="controllers/robust.npz",
+                    help="its feedback (a two-degree-of-freedom file's rule is not applied: this bench shapes)")
+    ap.add_argument("--shaper-at", default="start", choices=["start", "target"],
+                    help="whose closed-loop modes the shaper cancels")
     args = ap.parse_args()
     if args.workspace:
         return workspace(args)
@@ -48,14 +52,15 @@ def main():
     design_spec = nominal if args.payload is None else arm_variant(nominal, args.payload, 1.0)
     run_spec = arm_variant(design_spec, design_spec.payload_mass_kg, args.e_factor)
     arm = MujocoArm.from_spec(run_spec)
-    K, _ = load_controller("controllers/robust.npz")
+    K, _ = load_controller(args.controller)
     print(f"| move | shaper | residual tip peak (mm) | added (s) | final joint error (rad) |  (E × {args.e_factor:g}"
           f"{'' if args.payload is None else f', payload {args.payload:g} kg'}, {args.profile} {args.move_time:g} s, "
           f"feedforward {args.feedforward})")
     print("|---|---|---|---|---|")
     for label, (a, b) in MOVES.items():
         base = Reference(tuple(map(math.radians, a)), tuple(map(math.radians, b)), args.profile, args.move_time)
-        modes = closed_loop_modes(design_spec, K, 1000.0, base.start_rad)[:args.modes]
+        at = base.start_rad if args.shaper_at == "start" else base.target_rad
+        modes = closed_loop_modes(design_spec, K, 1000.0, at)[:args.modes]
         for kind in args.shapers.split(","):
             ref = base if kind == "none" else ShapedReference(base, design_shaper(kind, modes))
             ff = RigidFeedforward(design_spec, ref) if args.feedforward == "rigid" else None
@@ -74,7 +79,7 @@ def workspace(args):
 
     spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
     arm = MujocoArm.from_spec(spec)
-    K, _ = load_controller("controllers/robust.npz")
+    K, _ = load_controller(args.controller)
     cases = [c for c in load_suite().cases if c.family == "workspace"]
     print(f"| shaper | worst residual tip peak (mm) over {len(cases)} workspace moves | worst added (s) |")
     print("|---|---|---|")
@@ -82,8 +87,9 @@ def workspace(args):
         worst, added = 0.0, 0.0
         for c in cases:
             base = Reference(tuple(c.start_rad), tuple(c.target_rad), c.profile, c.move_time_s)
+            at = base.start_rad if args.shaper_at == "start" else base.target_rad
             ref = base if kind == "none" else ShapedReference(
-                base, design_shaper(kind, closed_loop_modes(spec, K, 1000.0, base.start_rad)[:args.modes]))
+                base, design_shaper(kind, closed_loop_modes(spec, K, 1000.0, at)[:args.modes]))
             ff = RigidFeedforward(spec, ref) if args.feedforward == "rigid" else None
             r = run_closed_loops([ClosedLoopRun(spec, arm, K, ref, RunOptions(duration_s=ref.end_time_s + 1.0), ff)],
                                  linear_twin=False)[0]

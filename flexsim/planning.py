@@ -3,7 +3,9 @@ torque, as the linear closed loop on the FEM model says (the controller, its ref
 feedforward, the payload, the sample rate and delay), stays within the budget.
 
 For a time-scaled path the rigid torque falls as 1/T² and the loop's torque with it, so the peak is
-monotone in the move time T and a bisection finds the least T within the budget. The loop is
+monotone in the move time T and a bisection finds the least T within the budget. Joint velocity and
+acceleration budgets bound T from below in closed form (peak speed |Δθ|·s'max/T, acceleration
+|Δθ|·s''max/T²; a shaper's positive impulses only average the profile, never raise its peaks). The loop is
 linearized at the move's start, halfway and at its target (the largest peak of the three counts);
 along a large move the nonlinear arm's torques still differ somewhat, which ``margin`` (default
 0.9 of the budget) leaves room for; the MuJoCo run clips at the budget itself either way.
@@ -35,6 +37,8 @@ class PlannedMove:
         The linear loop's largest motor torque (feedback + feedforward) on that move.
     budget_nm : float
     iterations : int
+    limited_by : str
+        What set the move time: "torque", "velocity", "acceleration" or "shortest" (the least allowed).
     """
 
     reference: object
@@ -43,10 +47,11 @@ class PlannedMove:
     peak_torque_nm: float
     budget_nm: float
     iterations: int
+    limited_by: str = "torque"
 
     def to_dict(self):
         return {"move_time_s": self.move_time_s, "peak_torque_nm_linear": self.peak_torque_nm,
-                "budget_nm": self.budget_nm, "iterations": self.iterations,
+                "budget_nm": self.budget_nm, "iterations": self.iterations, "limited_by": self.limited_by,
                 "planned_on": "the linear sampled loop on the FEM at the move's start, halfway and target (its payload)"}
 
 
@@ -68,8 +73,33 @@ def _peak(spec, fems, Kd, reads_v_tip, start, target, T, profile, plan, K, rate_
     return peak, ref, ff
 
 
+#: Peaks of the unit rest-to-rest profiles s(τ), τ ∈ [0, 1]: (max s', max |s''|).
+PROFILE_PEAKS = {"quintic": (15.0 / 8.0, 10.0 / np.sqrt(3.0)), "septic": (35.0 / 16.0, 84.0 * np.sqrt(5.0) / 25.0)}
+
+
+def kinematic_move_time(start_rad, target_rad, profile="septic", velocity_limit_rad_s=None,
+                        acceleration_limit_rad_s2=None):
+    """(least move time in s, "velocity" | "acceleration" | None) of a time-scaled ``profile`` move
+    whose every joint stays within the velocity and acceleration limits (scalars or one per joint)."""
+    d = np.abs(np.asarray(target_rad, float) - np.asarray(start_rad, float))
+    sv, sa = PROFILE_PEAKS[profile]
+    best, which = 0.0, None
+    for name, limit, need in (("velocity", velocity_limit_rad_s, lambda v: float(np.max(d * sv / v))),
+                              ("acceleration", acceleration_limit_rad_s2, lambda a: float(np.sqrt(np.max(d * sa / a))))):
+        if limit is None:
+            continue
+        lim = np.broadcast_to(np.asarray(limit, float), (2,))
+        if not np.all(np.isfinite(lim) & (lim > 0)):
+            raise SpecError(f"{name} limit {limit!r}: must be finite and > 0 (one value, or one per joint)")
+        T = need(lim)
+        if T > best:
+            best, which = T, name
+    return best, which
+
+
 def plan_move(spec, K, start_rad, target_rad, budget_nm, rate_hz=1000.0, delay_samples=0, profile="septic",
-              two_dof=None, min_move_time_s=0.05, max_move_time_s=20.0, margin=0.9, settle_s=0.5, rtol=1e-3):
+              two_dof=None, min_move_time_s=0.05, max_move_time_s=20.0, margin=0.9, settle_s=0.5, rtol=1e-3,
+              velocity_limit_rad_s=None, acceleration_limit_rad_s2=None):
     """The fastest move from ``start_rad`` to ``target_rad`` within ``margin · budget_nm``.
 
     Parameters
@@ -95,6 +125,8 @@ def plan_move(spec, K, start_rad, target_rad, budget_nm, rate_hz=1000.0, delay_s
         Time simulated after the reference ends (the feedback's torque then).
     rtol : float
         Relative precision of the planned time.
+    velocity_limit_rad_s, acceleration_limit_rad_s2 : float or pair, optional
+        Joint speed and acceleration budgets (every joint, or one each).
 
     Returns
     -------
@@ -128,10 +160,13 @@ def plan_move(spec, K, start_rad, target_rad, budget_nm, rate_hz=1000.0, delay_s
         raise SpecError(f"no {profile} move from {start_rad} to {target_rad} rad within {budget_nm:g} N·m even in "
                         f"{max_move_time_s:g} s (the linear loop asks {peak_hi:.3g} N·m): the controller's own torque "
                         f"exceeds the budget; raise the budget")
-    lo, n = min_move_time_s, 1
+    T_kin, kin = kinematic_move_time(start_rad, target_rad, profile, velocity_limit_rad_s, acceleration_limit_rad_s2)
+    if T_kin > max_move_time_s:
+        raise SpecError(f"the {kin} limit asks a {T_kin:.3g} s move, longer than the {max_move_time_s:g} s searched")
+    lo, n = max(min_move_time_s, T_kin), 1
     peak_lo, ref_lo, ff_lo = _peak(*args, lo, *rest)
     if peak_lo <= limit:
-        return PlannedMove(ref_lo, ff_lo, lo, peak_lo, float(budget_nm), 2)
+        return PlannedMove(ref_lo, ff_lo, lo, peak_lo, float(budget_nm), 2, kin if T_kin > min_move_time_s else "shortest")
     best = (hi, peak_hi, ref, ff)
     while hi - lo > rtol * hi:
         mid = np.sqrt(lo * hi)                         # torque ~ 1/T²: bisect in log time

@@ -75,7 +75,8 @@ class TwoDof:
                                            "FEM of the arm it runs (its payload known) at the move's "
                                            f"{self.shaper_at}; the feedforward from that arm's rigid model"}
 
-    def plan(self, spec, K, reference, budget_nm, rate_hz, delay_samples=0, min_move_time_s=0.05):
+    def plan(self, spec, K, reference, budget_nm, rate_hz, delay_samples=0, min_move_time_s=0.05,
+             velocity_limit_rad_s=None, acceleration_limit_rad_s2=None):
         """The fastest septic move from ``reference``'s start to its target within ``budget_nm``,
         with this rule's shaping and feedforward (rigid feedforward if the rule has none):
         :func:`flexsim.planning.plan_move`."""
@@ -85,7 +86,8 @@ class TwoDof:
         from .planning import plan_move
 
         return plan_move(spec, K, reference.start_rad, reference.target_rad, budget_nm, rate_hz, delay_samples,
-                         "septic", self if self.active else None, min_move_time_s=min_move_time_s)
+                         "septic", self if self.active else None, min_move_time_s=min_move_time_s,
+                         velocity_limit_rad_s=velocity_limit_rad_s, acceleration_limit_rad_s2=acceleration_limit_rad_s2)
 
     def apply(self, spec, K, reference, rate_hz, delay_samples=0):
         """(reference, feedforward or None) for one move: ``reference`` shaped for the closed loop

@@ -175,7 +175,7 @@ def test_workspace_heat_map_and_its_cases(suite_file, tmp_path, capsys):
     out = tmp_path / "ws"
     assert main(["evaluate", "--controllers", PD, "--suite", str(suite_file), "--out", str(out), "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert str(out / "workspace.png") in data["figures"]
+    assert str(out / "workspace.png") in data["figures"] and str(out / "workspace_tip.png") in data["figures"]
     assert [r["case_id"] for r in data["rows"] if r["family"] == "ws"] == ["ws-000", "ws-001", "ws-002"]
 
 

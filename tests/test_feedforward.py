@@ -144,3 +144,28 @@ def test_a_path_shaper_cancels_the_modes_at_both_ends(motors):
     assert ref.added_s == pytest.approx(half_periods, rel=1e-9)
     for w, z in ends:                                    # no residual at either end's mode
         assert ref.shaper.residual(w, z) < 1e-9
+
+
+def test_velocity_and_acceleration_budgets_bound_the_planned_move_in_closed_form(motors, tmp_path, capsys):
+    from flexsim.planning import PROFILE_PEAKS, kinematic_move_time
+
+    # the unit profiles' peaks, against a dense grid of the references' own derivatives
+    for profile in ("quintic", "septic"):
+        _, v, a = Reference((0.0, 0.0), (1.0, 1.0), profile, 1.0).derivatives(np.linspace(0, 1, 200001))
+        assert PROFILE_PEAKS[profile] == pytest.approx((np.abs(v).max(), np.abs(a).max()), rel=1e-8)
+    T, which = kinematic_move_time((0.0, 0.0), (1.0, -0.5), "septic", 2.0, 5.0)
+    assert which == "acceleration" and T == pytest.approx(math.sqrt(84 * math.sqrt(5) / 25 / 5))
+    assert kinematic_move_time((0.0, 0.0), (1.0, -0.5), "septic", (2.0, 0.1))[0] == pytest.approx(0.5 * 2.1875 / 0.1)
+    # a loose torque budget and a speed limit: the limit sets the time, and the move reaches it
+    K, _ = load_controller(RECOMMENDED)
+    plan = plan_move(motors, K, (0.0, 0.0), (0.5, 0.5), 5.0, velocity_limit_rad_s=1.0)
+    assert plan.limited_by == "velocity" and plan.move_time_s == pytest.approx(0.5 * 2.1875)
+    _, v, _ = plan.reference.derivatives(np.linspace(0, plan.move_time_s, 20001))
+    assert np.abs(v).max() == pytest.approx(1.0, rel=1e-6)
+    with pytest.raises(SpecError, match="velocity limit"):
+        plan_move(motors, K, (0.0, 0.0), (0.5, 0.5), 5.0, velocity_limit_rad_s=-1.0)
+    # on the command line, a budget without a planned move is refused in one line
+    assert main(["run", "--controller", str(RECOMMENDED), "--velocity-limit", "60deg", "--out",
+                 str(tmp_path / "r.rrd")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--velocity-limit" in err and "--profile optimal" in err

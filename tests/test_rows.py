@@ -160,3 +160,20 @@ def test_the_report_counts_diverged_unsettled_and_not_run_apart():
     total = next(s for s in summary_rows([ok, slow, gone, refused]) if s["family"] is None)
     assert (total["success"], total["diverged"], total["unsettled"], total["not_run"]) == (1, 1, 1, 1)
     assert total["settling_median_s"] == 0.4 and total["settling_worst_s"] is None
+
+
+def test_the_report_table_gives_each_number_in_its_columns_unit():
+    import types
+
+    from flexsim.evaluation.report import report_markdown
+
+    ident = dict(controller="c", controller_name="c", controller_file="c.npz", family="x", fast=False)
+    row = CaseRow(**ident, case_id="x-0", stable=True, settled=True, within_limits=True, success=True,
+                  settling_after_move_s=0.4, final_error_rad=2e-5, residual_tip_m=2.5e-4, tip_peak_m=1.5e-3,
+                  reference_added_s=0.18, peak_torque_nm=0.03, energy_n2m2s=7e-4).to_dict()
+    md = report_markdown([row], types.SimpleNamespace(name="s", cases=[1]))
+    line = next(ln for ln in md.splitlines() if ln.startswith("| c | **all** |"))
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    # success, diverged, settling median and worst (s), final error (rad), residual tip and tip
+    # during the move (mm), shaping added (s), peak torque (N·m), energy
+    assert cells[2:] == ["1/1", "0", "0.4", "0.4", "2e-05", "0.25", "1.5", "0.18", "0.03", "0.0007"]

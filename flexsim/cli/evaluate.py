@@ -81,6 +81,8 @@ def _outputs(controllers, rows, suite, out, fast, args):
         files.append(out / "boxplots.png")
     if plot_workspace(rows, suite, out / "workspace.png"):
         files.append(out / "workspace.png")
+    if plot_workspace(rows, suite, out / "workspace_tip.png", metric="tip"):
+        files.append(out / "workspace_tip.png")
     worst = record_worst_cases(controllers, rows, suite, out, fast=args.fast)
     files += [Path(p) for _, p in worst.values()]
     text = report_markdown(rows, suite, fast=fast, files=[f.relative_to(out) for f in files])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import math
 import sys
 
@@ -121,6 +122,20 @@ def _cmd_run(args):
             recorder.cancel()           # a no-op once it has recorded
 
 
+def _rate_per_s(unit):
+    """An argparse type: a joint budget > 0 in rad per second (or per second²), or with a deg suffix."""
+    def parse(text):
+        t = text.strip()
+        try:
+            value = math.radians(float(t[:-3])) if t.endswith("deg") else float(t)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: not a number ({unit}, or e.g. 90deg)") from None
+        if not (math.isfinite(value) and value > 0):
+            raise argparse.ArgumentTypeError(f"{text!r}: must be finite and > 0 {unit}")
+        return value
+    return parse
+
+
 def _planned_reference(args, spec, K, record, reference, linear):
     """The move as it runs: shaped and fed forward by the controller's own rule (flags override),
     or planned within --torque-limit (--profile optimal); (reference, feedforward, planned)."""
@@ -134,12 +149,18 @@ def _planned_reference(args, spec, K, record, reference, linear):
     plan = TwoDof.from_record(record) if linear else TwoDof()          # the controller's own, if it has one
     plan = dataclasses.replace(plan, **{k: getattr(args, k) for k in ("shaper", "shaper_modes", "shaper_at",
                                                                         "feedforward") if getattr(args, k) is not None})
+    budgets = [f for f in ("velocity_limit", "acceleration_limit") if getattr(args, f, None) is not None]
     if args.profile != "optimal":
+        if budgets:
+            raise SpecError(f"--{budgets[0].replace('_', '-')} is a budget of a planned move: use it with --profile "
+                            f"optimal --torque-limit NM")
         return (*plan.apply(spec, K, reference, args.rate, args.delay_samples), None)
     if args.torque_limit is None:
         raise SpecError("--profile optimal: plans the fastest move within the motor budget; give it with "
                         "--torque-limit NM")
-    planned = plan.plan(spec, K, reference, args.torque_limit, args.rate, args.delay_samples, args.move_time_min)
+    planned = plan.plan(spec, K, reference, args.torque_limit, args.rate, args.delay_samples, args.move_time_min,
+                        velocity_limit_rad_s=getattr(args, "velocity_limit", None),
+                        acceleration_limit_rad_s2=getattr(args, "acceleration_limit", None))
     return planned.reference, planned.feedforward, planned
 
 
@@ -258,6 +279,10 @@ def _register_run(add):
     p.add_argument("--move-time", type=_move_time, default=1.0, metavar="T", help="move time in s (default 1)")
     p.add_argument("--move-time-min", type=_move_time, default=0.05, metavar="T",
                    help="--profile optimal: the shortest move the plan may choose, s (default 0.05)")
+    p.add_argument("--velocity-limit", type=_rate_per_s("rad/s"), default=None, metavar="W",
+                   help="--profile optimal: each joint's speed budget, rad/s (or e.g. 90deg)")
+    p.add_argument("--acceleration-limit", type=_rate_per_s("rad/s²"), default=None, metavar="A",
+                   help="--profile optimal: each joint's acceleration budget, rad/s² (or e.g. 500deg)")
     p.add_argument("--shaper", choices=["none", "zv", "zvd", "zvdd", "ei"], default=None,
                    help="shape the reference for the closed loop's rigid modes (the controller on the spec's FEM, "
                         "with its payload; default: the controller file's own two_dof rule, else none)")

@@ -115,10 +115,22 @@ def plot_boxes(rows, path):
     save_figure(fig, path)
 
 
-def plot_workspace(rows, suite: Suite, path):
+#: What a workspace heat map shows: row key, colour-bar label, scale to the shown unit, log colours,
+#: and whether a stable run that failed still shows its value (a residual tip does; a settling time
+#: does not exist then).
+WORKSPACE_METRICS = {"settling": ("settling_after_move_s", "settling time after the move (s)", 1.0, False, False),
+                     "tip": ("residual_tip_m", "residual tip vibration after the move (mm)", 1e3, True, True)}
+
+
+def plot_workspace(rows, suite: Suite, path, metric="settling"):
     """Heat map over the workspace: for each controller (a row of panels) and each workspace
-    family, settling time per start θ2 (columns) and move size (rows); ✗ = failed."""
+    family, ``metric`` ("settling": the settling time; "tip": the residual tip vibration) per start
+    θ2 (columns) and move size (rows); ✗ = diverged, pink = not settled or over the budget."""
+    from matplotlib.colors import LogNorm
+
     from ..plots import plt, save_figure
+
+    key, label, scale, log, every_stable = WORKSPACE_METRICS[metric]
 
     present = {c.family for c in suite.cases}
     fams = [f for f, kind in suite.kinds.items() if kind == "workspace" and f in present]
@@ -128,7 +140,9 @@ def plot_workspace(rows, suite: Suite, path):
     by = {(r["controller"], r["case_id"]): r for r in rows}
     fig, axes = plt.subplots(len(ctrls), len(fams), figsize=(6.5 * len(fams), 1.4 + 1.7 * len(ctrls)),
                              squeeze=False, layout="constrained")
-    vmax = max([r["settling_after_move_s"] for r in rows if r.get("settling_after_move_s") is not None] + [0.1])
+    values = [scale * r[key] for r in rows if r.get(key) is not None and r[key] > 0]
+    norm = (LogNorm(vmin=min(values + [1e-3]), vmax=max(values + [1e-2])) if log
+            else plt.Normalize(vmin=0, vmax=max(values + [0.1])))
     image = None
     for j, fam in enumerate(fams):
         cases = [c for c in suite.cases if c.family == fam]
@@ -147,13 +161,14 @@ def plot_workspace(rows, suite: Suite, path):
                 if r is None:
                     continue
                 a, b = sizes.index(_size_label(c)), th2.index(round(math.degrees(c.start_rad[1])))
-                if r["success"] and r.get("settling_after_move_s") is not None:
-                    grid[a, b] = r["settling_after_move_s"]
-                else:
+                shown = r.get(key) is not None and (r["success"] or (every_stable and r.get("stable")))
+                if shown:
+                    grid[a, b] = scale * r[key]
+                if not r["success"] and not shown:
                     why = ("✗" if not r.get("stable") else "limit" if not r.get("within_limits", True)
                            else "unsettled")
                     failed.append((a, b, why))
-            image = ax.imshow(grid, aspect="auto", cmap="viridis", vmin=0, vmax=vmax,
+            image = ax.imshow(grid, aspect="auto", cmap="viridis", norm=norm,
                               extent=(-0.5, len(th2) - 0.5, len(sizes) - 0.5, -0.5))
             for a, b, why in failed:
                 ax.add_patch(plt.Rectangle((b - 0.5, a - 0.5), 1, 1, color="#d62728" if why == "✗" else "#ff9896"))
@@ -164,8 +179,9 @@ def plot_workspace(rows, suite: Suite, path):
             ax.set_title(f"{ctrl} — {fam}", fontsize=9)
             if i == len(ctrls) - 1:
                 ax.set_xlabel("start θ2 (deg)")
-    fig.colorbar(image, ax=axes, label="settling time after the move (s)", shrink=0.8)
-    fig.suptitle("Workspace: settling time of each move (θ1 from 0°; θ2 moves towards the straight arm);\n"
+    fig.colorbar(image, ax=axes, label=label, shrink=0.8)
+    what = "settling time" if metric == "settling" else "residual tip vibration"
+    fig.suptitle(f"Workspace: {what} of each move (θ1 from 0°; θ2 moves towards the straight arm);\n"
                  "red ✗ diverged, pink: not settled or over the torque limit", fontsize=10)
     save_figure(fig, path)
     return True
