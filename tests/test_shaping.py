@@ -100,3 +100,21 @@ def test_shaping_cuts_the_residual_tip_on_mujoco(tmp_path, capsys):
     K, _ = load_controller("controllers/robust.npz")
     w, z = closed_loop_modes(spec, K, 1000.0, (0.0, 0.0))[0]
     assert ref["shaper"]["modes"] == [{"omega_rad_s": pytest.approx(w), "zeta": pytest.approx(z)}]
+
+
+def test_the_recommended_file_shapes_and_feeds_forward_by_its_own_rule(tmp_path, capsys):
+    """The recommended controller file as it is, 0 → (30°, 30°) in 1 s on MuJoCo: its own rule
+    (ZV at the move's target, rigid feedforward) leaves under 0.05 mm of tip vibration for at most
+    0.2 s more, the joints within the 0.01° band; the same file with its rule turned off leaves
+    over ten times that."""
+    import json
+
+    out = {}
+    for flags in ((), ("--shaper", "none", "--feedforward", "none")):
+        assert main(["run", "--controller", "controllers/recommended.npz", "--start", "0,0", "--target",
+                     "30deg,30deg", "--duration", "2.5", "--json", *flags, "--out", str(tmp_path / f"{len(flags)}.rrd")]) == 0
+        out[len(flags)] = json.loads(capsys.readouterr().out)
+    own, off = out[0], out[4]
+    assert own["reference"]["added_s"] <= 0.2 and own["tip"]["residual_peak_m"] < 5e-5
+    assert off["tip"]["residual_peak_m"] > 10 * own["tip"]["residual_peak_m"]
+    assert max(abs(m["steady_state_error_rad"]) for m in (own["theta1"], own["theta2"])) < 1.7e-4
