@@ -74,7 +74,8 @@ def _outputs(controllers, rows, suite, out, fast, args):
 
     from ..atomic import write_text_atomic
     from ..evaluation import report_markdown
-    from ..evaluation.report import plot_boxes, plot_workspace, record_worst_cases
+    from ..evaluation.report import plot_boxes, plot_workspace
+    from ..evaluation.runner import record_worst_cases
 
     files = []
     if plot_boxes(rows, out / "boxplots.png") is not False:

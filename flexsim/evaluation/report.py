@@ -1,12 +1,11 @@
-"""What an evaluation leaves behind, drawn from its finished rows: ``report.md`` (per controller
-and family), box plots per controller, a workspace heat map (PNG), and the ``.rrd`` of each
-controller's worst case, re-run alone with its shapes (the same numbers: a case does not depend on
-its batch). Nothing here runs inside a physics loop.
+"""What an evaluation leaves behind, drawn from its finished rows only: ``report.md`` (per
+controller and family), box plots per controller, workspace heat maps (PNG), and which case is each
+controller's worst (:func:`worst_case`; the runner re-runs it into a recording,
+:func:`flexsim.evaluation.runner.record_worst_cases`). Nothing here runs physics.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import statistics
 from pathlib import Path
@@ -15,7 +14,7 @@ import numpy as np
 
 from .suite import Suite
 
-__all__ = ["report_markdown", "plot_boxes", "plot_workspace", "worst_case", "record_worst_cases"]
+__all__ = ["report_markdown", "plot_boxes", "plot_workspace", "worst_case"]
 
 #: Box-plot panels: row key, label, scale to the plotted unit.
 _BOX_METRICS = (("settling_after_move_s", "settling time (s)", 1.0), ("final_error_rad", "final error (rad)", 1.0),
@@ -207,27 +206,3 @@ def worst_case(rows, controller):
         return (not r.get("stable", False), not r.get("within_limits", True), not r.get("settled", False),
                 fe if not r.get("settled", False) else (st if st is not None else 0.0))
     return max(sel, key=badness)
-
-
-def record_worst_cases(controllers, rows, suite: Suite, out_dir, fast=False):
-    """Re-run each controller's worst case alone with shapes and write ``worst-<stem>.rrd``;
-    returns {controller stem: (case id, path)}."""
-    from ..record import record_run
-    from ..mujoco_loop import run_closed_loops
-    from ..controller_files import controller_id
-    from .cases import case_run
-
-    written = {}
-    cases = {c.case_id: c for c in suite.cases}
-    for c in controllers:
-        name = controller_id(c)                          # a controller is its file, unique per evaluation
-        w = worst_case(rows, name)
-        if w is None or w["case_id"] not in cases:
-            continue
-        run = case_run(c, cases[w["case_id"]], suite.arm_spec, fast)
-        run = dataclasses.replace(run, options=dataclasses.replace(run.options, shape_every=5))
-        result = run_closed_loops([run])[0]
-        path = Path(out_dir) / f"worst-{name}.rrd"
-        record_run(result, path, title=f"flexsim evaluate worst {name} {w['case_id']}")
-        written[name] = (w["case_id"], str(path))
-    return written

@@ -346,3 +346,29 @@ def _check_controllers(paths):
             read_controller(p)                      # importable, a state space: else one line now
         elif not Path(p).is_file():
             raise SpecError(f"controller {p!r} not found")
+
+
+def record_worst_cases(controllers, rows, suite: Suite, out_dir, fast=False):
+    """Re-run each controller's worst case (:func:`~flexsim.evaluation.report.worst_case`) alone
+    with shapes and write ``worst-<stem>.rrd``; returns {controller stem: (case id, path)}. The
+    runner owns every physics run; the report only reads rows."""
+    import dataclasses
+
+    from ..mujoco_loop import run_closed_loops
+    from ..record import record_run
+    from .report import worst_case
+
+    written = {}
+    cases = {c.case_id: c for c in suite.cases}
+    for c in controllers:
+        name = controller_id(c)                          # a controller is its file, unique per evaluation
+        w = worst_case(rows, name)
+        if w is None or w["case_id"] not in cases:
+            continue
+        run = case_run(c, cases[w["case_id"]], suite.arm_spec, fast)
+        run = dataclasses.replace(run, options=dataclasses.replace(run.options, shape_every=5))
+        result = run_closed_loops([run])[0]
+        path = Path(out_dir) / f"worst-{name}.rrd"
+        record_run(result, path, title=f"flexsim evaluate worst {name} {w['case_id']}")
+        written[name] = (w["case_id"], str(path))
+    return written
