@@ -60,7 +60,9 @@ def test_recording_reads_back_channel_by_channel(tmp_path):
     line = np.stack([np.linspace(0, 0.3, 4), np.zeros(4)], axis=-1)          # a straight link along x
     shape = np.broadcast_to(np.stack([line, line + [0.3, 0.0]]), (k // 5, 2, 4, 2)).copy()
     rigid = np.broadcast_to(np.array([[[0, 0], [0.3, 0], [0.6, 0]]]), (k // 5, 1, 3, 2)).astype(float)
-    r = RunResult(t, theta + 0.01, theta, 1e-3 * np.sin(40 * t), tau, t[::5], shape, rigid, {}, {}, {}, True)
+    v_tip = 1e-3 * np.sin(40 * t)
+    twin = {"theta": theta * 0.9, "v_tip": 0.5 * v_tip, "torque": tau[:, ::-1].copy()}
+    r = RunResult(t, theta + 0.01, theta, v_tip, tau, t[::5], shape, rigid, twin, {}, {}, True)
     path = record_run(r, tmp_path / "r.rrd")
     got = {}
     for chunk in RrdReader(str(path)).stream().to_chunks():
@@ -75,6 +77,10 @@ def test_recording_reads_back_channel_by_channel(tmp_path):
     np.testing.assert_allclose(got["/signals/theta2/mujoco"][:, 0], theta[:, 1])
     np.testing.assert_allclose(got["/signals/theta1/reference"][:, 0], theta[:, 0] + 0.01)
     np.testing.assert_allclose(got["/signals/torque/mujoco"], tau)          # columns τ1, τ2 in order
+    np.testing.assert_allclose(got["/signals/v_tip/mujoco"][:, 0], 1e3 * v_tip)         # the panel is in mm
+    np.testing.assert_allclose(got["/signals/v_tip/linear"][:, 0], 1e3 * twin["v_tip"])
+    np.testing.assert_allclose(got["/signals/theta2/linear"][:, 0], twin["theta"][:, 1])
+    np.testing.assert_allclose(got["/signals/torque/linear"], twin["torque"])
 
 
 def test_synthesis_calls_its_verification_and_obeys_it(monkeypatch):
@@ -144,3 +150,23 @@ def test_recorded_arm_views_read_back_against_the_shapes(tmp_path):
     np.testing.assert_allclose(true, shape[0] * flip, atol=1e-6)
     np.testing.assert_allclose(magnified, magnify_deflection(shape, 20.0)[0] * flip, atol=1e-6)
     assert np.abs(magnified - true).max() > 10 * 2e-3 * 0.5                  # the magnification is there
+
+
+def test_the_magnified_view_in_closed_form():
+    """Each link's deflection w(x) from its root tangent, scaled; link 2 rides on link 1's
+    magnified tip: P = x·u1 + s·w1·n1, Q = p_tip + (s − 1)·w1(L)·n1 + y·u2 + s·w2·n2."""
+    from flexsim.record import magnify_deflection
+
+    def frame(angle):
+        return np.array([math.cos(angle), math.sin(angle)]), np.array([-math.sin(angle), math.cos(angle)])
+
+    x, w1 = np.array([0.0, 0.1, 0.2, 0.3]), np.array([0.0, 0.0, 1e-3, 3e-3])
+    y, w2 = np.array([0.0, 0.1, 0.2, 0.3]), np.array([0.0, 0.0, 2e-3, -5e-3])
+    (u1, n1), (u2, n2) = frame(0.4), frame(1.3)
+    p = x[:, None] * u1 + w1[:, None] * n1
+    q = p[-1] + y[:, None] * u2 + w2[:, None] * n2
+    shape = np.stack([p, q])[None]
+    for s in (1.0, 20.0, -3.0):
+        P = x[:, None] * u1 + s * w1[:, None] * n1
+        Q = p[-1] + (s - 1.0) * w1[-1] * n1 + y[:, None] * u2 + s * w2[:, None] * n2
+        np.testing.assert_allclose(magnify_deflection(shape, s)[0], np.stack([P, Q]), atol=1e-13)
