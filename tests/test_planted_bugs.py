@@ -170,3 +170,38 @@ def test_the_magnified_view_in_closed_form():
         P = x[:, None] * u1 + s * w1[:, None] * n1
         Q = p[-1] + (s - 1.0) * w1[-1] * n1 + y[:, None] * u2 + s * w2[:, None] * n2
         np.testing.assert_allclose(magnify_deflection(shape, s)[0], np.stack([P, Q]), atol=1e-13)
+
+
+def test_a_recording_frames_the_workspace_and_names_and_colours_every_series(tmp_path):
+    """Both arm views framed on the arm's whole reach (1.08 × its farthest rigid point, here 0.5 m),
+    every series named, and every overlaid channel of a panel in a colour of its own."""
+    from rerun.chunk import RrdReader
+
+    from flexsim.mujoco_loop import RunResult
+
+    k = 20
+    t = np.arange(k) * 1e-3
+    line = np.stack([np.linspace(0, 0.25, 4), np.zeros(4)], axis=-1)
+    shape = np.broadcast_to(np.stack([line, line + [0.25, 0.0]]), (k // 5, 2, 4, 2)).copy()
+    rigid = np.broadcast_to(np.array([[[0, 0], [0.25, 0], [0.5, 0]]]), (k // 5, 1, 3, 2)).astype(float)
+    twin = {"theta": np.zeros((k, 2)), "v_tip": np.zeros(k), "torque": np.zeros((k, 2))}
+    path = record_run(RunResult(t, np.zeros((k, 2)), np.zeros((k, 2)), np.zeros(k), np.zeros((k, 2)), t[::5],
+                                shape, rigid, twin, {}, {}, True), tmp_path / "r.rrd")
+    reader = RrdReader(str(path))
+    bounds = [b.column("VisualBounds2D:range").to_pylist()[0][0] for store in reader.blueprints()
+              for b in (c.to_record_batch() for c in reader.stream(store=store).to_chunks())
+              if "VisualBounds2D:range" in b.schema.names]
+    assert len(bounds) == 2
+    for b in bounds:
+        assert b["x_range"] == pytest.approx([-0.54, 0.54]) and b["y_range"] == pytest.approx([-0.54, 0.54])
+    series = {}
+    for c in reader.stream().to_chunks():
+        b = c.to_record_batch()
+        if c.is_static and "SeriesLines:names" in b.schema.names:
+            series[c.entity_path] = (b.column("SeriesLines:names").to_pylist()[0],
+                                     b.column("SeriesLines:colors").to_pylist()[0])
+    assert series["/signals/theta1/reference"][0] == ["reference"]
+    assert series["/signals/theta1/mujoco"][0] == ["MuJoCo"] and series["/signals/theta1/linear"][0] == ["linear FEM"]
+    for panel in ("theta1", "theta2", "v_tip", "torque"):
+        colours = [col for e, (_, cols) in series.items() if e.startswith(f"/signals/{panel}/") for col in cols]
+        assert len(colours) == len(set(colours)) >= 2, panel
