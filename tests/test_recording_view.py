@@ -26,7 +26,9 @@ def _free_port():
         return s.getsockname()[1]
 
 
-def _screenshot(url, out, wait_s, tmp):
+def _screenshot(url, out, wait_s, tmp, ready=None):
+    """A PNG of ``url`` after ``wait_s``; with ``ready`` (PNG bytes -> bool), the first screenshot
+    it accepts, polled every 2 s up to ``wait_s`` (the last one if none is)."""
     import websockets
 
     port = _free_port()
@@ -60,14 +62,35 @@ def _screenshot(url, out, wait_s, tmp):
                 await call("Emulation.setDeviceMetricsOverride", width=1600, height=1000, deviceScaleFactor=1,
                            mobile=False)
                 await call("Page.navigate", url=url)
-                await asyncio.sleep(wait_s)
-                shot = await call("Page.captureScreenshot", format="png")
-                out.write_bytes(base64.b64decode(shot["result"]["data"]))
+                waited, step = 0.0, (2.0 if ready else wait_s)
+                while True:
+                    await asyncio.sleep(step)
+                    waited += step
+                    shot = await call("Page.captureScreenshot", format="png")
+                    data = base64.b64decode(shot["result"]["data"])
+                    if ready is None or ready(data) or waited >= wait_s:
+                        out.write_bytes(data)
+                        return
 
         asyncio.run(run())
     finally:
         os.killpg(chrome.pid, signal.SIGKILL)
         chrome.wait()
+
+
+def _rgb(png_bytes):
+    import io
+
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(png_bytes)).convert("RGB")).astype(int)
+
+
+def _both_arm_views_drawn(img, colour):
+    """The arm's colour in both right-hand panels (true scale on top, magnified below)."""
+    h, w, _ = img.shape
+    right = np.all(np.abs(img - np.array(colour)) < 40, axis=-1)[:, w // 2:]
+    return right[: h // 2].sum() > 100 and right[h // 2:].sum() > 100
 
 
 @pytest.mark.slow
@@ -93,7 +116,8 @@ def test_demo_recording_shows_the_arm_in_the_web_viewer(tmp_path):
     try:
         time.sleep(3)
         png = tmp_path / "shot.png"
-        _screenshot(f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2Flocalhost%3A{grpc}%2Fproxy", png, 40, tmp_path)
+        _screenshot(f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2Flocalhost%3A{grpc}%2Fproxy", png, 40, tmp_path,
+                    ready=lambda data: _both_arm_views_drawn(_rgb(data), COLORS["mujoco"]))
     finally:
         os.killpg(viewer.pid, signal.SIGKILL)
         viewer.wait()
