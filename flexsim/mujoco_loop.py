@@ -34,25 +34,35 @@ __all__ = ["Reference", "RunOptions", "RunResult", "TorqueDisturbance", "ClosedL
 class Reference:
     """Joint references from ``start_rad`` to ``target_rad``: a step at t = 0 (as in the paper), a
     quintic rest-to-rest profile of ``move_time_s`` (zero velocity and acceleration at both ends),
-    or a septic one (zero jerk too). :class:`flexsim.shaping.ShapedReference` shapes any of them.
+    a septic one (zero jerk too), or a trapezoidal velocity (constant acceleration for
+    ``accel_fraction`` of the move, coast, the same deceleration: the minimum-time move under
+    velocity and acceleration bounds, :func:`flexsim.planning.time_optimal_reference`).
+    :class:`flexsim.shaping.ShapedReference` shapes any of them.
 
     Attributes
     ----------
     start_rad, target_rad : tuple of float
         (θ1, θ2), within ±π.
-    profile : {"quintic", "septic", "step"}
+    profile : {"quintic", "septic", "trapezoid", "step"}
     move_time_s : float
-        Duration of the quintic move.
+        Duration of the move.
+    accel_fraction : float
+        ``trapezoid`` only: the fraction of the move spent accelerating, in (0, 0.5] (0.5: a
+        triangular velocity).
     """
 
     start_rad: tuple
     target_rad: tuple
     profile: str = "quintic"
     move_time_s: float = 1.0
+    accel_fraction: float = 0.25
 
     def __post_init__(self):
-        if self.profile not in ("step", "quintic", "septic"):
-            raise SpecError(f"profile {self.profile!r}: must be 'step', 'quintic' or 'septic'")
+        if self.profile not in ("step", "quintic", "septic", "trapezoid"):
+            raise SpecError(f"profile {self.profile!r}: must be 'step', 'quintic', 'septic' or 'trapezoid'")
+        if self.profile == "trapezoid" and not 0.0 < self.accel_fraction <= 0.5:
+            raise SpecError(f"accel_fraction {self.accel_fraction!r}: the share of a trapezoidal move spent "
+                            f"accelerating, in (0, 0.5]")
         for name in ("start_rad", "target_rad"):
             v = getattr(self, name)
             if len(v) != 2 or not all(np.isfinite(v)) or any(abs(x) > np.pi for x in v):
@@ -78,6 +88,11 @@ class Reference:
         if self.profile == "quintic":
             ds = (30 * x**2 - 60 * x**3 + 30 * x**4) / T
             dds = (60 * x - 180 * x**2 + 120 * x**3) / T**2
+        elif self.profile == "trapezoid":
+            f = self.accel_fraction
+            k = 1.0 / (f * (1 - f))
+            ds = np.where(x < f, k * x, np.where(x > 1 - f, k * (1 - x), 1.0 / (1 - f))) / T
+            dds = np.where(x < f, k, np.where(x > 1 - f, -k, 0.0)) / T**2
         else:
             ds = (140 * x**3 - 420 * x**4 + 420 * x**5 - 140 * x**6) / T
             dds = (420 * x**2 - 1680 * x**3 + 2100 * x**4 - 840 * x**5) / T**2
@@ -92,6 +107,10 @@ class Reference:
         elif self.profile == "quintic":
             x = np.clip(t / self.move_time_s, 0.0, 1.0)
             s = x**3 * (10 - 15 * x + 6 * x**2)
+        elif self.profile == "trapezoid":
+            x, f = np.clip(t / self.move_time_s, 0.0, 1.0), self.accel_fraction
+            k = 0.5 / (f * (1 - f))
+            s = np.where(x < f, k * x**2, np.where(x > 1 - f, 1 - k * (1 - x)**2, (x - f / 2) / (1 - f)))
         else:                       # septic: zero velocity, acceleration and jerk at both ends
             x = np.clip(t / self.move_time_s, 0.0, 1.0)
             s = x**4 * (35 - 84 * x + 70 * x**2 - 20 * x**3)

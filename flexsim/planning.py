@@ -19,7 +19,7 @@ import numpy as np
 
 from .errors import SpecError
 
-__all__ = ["PlannedMove", "plan_move"]
+__all__ = ["PlannedMove", "plan_move", "kinematic_move_time", "time_optimal_reference"]
 
 
 @dataclass(frozen=True)
@@ -97,6 +97,36 @@ def kinematic_move_time(start_rad, target_rad, profile="septic", velocity_limit_
     return best, which
 
 
+def time_optimal_reference(start_rad, target_rad, velocity_limit_rad_s, acceleration_limit_rad_s2):
+    """The minimum-time rest-to-rest move under joint velocity and acceleration bounds (scalars or
+    one per joint), both joints on one path: a trapezoidal velocity (bang-coast-bang acceleration).
+
+    With D_v = max |Δθ|/v and D_a = max |Δθ|/a over the joints, a trapezoid accelerating for a
+    fraction f of T needs T ≥ D_v/(1 − f) and T² ≥ D_a/(f(1 − f)); the least T has both equal,
+    f = D_a/(D_v² + D_a), T = D_v/(1 − f) = D_v + D_a/D_v; where that f exceeds 1/2 the move is
+    triangular, T = 2√D_a.
+
+    Returns
+    -------
+    Reference
+        ``profile="trapezoid"``, its ``move_time_s`` and ``accel_fraction``.
+    """
+    from .mujoco_loop import Reference
+
+    d = np.abs(np.asarray(target_rad, float) - np.asarray(start_rad, float))
+    limits = []
+    for name, limit in (("velocity", velocity_limit_rad_s), ("acceleration", acceleration_limit_rad_s2)):
+        lim = np.broadcast_to(np.asarray(limit, float), (2,))
+        if not np.all(np.isfinite(lim) & (lim > 0)):
+            raise SpecError(f"{name} limit {limit!r}: must be finite and > 0 (one value, or one per joint)")
+        limits.append(lim)
+    Dv, Da = float(np.max(d / limits[0])), float(np.max(d / limits[1]))
+    if Da == 0.0:
+        raise SpecError(f"start {tuple(start_rad)} and target {tuple(target_rad)}: the same, no move to plan")
+    f = Da / (Dv * Dv + Da)
+    if f >= 0.5:
+        return Reference(tuple(start_rad), tuple(target_rad), "trapezoid", 2.0 * float(np.sqrt(Da)), 0.5)
+    return Reference(tuple(start_rad), tuple(target_rad), "trapezoid", Dv / (1.0 - f), f)
 def plan_move(spec, K, start_rad, target_rad, budget_nm, rate_hz=1000.0, delay_samples=0, profile="septic",
               two_dof=None, min_move_time_s=0.05, max_move_time_s=20.0, margin=0.9, settle_s=0.5, rtol=1e-3,
               velocity_limit_rad_s=None, acceleration_limit_rad_s2=None):

@@ -169,3 +169,29 @@ def test_velocity_and_acceleration_budgets_bound_the_planned_move_in_closed_form
                  str(tmp_path / "r.rrd")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--velocity-limit" in err and "--profile optimal" in err
+
+
+def test_the_time_optimal_move_is_bang_coast_bang_at_its_limits(tmp_path, capsys):
+    from flexsim.planning import time_optimal_reference
+
+    # Δ = 1 rad at v = 2 rad/s, a = 5 rad/s²: T = Δ/v + v/a = 0.9 s, accelerating for 0.4 s
+    r = time_optimal_reference((0.0, 0.0), (1.0, -0.5), 2.0, 5.0)
+    assert r.profile == "trapezoid" and r.move_time_s == pytest.approx(0.9) and r.accel_fraction == pytest.approx(0.4 / 0.9)
+    t = np.linspace(0.0, r.move_time_s, 90001)
+    pos, vel, acc = r.derivatives(t)
+    assert np.abs(vel[:, 0]).max() == pytest.approx(2.0) and np.abs(acc[:, 0]).max() == pytest.approx(5.0)
+    np.testing.assert_allclose(pos[-1], (1.0, -0.5), atol=1e-12)
+    np.testing.assert_allclose(np.gradient(pos[:, 0], t)[1:-1], vel[1:-1, 0], atol=2e-4)      # its own derivative
+    # too short for the top speed: triangular, T = 2√(Δ/a)
+    tri = time_optimal_reference((0.0, 0.0), (0.1, 0.05), 2.0, 5.0)
+    assert tri.accel_fraction == 0.5 and tri.move_time_s == pytest.approx(2 * math.sqrt(0.1 / 5.0))
+    with pytest.raises(SpecError, match="accel_fraction"):
+        Reference((0.0, 0.0), (1.0, 1.0), "trapezoid", 1.0, 0.7)
+    # flexsim run: both budgets or a one-line refusal; the move ends when the closed form says
+    assert main(["run", "--controller", str(RECOMMENDED), "--profile", "time-optimal", "--velocity-limit", "60deg",
+                 "--out", str(tmp_path / "x.rrd")]) == 2
+    assert "--acceleration-limit" in capsys.readouterr().err
+    assert main(["run", "--controller", str(RECOMMENDED), "--start", "0,0", "--target", "30deg,30deg", "--profile",
+                 "time-optimal", "--velocity-limit", "60deg", "--acceleration-limit", "200deg", "--shaper", "none",
+                 "--feedforward", "none", "--duration", "1.2", "--json", "--out", str(tmp_path / "t.rrd")]) == 0
+    assert json.loads(capsys.readouterr().out)["reference"]["end_s"] == pytest.approx(30 / 60 + 60 / 200)

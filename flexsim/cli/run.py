@@ -106,6 +106,13 @@ def _reference_from_args(spec, args):
 
     start = args.start or spec.initial_angles_rad
     target = args.target or (start[0] + math.radians(30), start[1] + math.radians(30))
+    if args.profile == "time-optimal":
+        from ..planning import time_optimal_reference
+
+        if getattr(args, "velocity_limit", None) is None or getattr(args, "acceleration_limit", None) is None:
+            raise SpecError("--profile time-optimal: the minimum-time move within joint speed and acceleration "
+                            "budgets; give both --velocity-limit W and --acceleration-limit A")
+        return time_optimal_reference(tuple(start), tuple(target), args.velocity_limit, args.acceleration_limit)
     profile = "septic" if args.profile == "optimal" else args.profile      # optimal: planned in _planned
     return Reference(tuple(start), tuple(target), profile, args.move_time)
 
@@ -151,9 +158,9 @@ def _planned_reference(args, spec, K, record, reference, linear):
                                                                         "feedforward") if getattr(args, k) is not None})
     budgets = [f for f in ("velocity_limit", "acceleration_limit") if getattr(args, f, None) is not None]
     if args.profile != "optimal":
-        if budgets:
+        if budgets and args.profile != "time-optimal":
             raise SpecError(f"--{budgets[0].replace('_', '-')} is a budget of a planned move: use it with --profile "
-                            f"optimal --torque-limit NM")
+                            f"optimal --torque-limit NM, or --profile time-optimal")
         return (*plan.apply(spec, K, reference, args.rate, args.delay_samples), None)
     if args.torque_limit is None:
         raise SpecError("--profile optimal: plans the fastest move within the motor budget; give it with "
@@ -273,16 +280,18 @@ def _register_run(add):
                         "a flexsim ControlLaw or a function f(t_s, measured) -> torques)")
     p.add_argument("--start", type=_angles, metavar="A,B", help="start angles (default: spec's initial angles)")
     p.add_argument("--target", type=_angles, metavar="A,B", help="target angles, rad or deg suffix (default start + 30deg each)")
-    p.add_argument("--profile", choices=["step", "quintic", "septic", "optimal"], default="quintic",
+    p.add_argument("--profile", choices=["step", "quintic", "septic", "optimal", "time-optimal"], default="quintic",
                    help="reference (default quintic; septic: zero jerk at both ends too; optimal: the fastest septic "
-                        "move the linear loop keeps within --torque-limit, planned with the controller's feedforward)")
+                        "move the linear loop keeps within --torque-limit, planned with the controller's feedforward; "
+                        "time-optimal: the minimum-time move within --velocity-limit and --acceleration-limit, a "
+                        "trapezoidal velocity)")
     p.add_argument("--move-time", type=_move_time, default=1.0, metavar="T", help="move time in s (default 1)")
     p.add_argument("--move-time-min", type=_move_time, default=0.05, metavar="T",
                    help="--profile optimal: the shortest move the plan may choose, s (default 0.05)")
     p.add_argument("--velocity-limit", type=_rate_per_s("rad/s"), default=None, metavar="W",
-                   help="--profile optimal: each joint's speed budget, rad/s (or e.g. 90deg)")
+                   help="--profile optimal or time-optimal: each joint's speed budget, rad/s (or e.g. 90deg)")
     p.add_argument("--acceleration-limit", type=_rate_per_s("rad/s²"), default=None, metavar="A",
-                   help="--profile optimal: each joint's acceleration budget, rad/s² (or e.g. 500deg)")
+                   help="--profile optimal or time-optimal: each joint's acceleration budget, rad/s² (or e.g. 500deg)")
     p.add_argument("--shaper", choices=["none", "zv", "zvd", "zvdd", "ei"], default=None,
                    help="shape the reference for the closed loop's rigid modes (the controller on the spec's FEM, "
                         "with its payload; default: the controller file's own two_dof rule, else none)")
