@@ -173,3 +173,28 @@ def test_robust_synthesis_options_are_refused_in_one_line(tmp_path, capsys, argv
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and all(w in err for w in words), err
     assert not (tmp_path / "x.npz").exists()
+
+
+def test_collocated_structure_options_realize_their_transfer_functions():
+    """The rolled-off tip term is k·p·s/(s + p)·q²/(s + q)² from v_tip to each joint (no feedthrough),
+    and low-pass terms add k/(s/b + 1) to each joint's stiffness, every one positive real."""
+    rng = np.random.default_rng(3)
+    st = CollocatedStructure(2, tip_feedback=True, tip_rolloff_rad_s=40.0, lowpass_terms=1)
+    x = st.initial(rng)
+    K = st.controller(x)
+    (k1, k2), (p1, p2) = st.tip_terms(x)
+    assert p1 <= 40.0 and p2 <= 40.0
+    g = st.gains(x)
+    for w in (0.3, 3.0, 30.0, 300.0):
+        s = 1j * w
+        H = K(s)
+        for j, (k, p) in enumerate(((k1, p1), (k2, p2))):
+            assert H[j, 2] == pytest.approx(k * p * s / (s + p) * 40.0**2 / (s + 40.0) ** 2, rel=1e-9)
+        for j, joint in enumerate((g.shoulder, g.elbow)):
+            expect = joint.kp_nm_rad + sum(kd * s / (s / pd + 1) for kd, pd in zip(joint.derivative_nms_rad,
+                                                                                 joint.poles_rad_s))
+            expect += sum(kl / (s / b + 1) for kl, b in zip(joint.lowpass_nm_rad, joint.lowpass_poles_rad_s))
+            assert H[j, j] == pytest.approx(expect, rel=1e-9) and len(joint.lowpass_nm_rad) == 1
+    assert np.abs(np.asarray(K.D)[:, 2]).max() == 0.0
+    with pytest.raises(Exception, match="tip_rolloff_rad_s"):
+        CollocatedStructure(2, tip_rolloff_rad_s=40.0)                 # needs the tip term
