@@ -77,6 +77,14 @@ def _peak(spec, fems, Kd, reads_v_tip, start, target, T, profile, plan, K, rate_
 PROFILE_PEAKS = {"quintic": (15.0 / 8.0, 10.0 / np.sqrt(3.0)), "septic": (35.0 / 16.0, 84.0 * np.sqrt(5.0) / 25.0)}
 
 
+def _joint_limit(name, limit):
+    """A joint budget as one value per joint, finite and > 0 (else a one-line SpecError)."""
+    lim = np.broadcast_to(np.asarray(limit, float), (2,))
+    if not np.all(np.isfinite(lim) & (lim > 0)):
+        raise SpecError(f"{name} limit {limit!r}: must be finite and > 0 (one value, or one per joint)")
+    return lim
+
+
 def kinematic_move_time(start_rad, target_rad, profile="septic", velocity_limit_rad_s=None,
                         acceleration_limit_rad_s2=None):
     """(least move time in s, "velocity" | "acceleration" | None) of a time-scaled ``profile`` move
@@ -88,10 +96,7 @@ def kinematic_move_time(start_rad, target_rad, profile="septic", velocity_limit_
                               ("acceleration", acceleration_limit_rad_s2, lambda a: float(np.sqrt(np.max(d * sa / a))))):
         if limit is None:
             continue
-        lim = np.broadcast_to(np.asarray(limit, float), (2,))
-        if not np.all(np.isfinite(lim) & (lim > 0)):
-            raise SpecError(f"{name} limit {limit!r}: must be finite and > 0 (one value, or one per joint)")
-        T = need(lim)
+        T = need(_joint_limit(name, limit))
         if T > best:
             best, which = T, name
     return best, which
@@ -114,12 +119,7 @@ def time_optimal_reference(start_rad, target_rad, velocity_limit_rad_s, accelera
     from .mujoco_loop import Reference
 
     d = np.abs(np.asarray(target_rad, float) - np.asarray(start_rad, float))
-    limits = []
-    for name, limit in (("velocity", velocity_limit_rad_s), ("acceleration", acceleration_limit_rad_s2)):
-        lim = np.broadcast_to(np.asarray(limit, float), (2,))
-        if not np.all(np.isfinite(lim) & (lim > 0)):
-            raise SpecError(f"{name} limit {limit!r}: must be finite and > 0 (one value, or one per joint)")
-        limits.append(lim)
+    limits = [_joint_limit("velocity", velocity_limit_rad_s), _joint_limit("acceleration", acceleration_limit_rad_s2)]
     Dv, Da = float(np.max(d / limits[0])), float(np.max(d / limits[1]))
     if Da == 0.0:
         raise SpecError(f"start {tuple(start_rad)} and target {tuple(target_rad)}: the same, no move to plan")
