@@ -222,6 +222,8 @@ def synthesize_lqg(spec, rate_hz=1000.0, delay_samples=1, measure_v_tip=True, we
     Returns
     -------
     ArmDesign
+        The controller (continuous, inverse Tustin at the rate) and its record: the regulator's and
+        the estimator's poles and the grid coverage.
 
     Raises
     ------

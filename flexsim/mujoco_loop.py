@@ -124,8 +124,9 @@ class RunOptions:
     Attributes
     ----------
     duration_s : float
+        Simulated time of the run (s), from the first sample.
     rate_hz : float
-        Controller sample rate.
+        Controller sample rate (Hz).
     noise_std_rad : float
         Encoder noise (standard deviation per sample) on both joints.
     seed : int

@@ -313,6 +313,7 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
     Returns
     -------
     ArmDesign
+        The controller and its record: each round's worst point, the grid and spread checks.
 
     Raises
     ------

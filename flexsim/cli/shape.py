@@ -7,6 +7,22 @@ from ..errors import SpecError
 from ._common import _path, _positive_int
 
 
+def register(add):
+    """Add ``shape``: ``add(name, help)`` returns a subparser."""
+    p = add("shape", "Make a two-degree-of-freedom controller: a copy of a controller file that shapes its "
+                     "reference and feeds forward (run, evaluate and the linear twin apply it).")
+    p.add_argument("--controller", type=_path, required=True, metavar="FILE.npz",
+                   help="the feedback controller file")
+    p.add_argument("--shaper", choices=["none", "zv", "zvd", "zvdd", "ei"], default="zv")
+    p.add_argument("--shaper-modes", type=_positive_int, default=1, metavar="N",
+                   help="the N slowest closed-loop modes (default 1)")
+    p.add_argument("--shaper-at", choices=["start", "target", "path"], default="start",
+                   help="whose closed-loop modes: the move's start, its target, or both (path)")
+    p.add_argument("--feedforward", choices=["none", "rigid"], default="rigid")
+    p.add_argument("--out", type=_path, required=True, metavar="FILE.npz")
+    p.set_defaults(func=_cmd_shape)
+
+
 def _cmd_shape(args):
     from pathlib import Path
 
@@ -32,18 +48,3 @@ def _cmd_shape(args):
     print(f"{out}: {record.get('name')} with its reference shaped ({plan.shaper}, {plan.shaper_modes} mode(s) at the "
           f"move's {plan.shaper_at}) and {plan.feedforward} feedforward, designed per move")
     return 0
-
-
-def register(add):
-    """Add ``shape``: ``add(name, help)`` returns a subparser."""
-    p = add("shape", "Make a two-degree-of-freedom controller: a copy of a controller file that shapes its "
-                     "reference and feeds forward (run, evaluate and the linear twin apply it).")
-    p.add_argument("--controller", required=True, metavar="F", help="the feedback controller file (.npz)")
-    p.add_argument("--shaper", choices=["none", "zv", "zvd", "zvdd", "ei"], default="zv")
-    p.add_argument("--shaper-modes", type=_positive_int, default=1, metavar="N",
-                   help="the N slowest closed-loop modes (default 1)")
-    p.add_argument("--shaper-at", choices=["start", "target", "path"], default="start",
-                   help="whose closed-loop modes: the move's start, its target, or both (path)")
-    p.add_argument("--feedforward", choices=["none", "rigid"], default="rigid")
-    p.add_argument("--out", type=_path, required=True, metavar="FILE.npz")
-    p.set_defaults(func=_cmd_shape)

@@ -12,7 +12,9 @@ import functools
 import mujoco
 import numpy as np
 
-__all__ = ["Episode", "OBSERVATION", "REWARD_WEIGHTS", "reward_terms"]
+from ..errors import SpecError
+
+__all__ = ["Episode", "OBSERVATION", "REWARD_WEIGHTS", "reset_option", "reward_terms"]
 
 #: The observation vector: name → unit.
 OBSERVATION = {"theta1": "rad", "theta2": "rad", "theta1_dot": "rad/s", "theta2_dot": "rad/s", "v_tip": "m",
@@ -99,3 +101,11 @@ def reward_terms(ep, theta, torque, weights):
     return {"tracking": -ep.dt * weights["tracking"] * float(e1 * e1 + e2 * e2),
             "vibration": -ep.dt * weights["vibration"] * ep.v_meas * ep.v_meas,
             "effort": -ep.dt * weights["effort"] * float(torque[0] ** 2 + torque[1] ** 2)}
+
+
+def reset_option(options, name):
+    """The one option ``reset(options=...)`` takes, or None; any other key is a :class:`SpecError`."""
+    others = sorted(set(options or {}) - {name})
+    if others:
+        raise SpecError(f"reset options {others!r}: the only option is {name!r}")
+    return (options or {}).get(name)

@@ -10,7 +10,7 @@ from gymnasium import spaces
 from ..errors import SpecError
 from ..lockstep import sample_step
 from ..mujoco_arm import diverged
-from .episode import Episode, OBSERVATION, REWARD_WEIGHTS, reward_terms
+from .episode import Episode, OBSERVATION, REWARD_WEIGHTS, reset_option, reward_terms
 
 __all__ = ["FlexibleArmEnv"]
 
@@ -129,11 +129,7 @@ class FlexibleArmEnv(gym.Env):
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
-        options = dict(options or {})
-        case = options.pop("case", None)
-        if options:
-            raise SpecError(f"reset options {sorted(options)!r}: the only option is 'case'")
-        case = self._case(case)
+        case = self._case(reset_option(options, "case"))
         self.episode = Episode(case, self.suite.arm_spec, self.torque_budget_nm, self.fast)
         return self.episode.observation(), self.episode.info()
 

@@ -13,7 +13,7 @@ from .._lockstep_batch import _CONTROL, _STATE
 from ..errors import SpecError
 from ..lockstep import size_signature
 from ..mujoco_arm import diverged
-from .episode import Episode, OBSERVATION, reward_terms
+from .episode import Episode, OBSERVATION, reset_option, reward_terms
 from .flexible_arm import FlexibleArmEnv
 
 __all__ = ["FlexibleArmVectorEnv"]
@@ -96,10 +96,7 @@ class FlexibleArmVectorEnv(VectorEnv):
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
-        options = dict(options or {})
-        cases = options.pop("cases", None)
-        if options:
-            raise SpecError(f"reset options {sorted(options)!r}: the only option is 'cases'")
+        cases = reset_option(options, "cases")
         if cases is not None and len(cases) != self.num_envs:
             raise SpecError(f"reset options cases: {len(cases)} cases for {self.num_envs} arms; give one per arm")
         states = {}

@@ -62,22 +62,26 @@ class CaseRow:
     fast: bool
     case_key: str | None = None
     error: str | None = None
+    # outcome: success is stable and settled and within limits
     stable: bool = False
     diverged: bool = False
     diverged_at_s: float | None = None
     success: bool = False
     settled: bool = False
-    within_limits: bool = False
+    # times (s): settling after the move's end; the reference the controller followed (shaping adds time)
     settling_after_move_s: float | None = None
-    time_at_limit_s: float | None = None
+    reference_end_s: float | None = None
+    reference_added_s: float | None = None
+    # errors at the end of the run (rad) and the tip's motion (m)
     final_error_rad: float | None = None
     linear_final_error_rad: float | None = None
     residual_tip_m: float | None = None
     tip_peak_m: float | None = None
+    # the torque budget and the effort
+    time_at_limit_s: float | None = None
+    within_limits: bool = False
     peak_torque_nm: float | None = None
     energy_n2m2s: float | None = None
-    reference_end_s: float | None = None
-    reference_added_s: float | None = None
     feedforward: bool | None = None
     wall_s: float | None = None
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import control
@@ -86,6 +87,8 @@ class StructuredOptions:
         others seeded random perturbations of it).
     seed : int
         Seed of the random starts.
+    progress : callable or None
+        Called with one line of text per round.
     max_iterations : int
         SLSQP iterations per round.
     rounds : int
@@ -102,12 +105,11 @@ class StructuredOptions:
         Worst poles per pole constraint handed to the SQP model, each with its gradient.
     stabilize_iterations : int
         SLSQP iterations of the first phase (reaching the pole region).
-    progress : callable or None
-        Called with one line of text per round.
     """
 
     starts: int = 3
     seed: int = 0
+    progress: Callable[[str], None] | None = None
     max_iterations: int = 150
     rounds: int = 6
     grid_points: int = 240
@@ -116,7 +118,6 @@ class StructuredOptions:
     stability_margin: float = 1e-7
     pole_bundle: int = 3
     stabilize_iterations: int = 400
-    progress: object = None
 
 
 @dataclass(frozen=True)
