@@ -185,6 +185,8 @@ def test_nonsense_is_warned_about(tmp_path, capsys):
     ["synth", "--method", "pd", "--out", "{tmp}/pd.npz"],
     ["modes", "--plot", "{tmp}/m.png"],
     ["evaluate", "--controllers", "controllers/pd.npz", "--suite", "{tmp}/s.toml", "--out", "{tmp}/ev"],
+    ["paper", "--duration", "0.2", "--out", "{tmp}/paper"],
+    ["compare", "--duration", "0.1", "--segments", "4", "--elements", "4", "--out", "{tmp}/compare"],
 ])
 def test_a_full_disk_is_one_line_and_leaves_nothing(argv, tmp_path, capsys, monkeypatch):
     """ENOSPC while a file is written: one line naming the file, exit 2, no temporary left."""

@@ -132,3 +132,57 @@ def test_linear_arm_depends_on_cos_theta2_only(motors):
         a = np.sort_complex(np.linalg.eigvals(loop_matrices(arm_fem(motors, (0.3, th2)).state_space(), K, RATE)))
         b = np.sort_complex(np.linalg.eigvals(loop_matrices(arm_fem(motors, (1.1, -th2)).state_space(), K, RATE)))
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
+
+
+def test_each_grid_point_is_the_arm_variant_built_by_hand(motors):
+    """Every point of the grid against the loop of that one arm, built here field by field (payload
+    mass replaced, both links' E scaled, nothing else changed), continuous and sampled with a delay."""
+    import dataclasses
+
+    K, _ = pd_controller()
+    grid = GridSpec(theta2_rad=(0.0, math.radians(75)), payload_kg=(0.0, 0.2), e_factor=(0.8, 1.2))
+    rep = robustness_grid(motors, K, grid, rate_hz=RATE, delay_samples=1)
+    assert len(rep.points) == 8
+    seen = set()
+    for p in rep.points:
+        links = {n: dataclasses.replace(getattr(motors, n),
+                                        youngs_modulus_pa=getattr(motors, n).youngs_modulus_pa * p["e_factor"])
+                 for n in ("link1", "link2")}
+        arm = dataclasses.replace(motors, payload_mass_kg=p["payload_kg"], **links)
+        fem = arm_fem(arm, (grid.theta1_rad, p["theta2_rad"]))
+        for which, rate, delay in (("continuous", None, 0), ("sampled", RATE, 1)):
+            direct = analyze_loop(arm, K, rate, fem=fem, delay_samples=delay)
+            got = p[which]
+            assert got.max_pole_real == pytest.approx(direct.max_pole_real, rel=1e-9, abs=1e-12)
+            np.testing.assert_allclose(got.zeta_flex, direct.zeta_flex, rtol=1e-9)
+            np.testing.assert_allclose(got.omega_flex_rad_s, direct.omega_flex_rad_s, rtol=1e-9)
+        seen.add(round(p["continuous"].omega_flex_rad_s[0], 6))
+    # θ2, payload and stiffness each move mode 1: eight points, eight frequencies
+    assert len(seen) == 8
+
+
+def test_each_mode_takes_its_own_nearest_pole():
+    """Modes 1 and 2 at 200 and 230 rad/s; closed-loop poles at 205 and 300 rad/s: mode 1 takes
+    205, mode 2 may not take it too and takes 300. And on modes far apart (10, 1000 rad/s) each
+    takes the pole near it, whatever order the eigenvalues come in."""
+    from flexsim.loop_analysis import analyze_loop_matrix
+
+    def loop(*poles):
+        blocks = [np.array([[p.real, p.imag], [-p.imag, p.real]]) for p in poles]
+        return scipy_block_diag(*blocks)
+
+    def pole(w, zeta):
+        return complex(-zeta * w, w * math.sqrt(1 - zeta**2))
+
+    a = analyze_loop_matrix(loop(pole(300, 0.05), pole(205, 0.02)), [200.0, 230.0], None)
+    np.testing.assert_allclose(a.omega_flex_rad_s, [205.0, 300.0], rtol=1e-12)
+    np.testing.assert_allclose(a.zeta_flex, [0.02, 0.05], rtol=1e-9)
+    far = analyze_loop_matrix(loop(pole(1000, 0.3), pole(10, 0.1), pole(990, 0.01)), [10.0, 1000.0], None)
+    np.testing.assert_allclose(far.omega_flex_rad_s, [10.0, 1000.0], rtol=1e-12)
+    np.testing.assert_allclose(far.zeta_flex, [0.1, 0.3], rtol=1e-9)
+
+
+def scipy_block_diag(*blocks):
+    import scipy.linalg
+
+    return scipy.linalg.block_diag(*blocks)

@@ -1,0 +1,153 @@
+"""Plant one plausible slip at a time in a scratch copy of the project and say which tests fail.
+
+Issue 19's bug kinds, each with slips a careful engineer could make (a changed line, confirmed to
+change behaviour), and the test files that should catch them. For every slip: copy the checkout,
+apply the slip (the exact text must be found: a slip that no longer applies is reported, not
+skipped), run the tests, list the failing ones, and throw the copy away. The checkout you run it
+from is never touched.
+
+    .venv/bin/python mutation/plant_slips.py            # every slip (a few minutes, 2 cores)
+    .venv/bin/python mutation/plant_slips.py --only metrics,atomic
+
+A slip that no test catches exits 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: (kind, what the slip does, file, exact text, replacement, test files)
+SLIPS = [
+    ("rows", "every noisy case of a family gets the family's seed", "flexsim/evaluation/suite.py",
+     "case_seed = int(rng.integers(0, 2**31 - 1))", "case_seed = int(seed)",
+     ["tests/test_slip_kinds.py"]),
+    ("rows", "a controller file is keyed by its path, not its contents", "flexsim/evaluation/runner.py",
+     "return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]",
+     "return hashlib.sha256(str(path).encode()).hexdigest()[:16]",
+     ["tests/test_slip_kinds.py"]),
+    ("rows", "success without 'settled'", "flexsim/evaluation/rows.py",
+     'row["success"] = bool(row["stable"] and row["within_limits"] and row["settled"])',
+     'row["success"] = bool(row["stable"] and row["within_limits"])',
+     ["tests/test_slip_kinds.py", "tests/test_rows.py"]),
+    ("rows", "rows written with NaN (Python's json accepts it)", "flexsim/strict_json.py",
+     "return json.dumps(strict(o), allow_nan=False, **kwargs)", "return json.dumps(o, **kwargs)",
+     ["tests/test_slip_kinds.py"]),
+    ("metrics", "the 2 % settling band is 5 %", "flexsim/metrics.py",
+     "def joint_metrics(t, y, start, target, settle_band=0.02):",
+     "def joint_metrics(t, y, start, target, settle_band=0.05):",
+     ["tests/test_metrics.py"]),
+    ("metrics", "the final angle read at the start of the trace", "flexsim/metrics.py",
+     '"final_rad": float(y[-1])', '"final_rad": float(y[0])',
+     ["tests/test_metrics.py"]),
+    ("metrics", "a row's final error read at the first sample", "flexsim/evaluation/rows.py",
+     "final_error_rad=float(err[-1].max())", "final_error_rad=float(err[0].max())",
+     ["tests/test_rows.py", "tests/test_slip_kinds.py"]),
+    ("metrics", "settling measured from t = 0, not from the move's end", "flexsim/evaluation/rows.py",
+     "np.any(err >= SETTLE_TOL_RAD, axis=1) | (t < after_s)", "np.any(err >= SETTLE_TOL_RAD, axis=1)",
+     ["tests/test_rows.py", "tests/test_slip_kinds.py"]),
+    ("grid", "the grid ignores the payload", "flexsim/loop_analysis.py",
+     "changes = dict(payload_mass_kg=payload_kg, **links)", "changes = dict(**links)",
+     ["tests/test_margins.py", "tests/test_loop_analysis.py"]),
+    ("grid", "the grid ignores the stiffness factor", "flexsim/loop_analysis.py",
+     '"youngs_modulus_pa": link.youngs_modulus_pa * e_factor', '"youngs_modulus_pa": link.youngs_modulus_pa',
+     ["tests/test_margins.py", "tests/test_loop_analysis.py"]),
+    ("grid", "modes 1 and 2 may take the same closed-loop pole", "flexsim/loop_analysis.py",
+     "p = upper.pop(i)", "p = upper[i]",
+     ["tests/test_loop_analysis.py"]),
+    ("grid", "a mode takes the first upper pole, not the nearest", "flexsim/loop_analysis.py",
+     "i = int(np.argmin([abs(abs(p) - w) for p in upper]))", "i = 0",
+     ["tests/test_loop_analysis.py"]),
+    ("acceptance", "verification's bound tolerance 100 × too loose", "flexsim/synthesis/verify.py",
+     "gamma > gamma_bound * (1 + BOUND_TOLERANCE) + 1e-9", "gamma > gamma_bound * (1 + 100 * BOUND_TOLERANCE) + 1e-9",
+     ["tests/test_slip_kinds.py", "tests/test_verify.py"]),
+    ("acceptance", "a tuned design that missed grid points is accepted", "flexsim/arm_synthesis.py",
+     'if not info["grid_met"]:', "if False:",
+     ["tests/test_slip_kinds.py"]),
+    ("atomic", "a text file written in place", "flexsim/atomic.py",
+     '    with atomic_path(path) as tmp:\n        Path(tmp).write_text(text, encoding="utf-8")',
+     '    Path(path).write_text(text, encoding="utf-8")',
+     ["tests/test_slip_kinds.py"]),
+    ("recording", "the y-flip to rerun's view lost", "flexsim/record.py",
+     "out[..., 1] *= -1.0", "out[..., 1] *= 1.0",
+     ["tests/test_planted_bugs.py"]),
+    ("recording", "the true-scale view drawn magnified", "flexsim/record.py",
+     'send_shapes(rec, "arm/mujoco", r.shape_time_s, r.shape_xy, mj',
+     'send_shapes(rec, "arm/mujoco", r.shape_time_s, magnify_deflection(r.shape_xy, magnify), mj',
+     ["tests/test_planted_bugs.py"]),
+    ("arm", "every controller runs on the damped paper preset", "flexsim/controller_files.py",
+     'if method is not None and method.runs_on == "own" and record.get("arm_spec"):', "if False:",
+     ["tests/test_slip_kinds.py"]),
+    ("arm", "a disturbance's two joint torques swapped", "flexsim/mujoco_loop.py",
+     "return on[:, None] * np.asarray(self.torque_nm, float)[None, :]",
+     "return on[:, None] * np.asarray(self.torque_nm, float)[None, ::-1]",
+     ["tests/test_slip_kinds.py"]),
+]
+
+
+def _copy():
+    d = Path(tempfile.mkdtemp(prefix="flexsim-slip-"))
+    ignore = shutil.ignore_patterns(".venv", ".git", "runs", "site", "__pycache__", "*.sqlite", ".pytest_cache")
+    shutil.copytree(ROOT, d / "repo", ignore=ignore, symlinks=True)
+    # the copy's tests find ../shared the way the checkout's do
+    shared = ROOT.parent / "shared"
+    if shared.exists():
+        os.symlink(shared, d / "shared")
+    return d
+
+
+def plant(kind, what, path, old, new, tests):
+    """Apply one slip in a fresh copy, run ``tests``; returns (applied, failing test ids)."""
+    d = _copy()
+    try:
+        f = d / "repo" / path
+        text = f.read_text()
+        if text.count(old) != 1:
+            return False, []
+        f.write_text(text.replace(old, new))
+        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=str(d / "repo"))
+        out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-rf", "-p", "no:cacheprovider", *tests], cwd=d / "repo", env=env, capture_output=True, text=True)
+        failing = re.findall(r"^FAILED (\S+)", out.stdout, flags=re.M)
+        if out.returncode not in (0, 1):                 # an import error or no test run: the slip broke loading
+            failing = failing or [f"(pytest exit {out.returncode}: {out.stdout.strip().splitlines()[-1:]})"]
+        return True, failing
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--only", metavar="KIND,...", help="only these kinds (" + ", ".join(sorted({s[0] for s in SLIPS})) + ")")
+    args = p.parse_args(argv)
+    kinds = set(args.only.split(",")) if args.only else None
+    missed = 0
+    print("| kind | planted slip | file | failing tests |\n|---|---|---|---|")
+    for kind, what, path, old, new, tests in SLIPS:
+        if kinds and kind not in kinds:
+            continue
+        t0 = time.perf_counter()
+        applied, failing = plant(kind, what, path, old, new, tests)
+        if not applied:
+            missed += 1
+            verdict = "NOT APPLIED: the text is no longer in the file (update the slip)"
+        elif not failing:
+            missed += 1
+            verdict = "NONE — no test catches it"
+        else:
+            verdict = ", ".join(f"`{t.split('::', 1)[-1]}`" for t in failing[:3]) + \
+                      (f" (+{len(failing) - 3})" if len(failing) > 3 else "")
+        print(f"| {kind} | {what} | `{path}` | {verdict} |  <!-- {time.perf_counter() - t0:.0f} s -->", flush=True)
+    return 1 if missed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
