@@ -21,7 +21,7 @@ import warnings
 import control
 
 from flexsim.arm_synthesis import paper_workflow
-from flexsim.design import design_plants, load_design_spec
+from flexsim.design import weighted_plants, load_design_spec
 from flexsim.fem import arm_fem
 from flexsim.spec import load_arm_spec
 from flexsim.synthesis import hinf_norm, hinfsyn_lmi
@@ -40,7 +40,7 @@ def main():
           f"{'time ratio':>10}")
     for order in (int(x) for x in args.orders.split(",")):
         design = type(base)(**{**base.to_dict(), "flexible_modes": (order - 12) // 2, "rigid_shift_rad_s": 0.3})
-        plants = design_plants(fem, design)
+        plants = weighted_plants(fem, design)
         P = plants.reduced[list(range(6)) + [11, 12], :]
         t0 = time.perf_counter()
         K, _, _, _ = control.hinfsyn(P, 2, 2)

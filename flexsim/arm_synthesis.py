@@ -5,7 +5,6 @@ saved as ``controllers/*.npz`` with a JSON record of how it was made.
 
 from __future__ import annotations
 
-import datetime
 import math
 import time
 from dataclasses import dataclass
@@ -16,14 +15,15 @@ import numpy as np
 # Re-exported: controller files were defined here before they got their own light module.
 from .controller_files import COLLOCATED_METHODS, CONTROLLERS_DIR, load_controller  # noqa: F401
 from .controller_files import portable_source, run_arm_spec_path, save_controller  # noqa: F401
-from .design import DesignPlants, DesignSpec, design_plants
+from .controller_record import ControllerRecord, now_utc, versions
+from .design import WeightedPlants, DesignSpec, weighted_plants
 from .errors import SpecError, SynthesisError
 from .fem import arm_fem
 from .spec import ArmSpec
 from .synthesis import h2_norm, h2hinfsyn, h2syn_lmi, hinf_norm, hinfsyn_lmi
 from .synthesis.lmi import LmiOptions
 
-__all__ = ["ArmDesign", "synthesize", "synthesize_collocated", "paper_workflow", "save_controller",
+__all__ = ["ArmController", "synthesize", "synthesize_collocated", "paper_workflow", "save_controller",
            "load_controller", "closed_loop_metrics", "verification_record", "portable_source", "METHODS",
            "LMI_METHODS", "COLLOCATED_METHODS", "DEFAULT_RATE_HZ"]
 
@@ -58,21 +58,26 @@ def system_name(name):
 
 
 def controller_record(spec: ArmSpec, K, method, name, rate_hz, t0, **fields):
-    """The record every arm controller file carries, whatever made it: name, method, signals,
-    the rate it is verified at, its verification on the spec's own full-order FEM, the arm spec
-    it was made for (and runs on, :mod:`flexsim.methods`), wall time since ``t0`` (a
-    ``time.perf_counter()``), versions, date; ``fields`` are the method's own."""
-    return {"name": name, "method": method, "controller_order": int(K.nstates), "inputs": list(K.input_labels),
-            "outputs": list(K.output_labels), "rate_hz": float(rate_hz), **fields,
-            "verification": verification_record(spec, K, rate_hz),
-            "time_s": time.perf_counter() - t0,
-            "theta_rad": list(spec.initial_angles_rad), "arm_spec": portable_source(spec.source),
-            "versions": _versions(),
-            "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+    """The record every arm controller file carries, whatever made it
+    (:class:`~flexsim.controller_record.ControllerRecord`, stored as its dict): name, method,
+    signals, the rate it is verified at, its verification on the spec's own full-order FEM, the arm
+    spec it was made for and the one it runs on (its method's registration, :mod:`flexsim.methods`),
+    wall time since ``t0`` (a ``time.perf_counter()``), versions, date; ``fields`` are the method's own."""
+    from .methods import METHODS
+    from .spec import DAMPED_ARM_SPEC_PATH
+
+    registered = METHODS.get(method)
+    runs_on = DAMPED_ARM_SPEC_PATH if registered is not None and registered.runs_on == "damped" else spec.source
+    return ControllerRecord(
+        name=name, method=method, arm_spec=portable_source(spec.source), runs_on=portable_source(runs_on),
+        rate_hz=float(rate_hz), controller_order=int(K.nstates), inputs=tuple(K.input_labels),
+        outputs=tuple(K.output_labels), verification=verification_record(spec, K, rate_hz),
+        theta_rad=tuple(spec.initial_angles_rad), time_s=time.perf_counter() - t0, versions=versions(),
+        created=now_utc(), details=fields).to_dict()
 
 
 @dataclass(frozen=True)
-class ArmDesign:
+class ArmController:
     """One verified arm controller and its record (JSON-serializable)."""
 
     method: str
@@ -88,14 +93,14 @@ def _finite(x):
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-def _channels(plants: DesignPlants):
+def _channels(plants: WeightedPlants):
     zi = list(range(plants.nz_inf))
     z2 = list(range(plants.nz_inf, plants.nz_inf + plants.nz2))
     y = list(range(plants.nz_inf + plants.nz2, plants.nz_inf + plants.nz2 + plants.nmeas))
     return zi, z2, y
 
 
-def closed_loop_metrics(plants: DesignPlants, K, full=True):
+def closed_loop_metrics(plants: WeightedPlants, K, full=True):
     """Norms and stability of a controller on the full generalized plant (all channels).
 
     Returns
@@ -121,21 +126,9 @@ def closed_loop_metrics(plants: DesignPlants, K, full=True):
     return out
 
 
-def _versions():
-    import clarabel
-    import cvxpy
-    import mujoco
-    import scipy
-
-    from . import __version__
-
-    return {"flexsim": __version__, "numpy": np.__version__, "scipy": scipy.__version__,
-            "control": control.__version__, "cvxpy": cvxpy.__version__,
-            "clarabel": getattr(clarabel, "__version__", "?"), "mujoco": mujoco.__version__}
-
 
 def synthesize(spec: ArmSpec, design: DesignSpec, method: str, n=None, nu0=None, plants=None,
-               options: LmiOptions | None = None, name=None, rate_hz=DEFAULT_RATE_HZ) -> ArmDesign:
+               options: LmiOptions | None = None, name=None, rate_hz=DEFAULT_RATE_HZ) -> ArmController:
     """Synthesize and verify one arm controller.
 
     Parameters
@@ -158,7 +151,7 @@ def synthesize(spec: ArmSpec, design: DesignSpec, method: str, n=None, nu0=None,
     # this gives, and the refinement would lower γ by 0.2–0.5 % at about 3× the time.
     options = options or ARM_LMI_OPTIONS
     if plants is None:
-        plants = design_plants(arm_fem(spec), design)
+        plants = weighted_plants(arm_fem(spec), design)
     P = plants.reduced
     zi, z2, y = _channels(plants)
     nmeas, ncon = plants.nmeas, plants.ncon
@@ -183,35 +176,23 @@ def synthesize(spec: ArmSpec, design: DesignSpec, method: str, n=None, nu0=None,
                              f"{full['max_pole_real']:.3e}); keep more flexible modes or add roll-off")
     if name is None:
         name = method if method != "mixed" else f"mixed_n{n:g}"
-    record = {
-        "name": name, "method": method, "n": n, "nu0": nu0,
-        "order": int(P.nstates), "full_order": int(plants.full.nstates),
-        "controller_order": int(K.nstates),
-        "inputs": list(K.input_labels), "outputs": list(K.output_labels),
-        "gamma": _finite(result.gamma), "nu": _finite(result.nu),
-        "gamma_bound": _finite(result.gamma_bound), "nu_bound": _finite(result.nu_bound),
-        "design_plant": design_metrics,
-        "gamma_full_order": full["gamma"], "nu_full_order": full["nu"], "stable_full_order": full["stable"],
-        "full_order_plant": full,
-        "full_order_plant_note": (f"generalized plant on all FEM modes with the design's modal damping "
-                                  f"({design.modal_damping_ratio:g}) added; the spec's own loop is in 'verification'"),
-        "verification": verification_record(spec, K, rate_hz),
-        "reduction_error_hinf": _finite(plants.reduction_error_hinf),
-        "solver": {"name": "CLARABEL", "status": result.status, "iterations": result.iterations,
-                   "solve_time_s": result.solve_time_s, "synthesis_time_s": result.time_s},
-        "time_s": time.perf_counter() - t0,
-        "theta_rad": list(spec.initial_angles_rad),
-        "arm_spec": portable_source(spec.source), "design_spec": design.to_dict(),
-        "design_spec_source": portable_source(design.source),
-        "versions": _versions(),
-        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-    }
-    return ArmDesign(method, K, record)
+    record = controller_record(
+        spec, K, method, name, rate_hz, t0, n=n, nu0=nu0, order=int(P.nstates), full_order=int(plants.full.nstates),
+        gamma=_finite(result.gamma), nu=_finite(result.nu), gamma_bound=_finite(result.gamma_bound),
+        nu_bound=_finite(result.nu_bound), design_plant=design_metrics, gamma_full_order=full["gamma"],
+        nu_full_order=full["nu"], stable_full_order=full["stable"], full_order_plant=full,
+        full_order_plant_note=(f"generalized plant on all FEM modes with the design's modal damping "
+                               f"({design.modal_damping_ratio:g}) added; the spec's own loop is in 'verification'"),
+        reduction_error_hinf=_finite(plants.reduction_error_hinf),
+        solver={"name": "CLARABEL", "status": result.status, "iterations": result.iterations,
+                "solve_time_s": result.solve_time_s, "synthesis_time_s": result.time_s},
+        design_spec=design.to_dict(), design_spec_source=portable_source(design.source))
+    return ArmController(method, K, record)
 
 
 def synthesize_collocated(spec: ArmSpec, method: str, rate_hz=DEFAULT_RATE_HZ, kp_nm_rad=(1.0, 1.0),
                           kd_nms_rad=None, pole_rad_s=2000.0, progress=None,
-                          name=None) -> ArmDesign:
+                          name=None) -> ArmController:
     """The collocated baseline (``pd``) or the multi-model tuned collocated design (``tuned``).
 
     ``pd``: τ = kp e + kd s e/(s/pole + 1) per joint; without ``kd_nms_rad``, kd is tuned for the
@@ -245,7 +226,7 @@ def synthesize_collocated(spec: ArmSpec, method: str, rate_hz=DEFAULT_RATE_HZ, k
         K = collocated_controller(gains)
     name = name or method
     record = controller_record(spec, K, method, name, rate_hz, t0, gains=gains.to_dict(), tuning=info)
-    return ArmDesign(method, control.ss(K.A, K.B, K.C, K.D, inputs=list(K.input_labels),
+    return ArmController(method, control.ss(K.A, K.B, K.C, K.D, inputs=list(K.input_labels),
                                         outputs=list(K.output_labels), name=system_name(name)), record)
 
 
@@ -253,7 +234,7 @@ def _nu0(spec, design, plants, options):
     return nu0_of(synthesize(spec, design, "h2", plants=plants, options=options))
 
 
-def nu0_of(h2: ArmDesign):
+def nu0_of(h2: ArmController):
     """ν0 of Eq. 24: the H2 design's LMI bound (what a mixed design can be held to), else its ν."""
     return h2.record["nu_bound"] or h2.record["nu"]
 
@@ -264,11 +245,11 @@ def paper_workflow(spec, design, ns=(1, 2, 3, 5, 7, 10, 20), options=None, progr
     Returns
     -------
     dict
-        ``h2``, ``hinf``: ArmDesign; ``mixed``: list of (n, ArmDesign or SynthesisError);
+        ``h2``, ``hinf``: ArmController; ``mixed``: list of (n, ArmController or SynthesisError);
         ``time_s``: wall time of the whole workflow.
     """
     t0 = time.perf_counter()
-    plants = design_plants(arm_fem(spec), design)
+    plants = weighted_plants(arm_fem(spec), design)
     say = progress or (lambda msg: None)
     say("H2 design")
     h2 = synthesize(spec, design, "h2", plants=plants, options=options)

@@ -28,18 +28,13 @@ _ROOT = PROJECT_ROOT
 
 
 def run_arm_spec_path(record):
-    """The arm spec a controller is run on by default: for a method registered as running on its
-    own arm (:mod:`flexsim.methods`), the spec its record names; the LMI designs (and controllers of
-    no registered method) run on the damped paper preset."""
-    from .methods import METHODS
-    from .spec import DAMPED_ARM_SPEC_PATH
+    """The arm spec a controller is run on by default: the one its record states (``runs_on``);
+    for a file written before records stated it, its method's registration (:mod:`flexsim.methods`):
+    the spec its record names, or, for the LMI designs and controllers of no registered method,
+    the damped paper preset (:meth:`flexsim.controller_record.ControllerRecord.run_spec_path`)."""
+    from .controller_record import ControllerRecord
 
-    method = METHODS.get(record.get("method"))
-    if method is not None and method.runs_on == "own" and record.get("arm_spec"):
-        p = _ROOT / record["arm_spec"]
-        if p.is_file():
-            return p
-    return DAMPED_ARM_SPEC_PATH
+    return ControllerRecord.from_dict({"name": "controller", "method": "unknown", **record}).run_spec_path()
 
 
 def portable_source(path):

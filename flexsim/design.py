@@ -39,8 +39,8 @@ from .resources import MODELS_DIR
 from .spec import read_toml
 from .fem import FemModel
 
-__all__ = ["DesignSpec", "load_design_spec", "design_spec_from_dict", "design_plant", "design_plants", "arm_plant",
-           "weights", "DesignPlants", "DEFAULT_DESIGN_PATH"]
+__all__ = ["DesignSpec", "load_design_spec", "design_spec_from_dict", "weighted_plant", "weighted_plants", "arm_plant",
+           "weights", "WeightedPlants", "DEFAULT_DESIGN_PATH"]
 
 DEFAULT_DESIGN_PATH = MODELS_DIR / "design.toml"
 
@@ -194,7 +194,7 @@ def weights(design: DesignSpec):
 
 
 @dataclass(frozen=True)
-class DesignPlants:
+class WeightedPlants:
     """The generalized plant on the reduced arm (for synthesis) and on the full FEM arm (for
     verification), with the channel sizes."""
 
@@ -210,7 +210,7 @@ class DesignPlants:
     design: DesignSpec
 
 
-def design_plant(arm: control.StateSpace, design: DesignSpec) -> control.StateSpace:
+def weighted_plant(arm: control.StateSpace, design: DesignSpec) -> control.StateSpace:
     """Generalized plant P: inputs [r1, r2, tau1, tau2], outputs [z∞ (6); z2 (5); y (2 or 3)]."""
     w = weights(design)
     W1 = _diag_tf_ss(w["W1"].num[0][0], w["W1"].den[0][0], 2, "W1", "w1")
@@ -270,7 +270,7 @@ def design_plant(arm: control.StateSpace, design: DesignSpec) -> control.StateSp
                       outputs=zlabels + ylabels, name="P")
 
 
-def design_plants(fem: FemModel, design: DesignSpec) -> DesignPlants:
+def weighted_plants(fem: FemModel, design: DesignSpec) -> WeightedPlants:
     """Reduced and full-order generalized plants of the arm, and the reduction error."""
     arm_red = arm_plant(fem, design, design.flexible_modes)
     arm_full = arm_plant(fem, design, None)
@@ -283,7 +283,7 @@ def design_plants(fem: FemModel, design: DesignSpec) -> DesignPlants:
         err = control.norm(control.ss(A[k:, k:], B[k:], C[:, k:], 0), "inf", print_warning=False)
     else:
         err = 0.0
-    P_red = design_plant(arm_red, design)
-    P_full = design_plant(arm_full, design)
+    P_red = weighted_plant(arm_red, design)
+    P_full = weighted_plant(arm_full, design)
     nmeas = 3 if design.measure_v_tip else 2
-    return DesignPlants(P_red, P_full, arm_red, arm_full, 6, 5, nmeas, 2, float(err), design)
+    return WeightedPlants(P_red, P_full, arm_red, arm_full, 6, 5, nmeas, 2, float(err), design)

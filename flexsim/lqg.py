@@ -207,7 +207,7 @@ def synthesize_lqg(spec, rate_hz=1000.0, delay_samples=1, measure_v_tip=True, we
     """:func:`lqg_controller` at the spec's own configuration and payload, verified on the spec's
     full-order FEM, with what it holds over the robustness grid in its record (an LQG is made for
     one model: the record says how far that carries), as an
-    :class:`~flexsim.arm_synthesis.ArmDesign`.
+    :class:`~flexsim.arm_synthesis.ArmController`.
 
     Parameters
     ----------
@@ -221,7 +221,7 @@ def synthesize_lqg(spec, rate_hz=1000.0, delay_samples=1, measure_v_tip=True, we
 
     Returns
     -------
-    ArmDesign
+    ArmController
         The controller (continuous, inverse Tustin at the rate) and its record: the regulator's and
         the estimator's poles and the grid coverage.
 
@@ -233,7 +233,7 @@ def synthesize_lqg(spec, rate_hz=1000.0, delay_samples=1, measure_v_tip=True, we
     """
     import time
 
-    from .arm_synthesis import ArmDesign, controller_record
+    from .arm_synthesis import ArmController, controller_record
     from .fem import arm_fem
     from .loop_analysis import GridSpec, analyze_loop, controller_gains, robustness_grid
 
@@ -254,4 +254,4 @@ def synthesize_lqg(spec, rate_hz=1000.0, delay_samples=1, measure_v_tip=True, we
                                          "delay_samples")})
     record = controller_record(spec, K, "lqg", name, rate_hz, t0, lqg=info | {"design_loop": own.to_dict()},
                                grid_check=checks, controller_gains=controller_gains(K, rate_hz))
-    return ArmDesign("lqg", K, record)
+    return ArmController("lqg", K, record)

@@ -16,7 +16,7 @@ import numpy as np
 
 from .controller_files import load_controller
 from .atomic import write_text_atomic
-from .design import design_plants, load_design_spec
+from .design import weighted_plants, load_design_spec
 from .errors import SimulationDiverged, SpecError
 from .fem import arm_fem
 from .linear_loop import step_responses
@@ -61,7 +61,7 @@ def reproduce_paper(config=None, out="runs/paper", progress=None, controllers=Pa
     say = progress or (lambda m: None)
     out = Path(out)
     spec = load_arm_spec(config)
-    plants = design_plants(arm_fem(spec), load_design_spec())
+    plants = weighted_plants(arm_fem(spec), load_design_spec())
     arm = MujocoArm.from_spec(spec)
     sweep = sorted(Path(controllers, "sweep").glob("mixed_n*.npz"),
                    key=lambda p: float(p.stem.split("_n")[1]))

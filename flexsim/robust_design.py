@@ -283,7 +283,7 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
                       targets: RobustTargets = RobustTargets(), weights: RobustWeights = RobustWeights(),
                       grid: GridSpec = GridSpec(), name="robust", start_x=None, spread=None, progress=None):
     """:func:`design_robust`, refused unless every grid point meets every target under every
-    loop condition, as an :class:`~flexsim.arm_synthesis.ArmDesign` with its record.
+    loop condition, as an :class:`~flexsim.arm_synthesis.ArmController` with its record.
 
     Parameters
     ----------
@@ -312,7 +312,7 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
 
     Returns
     -------
-    ArmDesign
+    ArmController
         The controller and its record: each round's worst point, the grid and spread checks.
 
     Raises
@@ -320,7 +320,7 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
     SynthesisError
         When grid points still miss a target after the rounds (no controller is returned).
     """
-    from .arm_synthesis import ArmDesign, controller_record, system_name
+    from .arm_synthesis import ArmController, controller_record, system_name
 
     t0 = time.perf_counter()
     structure, x, info = design_robust(spec, conditions, grid, targets, weights, measure_v_tip, terms,
@@ -342,4 +342,4 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
                                    "misses": info["final_check"]["spread_misses"]}} if spread else {})}
     record = controller_record(spec, K, "robust", name, rate, t0, **structure.describe(x), robust=robust,
                                controller_gains=controller_gains(K, rate))
-    return ArmDesign("robust", K, record)
+    return ArmController("robust", K, record)

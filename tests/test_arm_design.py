@@ -7,7 +7,7 @@ import pytest
 
 from flexsim.arm_synthesis import load_controller, paper_workflow, save_controller, synthesize
 from flexsim.cli import main
-from flexsim.design import DesignSpec, arm_plant, design_plants, load_design_spec
+from flexsim.design import DesignSpec, arm_plant, weighted_plants, load_design_spec
 from flexsim.errors import SpecError
 from flexsim.fem import arm_fem
 from flexsim.linear_loop import closed_loop, step_responses
@@ -21,7 +21,7 @@ CONTROLLERS = Path(__file__).resolve().parent.parent / "controllers"
 
 @pytest.fixture(scope="module")
 def plants(paper_spec):
-    return design_plants(arm_fem(paper_spec), load_design_spec())
+    return weighted_plants(arm_fem(paper_spec), load_design_spec())
 
 
 @pytest.fixture(scope="module")
@@ -118,7 +118,7 @@ def test_synth_cli_bad_input(capsys):
 
 
 def test_design_plant_can_measure_the_tip(paper_spec):
-    plants = design_plants(arm_fem(paper_spec), DesignSpec(measure_v_tip=True, flexible_modes=2))
+    plants = weighted_plants(arm_fem(paper_spec), DesignSpec(measure_v_tip=True, flexible_modes=2))
     assert plants.nmeas == 3 and plants.reduced.output_labels[-1] == "v_tip_meas"
 
 

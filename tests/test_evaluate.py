@@ -121,10 +121,10 @@ def test_resume_repeats_nothing_finished(suite_file, tmp_path):
 
 def test_a_diverging_case_is_a_failure_not_a_crash(suite_file, tmp_path):
     K, _ = pd_controller((500.0, 500.0), (5.0, 5.0), 1e5)       # far beyond what 1 kHz can hold
-    from flexsim.arm_synthesis import ArmDesign
+    from flexsim.arm_synthesis import ArmController
 
     bad = tmp_path / "wild.npz"
-    save_controller(bad, ArmDesign("pd", K, {"name": "wild", "method": "pd"}))
+    save_controller(bad, ArmController("pd", K, {"name": "wild", "method": "pd"}))
     rows = evaluate([str(bad)], load_suite(suite_file), tmp_path / "out")
     assert rows and not any(r["success"] for r in rows)
     assert all(r["stable"] is False and "diverged" in r["error"] for r in rows)

@@ -28,11 +28,13 @@ def test_synth_offers_exactly_the_registry():
 
 
 def synthesize_toy(spec, rate_hz, name, reads=None):
-    from flexsim.arm_synthesis import ArmDesign, verification_record
+    import time
 
+    from flexsim.arm_synthesis import ArmController, controller_record
+
+    t0 = time.perf_counter()
     K, _ = pd_controller((1.0, 1.0), (0.05, 0.01), 2000.0)
-    return ArmDesign("toy", K, {"name": name, "method": "toy", "reads": reads, "arm_spec": "models/two_link_motors.toml",
-                                "verification": verification_record(spec, K, rate_hz)})
+    return ArmController("toy", K, controller_record(spec, K, "toy", name, rate_hz, t0, reads=reads))
 
 
 @pytest.fixture
@@ -48,7 +50,8 @@ def test_a_registered_toy_method_is_synthesized_and_its_options_checked(toy, tmp
     assert main(["synth", "--method", "toy", "--reads", "theta", "--out", str(out), "--json"]) == 0
     rec = json.loads(capsys.readouterr().out)
     assert rec["method"] == "toy" and rec["reads"] == "theta" and rec["verification"]["sampled"]["stable"]
-    assert json.loads(out.with_suffix(".json").read_text())["name"] == "toy"
+    stored = json.loads(out.with_suffix(".json").read_text())
+    assert stored["name"] == "toy" and stored["runs_on"] == "models/two_link_motors.toml"
     assert main(["synth", "--method", "toy", "--terms", "2", "--out", str(tmp_path / "x.npz")]) == 2
     assert "--terms does not apply to --method toy (its options: --reads)" in capsys.readouterr().err
     with pytest.raises(Exception, match="registered twice"):
@@ -86,3 +89,51 @@ def test_a_registered_toy_family_expands_with_the_common_keys_parsed_once(ring_f
     with pytest.raises(Exception, match="'ring'"):                      # the kind is offered by name
         suite_from_dict({"suite": {"arm_spec": "models/two_link_motors.toml"},
                          "family": [{"name": "x", "kind": "nope"}]}, source="s.toml")
+
+
+@pytest.mark.parametrize("name", list(methods.METHODS))
+def test_every_method_writes_one_record_type_that_states_its_arm(name):
+    """The record any method writes (one builder, one type) round-trips through
+    ControllerRecord and states the arm it runs on: its own for a method registered 'own', the
+    damped preset for the LMI designs made with design damping."""
+    import time
+
+    from flexsim.arm_synthesis import controller_record
+    from flexsim.controller_record import ControllerRecord
+    from flexsim.spec import load_arm_spec
+
+    spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
+    K, _ = pd_controller((1.0, 1.0), (0.05, 0.01), 2000.0)
+    d = controller_record(spec, K, name, f"my_{name}", 1000.0, time.perf_counter(), gamma=1.5)
+    rec = ControllerRecord.from_dict(json.loads(json.dumps(d)))
+    assert rec.to_dict() == json.loads(json.dumps(d))
+    assert rec.details == {"gamma": 1.5} and rec.name == f"my_{name}" and rec.rate_hz == 1000.0
+    expected = MOTORS_ARM_SPEC_PATH if methods.get_method(name).runs_on == "own" else DAMPED_ARM_SPEC_PATH
+    assert rec.run_spec_path().resolve() == expected.resolve() == run_arm_spec_path(d).resolve()
+    assert rec.verification["sampled"]["stable"] and rec.arm_spec == "models/two_link_motors.toml"
+
+
+def test_the_record_decides_the_arm_not_the_method(tmp_path):
+    from flexsim.controller_files import CONTROLLERS_DIR, load_controller
+
+    for f in sorted(CONTROLLERS_DIR.rglob("*.npz")):               # every committed file states it
+        assert load_controller(f)[1]["runs_on"].startswith("models/"), f
+    pd_on_damped = {"name": "x", "method": "pd", "arm_spec": "models/two_link_motors.toml",
+                    "runs_on": "models/two_link_damped.toml"}
+    assert run_arm_spec_path(pd_on_damped).resolve() == DAMPED_ARM_SPEC_PATH.resolve()
+    older = {k: v for k, v in pd_on_damped.items() if k != "runs_on"}  # a file before the field: its method's rule
+    assert run_arm_spec_path(older).resolve() == MOTORS_ARM_SPEC_PATH.resolve()
+
+
+@pytest.mark.parametrize("data,words", [
+    ([], "not a JSON object"),
+    ({"method": "pd"}, "no name"),
+    ({"name": "x"}, "no method"),
+    ({"name": "", "method": "pd"}, "name = ''"),
+])
+def test_a_record_that_is_not_one_is_refused_naming_the_field(data, words):
+    from flexsim.controller_record import ControllerRecord
+    from flexsim.errors import SpecError
+
+    with pytest.raises(SpecError, match=words):
+        ControllerRecord.from_dict(data)
