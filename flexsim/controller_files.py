@@ -54,16 +54,17 @@ def portable_source(path):
         return f"{p.name} (sha256 {digest})"
 
 
-def save_controller(path, design):
+def save_controller(path, controller):
     """Write ``path`` (.npz: A, B, C, D, signal names, the record as JSON) and ``path``.json,
-    both atomically."""
+    both atomically. ``controller``: an :class:`~flexsim.arm_synthesis.ArmController` (or anything
+    with ``controller``, a state space, and ``record``, a dict)."""
     path = Path(path)
     if path.suffix != ".npz":
         raise SpecError(f"--out {str(path)!r}: controller files end in .npz")
-    K = design.controller
+    K = controller.controller
     from .strict_json import dumps
 
-    text = dumps(design.record, indent=2, sort_keys=True)
+    text = dumps(controller.record, indent=2, sort_keys=True)
     buf = io.BytesIO()
     np.savez(buf, A=np.asarray(K.A), B=np.asarray(K.B), C=np.asarray(K.C), D=np.asarray(K.D),
              inputs=np.array(K.input_labels), outputs=np.array(K.output_labels), record=np.array(text))

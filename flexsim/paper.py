@@ -19,6 +19,7 @@ from .atomic import write_text_atomic
 from .design import weighted_plants, load_design_spec
 from .errors import SimulationDiverged, SpecError
 from .fem import arm_fem
+from .formatting import fmt
 from .linear_loop import step_responses
 from .loop_analysis import analyze_loop
 from .metrics import joint_metrics
@@ -92,8 +93,8 @@ def reproduce_paper(config=None, out="runs/paper", progress=None, controllers=Pa
                 ml = joint_metrics(t_lin, y_lin[j][:, j], 0.0, step_rad)
                 mm = joint_metrics(t_mj, y_mj[j][:, j], 0.0, step_rad)
                 rows.append(
-                    f"| {label} | r{j + 1} | {_f(ml['rise_time_s'])} / {_f(mm['rise_time_s'])} | "
-                    f"{_f(ml['overshoot_pct'], '.1f')} / {_f(mm['overshoot_pct'], '.1f')} | "
+                    f"| {label} | r{j + 1} | {fmt(ml['rise_time_s'])} / {fmt(mm['rise_time_s'])} | "
+                    f"{fmt(ml['overshoot_pct'], '.1f')} / {fmt(mm['overshoot_pct'], '.1f')} | "
                     f"{1e3 * np.abs(y_lin[j][:, 2]).max():.3g} / {1e3 * np.abs(y_mj[j][:, 2]).max():.3g} | "
                     f"{np.abs(y_lin[j][:, 3:5]).max():.3g} / {np.abs(y_mj[j][:, 3:5]).max():.3g} | {stable} | "
                     f"{linear_ok[0]} / {linear_ok[1]} |")
@@ -114,5 +115,3 @@ def _resample(t_src, y_src, t_dst):
     return y_src[:, idx]
 
 
-def _f(x, spec=".3g"):
-    return "—" if x is None else format(x, spec)

@@ -76,7 +76,10 @@ def _print_json(data):
 
 
 def _fmt(x, spec=".4g"):
-    return "—" if x is None else format(x, spec)
+    """:func:`flexsim.formatting.fmt` with four significant figures by default (command output)."""
+    from ..formatting import fmt
+
+    return fmt(x, spec)
 
 
 def _verification_lines(v):

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..formatting import fmt
 from .suite import Suite
 
 __all__ = ["report_markdown", "plot_boxes", "plot_workspace", "worst_case"]
@@ -19,10 +20,6 @@ __all__ = ["report_markdown", "plot_boxes", "plot_workspace", "worst_case"]
 #: Box-plot panels: row key, label, scale to the plotted unit.
 _BOX_METRICS = (("settling_after_move_s", "settling time (s)", 1.0), ("final_error_rad", "final error (rad)", 1.0),
                 ("residual_tip_m", "residual tip vibration (mm)", 1e3), ("peak_torque_nm", "peak torque (N·m)", 1.0))
-
-
-def _fmt(x, spec=".3g"):
-    return "—" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
 
 
 def _not_run(row):
@@ -68,7 +65,7 @@ def report_markdown(rows, suite: Suite, fast=None, files=()) -> str:
         lines += [f"Fast path for {e['controller']} (MuJoCo `discrete`, {e['timestep_s']:g} s steps) against the "
                   f"accurate path on {', '.join(e['cases'])}: joint angles within {e['max_theta_diff_rad']:.2g} rad, "
                   f"tip deflection within {100 * e['max_tip_diff_rel']:.2g} % of its peak, settling times within "
-                  f"{_fmt(e['max_settling_diff_s'], '.2g')} s, same outcomes: {'yes' if e['agree'] else 'NO'}.", ""]
+                  f"{fmt(e['max_settling_diff_s'], '.2g')} s, same outcomes: {'yes' if e['agree'] else 'NO'}.", ""]
     if fast:
         lines += ["The fast path adds numerical damping ζ ≈ hω/2 to every mode: not for free vibration.", ""]
     lines += ["Diverged runs (MuJoCo reset, NaN, runaway tip or joint) are counted apart and feed no other column; "
@@ -80,12 +77,12 @@ def report_markdown(rows, suite: Suite, fast=None, files=()) -> str:
     for s in summary_rows(rows):
         parts = ([f"{s['unsettled']} not settled"] if s["unsettled"] else []) + (
             [f"{s['not_run']} not run"] if s["not_run"] else [])
-        worst = ", ".join(parts) if parts else _fmt(s["settling_worst_s"])
+        worst = ", ".join(parts) if parts else fmt(s["settling_worst_s"])
         tip = None if s["residual_tip_worst_m"] is None else 1e3 * s["residual_tip_worst_m"]
         lines.append(f"| {s['controller']} | {s['family'] or '**all**'} | {s['success']}/{s['cases']} | {s['diverged']} | "
-                     f"{_fmt(s['settling_median_s'])} | {worst} | {_fmt(s['final_error_worst_rad'])} | {_fmt(tip)} | "
-                     f"{_fmt(None if s['tip_peak_worst_m'] is None else 1e3 * s['tip_peak_worst_m'])} | "
-                     f"{_fmt(s['added_worst_s'])} | {_fmt(s['peak_torque_nm'])} | {_fmt(s['energy_median'])} |")
+                     f"{fmt(s['settling_median_s'])} | {worst} | {fmt(s['final_error_worst_rad'])} | {fmt(tip)} | "
+                     f"{fmt(None if s['tip_peak_worst_m'] is None else 1e3 * s['tip_peak_worst_m'])} | "
+                     f"{fmt(s['added_worst_s'])} | {fmt(s['peak_torque_nm'])} | {fmt(s['energy_median'])} |")
     if files:
         lines += ["", "Files: " + ", ".join(f"[{Path(f).name}]({Path(f).as_posix()})" for f in files)]
     return "\n".join(lines) + "\n"
