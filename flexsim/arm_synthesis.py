@@ -161,7 +161,7 @@ def synthesize(spec: ArmSpec, design: DesignSpec, method: str, n=None, nu0=None,
         result = h2syn_lmi(P[z2 + y, :], nmeas, ncon, options=options)
     else:
         if n is None or not n > 0:
-            raise SpecError(f"--n {n!r}: the mixed design needs a factor n > 0 on ν0")
+            raise SpecError(f"n = {n!r}: the mixed design needs a factor n > 0 on ν0")
         if nu0 is None:
             nu0 = _nu0(spec, design, plants, options)
         # At n = 1 the constraint ‖T2‖₂ ≤ ν0 leaves at best the H2 optimum, and with one

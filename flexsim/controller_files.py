@@ -60,7 +60,7 @@ def save_controller(path, controller):
     with ``controller``, a state space, and ``record``, a dict)."""
     path = Path(path)
     if path.suffix != ".npz":
-        raise SpecError(f"--out {str(path)!r}: controller files end in .npz")
+        raise SpecError(f"controller file {str(path)!r}: controller files end in .npz")
     K = controller.controller
     from .strict_json import dumps
 
@@ -143,10 +143,10 @@ def read_controller(path):
     if path.is_dir():
         raise SpecError(f"controller {str(path)!r} is a directory; pass a file such as controllers/recommended.npz")
     if not path.is_file():
-        raise SpecError(f"controller file {str(path)!r} not found; make one with flexsim synth --out {path}")
+        raise SpecError(f"controller file {str(path)!r} not found; make one with flexsim synth")
     if not zipfile.is_zipfile(path):
         raise SpecError(f"{path}: not a flexsim controller file (not an .npz archive; truncated or another kind "
-                        f"of file); make one with flexsim synth --out {path}")
+                        f"of file); make one with flexsim synth")
     try:
         with np.load(path, allow_pickle=False) as z:
             mats = {k: np.atleast_2d(np.asarray(z[k], dtype=float)) for k in "ABCD"}
@@ -154,7 +154,7 @@ def read_controller(path):
             record = json.loads(str(z["record"]))
     except (KeyError, ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
         raise SpecError(f"{path}: not a flexsim controller file ({type(exc).__name__}: {exc}); make one with "
-                        f"flexsim synth --out {path}") from None
+                        f"flexsim synth") from None
     bad = [k for k, M in mats.items() if not np.all(np.isfinite(M))]
     if bad:
         raise SpecError(f"{path}: controller matrices {', '.join(bad)} hold NaN or infinite entries; synthesize it "

@@ -85,7 +85,7 @@ _POSITIVE = {f.name for f in dataclasses.fields(DesignSpec)} - {"measure_v_tip",
 def load_design_spec(path=None) -> DesignSpec:
     """Read a design spec TOML (flat keys, all optional; default ``models/design.toml``)."""
     path = Path(path) if path is not None else DEFAULT_DESIGN_PATH
-    data = read_toml(path, "design spec", "--design", "models/design.toml")
+    data = read_toml(path, "design spec", "models/design.toml")
     return design_spec_from_dict(data, source=str(path))
 
 

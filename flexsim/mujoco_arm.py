@@ -147,7 +147,7 @@ class MujocoArm:
     def from_file(cls, path) -> "MujocoArm":
         path = Path(path)
         if not path.is_file():
-            raise SpecError(f"MJCF file {str(path)!r} not found; write it with flexsim model build --out {path}")
+            raise SpecError(f"MJCF file {str(path)!r} not found; write it with flexsim model build")
         return cls(mujoco.MjModel.from_xml_path(str(path)))
 
     @classmethod

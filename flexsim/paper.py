@@ -73,8 +73,8 @@ def reproduce_paper(config=None, out="runs/paper", progress=None, controllers=Pa
     for fname, title, names in FIGURES:
         paths = sweep if names == "sweep" else [Path(controllers, f"{n}.npz") for n in names]
         if not paths:
-            raise SpecError(f"no controllers for {title} in {controllers}/ (make them with flexsim sweep --save "
-                            f"{controllers}/sweep, or flexsim synth)")
+            raise SpecError(f"no controllers for {title} in {controllers}/ (make them with flexsim sweep "
+                            f"or flexsim synth)")
         responses = {}
         t_lin = None
         for path in paths:

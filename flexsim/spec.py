@@ -300,11 +300,11 @@ def _arm_keys(arm, where) -> dict:
     return kwargs
 
 
-def read_toml(path, what, option, example):
+def read_toml(path, what, example):
     """Parse a TOML file, or raise a one-line :class:`SpecError` naming the file, what is wrong with
-    it and the option that takes a good one (``what``: "arm spec file", ``option``: "--config")."""
+    it and what a good one is (``what``: "arm spec file", ``example``: "models/two_link.toml")."""
     path = Path(path)
-    fix = f"pass {option} with a TOML file such as {example}"
+    fix = f"give a TOML {what} such as {example}"
     try:
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
@@ -323,7 +323,7 @@ def _with_base(path: Path, seen=()) -> dict:
     """The TOML layout of ``path``, on top of the file its top-level ``base`` names (looked up
     beside it, then among the presets in ``models/``): every table of the file replaces the base's
     keys one by one. An overlay without its own ``[arm] name`` is named after its file."""
-    data = read_toml(path, "arm spec file", "--config", "models/two_link.toml")
+    data = read_toml(path, "arm spec file", "models/two_link.toml")
     if "base" not in data:
         return data
     base = data.pop("base")

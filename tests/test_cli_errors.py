@@ -207,3 +207,38 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(argv, tmp_path, capsys, monk
     assert ": error: output " in lines[-1]
     assert not any("Traceback" in line for line in lines)
     assert not [p for p in tmp_path.rglob(".*") if p.is_file()]             # no temporary file left
+
+
+def test_no_library_message_names_a_command_line_flag():
+    """The library speaks of its own parameters; the command line owns its flags. Every string in
+    flexsim/ outside flexsim/cli/ (docstrings aside) is searched for the parser's option names."""
+    import argparse
+    import ast
+    import re
+
+    from flexsim.cli import build_parser
+
+    flags = set()
+    stack = [build_parser()]
+    while stack:
+        parser = stack.pop()
+        for action in parser._actions:
+            flags |= {o for o in action.option_strings if o.startswith("--") and o != "--help"}
+            if isinstance(action, argparse._SubParsersAction):
+                stack.extend(action.choices.values())
+    assert {"--out", "--config", "--scheduler", "--design"} <= flags
+    pattern = re.compile(r"(?<![\w-])(" + "|".join(re.escape(f) for f in sorted(flags, key=len, reverse=True)) + r")(?![\w-])")
+    found = []
+    for path in sorted((ROOT / "flexsim").rglob("*.py")):
+        if "cli" in path.relative_to(ROOT / "flexsim").parts:
+            continue
+        tree = ast.parse(path.read_text())
+        docstrings = {id(n.body[0].value) for n in ast.walk(tree)
+                      if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+                      and n.body and isinstance(n.body[0], ast.Expr) and isinstance(n.body[0].value, ast.Constant)}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings:
+                text = node.value
+                for m in pattern.finditer(text):
+                    found.append(f"{path.relative_to(ROOT)}:{node.lineno}: {m.group(1)} in {text[:60]!r}")
+    assert not found, "\n".join(found)

@@ -87,7 +87,7 @@ def test_wrong_type():
 
 
 def test_missing_file(tmp_path):
-    with pytest.raises(SpecError, match=r"not found; pass --config"):
+    with pytest.raises(SpecError, match=r"not found; give a TOML arm spec file such as"):
         load_arm_spec(tmp_path / "absent.toml")
 
 

@@ -307,7 +307,7 @@ def _on_dask(scheduler, todo, arm_spec, finished, fast, batch):
     try:
         from distributed import Client, as_completed as dask_completed
     except ImportError:
-        raise SpecError("--scheduler needs Dask distributed: pip install -e \".[cluster]\"") from None
+        raise SpecError("a Dask scheduler needs Dask distributed: pip install -e \".[cluster]\"") from None
     own = not hasattr(scheduler, "submit")
     if own:
         _check_scheduler_address(scheduler)

@@ -319,5 +319,5 @@ def load_suite(path=None) -> Suite:
     60
     """
     path = Path(path) if path is not None else STANDARD_SUITE_PATH
-    return suite_from_dict(read_toml(path, "suite file", "--suite", "models/scenarios/standard.toml"),
+    return suite_from_dict(read_toml(path, "suite file", "models/scenarios/standard.toml"),
                            source=str(path))
