@@ -149,21 +149,25 @@ def blueprint_names(path):
 
 
 def view(path):
-    """Open a recording in the rerun viewer, or explain in one line why it cannot be opened here.
+    """Open a recording in the rerun viewer; returns the viewer's exit status.
 
-    Returns the process exit status (0 on success).
+    Raises
+    ------
+    SpecError
+        When the file is missing, or this machine has no display (the message says how to open
+        it elsewhere, or in a browser).
     """
     import os
     import subprocess
     import sys
 
+    from .errors import SpecError
+
     if not os.path.isfile(path):
-        print(f"flexsim view: error: {path!r} not found", file=sys.stderr)
-        return 2
+        raise SpecError(f"recording {str(path)!r} not found")
     if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        print(f"flexsim view: error: no display on this machine; on a desktop run: rerun {path} (or here: "
-              f"rerun {path} --serve-web, then open the address it prints)", file=sys.stderr)
-        return 2
+        raise SpecError(f"no display on this machine; on a desktop run: rerun {path} (or here: rerun {path} "
+                        f"--serve-web, then open the address it prints)")
     exe = shutil.which("rerun")
     cmd = [exe, str(path)] if exe else [sys.executable, "-m", "rerun", str(path)]
     return subprocess.call(cmd)
