@@ -15,7 +15,8 @@ import numpy as np
 from ..formatting import fmt
 from .suite import Suite
 
-__all__ = ["report_markdown", "plot_boxes", "plot_workspace", "worst_case"]
+__all__ = ["report_markdown", "summary_rows", "plot_boxes", "box_values", "plot_workspace", "workspace_cell",
+           "worst_case"]
 
 #: Box-plot panels: row key, label, scale to the plotted unit.
 _BOX_METRICS = (("settling_after_move_s", "settling time (s)", 1.0), ("final_error_rad", "final error (rad)", 1.0),
@@ -88,6 +89,13 @@ def report_markdown(rows, suite: Suite, fast=None, files=()) -> str:
     return "\n".join(lines) + "\n"
 
 
+def box_values(rows, controller, key, scale=1.0):
+    """The values of one box: ``key`` (× ``scale``) of every row of ``controller`` that has a
+    finite one (a diverged or unsettled case has none)."""
+    return [scale * r[key] for r in rows if r["controller"] == controller and r.get(key) is not None
+            and math.isfinite(r[key])]
+
+
 def plot_boxes(rows, path):
     """One panel per metric, one box per controller (successful and failed cases alike; cases
     that never settled are counted under the settling panel's title)."""
@@ -96,8 +104,7 @@ def plot_boxes(rows, path):
     ctrls = sorted({r["controller"] for r in rows})
     fig, axes = plt.subplots(1, len(_BOX_METRICS), figsize=(4.2 * len(_BOX_METRICS), 4.2), layout="constrained")
     for ax, (key, label, scale) in zip(axes, _BOX_METRICS):
-        data = [[scale * r[key] for r in rows if r["controller"] == c and r.get(key) is not None
-                 and math.isfinite(r[key])] for c in ctrls]
+        data = [box_values(rows, c, key, scale) for c in ctrls]
         ax.boxplot([d if d else [math.nan] for d in data], tick_labels=ctrls, showfliers=True)
         ax.set_yscale("log" if key != "settling_after_move_s" else "linear")
         ax.set_title(label, fontsize=10)
@@ -118,6 +125,19 @@ WORKSPACE_METRICS = {"settling": ("settling_after_move_s", "settling time after 
                      "tip": ("residual_tip_m", "residual tip vibration after the move (mm)", 1e3, True, True)}
 
 
+def workspace_cell(row, metric="settling"):
+    """What one case's cell of the workspace map shows: (the value in the shown unit, or None;
+    the failure mark, or None). A successful case shows its value; a stable case that failed shows
+    its residual tip (``metric="tip"``) but has no settling time; a failed case without a value is
+    marked ✗ (diverged), "limit" (over the torque budget) or "unsettled"."""
+    key, _, scale, _, every_stable = WORKSPACE_METRICS[metric]
+    shown = row.get(key) is not None and bool(row["success"] or (every_stable and row.get("stable")))
+    why = None
+    if not row["success"] and not shown:
+        why = "✗" if not row.get("stable") else "limit" if not row.get("within_limits", True) else "unsettled"
+    return (scale * row[key] if shown else None), why
+
+
 def plot_workspace(rows, suite: Suite, path, metric="settling"):
     """Heat map over the workspace: for each controller (a row of panels) and each workspace
     family, ``metric`` ("settling": the settling time; "tip": the residual tip vibration) per start
@@ -126,9 +146,10 @@ def plot_workspace(rows, suite: Suite, path, metric="settling"):
 
     from ..plots import plt, save_figure
 
-    key, label, scale, log, every_stable = WORKSPACE_METRICS[metric]
+    key, label, scale, log, _ = WORKSPACE_METRICS[metric]
 
-    present = {c.family for c in suite.cases}
+    done = {r["case_id"] for r in rows}
+    present = {c.family for c in suite.cases if c.case_id in done}         # families with rows to show
     fams = [f for f, kind in suite.kinds.items() if kind == "workspace" and f in present]
     ctrls = sorted({r["controller"] for r in rows})
     if not fams or not ctrls:
@@ -157,12 +178,10 @@ def plot_workspace(rows, suite: Suite, path, metric="settling"):
                 if r is None:
                     continue
                 a, b = sizes.index(_size_label(c)), th2.index(round(math.degrees(c.start_rad[1])))
-                shown = r.get(key) is not None and (r["success"] or (every_stable and r.get("stable")))
-                if shown:
-                    grid[a, b] = scale * r[key]
-                if not r["success"] and not shown:
-                    why = ("✗" if not r.get("stable") else "limit" if not r.get("within_limits", True)
-                           else "unsettled")
+                value, why = workspace_cell(r, metric)
+                if value is not None:
+                    grid[a, b] = value
+                if why is not None:
                     failed.append((a, b, why))
             image = ax.imshow(grid, aspect="auto", cmap="viridis", norm=norm,
                               extent=(-0.5, len(th2) - 0.5, len(sizes) - 0.5, -0.5))
