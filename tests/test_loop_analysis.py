@@ -186,3 +186,121 @@ def scipy_block_diag(*blocks):
     import scipy.linalg
 
     return scipy.linalg.block_diag(*blocks)
+
+
+def test_the_default_grid_and_its_checks():
+    """132 points: θ2 from −150° to 150° by 30°, payloads 0–0.2 kg, E × 0.8/1/1.2, θ1 = 30°; points
+    run payload-major as the report lists them; bad grids are refused naming the axis."""
+    from flexsim.errors import SpecError
+
+    g = GridSpec()
+    assert [round(math.degrees(a)) for a in g.theta2_rad] == list(range(-150, 151, 30))
+    assert g.payload_kg == (0.0, 0.05, 0.1, 0.2) and g.e_factor == (0.8, 1.0, 1.2)
+    assert g.theta1_rad == pytest.approx(math.radians(30))
+    assert g.size == 132 == len(list(g.points()))
+    small = GridSpec(theta2_rad=(0.0, 1.0), payload_kg=(0.0, 0.1, 0.2), e_factor=(0.9,))
+    assert small.size == 6 and list(small.points())[:3] == [(0.0, 0.0, 0.9), (1.0, 0.0, 0.9), (0.0, 0.1, 0.9)]
+    GridSpec(theta2_rad=(-math.pi, math.pi))                                    # the straight-back arm is allowed
+    for bad, words in [(dict(theta2_rad=(3.2,)), "theta2"), (dict(payload_kg=(-0.1,)), "payload"),
+                       (dict(e_factor=(0.0,)), "E factor"), (dict(e_factor=(-1.0,)), "E factor"),
+                       (dict(payload_kg=()), "at least one"), (dict(e_factor=(math.nan,)), "finite")]:
+        with pytest.raises(SpecError, match=words):
+            GridSpec(**bad)
+
+
+def test_a_grid_reports_its_progress_and_its_rate(motors):
+    K, _ = pd_controller((1.0, 0.8), (0.1, 0.02), 2000.0)
+    seen = []
+    rep = robustness_grid(motors, K, GridSpec(theta2_rad=(0.0, 0.5), payload_kg=(0.0,), e_factor=(1.0,)),
+                          progress=lambda i, n: seen.append((i, n)))
+    assert seen == [(1, 2), (2, 2)] and rep.rate_hz == 1000.0 and rep.to_dict()["sampled"]["rate_hz"] == 1000.0
+
+
+def test_an_arm_variant_changes_exactly_what_it_names(motors):
+    from flexsim.loop_analysis import arm_variant
+
+    v = arm_variant(motors, 0.15, 1.1, hub_inertia_kg_m2=3e-4, armature_factor=1.3, stiffness_damping_s=4e-5)
+    assert v.payload_mass_kg == 0.15 and v.hub_inertia_kg_m2 == 3e-4 and v.stiffness_damping_s == 4e-5
+    for n in ("link1", "link2"):
+        assert getattr(v, n).youngs_modulus_pa == pytest.approx(1.1 * getattr(motors, n).youngs_modulus_pa)
+        assert getattr(v, n).length_m == getattr(motors, n).length_m
+    assert v.shoulder_armature_kg_m2 == pytest.approx(1.3 * motors.shoulder_armature_kg_m2)
+    assert v.elbow_armature_kg_m2 == pytest.approx(1.3 * motors.elbow_armature_kg_m2)
+    same = arm_variant(motors, motors.payload_mass_kg, 1.0)
+    assert same.hub_inertia_kg_m2 == motors.hub_inertia_kg_m2 and same.shoulder_armature_kg_m2 == \
+        motors.shoulder_armature_kg_m2 and same.stiffness_damping_s == motors.stiffness_damping_s
+
+
+def test_whole_samples_of_delay_against_the_characteristic_polynomial():
+    """A scalar ZOH plant x⁺ = a x + b u, y = x, under the static law u = −k y applied d samples
+    late: z^d (z − a) + b k = 0."""
+    from flexsim.loop_analysis import sampled_loop_matrix
+
+    a, b, k = 0.95, 0.2, 1.5
+    Kd = (np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[-k]]))
+    for d in (0, 1, 2, 3):
+        M = sampled_loop_matrix(np.array([[a]]), np.array([[b]]), np.array([[1.0]]), Kd, d)
+        assert M.shape == (1 + d, 1 + d)
+        expected = np.roots(np.r_[1.0, -a, np.zeros(d)] + np.r_[np.zeros(d + 1), b * k])
+        np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(M)), np.sort_complex(expected), atol=1e-12)
+    # a dynamic controller (one state) with two inputs: the delay chain carries the whole command
+    Phi, Gam = np.diag([0.9, 0.8]), np.array([[0.1, 0.0], [0.0, 0.3]])
+    Kd2 = (np.array([[0.5]]), np.array([[1.0, 0.0]]), np.array([[0.2], [0.0]]), np.diag([-0.4, -0.6]))
+    M = sampled_loop_matrix(Phi, Gam, np.eye(2), Kd2, 2)
+    # simulate the loop by hand: x, controller state c, commands u_{k-1}, u_{k-2}
+    x, c, u1, u2 = np.array([1.0, -0.5]), np.array([0.3]), np.zeros(2), np.zeros(2)
+    state = np.r_[x, c, u1, u2]
+    for _ in range(5):
+        u = Kd2[2] @ c + Kd2[3] @ x
+        x, c, u1, u2 = Phi @ x + Gam @ u2, Kd2[0] @ c + Kd2[1] @ x, u, u1
+        state = M @ state
+        np.testing.assert_allclose(state, np.r_[x, c, u1, u2], atol=1e-14)
+
+
+def test_loop_analysis_edge_cases():
+    from flexsim.loop_analysis import analyze_loop_matrix
+
+    z = analyze_loop_matrix(np.diag([0.99, 0.5]), [], RATE)
+    assert z.stable and z.max_abs_z == 0.99 and z.max_pole_real == pytest.approx(math.log(0.99) * RATE)
+    assert z.margin == pytest.approx(0.01)
+    s = analyze_loop_matrix(np.diag([-2.0, -5.0]), [], None)
+    assert s.stable and s.max_pole_real == -2.0 and s.margin == 2.0 and s.max_abs_z is None
+    empty = analyze_loop_matrix(np.zeros((0, 0)), [], None)
+    assert empty.stable and empty.max_pole_real == -math.inf
+    for rate in (None, RATE):                                   # a loop so large its eigenvalues overflow
+        bad = analyze_loop_matrix(np.full((2, 2), 1.7e308), [200.0, 230.0], rate)
+        assert not bad.stable and bad.max_pole_real == math.inf and len(bad.zeta_flex) == 2
+        assert all(math.isnan(v) for v in bad.zeta_flex + bad.omega_flex_rad_s)
+        assert (bad.max_abs_z == math.inf) if rate else (bad.max_abs_z is None)
+    # a real pole is no flexible mode's: 200 rad/s takes the complex pair at 300, not the real pole at −205
+    M = scipy_block_diag(np.array([[-205.0]]), np.array([[-15.0, 300.0], [-300.0, -15.0]]))
+    a = analyze_loop_matrix(M, [200.0], None)
+    assert a.omega_flex_rad_s[0] == pytest.approx(math.hypot(15, 300)) and a.zeta_flex[0] == pytest.approx(
+        15 / math.hypot(15, 300))
+
+
+def test_a_static_controllers_gains_and_the_nominal_report(motors):
+    from flexsim.loop_analysis import controller_gains, nominal_report
+
+    K = control.ss(np.zeros((0, 0)), np.zeros((0, 2)), np.zeros((2, 0)), np.array([[2.0, 0.5], [0.0, 3.0]]))
+    g = controller_gains(K, RATE)
+    np.testing.assert_allclose(g["hf_gain_nm_rad"], [math.hypot(2.0, 0.5), 3.0], rtol=1e-12)
+    D = np.array([[2.0, 0.5], [0.0, 3.0]])
+    np.testing.assert_allclose(g["dc_stiffness_nm_rad"], 1.0 / np.diag(np.linalg.inv(D)), rtol=1e-12)
+    r = nominal_report(motors, pd_controller((1.0, 0.8), (0.1, 0.02), 2000.0)[0])
+    fem = arm_fem(motors)
+    assert r["plant_states"] == 2 * fem.ndof == fem.state_space().nstates
+    assert r["sampled"]["rate_hz"] == 1000.0 and r["theta_rad"] == list(fem.theta_rad)
+
+
+def test_an_unstable_grid_point_has_no_margin(motors):
+    """Margins exist only for a stable loop: an unstable point reports zero disk and delay margins."""
+    K, _ = pd_controller()                       # kd 0.05 with a 2000 rad/s derivative: unstable at 1 kHz
+    rep = robustness_grid(motors, K, GridSpec(theta2_rad=(math.radians(60),), payload_kg=(0.0,), e_factor=(1.0,)),
+                          margins=True)
+    p = rep.points[0]
+    assert not p["sampled"].stable
+    m = p["margins"]
+    assert (m.disk_margin, m.disk_gain_margin_db, m.disk_phase_margin_deg, m.delay_margin_s) == (0.0, 0.0, 0.0, 0.0)
+    assert math.isnan(m.disk_frequency_rad_s) and math.isnan(m.delay_frequency_rad_s)
+    assert rep.to_dict()["sampled"]["min_disk_margin"] == 0.0
