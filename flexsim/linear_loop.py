@@ -9,7 +9,7 @@ import numpy as np
 from .linear_sim import simulate_zoh, zoh_discretize
 
 __all__ = ["closed_loop", "step_responses", "discretize_controller", "simulate_sampled_loop",
-           "controller_layout", "measurement_matrices"]
+           "controller_layout", "measurement_matrices", "continuous_loop_matrix", "sampled_loop_matrix"]
 
 
 def controller_layout(K):
@@ -44,7 +44,7 @@ def closed_loop(arm, K):
     Cy, Dyr = measurement_matrices(C, controller_layout(K))
     Ak, Bk, Ck, Dk = (np.asarray(M, float) for M in (K.A, K.B, K.C, K.D))
     nk = Ak.shape[0]
-    Acl = np.block([[A + B @ Dk @ Cy, B @ Ck], [Bk @ Cy, Ak]])
+    Acl = continuous_loop_matrix(A, B, Cy, (Ak, Bk, Ck, Dk))
     Bcl = np.vstack([B @ Dk @ Dyr, Bk @ Dyr])
     Ccl = np.vstack([np.hstack([C, np.zeros((3, nk))]), np.hstack([Dk @ Cy, Ck])])
     Dcl = np.vstack([np.zeros((3, 2)), Dk @ Dyr])
@@ -52,6 +52,40 @@ def closed_loop(arm, K):
 
     return control.ss(Acl, Bcl, Ccl, Dcl, inputs=["r1", "r2"],
                       outputs=["theta1", "theta2", "v_tip", "tau1", "tau2"], name="closed_loop")
+
+
+def continuous_loop_matrix(A, B, Cm, K):
+    """State matrix of the continuous loop ẋ = A x + B u, u = Ck xk + Dk y, ẋk = Ak xk + Bk y with
+    y = Cm x (+ the reference, which does not enter the state matrix); ``K`` = (Ak, Bk, Ck, Dk).
+    The one assembly of the continuous closed loop (the linear twin's and the loop analysis')."""
+    Ak, Bk, Ck, Dk = K
+    return np.block([[A + B @ Dk @ Cm, B @ Ck], [Bk @ Cm, Ak]])
+
+
+def sampled_loop_matrix(Phi, Gam, Cm, Kd, delay_samples=0):
+    """Sample-to-sample state matrix of the ZOH plant (Φ, Γ) under the discrete controller
+    Kd = (Ad, Bd, Cd, Dd) reading y = Cm x, with ``delay_samples`` (an integer ≥ 0) of computation
+    delay: the torque computed at sample k is applied over [t_k+d, t_k+d+1), a chain of d held
+    torques, the last one applied, after the plant and controller states."""
+    from .errors import SpecError
+
+    Ad, Bd, Cd, Dd = Kd
+    d = int(delay_samples)
+    if d < 0 or d != delay_samples:
+        raise SpecError(f"delay_samples = {delay_samples!r}: a whole number of samples >= 0")
+    if not d:
+        return np.block([[Phi + Gam @ Dd @ Cm, Gam @ Cd], [Bd @ Cm, Ad]])
+    n, nk, nu = Phi.shape[0], Ad.shape[0], Gam.shape[1]
+    N = n + nk + d * nu
+    M = np.zeros((N, N))
+    M[:n, :n] = Phi
+    M[:n, N - nu:] = Gam                                   # the oldest command is applied
+    M[n:n + nk, :n], M[n:n + nk, n:n + nk] = Bd @ Cm, Ad
+    M[n + nk:n + nk + nu, :n], M[n + nk:n + nk + nu, n:n + nk] = Dd @ Cm, Cd
+    for i in range(1, d):                                  # the chain moves one sample along
+        r = n + nk + i * nu
+        M[r:r + nu, r - nu:r] = np.eye(nu)
+    return M
 
 
 def step_responses(arm, K, duration_s=3.0, dt_s=1e-3, amplitude_rad=1.0):
@@ -110,8 +144,8 @@ def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=Fal
         Absolute joint references (rad) at each sample.
     disturbance : (K, 2), optional
         External joint torques (N·m) held over each sample, added to the controller's.
-    delay_samples : {0, 1}
-        1: the torque computed at sample k is applied over [t_k+1, t_k+2) (zero over the first).
+    delay_samples : int
+        d ≥ 0: the torque computed at sample k is applied over [t_k+d, t_k+d+1) (zero before).
 
     Returns
     -------
@@ -120,18 +154,17 @@ def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=Fal
     Phi, Gam = zoh_discretize(np.asarray(fem_ss.A), np.asarray(fem_ss.B), dt_s)
     C = np.asarray(fem_ss.C)
     Ad, Bd, Cd, Dd = Kd
-    n, nk, nu = Phi.shape[0], Ad.shape[0], Gam.shape[1]
+    n, nu = Phi.shape[0], Gam.shape[1]
     # The sampled loop is itself linear: y = C x, e = r − θ, meas = [e (; v_tip)],
-    # u = Cd xk + Dd meas, xk⁺ = Ad xk + Bd meas, x⁺ = Φ x + Γ u  →  one matrix per sample.
-    # With a one-sample delay the applied torque w is a state: w⁺ = u, x⁺ = Φ x + Γ w.
+    # u = Cd xk + Dd meas, xk⁺ = Ad xk + Bd meas, x⁺ = Φ x + Γ u  →  one matrix per sample
+    # (sampled_loop_matrix). With d samples of delay the commands are states, a chain w1 … wd:
+    # w1⁺ = u, wi⁺ = wi−1, x⁺ = Φ x + Γ wd.
     Cm, Rm = measurement_matrices(C, measure_v_tip)
     U_x, U_k, U_r = Dd @ Cm, Cd, Dd @ Rm
-    if delay_samples:
-        Acl = np.block([[Phi, np.zeros((n, nk)), Gam], [Bd @ Cm, Ad, np.zeros((nk, nu))],
-                        [U_x, U_k, np.zeros((nu, nu))]])
-        Bcl = np.vstack([np.zeros((n, 2)), Bd @ Rm, U_r])
+    Acl = sampled_loop_matrix(Phi, Gam, Cm, Kd, delay_samples)
+    if delay_samples:                       # the command enters the chain; the oldest one is applied
+        Bcl = np.vstack([np.zeros((n, 2)), Bd @ Rm, U_r, np.zeros(((delay_samples - 1) * nu, 2))])
     else:
-        Acl = np.block([[Phi + Gam @ U_x, Gam @ U_k], [Bd @ Cm, Ad]])
         Bcl = np.vstack([Gam @ U_r, Bd @ Rm])
     nx = Acl.shape[0]
     ref = np.asarray(reference) - np.asarray(theta0)
@@ -147,7 +180,7 @@ def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=Fal
         x = Acl @ x + Bcl @ ref_in[k]
     y = xs[:, :n] @ C.T
     if delay_samples:
-        u = xs[:, n + nk:]
+        u = xs[:, nx - nu:]
     else:
         u = xs[:, :n] @ U_x.T + xs[:, n:] @ U_k.T + ref @ U_r.T
     return y[:, :2] + np.asarray(theta0), y[:, 2], u

@@ -24,7 +24,8 @@ import numpy as np
 
 from .errors import SpecError
 from .fem import arm_fem
-from .linear_loop import controller_layout, discretize_controller, measurement_matrices
+from .linear_loop import (continuous_loop_matrix, controller_layout, discretize_controller,  # noqa: F401
+                          measurement_matrices, sampled_loop_matrix)
 from .linear_sim import zoh_discretize
 from .spec import ArmSpec
 
@@ -106,34 +107,9 @@ def loop_matrices(plant, K, rate_hz=None, delay_samples=0):
     if rate_hz is None:
         if delay_samples:
             raise SpecError("a computation delay needs a sampled loop (give a rate)")
-        Ak, Bk, Ck, Dk = _controller_matrices(K)
-        return np.block([[A + B @ Dk @ Cm, B @ Ck], [Bk @ Cm, Ak]])
+        return continuous_loop_matrix(A, B, Cm, _controller_matrices(K))
     Phi, Gam = zoh_discretize(A, B, 1.0 / rate_hz)
     return sampled_loop_matrix(Phi, Gam, Cm, discretize_controller(K, rate_hz), delay_samples)
-
-
-def sampled_loop_matrix(Phi, Gam, Cm, Kd, delay_samples=0):
-    """Sample-to-sample state matrix of the ZOH plant (Φ, Γ) under the discrete controller
-    Kd = (Ad, Bd, Cd, Dd) reading y = Cm x, with ``delay_samples`` (an integer ≥ 0) of computation
-    delay: the torque computed at sample k is applied over [t_k+d, t_k+d+1), a chain of d held
-    torques, the last one applied, after the plant and controller states."""
-    Ad, Bd, Cd, Dd = Kd
-    d = int(delay_samples)
-    if d < 0 or d != delay_samples:
-        raise SpecError(f"delay_samples = {delay_samples!r}: a whole number of samples >= 0")
-    if not d:
-        return np.block([[Phi + Gam @ Dd @ Cm, Gam @ Cd], [Bd @ Cm, Ad]])
-    n, nk, nu = Phi.shape[0], Ad.shape[0], Gam.shape[1]
-    N = n + nk + d * nu
-    M = np.zeros((N, N))
-    M[:n, :n] = Phi
-    M[:n, N - nu:] = Gam                                   # the oldest command is applied
-    M[n:n + nk, :n], M[n:n + nk, n:n + nk] = Bd @ Cm, Ad
-    M[n + nk:n + nk + nu, :n], M[n + nk:n + nk + nu, n:n + nk] = Dd @ Cm, Cd
-    for i in range(1, d):                                  # the chain moves one sample along
-        r = n + nk + i * nu
-        M[r:r + nu, r - nu:r] = np.eye(nu)
-    return M
 
 
 def controller_gains(K, rate_hz, points=4000):

@@ -304,3 +304,33 @@ def test_an_unstable_grid_point_has_no_margin(motors):
     assert (m.disk_margin, m.disk_gain_margin_db, m.disk_phase_margin_deg, m.delay_margin_s) == (0.0, 0.0, 0.0, 0.0)
     assert math.isnan(m.disk_frequency_rad_s) and math.isnan(m.delay_frequency_rad_s)
     assert rep.to_dict()["sampled"]["min_disk_margin"] == 0.0
+
+
+@pytest.mark.parametrize("delay", [0, 1, 2])
+def test_the_linear_twin_is_the_sampled_loop_simulated_by_hand(motors, delay):
+    """simulate_sampled_loop against a sample-by-sample loop written out here: x⁺ = Φ x + Γ u_{k−d},
+    u_k = Cd xk + Dd e_k, xk⁺ = Ad xk + Bd e_k, e = r − θ."""
+    from flexsim.linear_loop import discretize_controller, simulate_sampled_loop
+    from flexsim.linear_sim import zoh_discretize
+
+    K, _ = pd_controller((1.0, 0.8), (0.1, 0.02), 2000.0)
+    fem = arm_fem(motors)
+    plant = fem.state_space()
+    Kd = discretize_controller(K, RATE)
+    ref = np.tile([0.02, -0.01], (60, 1)) + np.asarray(fem.theta_rad)
+    theta, v_tip, tau = simulate_sampled_loop(plant, Kd, ref, 1 / RATE, fem.theta_rad, delay_samples=delay)
+    Phi, Gam = zoh_discretize(np.asarray(plant.A), np.asarray(plant.B), 1 / RATE)
+    C = np.asarray(plant.C)
+    Ad, Bd, Cd, Dd = Kd
+    x, xk, queue = np.zeros(Phi.shape[0]), np.zeros(Ad.shape[0]), [np.zeros(2)] * delay
+    for k in range(len(ref)):
+        y = C @ x
+        np.testing.assert_allclose(theta[k], y[:2] + fem.theta_rad, rtol=1e-10, atol=1e-13)
+        assert v_tip[k] == pytest.approx(y[2], rel=1e-10, abs=1e-13)
+        e = ref[k] - (y[:2] + fem.theta_rad)
+        u = Cd @ xk + Dd @ e
+        queue.append(u)
+        applied = queue.pop(0)
+        np.testing.assert_allclose(tau[k], applied, rtol=1e-10, atol=1e-13)
+        x, xk = Phi @ x + Gam @ applied, Ad @ xk + Bd @ e
+    assert np.abs(theta[-1] - theta[0]).max() > 1e-3          # the arm moved
