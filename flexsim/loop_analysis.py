@@ -120,20 +120,22 @@ def controller_gains(K, rate_hz, points=4000):
     dict
         ``hf_gain_nm_rad``: per joint, the largest gain from the angle errors to its torque
         (2-norm of its row of K over the e inputs) over the Nyquist band of the Tustin-sampled
-        controller, (0, π·rate]; ``dc_stiffness_nm_rad``: per joint, 1/(K(0)⁻¹)ⱼⱼ, the load
+        controller, [0, π·rate] (inf with integral action); ``dc_stiffness_nm_rad``: per joint, 1/(K(0)⁻¹)ⱼⱼ, the load
         torque per radian of static deflection (inf: integral action; 0: no stiffness).
     """
     Ad, Bd, Cd, Dd = discretize_controller(K, rate_hz)
     w = np.linspace(0.0, math.pi, points)
     z = np.exp(1j * w)
     n = Ad.shape[0]
-    if n:
-        X = np.linalg.solve(z[:, None, None] * np.eye(n) - Ad, np.broadcast_to(Bd, (z.size,) + Bd.shape))
-        Kf = Cd @ X + Dd
+    if n and np.any(np.abs(np.linalg.eigvals(Ad) - 1.0) < 1e-9):
+        hf = np.full(2, math.inf)         # a pole at z = 1 (integral action): the gain grows without bound towards DC
     else:
-        Kf = np.broadcast_to(Dd, (z.size,) + Dd.shape)
-    Ke = Kf[:, :, :2]
-    hf = np.sqrt((np.abs(Ke) ** 2).sum(axis=2)).max(axis=0)
+        if n:
+            X = np.linalg.solve(z[:, None, None] * np.eye(n) - Ad, np.broadcast_to(Bd, (z.size,) + Bd.shape))
+            Kf = Cd @ X + Dd
+        else:
+            Kf = np.broadcast_to(Dd, (z.size,) + Dd.shape)
+        hf = np.sqrt((np.abs(Kf[:, :, :2]) ** 2).sum(axis=2)).max(axis=0)
     A, B, C, D = _controller_matrices(K)
     try:
         K0 = (D - C @ np.linalg.solve(A, B))[:, :2] if A.size else D[:, :2]

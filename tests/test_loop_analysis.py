@@ -334,3 +334,67 @@ def test_the_linear_twin_is_the_sampled_loop_simulated_by_hand(motors, delay):
         np.testing.assert_allclose(tau[k], applied, rtol=1e-10, atol=1e-13)
         x, xk = Phi @ x + Gam @ applied, Ad @ xk + Bd @ e
     assert np.abs(theta[-1] - theta[0]).max() > 1e-3          # the arm moved
+
+
+def test_loop_checks_refuse_what_is_not_a_loop(motors):
+    from flexsim.errors import SpecError
+    from flexsim.loop_analysis import sampled_loop_matrix
+
+    Kd = (np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[-1.0]]))
+    for d in (-1, 1.5):
+        with pytest.raises(SpecError, match="whole number of samples"):
+            sampled_loop_matrix(np.eye(1), np.eye(1), np.eye(1), Kd, d)
+    K, _ = pd_controller((1.0, 0.8), (0.1, 0.02), 2000.0)
+    for rate in (0.0, -5.0, math.inf, math.nan):
+        with pytest.raises(SpecError, match="rate"):
+            robustness_grid(motors, K, GridSpec(theta2_rad=(0.0,), payload_kg=(0.0,), e_factor=(1.0,)), rate_hz=rate)
+
+
+def test_stability_and_modes_beyond_the_poles():
+    from flexsim.loop_analysis import analyze_loop_matrix
+
+    up = analyze_loop_matrix(np.diag([0.5, -3.0]), [], None)
+    assert not up.stable and up.max_pole_real == 0.5 and up.margin == -0.5
+    at_zero = analyze_loop_matrix(np.diag([0.0, -3.0]), [], None)
+    assert not at_zero.stable                                       # a pole on the axis is not stable
+    outside = analyze_loop_matrix(np.diag([1.01, 0.5]), [], RATE)
+    assert not outside.stable and outside.margin == pytest.approx(-0.01)
+    # more flexible modes than complex poles: the ones left over get NaN, every mode is reported
+    few = analyze_loop_matrix(np.array([[-1.0, 50.0], [-50.0, -1.0]]), [50.0, 120.0, 300.0], None)
+    assert len(few.zeta_flex) == len(few.omega_flex_rad_s) == 3
+    assert few.omega_flex_rad_s[0] == pytest.approx(math.hypot(1, 50))
+    assert math.isnan(few.zeta_flex[1]) and math.isnan(few.zeta_flex[2])
+
+
+def test_a_controllers_gain_is_its_largest_over_the_band_and_integral_action_is_infinitely_stiff():
+    from flexsim.loop_analysis import controller_gains
+
+    # a lag 1/(s/10 + 1) per joint: largest gain at DC (1 N·m/rad), not at high frequency
+    lag = control.ss(np.diag([-10.0, -10.0]), np.diag([10.0, 10.0]), np.eye(2), np.zeros((2, 2)))
+    g = controller_gains(lag, RATE)
+    np.testing.assert_allclose(g["hf_gain_nm_rad"], [1.0, 1.0], rtol=1e-9)
+    np.testing.assert_allclose(g["dc_stiffness_nm_rad"], [1.0, 1.0], rtol=1e-12)
+    integral = control.ss(np.zeros((2, 2)), np.eye(2), np.eye(2), np.zeros((2, 2)))
+    assert controller_gains(integral, RATE)["dc_stiffness_nm_rad"] == [math.inf, math.inf]
+
+
+def test_the_grid_summary_takes_both_of_modes_1_and_2(motors):
+    """min ζ(modes 1, 2) over the stable points is the smaller of the two at each point (here mode
+    2's at one point), unstable points left out; margins are reported for the sampled loop only."""
+    from flexsim.loop_analysis import LoopAnalysis, RobustnessReport
+
+    def point(z1, z2, stable=True):
+        a = LoopAnalysis(stable, -1.0 if stable else 2.0, None, [z1, z2, 0.5, 0.5], [200.0, 230.0, 600.0, 900.0])
+        return {"theta2_rad": 0.0, "payload_kg": 0.0, "e_factor": 1.0, "continuous": a, "sampled": None}
+    rep = RobustnessReport(GridSpec(), None, [point(0.3, 0.08), point(0.05, 0.2), point(0.01, 0.01, False)], "arm")
+    s = rep.summary("continuous")
+    assert s["min_zeta_flex12"] == 0.05 and s["stable"] == 2 and s["total"] == 3 and s["max_pole_real"] == 2.0
+    rep2 = RobustnessReport(GridSpec(), None, [point(0.3, 0.08)], "arm")
+    assert rep2.summary("continuous")["min_zeta_flex12"] == 0.08
+    assert rep.summary("sampled") is None
+
+    K, _ = pd_controller((1.0, 0.8), (0.1, 0.02), 2000.0)
+    grid = GridSpec(theta2_rad=(0.0, math.radians(120)), payload_kg=(0.0,), e_factor=(1.0,))
+    d = robustness_grid(motors, K, grid, margins=True).to_dict()
+    assert all("margins" not in p for p in d["continuous"]["points"])
+    assert all("margins" in p for p in d["sampled"]["points"])
