@@ -4,6 +4,7 @@ cases; divergence recorded as a failure; the fast path checked against the accur
 suite errors."""
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -311,3 +312,45 @@ def test_a_relative_arm_spec_is_the_suite_files_neighbour(tmp_path):
     assert load_suite(tmp_path / "s.toml").arm_spec == tmp_path / "my_arm.toml"
     # and the project's models/ when the suite's folder has no such file (the standard suite's way)
     assert load_suite().arm_spec.resolve() == (ROOT / "models" / "two_link_motors.toml").resolve()
+
+
+def test_two_concurrent_evaluations_into_one_directory_lose_nothing(tmp_path):
+    """Two `flexsim evaluate` processes started together into one --out, with two different suites
+    both named 'suite': the second is refused in one line (exit 2) while the first runs; the first
+    keeps every row and its report; run afterwards, the second shares the row that is the same."""
+    import subprocess
+    import sys
+    import time
+
+    for name, pulse in (("a", 0.02), ("b", 0.03)):
+        (tmp_path / f"{name}.toml").write_text(
+            '[suite]\nname = "suite"\narm_spec = "models/two_link_motors.toml"\nduration_s = 0.6\n'
+            f'[[family]]\nname = "bump"\nkind = "disturbance"\nat_deg = [[10, 40]]\npulse = [0.05, 0.02, {pulse}, -0.01]\n'
+            '[[family]]\nname = "moves"\nkind = "move"\nmove_time_s = 0.2\nmoves_deg = [[[30, 60], [32, 61]], [[0, 0], [5, 5]]]\n')
+    out = tmp_path / "out"
+
+    def start(name):
+        return subprocess.Popen([sys.executable, "-m", "flexsim.cli", "evaluate", "--controllers", REC, "--suite",
+                                 str(tmp_path / f"{name}.toml"), "--workers", "1", "--out", str(out)], cwd=ROOT,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
+    first = start("a")
+    t0 = time.monotonic()
+    while not list(out.glob("rows/*/*.json")) and time.monotonic() - t0 < 120:   # the first is writing
+        assert first.poll() is None, first.stderr.read()
+        time.sleep(0.05)
+    second = start("b")
+    _, err2 = second.communicate(timeout=120)
+    _, err1 = first.communicate(timeout=300)
+    assert first.returncode == 0, err1
+    assert second.returncode == 2
+    last = err2.strip().splitlines()[-1]
+    assert "is in use by another evaluation running now" in last and "Traceback" not in err2
+    rows_a = [json.loads(p.read_text()) for p in out.glob("rows/recommended/*.json")]
+    assert sorted(r["case_id"] for r in rows_a) == ["bump-000", "moves-000", "moves-001"]
+    assert "(3 cases per controller)" in (out / "report.md").read_text()
+    # afterwards the second runs, shares the two moves (the same rows) and adds its own bump
+    again = start("b")
+    _, err3 = again.communicate(timeout=300)
+    assert again.returncode == 0, err3
+    assert len(list(out.glob("rows/recommended/*.json"))) == 4

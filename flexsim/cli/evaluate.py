@@ -96,6 +96,7 @@ def _cmd_evaluate(args):
     from pathlib import Path
 
     from ..evaluation import evaluate, load_suite
+    from ..evaluation.output_lock import output_lock
 
     controllers = _controllers_of(args)
     # A diverging case is a row (stable = false, with the reason), not a stream of MuJoCo warnings.
@@ -116,9 +117,10 @@ def _cmd_evaluate(args):
           f"{suite.arm_spec.name} ({'FAST: discrete integrator' if args.fast else 'accurate physics'}), "
           f"lock-step batches of up to {args.batch} on {where}; rows in {out / 'rows'}", file=sys.stderr, flush=True)
     fast = _check_fast(controllers, suite) if args.fast else None
-    rows = _interruptible(lambda: evaluate(controllers, suite, out, workers=workers, progress=_print_progress,
-                                           scheduler=args.scheduler, fast=args.fast, batch=args.batch))
-    text, files, worst = _outputs(controllers, rows, suite, out, fast, args)
+    with output_lock(out):                # the rows, the report, the table and the recordings: one writer
+        rows = _interruptible(lambda: evaluate(controllers, suite, out, workers=workers, progress=_print_progress,
+                                               scheduler=args.scheduler, fast=args.fast, batch=args.batch))
+        text, files, worst = _outputs(controllers, rows, suite, out, fast, args)
     if args.json:
         _print_json({"suite": suite.name, "rows": rows, "report": str(out / "report.md"),
                      "results": str(out / "results.parquet"), "fast_error": fast,

@@ -29,6 +29,7 @@ from ..atomic import write_text_atomic
 from ..controller_files import controller_id
 from ..errors import EvaluationError, EvaluationInterrupted, FlexsimError, SpecError
 from ..strict_json import dumps
+from .output_lock import output_lock
 from .suite import Case, Suite
 
 __all__ = ["run_case", "run_cases", "evaluate",
@@ -203,8 +204,19 @@ def evaluate(controllers, suite: Suite, out, workers=1, progress=None, scheduler
     Returns
     -------
     list of dict
+
+    Raises
+    ------
+    SpecError
+        When another evaluation is writing into ``out`` now (:func:`~flexsim.evaluation.output_lock.output_lock`),
+        or ``out`` holds rows of another suite or path.
     """
     out = Path(out)
+    with output_lock(out):
+        return _evaluate(controllers, suite, out, workers, progress, scheduler, fast, batch)
+
+
+def _evaluate(controllers, suite, out, workers, progress, scheduler, fast, batch):
     _check_manifest(out, suite, fast)
     todo, done, keys = [], 0, {}
     for c in controllers:
