@@ -98,6 +98,8 @@ CASES = [
     (["evaluate", "--controllers", REC, "--scheduler", "tcp://127.0.0.1:abc"], "tcp://HOST:PORT"),
     (["evaluate", "--controllers", REC, "--scheduler", "localhost"], "tcp://HOST:PORT"),
     (["evaluate", "--controllers", REC, "--scheduler", ""], "tcp://HOST:PORT"),
+    (["evaluate", "--controllers", f"{ROOT}/controllers/h2.npz,{ROOT}/controllers/sweep/h2.npz"],
+     "'h2': two controllers share a name"),
 ]
 
 

@@ -19,16 +19,12 @@ def _print_progress(done, total, rate, eta):
 
 def _controllers_of(args):
     """--controllers as a checked list: importable, existing, unique by name."""
-    from ..controller_files import controller_id
     from ..evaluation.runner import _check_controllers
 
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     if not controllers:
         raise SpecError("--controllers: give one or more controller files, comma-separated")
     _check_controllers(controllers)
-    if len({controller_id(c) for c in controllers}) != len(controllers):
-        raise SpecError("--controllers: two controllers share a name (a file's stem, an object's name); rows are "
-                        "stored by it")
     return controllers
 
 

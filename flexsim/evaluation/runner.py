@@ -212,6 +212,7 @@ def evaluate(controllers, suite: Suite, out, workers=1, progress=None, scheduler
         or ``out`` holds rows of another suite or path.
     """
     out = Path(out)
+    _check_controllers([str(c) for c in controllers])
     with output_lock(out):
         return _evaluate(controllers, suite, out, workers, progress, scheduler, fast, batch)
 
@@ -351,6 +352,8 @@ def _write_parquet(rows, path):
 
 
 def _check_controllers(paths):
+    """Every controller exists (an object: importable) and has its own name: rows, the table and
+    the report are keyed by it (a file's stem, an object's name)."""
     from ..controller_files import is_reference, read_controller
 
     for p in paths:
@@ -358,6 +361,11 @@ def _check_controllers(paths):
             read_controller(p)                      # importable, a state space: else one line now
         elif not Path(p).is_file():
             raise SpecError(f"controller {p!r} not found")
+    names = [controller_id(p) for p in paths]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise SpecError(f"controllers {', '.join(map(repr, twice))}: two controllers share a name (a file's stem, an "
+                        f"object's name), which keys their rows; rename a copy")
 
 
 def record_worst_cases(controllers, rows, suite: Suite, out_dir, fast=False):
