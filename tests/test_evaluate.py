@@ -329,9 +329,10 @@ def test_two_concurrent_evaluations_into_one_directory_lose_nothing(tmp_path):
             '[[family]]\nname = "moves"\nkind = "move"\nmove_time_s = 0.2\nmoves_deg = [[[30, 60], [32, 61]], [[0, 0], [5, 5]]]\n')
     out = tmp_path / "out"
 
-    def start(name):
+    def start(name):                     # one case per batch: the first is busy for its other cases yet
         return subprocess.Popen([sys.executable, "-m", "flexsim.cli", "evaluate", "--controllers", REC, "--suite",
-                                 str(tmp_path / f"{name}.toml"), "--workers", "1", "--out", str(out)], cwd=ROOT,
+                                 str(tmp_path / f"{name}.toml"), "--workers", "1", "--batch", "1", "--out", str(out)],
+                                cwd=ROOT,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                 env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
     first = start("a")
