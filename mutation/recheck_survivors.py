@@ -34,9 +34,15 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("config")
     p.add_argument("session")
+    p.add_argument("--moved-to", metavar="FILE", help="where code of the module has moved since the session: a "
+                                                        "diff that no longer applies to the module is tried there")
+    p.add_argument("--shard", default="1/1", metavar="I/N", help="only every N-th survivor from the I-th (to run "
+                                                                   "N of these at once)")
     args = p.parse_args(argv)
-    command = tomllib.loads(Path(args.config).read_text())["cosmic-ray"]["test-command"]
-    rows = survivors(args.session)
+    cfg = tomllib.loads(Path(args.config).read_text())["cosmic-ray"]
+    command, module = cfg["test-command"], cfg["module-path"]
+    i, n = (int(x) for x in args.shard.split("/"))
+    rows = survivors(args.session)[i - 1::n]
     scratch = Path(tempfile.mkdtemp(prefix="flexsim-recheck-"))
     repo = scratch / "repo"
     shutil.copytree(ROOT, repo, ignore=shutil.ignore_patterns(".venv", ".git", "runs", "site", "__pycache__",
@@ -56,6 +62,10 @@ def main(argv=None):
             patch = diff.split("\n", 1)[1] if diff.startswith("--- mutation diff ---") else diff
             applied = subprocess.run(["patch", "-p1", "--forward", "--silent", "-r", "-", "-d", str(repo)],
                                      input=patch, text=True, capture_output=True)
+            if applied.returncode and args.moved_to:
+                patch = patch.replace(f"a/{module}", f"a/{args.moved_to}").replace(f"b/{module}", f"b/{args.moved_to}")
+                applied = subprocess.run(["patch", "-p1", "--forward", "--silent", "-r", "-", "-d", str(repo)],
+                                         input=patch, text=True, capture_output=True)
             if applied.returncode:
                 print(f"NOT APPLIED  line {row + 1} {op}")
                 left += 1
