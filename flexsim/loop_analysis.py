@@ -162,7 +162,7 @@ def analyze_loop_matrix(Acl, omega_modes, rate_hz):
         T = 1.0 / rate_hz
         z = ev
         max_abs_z = float(np.abs(z).max()) if z.size else 0.0
-        with np.errstate(divide="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore"):     # z = 0 (a delay's state): no s equivalent
             s = np.log(z.astype(complex)) / T
         max_re = math.log(max_abs_z) / T if max_abs_z > 0 else -math.inf
         stable = max_abs_z < 1

@@ -214,6 +214,10 @@ def test_a_grid_reports_its_progress_and_its_rate(motors):
     rep = robustness_grid(motors, K, GridSpec(theta2_rad=(0.0, 0.5), payload_kg=(0.0,), e_factor=(1.0,)),
                           progress=lambda i, n: seen.append((i, n)))
     assert seen == [(1, 2), (2, 2)] and rep.rate_hz == 1000.0 and rep.to_dict()["sampled"]["rate_hz"] == 1000.0
+    assert rep.delay_samples == 0 and rep.to_dict()["sampled"]["delay_samples"] == 0
+    slow = robustness_grid(motors, K, GridSpec(theta2_rad=(0.0,), payload_kg=(0.0,), e_factor=(1.0,)), rate_hz=0.5,
+                           continuous=False)
+    assert slow.rate_hz == 0.5 and not slow.points[0]["sampled"].stable          # any rate > 0 is a rate
 
 
 def test_an_arm_variant_changes_exactly_what_it_names(motors):
@@ -226,6 +230,9 @@ def test_an_arm_variant_changes_exactly_what_it_names(motors):
         assert getattr(v, n).length_m == getattr(motors, n).length_m
     assert v.shoulder_armature_kg_m2 == pytest.approx(1.3 * motors.shoulder_armature_kg_m2)
     assert v.elbow_armature_kg_m2 == pytest.approx(1.3 * motors.elbow_armature_kg_m2)
+    for factor in (0.7, 2.0):
+        assert arm_variant(motors, 0.0, 1.0, armature_factor=factor).elbow_armature_kg_m2 == pytest.approx(
+            factor * motors.elbow_armature_kg_m2)
     same = arm_variant(motors, motors.payload_mass_kg, 1.0)
     assert same.hub_inertia_kg_m2 == motors.hub_inertia_kg_m2 and same.shoulder_armature_kg_m2 == \
         motors.shoulder_armature_kg_m2 and same.stiffness_damping_s == motors.stiffness_damping_s
@@ -238,6 +245,8 @@ def test_whole_samples_of_delay_against_the_characteristic_polynomial():
 
     a, b, k = 0.95, 0.2, 1.5
     Kd = (np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[-k]]))
+    np.testing.assert_array_equal(sampled_loop_matrix(np.array([[a]]), np.array([[b]]), np.array([[1.0]]), Kd),
+                                  [[a - b * k]])                             # no delay unless asked
     for d in (0, 1, 2, 3):
         M = sampled_loop_matrix(np.array([[a]]), np.array([[b]]), np.array([[1.0]]), Kd, d)
         assert M.shape == (1 + d, 1 + d)
@@ -267,11 +276,19 @@ def test_loop_analysis_edge_cases():
     assert s.stable and s.max_pole_real == -2.0 and s.margin == 2.0 and s.max_abs_z is None
     empty = analyze_loop_matrix(np.zeros((0, 0)), [], None)
     assert empty.stable and empty.max_pole_real == -math.inf
+    dead = analyze_loop_matrix(np.zeros((2, 2)), [], RATE)                  # deadbeat: every z = 0
+    assert dead.stable and dead.max_abs_z == 0.0 and dead.max_pole_real == -math.inf
+    nothing = analyze_loop_matrix(np.zeros((0, 0)), [], RATE)
+    assert nothing.stable and nothing.max_abs_z == 0.0 and nothing.max_pole_real == -math.inf
+    slow = analyze_loop_matrix(np.array([[-0.1, 0.5], [-0.5, -0.1]]), [0.5], None)   # a mode below 1 rad/s
+    assert slow.omega_flex_rad_s[0] == pytest.approx(math.hypot(0.1, 0.5))
     for rate in (None, RATE):                                   # a loop so large its eigenvalues overflow
         bad = analyze_loop_matrix(np.full((2, 2), 1.7e308), [200.0, 230.0], rate)
         assert not bad.stable and bad.max_pole_real == math.inf and len(bad.zeta_flex) == 2
         assert all(math.isnan(v) for v in bad.zeta_flex + bad.omega_flex_rad_s)
         assert (bad.max_abs_z == math.inf) if rate else (bad.max_abs_z is None)
+        d = bad.to_dict()                                                   # JSON-ready: no inf, no NaN
+        assert d["max_pole_real"] is None and d["zeta_flex"] == [None, None]
     # a real pole is no flexible mode's: 200 rad/s takes the complex pair at 300, not the real pole at −205
     M = scipy_block_diag(np.array([[-205.0]]), np.array([[-15.0, 300.0], [-300.0, -15.0]]))
     a = analyze_loop_matrix(M, [200.0], None)
@@ -374,6 +391,13 @@ def test_a_controllers_gain_is_its_largest_over_the_band_and_integral_action_is_
     g = controller_gains(lag, RATE)
     np.testing.assert_allclose(g["hf_gain_nm_rad"], [1.0, 1.0], rtol=1e-9)
     np.testing.assert_allclose(g["dc_stiffness_nm_rad"], [1.0, 1.0], rtol=1e-12)
+    tip = control.ss(np.zeros((0, 0)), np.zeros((0, 3)), np.zeros((2, 0)), np.array([[2.0, 0.0, 5.0], [0.0, 3.0, 7.0]]))
+    gt = controller_gains(tip, RATE)                # stiffness and HF gain of the angle errors, not of v_tip
+    np.testing.assert_allclose(gt["dc_stiffness_nm_rad"], [2.0, 3.0]) and np.testing.assert_allclose(
+        gt["hf_gain_nm_rad"], [2.0, 3.0])
+    lag_tip = control.ss(np.diag([-10.0, -10.0]), np.array([[10.0, 0, 1.0], [0, 10.0, 1.0]]), np.eye(2),
+                         np.zeros((2, 3)))
+    np.testing.assert_allclose(controller_gains(lag_tip, RATE)["dc_stiffness_nm_rad"], [1.0, 1.0], rtol=1e-12)
     integral = control.ss(np.zeros((2, 2)), np.eye(2), np.eye(2), np.zeros((2, 2)))
     assert controller_gains(integral, RATE)["dc_stiffness_nm_rad"] == [math.inf, math.inf]
 
@@ -384,7 +408,7 @@ def test_the_grid_summary_takes_both_of_modes_1_and_2(motors):
     from flexsim.loop_analysis import LoopAnalysis, RobustnessReport
 
     def point(z1, z2, stable=True):
-        a = LoopAnalysis(stable, -1.0 if stable else 2.0, None, [z1, z2, 0.5, 0.5], [200.0, 230.0, 600.0, 900.0])
+        a = LoopAnalysis(stable, -1.0 if stable else 2.0, None, [z1, z2, 0.001, 0.5], [200.0, 230.0, 600.0, 900.0])
         return {"theta2_rad": 0.0, "payload_kg": 0.0, "e_factor": 1.0, "continuous": a, "sampled": None}
     rep = RobustnessReport(GridSpec(), None, [point(0.3, 0.08), point(0.05, 0.2), point(0.01, 0.01, False)], "arm")
     s = rep.summary("continuous")
