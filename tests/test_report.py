@@ -5,6 +5,7 @@ the worst case chosen in the stated order; what a workspace cell and a box show.
 import math
 import types
 
+import numpy as np
 import pytest
 
 from flexsim.evaluation.report import (box_values, plot_boxes, plot_workspace, report_markdown, summary_rows,
@@ -151,3 +152,72 @@ def test_the_figures_are_written(tmp_path):
             for i, c in enumerate(ws)]
     assert plot_workspace(rows, suite, tmp_path / "w.png", "tip") is True
     assert (tmp_path / "w.png").stat().st_size > 1000
+
+
+@pytest.fixture
+def drawn(monkeypatch):
+    """The figures the report draws, kept open for reading instead of saved."""
+    import flexsim.plots
+
+    figures = []
+    monkeypatch.setattr(flexsim.plots, "save_figure", lambda fig, path: figures.append(fig))
+    yield figures
+    for f in figures:
+        flexsim.plots.plt.close(f)
+
+
+def test_the_box_panels_hold_each_metric_in_its_unit(drawn):
+    plot_boxes(ROWS, "box.png")
+    axes = drawn[0].axes
+    assert [ax.get_yscale() for ax in axes] == ["linear", "log", "log", "log"]
+    assert axes[0].get_title() == "settling time (s)\nnot settled: a 3"          # unsettled, diverged, not run
+    assert [t.get_text() for t in axes[0].get_xticklabels()] == ["a", "b"]
+    # each box's median line sits at the median of that controller's values, in the panel's unit
+    medians = {ax.get_title().split("\n")[0]: [ln.get_ydata()[0] for ln in ax.lines if ln.get_color() == "C1"]
+               for ax in axes}
+    assert medians["settling time (s)"] == pytest.approx([0.4, 0.3])
+    assert medians["residual tip vibration (mm)"] == pytest.approx([0.3, 0.05])
+    assert medians["peak torque (N·m)"] == pytest.approx([0.225, 0.05])
+    assert medians["final error (rad)"] == pytest.approx([2.5e-5, 5e-6])
+
+
+def test_the_workspace_map_puts_each_case_in_its_cell(drawn):
+    """Cells by start θ2 (columns) and move (rows), per controller and workspace family, each
+    case's own value; failures marked on their own cell; the titles and ticks say what is where."""
+    from flexsim.evaluation.suite import load_suite
+
+    suite = load_suite()
+    fam = next(f for f, k in suite.kinds.items() if k == "workspace")
+    cases = [c for c in suite.cases if c.family == fam]
+    other = next(c for c in suite.cases if c.family != fam and suite.kinds[c.family] == "workspace")
+    rows = []
+    for i, c in enumerate(cases):
+        if i == 1:
+            continue                                                   # a case without a row: an empty cell
+        if i == 2:
+            rows.append(_row("a", fam, i, diverged=True, error="diverged") | {"case_id": c.case_id})
+            continue
+        rows.append(_ok("a", fam, i, 0.01 * (i + 1), residual_tip_m=1e-4) | {"case_id": c.case_id})
+    rows.append(_ok("a", other.family, 0, 9.0) | {"case_id": other.case_id})
+    plot_workspace(rows, suite, "w.png")
+    fig = drawn[0]
+    ax = next(a for a in fig.axes if a.get_title() == f"a — {fam}")
+    grid = ax.images[0].get_array()
+    th2 = [int(t.get_text()) for t in ax.get_xticklabels()]
+    sizes = [t.get_text() for t in ax.get_yticklabels()]
+    for i, c in enumerate(cases):
+        a_, b_ = sizes.index(f"{c.profile} Δ({round(math.degrees(c.target_rad[0] - c.start_rad[0]))}°, "
+                             f"{round(abs(math.degrees(c.target_rad[1] - c.start_rad[1])))}°)"), \
+            th2.index(round(math.degrees(c.start_rad[1])))
+        if i in (1, 2):
+            assert np.ma.is_masked(grid[a_, b_]) or math.isnan(grid[a_, b_])
+        else:
+            assert grid[a_, b_] == pytest.approx(0.01 * (i + 1))      # its own value, not another family's
+    c2 = cases[2]
+    a2 = sizes.index(f"{c2.profile} Δ({round(math.degrees(c2.target_rad[0] - c2.start_rad[0]))}°, "
+                     f"{round(abs(math.degrees(c2.target_rad[1] - c2.start_rad[1])))}°)")
+    b2 = th2.index(round(math.degrees(c2.start_rad[1])))
+    assert [p.get_xy() for p in ax.patches] == [(b2 - 0.5, a2 - 0.5)]             # the mark on its own cell
+    assert [(t.get_position(), t.get_color()) for t in ax.texts] == [((b2, a2), "white")]
+    assert [t.get_text() for t in ax.texts] == ["✗"]
+    assert "settling time" in fig._suptitle.get_text()
