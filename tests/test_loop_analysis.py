@@ -358,7 +358,7 @@ def test_loop_checks_refuse_what_is_not_a_loop(motors):
     from flexsim.loop_analysis import sampled_loop_matrix
 
     Kd = (np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[-1.0]]))
-    for d in (-1, 1.5):
+    for d in (-1, -0.5, 1.5):
         with pytest.raises(SpecError, match="whole number of samples"):
             sampled_loop_matrix(np.eye(1), np.eye(1), np.eye(1), Kd, d)
     K, _ = pd_controller((1.0, 0.8), (0.1, 0.02), 2000.0)
