@@ -167,10 +167,11 @@ def drawn(monkeypatch):
 
 
 def test_the_box_panels_hold_each_metric_in_its_unit(drawn):
-    plot_boxes(ROWS, "box.png")
+    slow_b = _row("b", "m", 1, stable=True, within_limits=True, final_error_rad=1e-3)
+    plot_boxes(ROWS + [slow_b], "box.png")
     axes = drawn[0].axes
     assert [ax.get_yscale() for ax in axes] == ["linear", "log", "log", "log"]
-    assert axes[0].get_title() == "settling time (s)\nnot settled: a 3"          # unsettled, diverged, not run
+    assert axes[0].get_title() == "settling time (s)\nnot settled: a 3, b 1"     # unsettled, diverged, not run
     assert [t.get_text() for t in axes[0].get_xticklabels()] == ["a", "b"]
     # each box's median line sits at the median of that controller's values, in the panel's unit
     medians = {ax.get_title().split("\n")[0]: [ln.get_ydata()[0] for ln in ax.lines if ln.get_color() == "C1"]
@@ -178,7 +179,7 @@ def test_the_box_panels_hold_each_metric_in_its_unit(drawn):
     assert medians["settling time (s)"] == pytest.approx([0.4, 0.3])
     assert medians["residual tip vibration (mm)"] == pytest.approx([0.3, 0.05])
     assert medians["peak torque (N·m)"] == pytest.approx([0.225, 0.05])
-    assert medians["final error (rad)"] == pytest.approx([2.5e-5, 5e-6])
+    assert medians["final error (rad)"] == pytest.approx([2.5e-5, (5e-6 + 1e-3) / 2])
 
 
 def test_the_workspace_map_puts_each_case_in_its_cell(drawn):
