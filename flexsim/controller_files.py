@@ -31,10 +31,10 @@ def run_arm_spec_path(record):
     """The arm spec a controller is run on by default: the one its record states (``runs_on``);
     for a file written before records stated it, its method's registration (:mod:`flexsim.methods`):
     the spec its record names, or, for the LMI designs and controllers of no registered method,
-    the damped paper preset (:meth:`flexsim.controller_record.ControllerRecord.run_spec_path`)."""
-    from .controller_record import ControllerRecord
+    the damped paper preset (:func:`flexsim.controller_record.run_spec_path`)."""
+    from .controller_record import run_spec_path
 
-    return ControllerRecord.from_dict({"name": "controller", "method": "unknown", **record}).run_spec_path()
+    return run_spec_path(record.get("runs_on"), record.get("method"), record.get("arm_spec"))
 
 
 def portable_source(path):

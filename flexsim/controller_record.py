@@ -27,7 +27,7 @@ from pathlib import Path
 from .errors import SpecError
 from .resources import PROJECT_ROOT
 
-__all__ = ["ControllerRecord", "versions"]
+__all__ = ["ControllerRecord", "run_spec_path", "versions"]
 
 
 @dataclass(frozen=True)
@@ -112,22 +112,28 @@ class ControllerRecord:
         return {**out, **self.details}
 
     def run_spec_path(self) -> Path:
-        """The arm spec file this controller runs on: ``runs_on`` when the file states it (and it
-        exists), else the rule of its method's registration (older files); the damped preset for a
-        method no one registered."""
-        from .methods import METHODS
-        from .spec import DAMPED_ARM_SPEC_PATH
+        """The arm spec file this controller runs on (:func:`run_spec_path`)."""
+        return run_spec_path(self.runs_on, self.method, self.arm_spec)
 
-        if self.runs_on:
-            p = PROJECT_ROOT / self.runs_on
-            if p.is_file():
-                return p
-        method = METHODS.get(self.method)
-        if method is not None and method.runs_on == "own" and self.arm_spec:
-            p = PROJECT_ROOT / self.arm_spec
-            if p.is_file():
-                return p
-        return DAMPED_ARM_SPEC_PATH
+
+def run_spec_path(runs_on, method, arm_spec) -> Path:
+    """The arm spec file a controller runs on: ``runs_on`` when its record states it (and it
+    exists), else the rule of its method's registration (older files): the spec it was made for
+    (``arm_spec``) for a method registered to run on its own arm; the damped preset otherwise, and
+    for a method no one registered."""
+    from .methods import METHODS
+    from .spec import DAMPED_ARM_SPEC_PATH
+
+    if runs_on:
+        p = PROJECT_ROOT / runs_on
+        if p.is_file():
+            return p
+    registered = METHODS.get(method)
+    if registered is not None and registered.runs_on == "own" and arm_spec:
+        p = PROJECT_ROOT / arm_spec
+        if p.is_file():
+            return p
+    return DAMPED_ARM_SPEC_PATH
 
 
 _COMMON = frozenset(f.name for f in dataclasses.fields(ControllerRecord)) - {"details"}

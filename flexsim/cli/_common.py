@@ -7,6 +7,7 @@ import math
 import sys
 
 from ..errors import SpecError
+from ..formatting import fmt
 
 
 def _angles(text):
@@ -77,8 +78,6 @@ def _print_json(data):
 
 def _fmt(x, spec=".4g"):
     """:func:`flexsim.formatting.fmt` with four significant figures by default (command output)."""
-    from ..formatting import fmt
-
     return fmt(x, spec)
 
 
