@@ -19,6 +19,10 @@ import numpy as np
 from .control_laws import LinearLaw
 from .lockstep import LoopTrace, _law_signals, measurements
 from .mujoco_arm import diverged
+from .sensing import SensorStage
+
+#: Where each channel sits in the sensor stage's readings (v_tip, strain_root1, strain_root2).
+_CHANNEL_COLUMN = {"v_tip": 0, "strain_root1": 1, "strain_root2": 2}
 
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _CONTROL = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED
@@ -49,6 +53,7 @@ class Batch:
         self.joint_columns = [self.q_off + int(arm.shoulder), self.q_off + int(arm.elbow)]
         self.h, self.dt = float(m0.opt.timestep), runs[0].sample_period_s
         self._start_states(m0)
+        self.stage = (SensorStage([r.rig for r in runs], self.q_off, self.X) if runs[0].rig is not None else None)
         self._controllers()
         self._inputs()
         self._outputs(m0, nthread)
@@ -89,8 +94,9 @@ class Batch:
             step = np.block([[Ad, Bd], [Cd, Dd]])
             # Contiguous rows as a slice: views instead of fancy-index copies every sample.
             index = slice(rows[0], rows[-1] + 1) if rows == list(range(rows[0], rows[-1] + 1)) else np.asarray(rows)
+            channels = [_CHANNEL_COLUMN[c] for c in self.runs[rows[0]].controller.channels]
             self.ctrl.append((index, step, Ad.shape[0], self.runs[rows[0]].measures_v_tip,
-                              np.zeros((len(rows), step.shape[1]))))
+                              np.zeros((len(rows), step.shape[1])), channels))
 
     def _inputs(self):
         runs = self.runs
@@ -100,8 +106,9 @@ class Batch:
         self.dist = _padded(runs, self.nmax, lambda r: r.disturbance)
         self.has_dist = any(r.disturbance is not None for r in runs)
         self.refs = _padded(runs, self.nmax, lambda r: r.measured_reference if r.reference is None else r.reference) \
-            if self.laws or self.batched else None
-        limit = np.array([np.inf if r.torque_limit_nm is None else r.torque_limit_nm for r in runs])[:, None]
+            if self.laws or self.batched or self.stage else None
+        limit = np.array([np.broadcast_to(np.inf if r.torque_limit_nm is None else np.asarray(r.torque_limit_nm, float),
+                                          (2,)) for r in runs])
         self.has_ff = any(r.feedforward is not None for r in runs)
         if self.has_ff:                          # feedforward rows: their sum is clipped, after the delay
             self.ff = _padded(runs, self.nmax, lambda r: r.feedforward)
@@ -146,8 +153,10 @@ class Batch:
 
     def compute(self, k):
         """Measure and control: one einsum per linear controller, then the general laws."""
+        if self.stage is not None:
+            return self._compute_rig(k)
         theta, u = self.theta, self.u
-        for rows, step, nk, with_v, z in self.ctrl:
+        for rows, step, nk, with_v, z, _ in self.ctrl:
             np.subtract(self.meas_ref[rows, k], theta[rows, k], out=z[:, nk:nk + 2])
             if with_v:
                 z[:, nk + 2] = self.v_meas[rows]
@@ -162,6 +171,28 @@ class Batch:
             if self.failed_at[j] is None and k < self.lengths[j]:
                 u[j] = law.update(measurements(k * self.dt, theta[j, k].copy(), self.meas_ref[j, k], self.refs[j, k],
                                                self.v_meas[j]))
+
+    def _compute_rig(self, k):
+        """:meth:`compute` through the rig's sensors (:class:`flexsim.sensing.SensorStage`)."""
+        u, ref = self.u, self.refs[:, k]
+        angles, readings = self.stage.read(k, self.theta[:, k], ref, self.meas_ref[:, k], self.X, self.v_meas)
+        error = ref - angles
+        for rows, step, nk, _, z, channels in self.ctrl:
+            z[:, nk:nk + 2] = error[rows]
+            for i, c in enumerate(channels):
+                z[:, nk + 2 + i] = readings[rows, c]
+            out = np.einsum("kj,ij->ki", z, step)
+            z[:, :nk] = out[:, :nk]
+            u[rows] = out[:, nk:]
+        for rows, law in self.batched:
+            u[rows] = law.update_batch({"t_s": np.full(len(rows), k * self.dt), "theta_rad": angles[rows],
+                                        "reference_rad": ref[rows], "error_rad": error[rows],
+                                        "v_tip_m": readings[rows, 0], "strain": readings[rows, 1:]})
+        for j, law in self.laws:
+            if self.failed_at[j] is None and k < self.lengths[j]:
+                u[j] = law.update({"t_s": k * self.dt, "theta_rad": angles[j].copy(), "reference_rad": ref[j].copy(),
+                                   "error_rad": error[j].copy(), "v_tip_m": float(readings[j, 0]),
+                                   "strain": readings[j, 1:].copy()})
 
     def actuate(self, k):
         """The torques applied at sample k: limited, delayed, the feedforward added; into the controls."""
@@ -194,6 +225,8 @@ class Batch:
             self.X[:] = self.st[:, -1]
             self.v_tip[:, k] = self.sd[:, 0, v]        # sensors of the first substep: at sample k
             self.v_meas[:] = self.sd[:, -1, v]         # what the controller reads at k + 1
+            if self.stage is not None:
+                self.stage.substeps(self.st, slice(None))
         else:
             na = len(active)
             self.pool.rollout(self.models_active, self.datas, np.ascontiguousarray(self.X[active]),
@@ -202,6 +235,8 @@ class Batch:
             self.X[active] = self.st[:na, -1]
             self.v_tip[active, k] = self.sd[:na, 0, v]
             self.v_meas[active] = self.sd[:na, -1, v]
+            if self.stage is not None:
+                self.stage.substeps(self.st[:na], active)
 
     def check(self, k):
         """Divergence (every sample) and completion; True when no arm is left."""

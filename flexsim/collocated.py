@@ -273,7 +273,7 @@ class CollocatedStructure(Structure):
             x = np.concatenate([x, [0.0, 0.0, p0, p0]])
         if rng is not None:
             x = x + rng.normal(scale=0.3, size=x.size)
-        lo, hi = self.bounds()
+        lo, hi = CollocatedStructure.bounds(self)        # this structure's own (a subclass adds its terms)
         return np.clip(x, lo + 1e-9, hi - 1e-9)
 
     def bounds(self):

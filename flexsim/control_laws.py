@@ -40,6 +40,7 @@ MEASUREMENTS = {
     "reference_rad": "rad (shoulder, elbow): the reference at this sample",
     "error_rad": "rad (shoulder, elbow): reference − measured angles, what flexsim's linear controllers read",
     "v_tip_m": "m: link 2's tip deflection as its strain sensor reads it (one physics substep old)",
+    "strain": "1 (link 1, link 2): the root strain gauges as they read (an arm with rig sensors only)",
 }
 
 
@@ -59,6 +60,11 @@ class ControlLaw(ABC):
     name = "controller"
     reads_v_tip = False
     rate_hz = None
+
+    @property
+    def channels(self) -> tuple:
+        """What it reads after the errors, by :data:`flexsim.linear_loop.CHANNELS` name."""
+        return ("v_tip",) if self.reads_v_tip else ()
 
     @abstractmethod
     def reset(self, sample_period_s):
@@ -135,7 +141,8 @@ class LinearLaw(ControlLaw):
 
         self.controller = controller
         self.method = method
-        self.reads_v_tip = controller_layout(controller)
+        self._channels = controller_layout(controller)
+        self.reads_v_tip = "v_tip" in self._channels
         self.name = name or getattr(controller, "name", None) or "linear"
         dt = getattr(controller, "dt", 0)
         self.discrete = dt not in (0, None, False)
@@ -143,6 +150,10 @@ class LinearLaw(ControlLaw):
             raise SpecError(f"controller {self.name!r}: a discrete state space needs its sample time (dt = {dt!r})")
         self.rate_hz = 1.0 / float(dt) if self.discrete else None
         self.matrices = None
+
+    @property
+    def channels(self) -> tuple:
+        return self._channels
 
     def reset(self, sample_period_s):
         from .linear_loop import discretize_controller
@@ -164,8 +175,8 @@ class LinearLaw(ControlLaw):
         """The engine's own arithmetic (:func:`flexsim.lockstep.run_lockstep`): the same bits."""
         z, nk = self._z, self._nk
         z[0, nk:nk + 2] = measured["error_rad"]
-        if self.reads_v_tip:
-            z[0, nk + 2] = measured["v_tip_m"]
+        for i, c in enumerate(self._channels):
+            z[0, nk + 2 + i] = measured["v_tip_m"] if c == "v_tip" else measured["strain"][int(c[-1]) - 1]
         out = np.einsum("kj,ij->ki", z, self._step)
         z[0, :nk] = out[0, :nk]
         return out[0, nk:].copy()

@@ -192,7 +192,14 @@ class FemModel:
         A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv_K, -Minv_D]])
         B = np.vstack([np.zeros_like(self.F), Minv_F])
         C = np.hstack([np.array([self.output_rows[o] for o in outputs]), np.zeros((len(outputs), n))])
-        return PlantMatrices(A, B, C)
+        return _with_rig(PlantMatrices(A, B, C), self.spec, outputs)
+
+    @property
+    def rig_states(self) -> tuple:
+        """Names of the states :meth:`state_matrices` appends after [q; q̇] for the spec's rig: the
+        motors' torque lags (``lag_tau1``, ``lag_tau2``) and the gauges' filters (``filter_<output>``
+        per strain output asked for)."""
+        return _rig_state_names(self.spec, None)
 
     def state_space(self, outputs=("theta1", "theta2", "v_tip"), name="arm_fem") -> "control.StateSpace":
         """The state space of Eq. 10, x = [q; q̇], with named signals.
@@ -205,7 +212,8 @@ class FemModel:
         import control
 
         A, B, C = self.state_matrices(outputs)
-        states = list(self.coordinate_names) + [f"d{c}" for c in self.coordinate_names]
+        states = (list(self.coordinate_names) + [f"d{c}" for c in self.coordinate_names]
+                  + list(_rig_state_names(self.spec, outputs)))
         return control.ss(A, B, C, np.zeros((len(outputs), self.F.shape[1])),
                           inputs=list(self.input_names), outputs=list(outputs), states=states,
                           name=name)
@@ -216,6 +224,55 @@ class FemModel:
         q = np.zeros(self.ndof)
         q[free] = np.linalg.solve(self.K[np.ix_(free, free)], np.asarray(load)[free])
         return q
+
+
+def _rig_state_names(spec, outputs):
+    if spec is None:
+        return ()
+    lag = [f"lag_tau{j + 1}" for j, t in enumerate(spec.actuators.lag_s) if t > 0]
+    filt = ([f"filter_{o}" for o in (outputs or ()) if o.startswith("strain")]
+            if spec.sensors.strain_filter_s > 0 else [])
+    return tuple(lag + filt)
+
+
+def _with_rig(plant, spec, outputs):
+    """The plant with the rig's first-order states appended: each motor's torque lag
+    (τ̇ = (u − τ)/T, the input now the command) and each strain output's anti-alias filter
+    (ẏ_f = (y − y_f)/T_f, the output now the filtered strain). Ideal rig: the plant unchanged."""
+    if spec is None:
+        return plant
+    A, B, C = plant
+    lags = spec.actuators.lag_s
+    if any(t > 0 for t in lags):
+        n, nu = A.shape[0], B.shape[1]
+        on = [j for j in range(nu) if lags[j] > 0]
+        m = len(on)
+        A2 = np.zeros((n + m, n + m))
+        A2[:n, :n] = A
+        B2 = np.zeros((n + m, nu))
+        for i, j in enumerate(on):
+            A2[:n, n + i] = B[:, j]               # the lagged torque drives the arm
+            A2[n + i, n + i] = -1.0 / lags[j]
+            B2[n + i, j] = 1.0 / lags[j]
+        for j in range(nu):
+            if lags[j] <= 0:
+                B2[:n, j] = B[:, j]
+        A, B, C = A2, B2, np.hstack([C, np.zeros((C.shape[0], m))])
+    tf = spec.sensors.strain_filter_s
+    strain = [i for i, o in enumerate(outputs) if o.startswith("strain")]
+    if tf > 0 and strain:
+        n, m = A.shape[0], len(strain)
+        A2 = np.zeros((n + m, n + m))
+        A2[:n, :n] = A
+        B2 = np.vstack([B, np.zeros((m, B.shape[1]))])
+        C2 = np.hstack([C, np.zeros((C.shape[0], m))])
+        for i, row in enumerate(strain):
+            A2[n + i, :n] = C[row] / tf
+            A2[n + i, n + i] = -1.0 / tf
+            C2[row] = 0.0
+            C2[row, n + i] = 1.0
+        A, B, C = A2, B2, C2
+    return PlantMatrices(A, B, C)
 
 
 class PlantMatrices(NamedTuple):
@@ -320,6 +377,12 @@ def arm_fem(spec: ArmSpec, theta_rad=None, elements: int | None = None) -> FemMo
         Mphi = M @ m.shapes
         D = D + Mphi @ np.diag(2 * spec.modal_damping_ratio * m.omega_rad_s) @ Mphi.T
         model = FemModel(M, 0.5 * (D + D.T), K, F, rows, tuple(names), ("tau1", "tau2"), 2, theta, n, spec)
+    joint = spec.actuators.joint_damping_nms_rad
+    if any(joint):                       # viscous friction and back-EMF act on the joint coordinates
+        D = model.D.copy()
+        D[i_th1, i_th1] += joint[0]
+        D[i_th2, i_th2] += joint[1]
+        model = FemModel(M, D, K, F, rows, tuple(names), ("tau1", "tau2"), 2, theta, n, spec)
     return model
 
 

@@ -8,31 +8,82 @@ import numpy as np
 
 from .linear_sim import simulate_zoh, zoh_discretize
 
-__all__ = ["closed_loop", "step_responses", "discretize_controller", "simulate_sampled_loop",
-           "controller_layout", "measurement_matrices", "continuous_loop_matrix", "sampled_loop_matrix"]
+__all__ = ["closed_loop", "step_responses", "discretize_controller", "simulate_sampled_loop", "CHANNELS",
+           "controller_channels", "controller_layout", "plant_outputs", "delayed_measurements", "measurement_matrices", "continuous_loop_matrix", "sampled_loop_matrix"]
 
 
-def controller_layout(K):
-    """What a controller reads: the tracking error e = r − θ (inputs 1–2) and, with a third
-    input, link 2's tip deflection v_tip.
+#: The measured channels a controller may read after the tracking errors (e1, e2), by the FEM
+#: output that models each: link 2's tip deflection (m), and the strain-gauge bending strain at
+#: each link's root (1).
+CHANNELS = ("v_tip", "strain_root1", "strain_root2")
+
+
+def controller_channels(K) -> tuple:
+    """What a controller reads after the tracking error e = r − θ (its inputs 1–2): the names of
+    its further inputs, each one of :data:`CHANNELS`; a three-input controller whose third input
+    has no such name reads v_tip (the controllers written before the names were checked).
 
     Returns
     -------
-    measures_v_tip : bool
+    tuple of str
+        () for a joint-only controller, ("v_tip",), ("strain_root1", "strain_root2"), …
     """
     from .errors import SpecError
 
-    if K.ninputs not in (2, 3) or K.noutputs != 2:
-        raise SpecError(f"controller has {K.ninputs} inputs and {K.noutputs} outputs: expected inputs (e1, e2[, v_tip]) "
-                        f"and outputs (tau1, tau2)")
-    return K.ninputs == 3
+    names = list(getattr(K, "input_labels", None) or getattr(K, "inputs", None) or [])
+    if K.noutputs != 2 or K.ninputs < 2 or K.ninputs > 2 + len(CHANNELS):
+        raise SpecError(f"controller has {K.ninputs} inputs and {K.noutputs} outputs: expected inputs (e1, e2[, "
+                        f"measured channels: any of {', '.join(CHANNELS)}]) and outputs (tau1, tau2)")
+    extra = tuple(str(n) for n in names[2:K.ninputs])
+    if len(extra) == K.ninputs - 2 and all(c in CHANNELS for c in extra) and len(set(extra)) == len(extra):
+        return extra
+    if K.ninputs == 3:
+        return ("v_tip",)
+    raise SpecError(f"controller inputs {names!r}: after e1, e2 each input must name a measured channel, one of "
+                    f"{', '.join(CHANNELS)}, once")
 
 
-def measurement_matrices(C, measures_v_tip):
-    """Controller input y = Cm x + Rm r for a plant with outputs (θ1, θ2, v_tip) = C x."""
-    if measures_v_tip:
-        return np.vstack([-C[:2], C[2:3]]), np.vstack([np.eye(2), np.zeros((1, 2))])
+def controller_layout(K):
+    """What a controller reads after e = r − θ: :func:`controller_channels` (an empty tuple,
+    falsy, for a joint-only controller)."""
+    return controller_channels(K)
+
+
+def plant_outputs(channels) -> tuple:
+    """The FEM outputs a loop needs for a controller reading ``channels``: θ1, θ2, v_tip (always:
+    the loop's tip signal), then the other channels in order."""
+    return ("theta1", "theta2", "v_tip") + tuple(c for c in channels if c != "v_tip")
+
+
+def measurement_matrices(C, channels):
+    """Controller input y = Cm x + Rm r for a plant with outputs ``plant_outputs(channels)`` = C x
+    (``channels`` True: the legacy v_tip reader)."""
+    if channels is True:
+        channels = ("v_tip",)
+    if channels:
+        outputs = plant_outputs(channels)
+        rows = [outputs.index(c) for c in channels]
+        return np.vstack([-C[:2], C[rows]]), np.vstack([np.eye(2), np.zeros((len(rows), 2))])
     return -C[:2], np.eye(2)
+
+
+def delayed_measurements(Phi, Gam, Cm, C, delay_samples):
+    """The sampled plant whose measurements reach the controller ``delay_samples`` late: a chain
+    of the measured vectors m₁ … m_d after the plant state (m₁⁺ = Cm x, mᵢ⁺ = mᵢ₋₁), the
+    controller reading m_d; (Φ', Γ', Cm', C') with C (the plant's outputs) padded."""
+    d = int(delay_samples)
+    if not d:
+        return Phi, Gam, Cm, C
+    n, ny = Phi.shape[0], Cm.shape[0]
+    N = n + d * ny
+    P = np.zeros((N, N))
+    P[:n, :n] = Phi
+    P[n:n + ny, :n] = Cm
+    for i in range(1, d):
+        P[n + i * ny:n + (i + 1) * ny, n + (i - 1) * ny:n + i * ny] = np.eye(ny)
+    Cm2 = np.zeros((ny, N))
+    Cm2[:, N - ny:] = np.eye(ny)
+    return P, np.vstack([Gam, np.zeros((d * ny, Gam.shape[1]))]), Cm2, np.hstack([C, np.zeros((C.shape[0], d * ny))])
 
 
 def closed_loop(arm, K):
@@ -129,7 +180,7 @@ def discretize_controller(K, rate_hz, method="tustin"):
 
 
 def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=False, disturbance=None,
-                          delay_samples=0):
+                          delay_samples=0, sensor_delay_samples=0):
     """The FEM plant (exact ZOH) under a sampled controller: the linear twin of a MuJoCo run.
 
     Parameters
@@ -138,14 +189,17 @@ def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=Fal
         Outputs (θ1, θ2, v_tip) as deviations from ``theta0`` (A, B, C are used).
     Kd : tuple
         From :func:`discretize_controller`.
-    measure_v_tip : bool
-        The controller's third input is v_tip (:func:`controller_layout`).
+    measure_v_tip : bool or tuple of str
+        What the controller reads after e (:func:`controller_channels`; True: v_tip); the plant's
+        outputs are then :func:`plant_outputs` of it.
     reference : (K, 2)
         Absolute joint references (rad) at each sample.
     disturbance : (K, 2), optional
         External joint torques (N·m) held over each sample, added to the controller's.
     delay_samples : int
         d ≥ 0: the torque computed at sample k is applied over [t_k+d, t_k+d+1) (zero before).
+    sensor_delay_samples : int
+        The measurements reach the controller this many samples late (the reference does not).
 
     Returns
     -------
@@ -160,6 +214,8 @@ def simulate_sampled_loop(fem_ss, Kd, reference, dt_s, theta0, measure_v_tip=Fal
     # (sampled_loop_matrix). With d samples of delay the commands are states, a chain w1 … wd:
     # w1⁺ = u, wi⁺ = wi−1, x⁺ = Φ x + Γ wd.
     Cm, Rm = measurement_matrices(C, measure_v_tip)
+    Phi, Gam, Cm, C = delayed_measurements(Phi, Gam, Cm, C, sensor_delay_samples)
+    n = Phi.shape[0]
     U_x, U_k, U_r = Dd @ Cm, Cd, Dd @ Rm
     Acl = sampled_loop_matrix(Phi, Gam, Cm, Kd, delay_samples)
     if delay_samples:                       # the command enters the chain; the oldest one is applied

@@ -35,7 +35,10 @@ class LoopInputs:
     :class:`~flexsim.control_laws.LinearLaw` is batched with one einsum per distinct controller);
     ``measured_reference`` is r − noise at every sample (N, 2) so the error is
     measured_reference − θ; ``reference`` r itself (what a general law reads); ``disturbance`` the
-    external joint torques (N, 2) or None; ``delay_samples`` 0 or 1 (a torque computed at sample k
+    external joint torques (N, 2) or None; ``torque_limit_nm`` None, one limit or one per joint;
+    ``rig`` the rig's sensors between the arm and the controller
+    (:class:`flexsim.sensing.RigSensors`; None: the joints and v_tip as they are);
+    ``delay_samples`` 0 or 1 (a torque computed at sample k
     is applied from sample k + delay; zero before the first one arrives); ``feedforward`` motor
     torques (N, 2) planned ahead, added to the feedback's at the sample they are meant for (after
     its delay), the sum clipped at the torque limit.
@@ -53,6 +56,7 @@ class LoopInputs:
     shape_every: int = 10**9
     feedforward: np.ndarray | None = None
     law_template: object = None            # the law object the run was given (a batched law's batch key)
+    rig: object = None                     # the rig's sensors (flexsim.sensing.RigSensors), None: ideal
 
     @property
     def nsamples(self):
@@ -102,11 +106,12 @@ def run_lockstep(runs, nthread=1):
     for i, r in enumerate(runs):
         m = r.arm.model
         sig = signatures.setdefault(id(m), size_signature(m))
-        groups.setdefault((r.substeps, float(r.arm.timestep_s), sig), []).append(i)
+        groups.setdefault((r.substeps, float(r.arm.timestep_s), sig, r.rig is not None), []).append(i)
     traces = [None] * len(runs)
-    for idx in groups.values():
+    for key, idx in groups.items():
         group = [runs[i] for i in idx]
-        for i, trace in zip(idx, _run_one(group[0]) if len(group) == 1 else _run_group(group, nthread)):
+        lean = len(group) == 1 and not key[-1]          # the rig's sensors live in the batch path only
+        for i, trace in zip(idx, _run_one(group[0]) if lean else _run_group(group, nthread)):
             traces[i] = trace
     return traces
 

@@ -24,8 +24,8 @@ import numpy as np
 
 from .errors import SpecError
 from .fem import arm_fem
-from .linear_loop import (continuous_loop_matrix, controller_layout, discretize_controller,  # noqa: F401
-                          measurement_matrices, sampled_loop_matrix)
+from .linear_loop import (continuous_loop_matrix, controller_layout, delayed_measurements,  # noqa: F401
+                          discretize_controller, measurement_matrices, plant_outputs, sampled_loop_matrix)
 from .linear_sim import zoh_discretize
 from .spec import ArmSpec
 
@@ -87,13 +87,14 @@ def _controller_matrices(K):
     return tuple(np.asarray(M, float) for M in (K.A, K.B, K.C, K.D))
 
 
-def loop_matrices(plant, K, rate_hz=None, delay_samples=0):
+def loop_matrices(plant, K, rate_hz=None, delay_samples=0, sensor_delay_samples=0):
     """State matrix of the plant × controller loop (u = K(r − θ)), continuous or sampled.
 
     Parameters
     ----------
-    plant : control.StateSpace
-        Inputs (τ1, τ2), outputs (θ1, θ2, v_tip), continuous time.
+    plant : control.StateSpace or PlantMatrices
+        Inputs (τ1, τ2), outputs :func:`~flexsim.linear_loop.plant_outputs` of what K reads
+        (θ1, θ2, v_tip, …), continuous time.
     K : control.StateSpace
         Continuous controller, inputs e (and v_tip), outputs τ.
     rate_hz : float, optional
@@ -109,6 +110,7 @@ def loop_matrices(plant, K, rate_hz=None, delay_samples=0):
             raise SpecError("a computation delay needs a sampled loop (give a rate)")
         return continuous_loop_matrix(A, B, Cm, _controller_matrices(K))
     Phi, Gam = zoh_discretize(A, B, 1.0 / rate_hz)
+    Phi, Gam, Cm, _ = delayed_measurements(Phi, Gam, Cm, C, sensor_delay_samples)
     return sampled_loop_matrix(Phi, Gam, Cm, discretize_controller(K, rate_hz), delay_samples)
 
 
@@ -215,9 +217,10 @@ def analyze_loop(spec: ArmSpec, K, rate_hz=None, theta_rad=None, fem=None, delay
     True
     """
     fem = fem or arm_fem(spec, theta_rad)
-    plant = fem.state_space()
+    plant = fem.state_matrices(plant_outputs(controller_layout(K)))
     omega = fem.modes.omega_rad_s[:FLEX_MODES_REPORTED]
-    return analyze_loop_matrix(loop_matrices(plant, K, rate_hz, delay_samples), omega, rate_hz)
+    sensor_delay = spec.sensors.delay_samples if rate_hz else 0
+    return analyze_loop_matrix(loop_matrices(plant, K, rate_hz, delay_samples, sensor_delay), omega, rate_hz)
 
 
 def nominal_report(spec: ArmSpec, K, rate_hz=1000.0):
@@ -380,14 +383,15 @@ def robustness_grid(spec: ArmSpec, K, grid: GridSpec = GridSpec(), rate_hz=1000.
     # The planar linear model depends on θ2 through cos θ2 only (θ1 drops out): ±θ2 share one
     # analysis.
     done = {}
+    outputs = plant_outputs(controller_layout(K))
     for i, (th2, m, e) in enumerate(grid.points()):
         key = (round(math.cos(th2), 12), m, e)
         if key not in done:
             fem = arm_fem(arm_variant(spec, m, e), (grid.theta1_rad, th2))
-            plant = fem.state_space()
+            plant = fem.state_matrices(outputs)
             omega = fem.modes.omega_rad_s[:FLEX_MODES_REPORTED]
-            sampled = (analyze_loop_matrix(loop_matrices(plant, K, rate_hz, delay_samples), omega, rate_hz)
-                       if rate_hz else None)
+            sampled = (analyze_loop_matrix(loop_matrices(plant, K, rate_hz, delay_samples, spec.sensors.delay_samples),
+                                           omega, rate_hz) if rate_hz else None)
             done[key] = (analyze_loop_matrix(loop_matrices(plant, K), omega, None) if continuous else None,
                          sampled, _margins(fem, K, sampled, delay_samples) if margins else None)
         row = {"theta2_rad": th2, "payload_kg": m, "e_factor": e}
@@ -405,4 +409,6 @@ def _margins(fem, K, sampled: LoopAnalysis, delay_samples):
         return LoopMargins(0.0, 0.0, 0.0, math.nan, 0.0, math.nan, sampled.rate_hz, delay_samples)
     with np.errstate(divide="ignore"):
         poles_s = np.log(sampled.poles.astype(complex)) * sampled.rate_hz
-    return loop_margins(sampled_loop(fem, K, sampled.rate_hz, delay_samples), poles_s[np.isfinite(poles_s)])
+    # the sensors' delay is a delay in the loop like the computation's (scalar: the two commute)
+    delay = delay_samples + (fem.spec.sensors.delay_samples if fem.spec is not None else 0)
+    return loop_margins(sampled_loop(fem, K, sampled.rate_hz, delay), poles_s[np.isfinite(poles_s)])

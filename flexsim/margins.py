@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-from .linear_loop import controller_layout, discretize_controller, measurement_matrices
+from .linear_loop import controller_layout, discretize_controller, measurement_matrices, plant_outputs
 from .linear_sim import zoh_discretize
 
 __all__ = ["LoopMargins", "SampledLoop", "sampled_loop", "loop_margins", "sensitivities", "nominal_sensitivities",
@@ -135,7 +135,7 @@ def _response(sys, omega):
 
 def sampled_loop(fem, K, rate_hz, delay_samples=0) -> SampledLoop:
     """The sampled loop of controller K on the FEM model ``fem`` at ``rate_hz``."""
-    A, B, C = (np.asarray(M, float) for M in fem.state_matrices(("theta1", "theta2", "v_tip")))
+    A, B, C = (np.asarray(M, float) for M in fem.state_matrices(plant_outputs(controller_layout(K))))
     dt = 1.0 / rate_hz
     Phi, Gam = zoh_discretize(A, B, dt)
     Cm, _ = measurement_matrices(C, controller_layout(K))

@@ -72,7 +72,8 @@ def _check_options(segments, timestep_s, integrator):
         raise SpecError(f"integrator = {integrator!r}: must be one of {', '.join(INTEGRATORS)}")
 
 
-def _link_xml(spec: ArmSpec, k: int, n: int, inner: str, indent: str, root_x: float = 0.0) -> str:
+def _link_xml(spec: ArmSpec, k: int, n: int, inner: str, indent: str, root_x: float = 0.0,
+              timestep_s: float = 1e-4) -> str:
     """Nested bodies of link k (1 or 2), rooted at x = root_x in the parent; ``inner`` is placed
     inside its tip piece."""
     link = spec.links[k - 1]
@@ -104,9 +105,42 @@ def _link_xml(spec: ArmSpec, k: int, n: int, inner: str, indent: str, root_x: fl
             joint = "shoulder" if k == 1 else "elbow"
             armature = (spec.hub_inertia_kg_m2 + spec.shoulder_armature_kg_m2 if k == 1
                         else spec.elbow_armature_kg_m2)
-            lines.insert(0, f'{pad}  <joint name="{joint}" class="motor_joint" armature="{_f(armature)}"/>')
+            lines.insert(0, f'{pad}  <joint name="{joint}" class="motor_joint" armature="{_f(armature)}"'
+                            f'{_friction(spec, k - 1, timestep_s)}/>')
         body = "\n".join([head] + lines + [f"{pad}</body>"])
     return body
+
+
+def _friction(spec, j, timestep_s):
+    """Joint j's friction attributes: viscous friction and back-EMF as ``damping``, Coulomb
+    friction as ``frictionloss`` (nothing for the ideal rig, whose text is unchanged).
+
+    MuJoCo's friction constraint is soft: with its default softness (time constant 0.02 s) a
+    joint under 0.8 of its breakaway torque crept 0.028 rad in 0.2 s (measured on this arm). The
+    time constant is set to two timesteps, the stiffest MuJoCo integrates, and the impedance to
+    0.999: the same joint then creeps 3e-6 rad — stiction."""
+    a = spec.actuators
+    out = ""
+    if a.joint_damping_nms_rad[j]:
+        out += f' damping="{_f(a.joint_damping_nms_rad[j])}"'
+    if a.coulomb_nm[j]:
+        out += (f' frictionloss="{_f(a.coulomb_nm[j])}" solreffriction="{_f(2 * timestep_s)} 1" '
+                f'solimpfriction="0.999 0.9999 0.001"')
+    return out
+
+
+def _actuators(spec):
+    """The motors: torque sources, or with a current loop a first-order lag of its time constant
+    (``filterexact``: the activation τ̇ = (ctrl − τ)/T, integrated exactly each step)."""
+    lines = []
+    for j, (name, joint) in enumerate((("tau1", "shoulder"), ("tau2", "elbow"))):
+        lag = spec.actuators.lag_s[j]
+        if lag > 0:
+            lines.append(f'    <general name="{name}" joint="{joint}" dyntype="filterexact" dynprm="{_f(lag)}" '
+                         f'gaintype="fixed" gainprm="1" biastype="none"/>')
+        else:
+            lines.append(f'    <motor name="{name}" joint="{joint}" gear="1"/>')
+    return "\n".join(lines)
 
 
 def quoteattr(text):
@@ -175,11 +209,11 @@ def _document(spec, n, timestep_s, integrator):
     tip2 = "\n".join(x for x in [
         _point_body("payload", le2 / 2, spec.payload_mass_kg, spec.payload_inertia_kg_m2,
                     "  " * (n + 6))] if x)
-    link2 = _link_xml(spec, 2, n, tip2, "  " * (n + 4), root_x=le1 / 2)
+    link2 = _link_xml(spec, 2, n, tip2, "  " * (n + 4), root_x=le1 / 2, timestep_s=timestep_s)
     motor = _point_body("elbow_motor", le1 / 2, spec.elbow_motor_mass_kg, spec.elbow_motor_inertia_kg_m2,
                         "  " * (n + 4))
     inner1 = "\n".join(x for x in (motor, link2) if x)
-    link1 = _link_xml(spec, 1, n, inner1, "    ")
+    link1 = _link_xml(spec, 1, n, inner1, "    ", timestep_s=timestep_s)
     gravity = "0 -9.81 0" if spec.gravity else "0 0 0"
     shape_sensors = "\n".join(
         f'    <framepos name="shape_{k}_{i}" objtype="site" objname="link{k}_s{i}"/>'
@@ -221,8 +255,7 @@ def _document(spec, n, timestep_s, integrator):
 {link1}
   </worldbody>
   <actuator>
-    <motor name="tau1" joint="shoulder" gear="1"/>
-    <motor name="tau2" joint="elbow" gear="1"/>
+{_actuators(spec)}
   </actuator>
   <sensor>
     <jointpos name="theta1" joint="shoulder"/>

@@ -21,10 +21,11 @@ import numpy as np
 
 from .control_laws import LinearLaw, as_law, fresh_law
 from .errors import SimulationDiverged, SpecError
-from .linear_loop import simulate_sampled_loop
+from .linear_loop import plant_outputs, simulate_sampled_loop
 from .lockstep import LoopInputs, run_lockstep
 from .metrics import manoeuvre_metrics
 from .mujoco_arm import JOINT_BOUND_RAD, RUNAWAY_DEFLECTION, MujocoArm
+from .sensing import rig_sensors
 
 __all__ = ["Reference", "RunOptions", "RunResult", "TorqueDisturbance", "ClosedLoopRun", "run_closed_loop",
            "run_closed_loops", "prepare_run", "loop_signals", "with_linear_twin", "rigid_shape"]
@@ -269,10 +270,27 @@ def prepare_run(run: ClosedLoopRun) -> LoopInputs:
     template = as_law(run.controller)
     law = fresh_law(template, arm.substeps(dt) * arm.timestep_s)
     ff = None if run.feedforward is None else np.asarray(run.feedforward(t), float).reshape(len(t), 2)
+    spec = run.spec
+    sensors = getattr(spec, "sensors", None)
+    if sensors is not None and sensors.encoder_noise_rad:          # the rig's encoders' own noise
+        rng = np.random.default_rng(options.seed + sensors.seed_offset + 1)
+        measured_ref = measured_ref - rng.normal(0.0, sensors.encoder_noise_rad, measured_ref.shape)
+    rig = None if sensors is None else rig_sensors(spec, arm, len(t), options.seed, arm.timestep_s, law.channels)
     return LoopInputs(arm=arm, substeps=arm.substeps(dt), controller=law, measured_reference=measured_ref,
                       reference=ref, start_qpos=arm.rest_qpos(run.reference.start_rad), disturbance=dist,
-                      torque_limit_nm=options.torque_limit_nm, delay_samples=options.delay_samples,
-                      shape_every=options.shape_every, feedforward=ff, law_template=template)
+                      torque_limit_nm=torque_limits(options.torque_limit_nm, spec),
+                      delay_samples=options.delay_samples, shape_every=options.shape_every, feedforward=ff,
+                      law_template=template, rig=rig)
+
+
+def torque_limits(limit_nm, spec):
+    """The motors' torque limits of a run: the run's own (one for both joints, or None) and the
+    amplifiers' (``spec.actuators``: gear · kt · current limit), the lower per joint."""
+    rig = getattr(getattr(spec, "actuators", None), "torque_limit_nm", None)
+    if rig is None:
+        return limit_nm
+    own = np.inf if limit_nm is None else float(limit_nm)
+    return tuple(min(own, r) for r in rig)
 
 
 def run_closed_loops(runs, linear_twin=True, nthread=1) -> list:
@@ -334,7 +352,7 @@ def _finish(run, inputs, trace, linear_twin):
     shapes = _shapes(arm, trace.shape_qpos)
     law = inputs.controller
     twin = linear_twin and n > 1 and isinstance(law, LinearLaw)        # a general law has no linear twin
-    linear, lin_metrics = (_linear_twin(spec, law.matrices, law.reads_v_tip, reference, options, t, ref,
+    linear, lin_metrics = (_linear_twin(spec, law.matrices, law.channels, reference, options, t, ref,
                                         inputs.feedforward) if twin else ({}, {}))
     metrics = (manoeuvre_metrics(t, theta, v_tip, tau, reference.start_rad, reference.target_rad,
                                  reference.end_time_s) if n > 1 else {})
@@ -361,23 +379,26 @@ def with_linear_twin(result: RunResult, spec, controller) -> RunResult:
     if len(t) < 2 or not isinstance(law, LinearLaw):
         return result
     law = fresh_law(law, 1.0 / options.rate_hz)
-    linear, metrics = _linear_twin(spec, law.matrices, law.reads_v_tip, reference, options, t, result.reference,
+    linear, metrics = _linear_twin(spec, law.matrices, law.channels, reference, options, t, result.reference,
                                    result.feedforward)
     return dataclasses.replace(result, linear=linear, linear_metrics=metrics)
 
 
-def _linear_twin(spec, Kd, measures_v_tip, reference, options, t, ref, feedforward=None):
+def _linear_twin(spec, Kd, channels, reference, options, t, ref, feedforward=None):
     """The FEM plant under the same sampled controller, reference, disturbance, feedforward and
-    delay (the feedforward, planned ahead, is not delayed: it enters as the disturbance does)."""
+    delays (the feedforward, planned ahead, is not delayed: it enters as the disturbance does).
+    The rig's linear parts are the FEM's (motor lag, viscous friction, the gauges' filter, the
+    sensor delay); its noise, quantization, offsets and Coulomb friction are MuJoCo's alone."""
     from .fem import arm_fem          # here: the FEM (and scipy) load only when a twin is asked for
 
     with np.errstate(over="ignore", invalid="ignore"):           # an unstable twin grows to inf: reported
         fem = arm_fem(spec, reference.start_rad)
-        theta_l, v_l, tau_l = simulate_sampled_loop(fem.state_matrices(), Kd, ref, t[1] - t[0],
-                                                    reference.start_rad, measures_v_tip,
+        theta_l, v_l, tau_l = simulate_sampled_loop(fem.state_matrices(plant_outputs(channels)), Kd, ref, t[1] - t[0],
+                                                    reference.start_rad, channels,
                                                     disturbance=options.disturbance_torque(t) + (
                                                         0.0 if feedforward is None else feedforward[:len(t)]),
-                                                    delay_samples=options.delay_samples)
+                                                    delay_samples=options.delay_samples,
+                                                    sensor_delay_samples=spec.sensors.delay_samples)
         if feedforward is not None:                           # the motors' torque: feedback + feedforward
             tau_l = tau_l + feedforward[:len(t)]
         metrics = manoeuvre_metrics(t, theta_l, v_l, tau_l, reference.start_rad, reference.target_rad,

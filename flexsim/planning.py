@@ -68,7 +68,8 @@ def _peak(spec, fems, Kd, reads_v_tip, start, target, T, profile, plan, K, rate_
     peak = 0.0
     for _, fem in fems:               # rigid joint angles carry no stiffness: any model starts at ``start``
         _, _, tau = simulate_sampled_loop(fem, Kd, r, dt, start, reads_v_tip, disturbance=tau_ff,
-                                          delay_samples=delay_samples)
+                                          delay_samples=delay_samples,
+                                          sensor_delay_samples=spec.sensors.delay_samples)
         peak = max(peak, float(np.abs(tau + tau_ff).max()))
     return peak, ref, ff
 
@@ -169,6 +170,7 @@ def plan_move(spec, K, start_rad, target_rad, budget_nm, rate_hz=1000.0, delay_s
     """
     from .control_laws import LinearLaw
     from .fem import arm_fem
+    from .linear_loop import plant_outputs
     from .two_dof import TwoDof
 
     if not budget_nm > 0:
@@ -180,9 +182,9 @@ def plan_move(spec, K, start_rad, target_rad, budget_nm, rate_hz=1000.0, delay_s
     law.reset(1.0 / rate_hz)
     # the loop linearized at the start, halfway and at the target: the plan holds along the path
     points = [tuple(np.asarray(start_rad) + f * (np.asarray(target_rad) - np.asarray(start_rad))) for f in (0, 0.5, 1)]
-    fems = [(p, arm_fem(spec, p).state_matrices()) for p in points]
+    fems = [(p, arm_fem(spec, p).state_matrices(plant_outputs(law.channels))) for p in points]
     limit = margin * budget_nm
-    args = (spec, fems, law.matrices, law.reads_v_tip, tuple(start_rad), tuple(target_rad))
+    args = (spec, fems, law.matrices, law.channels, tuple(start_rad), tuple(target_rad))
     rest = (profile, plan, K, rate_hz, delay_samples, settle_s)
     hi = max_move_time_s
     peak_hi, ref, ff = _peak(*args, hi, *rest)

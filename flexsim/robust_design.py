@@ -35,11 +35,13 @@ import numpy as np
 from .collocated import CollocatedGains, CollocatedStructure
 from .errors import SynthesisError
 from .fem import arm_fem
+from .linear_loop import delayed_measurements, plant_outputs
 from .linear_sim import delay_chain, zoh_discretize
 from .loop_analysis import GridSpec, arm_variant, controller_gains
 from .robust_targets import (DEFAULT_CONDITIONS, SPREAD_CONDITIONS, SPREAD_CORNERS, LoopCondition, RobustTargets, _key,
                              check_targets, hardest_conditions, with_margin)
 from .spec import ArmSpec
+from .strain_structure import STRAIN_CHANNELS, StrainStructure
 from .synthesis.structured import DampingBand, StructuredOptions, hinfstruct
 
 __all__ = ["LoopCondition", "RobustWeights", "RobustTargets", "DEFAULT_CONDITIONS", "SPREAD_CORNERS",
@@ -56,6 +58,7 @@ class RobustWeights:
     tip_per_m: float = 20.0          # z: per m of tip deflection
     disturbance_nm: float = 0.05     # w: N·m of input torque per unit
     noise_rad: float = 1e-3          # w: rad of encoder noise per unit
+    strain_noise: float = 1e-6       # w: strain of gauge noise per unit (structures that read the gauges)
 
     def to_dict(self):
         return dict(self.__dict__)
@@ -66,50 +69,74 @@ def _flex_band(fem):
     return float(math.sqrt(w[1] * w[2])) if len(w) > 2 else math.inf
 
 
+def _channels(measure):
+    """What the structure reads after e: True → v_tip (the legacy flag), False → nothing."""
+    if measure is True:
+        return ("v_tip",)
+    return tuple(measure) if measure else ()
+
+
 def arm_generalized_plant(fem, condition: LoopCondition, weights: RobustWeights = RobustWeights(),
                           measure_v_tip=False, h2=False) -> control.StateSpace:
     """The discrete generalized plant of one arm variant under one loop condition (module notes).
 
+    ``measure_v_tip``: what the structure reads after e — False (nothing), True (v_tip), or a
+    tuple of channel names (``("strain_root1", "strain_root2")``: the strain gauges, each with
+    its noise input of ``weights.strain_noise`` strain). The rig's linear parts (motor lag,
+    viscous friction, the gauges' filter) are the FEM's states; a sensor delay delays every
+    measurement by whole samples.
+
     With ``h2``, three H2 outputs follow z∞: z2 = [tip·v_tip; effort·τ] (the paper's H2 channel:
     the tip vibration and the torque the inputs w cause, as energies), for the γ/ν trade-off."""
-    A, B, C = fem.state_matrices(("theta1", "theta2", "v_tip"))
+    channels = _channels(measure_v_tip)
+    outputs = plant_outputs(channels)
+    A, B, C = fem.state_matrices(outputs)
     dt = 1.0 / condition.rate_hz
     Phi, Gam = zoh_discretize(np.asarray(A, float), np.asarray(B, float), dt)
     n = Phi.shape[0]
     Cth, Cv = C[:2], C[2:3]
+    Cch = C[[outputs.index(c) for c in channels]] if channels else np.zeros((0, n))
     wt, we, wu = weights.tracking, weights.effort_per_nm, weights.tip_per_m
     wd, wn = weights.disturbance_nm, weights.noise_rad
-    ny = 3 if measure_v_tip else 2
+    strain = [i for i, c in enumerate(channels) if c.startswith("strain")]
+    nw = 6 + len(strain)
+    ny = 2 + len(channels)
     if condition.delay_samples:
         # state [x; τ held]: x⁺ = Φ x + Γ (τ_held + wd d), τ_held⁺ = u
         Ad, Bu = delay_chain(Phi, Gam, 1)
-        Bw = np.block([[np.zeros((n, 2)), wd * Gam, np.zeros((n, 2))], [np.zeros((2, 6))]])
+        Bw = np.vstack([np.hstack([np.zeros((n, 2)), wd * Gam, np.zeros((n, nw - 4))]), np.zeros((2, nw))])
         pad = np.zeros((1, 2))
         Cth_, Cv_ = np.hstack([Cth, np.zeros((2, 2))]), np.hstack([Cv, pad])
+        Cch_ = np.hstack([Cch, np.zeros((len(channels), 2))])
     else:
         Ad = Phi
-        Bw = np.hstack([np.zeros((n, 2)), wd * Gam, np.zeros((n, 2))])
+        Bw = np.hstack([np.zeros((n, 2)), wd * Gam, np.zeros((n, nw - 4))])
         Bu = Gam
-        Cth_, Cv_ = Cth, Cv
+        Cth_, Cv_, Cch_ = Cth, Cv, Cch
     nx = Ad.shape[0]
     Cz = np.vstack([-wt * Cth_, np.zeros((2, nx)), wu * Cv_])
-    Dzw = np.vstack([np.hstack([wt * np.eye(2), np.zeros((2, 4))]), np.zeros((3, 6))])
+    Dzw = np.vstack([np.hstack([wt * np.eye(2), np.zeros((2, nw - 2))]), np.zeros((3, nw))])
     Dzu = np.vstack([np.zeros((2, 2)), we * np.eye(2), np.zeros((1, 2))])
     if h2:
         Cz = np.vstack([Cz, wu * Cv_, np.zeros((2, nx))])
-        Dzw = np.vstack([Dzw, np.zeros((3, 6))])
+        Dzw = np.vstack([Dzw, np.zeros((3, nw))])
         Dzu = np.vstack([Dzu, np.zeros((1, 2)), we * np.eye(2)])
-    Cy = -Cth_
-    Dyw = np.hstack([np.eye(2), np.zeros((2, 2)), -wn * np.eye(2)])
-    if measure_v_tip:
-        Cy = np.vstack([Cy, Cv_])
-        Dyw = np.vstack([Dyw, np.zeros((1, 6))])
+    Cy = np.vstack([-Cth_, Cch_])
+    Dyw = np.zeros((ny, nw))
+    Dyw[:2, :2] = np.eye(2)
+    Dyw[:2, 4:6] = -wn * np.eye(2)
+    for k, i in enumerate(strain):
+        Dyw[2 + i, 6 + k] = weights.strain_noise
+    delay = fem.spec.sensors.delay_samples if fem.spec is not None else 0
+    if delay:                      # the measured plant part reaches the controller late (noise enters at the end)
+        Ad, Bu, Cy, Cz = delayed_measurements(Ad, Bu, Cy, Cz, delay)
+        Bw = np.vstack([Bw, np.zeros((Ad.shape[0] - Bw.shape[0], nw))])
     Bfull = np.hstack([Bw, Bu])
     Cfull = np.vstack([Cz, Cy])
     Dfull = np.block([[Dzw, Dzu], [Dyw, np.zeros((ny, 2))]])
-    inputs = ["r1", "r2", "d1", "d2", "n1", "n2", "tau1", "tau2"]
+    inputs = ["r1", "r2", "d1", "d2", "n1", "n2"] + [f"n_{channels[i]}" for i in strain] + ["tau1", "tau2"]
     outputs = (["z_e1", "z_e2", "z_tau1", "z_tau2", "z_tip"] + (["z2_tip", "z2_tau1", "z2_tau2"] if h2 else [])
-               + ["e1", "e2"] + (["v_tip"] if measure_v_tip else []))
+               + ["e1", "e2"] + list(channels))
     return control.ss(Ad, Bfull, Cfull, Dfull, dt, inputs=inputs, outputs=outputs, name="arm_robust_plant")
 
 
@@ -151,7 +178,8 @@ class _ModelSet:
         if len(point) > 3:
             band = DampingBand(t.spread_decay_rate_1_s, t.spread_zeta, (0.0, _flex_band(fem)))
         else:
-            band = DampingBand(t.nominal_decay_rate_1_s if nominal else t.decay_rate_1_s, t.zeta, (0.0, _flex_band(fem)))
+            band = DampingBand(t.nominal_decay_rate_1_s if nominal else t.decay_rate_1_s,
+                               max(t.zeta, t.nominal_zeta) if nominal else t.zeta, (0.0, _flex_band(fem)))
         for c in (self.spread_conditions if len(point) > 3 else self.conditions):
             self.plants.append(arm_generalized_plant(fem, c, self.weights, self.measure_v_tip, self.h2))
             self.regions.append(band)
@@ -236,8 +264,12 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
                                       design_conditions=design_conditions, margin=margin, spread=spread,
                                       tip_rolloff_rad_s=tip_rolloff_rad_s, progress=progress)
         _say(progress, f"continuation: then {targets.nominal_decay_rate_1_s:g} 1/s from there")
-    structure = CollocatedStructure(terms, targets.dc_stiffness_nm_rad * margin, targets.max_pole_rad_s,
-                                    tip_feedback=measure_v_tip, start=start, tip_rolloff_rad_s=tip_rolloff_rad_s)
+    if _channels(measure_v_tip) == STRAIN_CHANNELS:
+        structure = StrainStructure(terms, targets.dc_stiffness_nm_rad * margin, targets.max_pole_rad_s, start=start)
+    else:
+        structure = CollocatedStructure(terms, targets.dc_stiffness_nm_rad * margin, targets.max_pole_rad_s,
+                                        tip_feedback=bool(measure_v_tip), start=start,
+                                        tip_rolloff_rad_s=tip_rolloff_rad_s)
     design_targets = with_margin(targets, margin)
     design_conditions = hardest_conditions(conditions, design_conditions)
     ms = initial_model_set(spec, design_conditions, grid, design_targets, weights, measure_v_tip, spread)

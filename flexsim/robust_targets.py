@@ -62,6 +62,8 @@ class RobustTargets:
     # 3.0 1/s), so stability with a little decay is what is asked
     spread_decay_rate_1_s: float = 0.05
     spread_zeta: float = 0.0
+    # at the spec's own configuration, if above ``zeta``: the rig's recommended design asks 0.10
+    nominal_zeta: float = 0.0
 
     def to_dict(self):
         return dict(self.__dict__)
@@ -133,7 +135,8 @@ def check_targets(spec: ArmSpec, K, conditions=DEFAULT_CONDITIONS, grid: GridSpe
             pt = (p["theta2_rad"], p["payload_kg"], p["e_factor"])
             is_nom = _key(pt) == _key(nominal)          # ±θ2: one plant, so both are nominal
             decay_target = (targets.nominal_decay_rate_1_s if is_nom else targets.decay_rate_1_s) / margin
-            zeta_ok = a.stable and min(a.zeta_flex[:2]) >= targets.zeta / margin
+            zeta_target = max(targets.zeta, targets.nominal_zeta if is_nom else 0.0) / margin
+            zeta_ok = a.stable and min(a.zeta_flex[:2]) >= zeta_target
             if is_nom:
                 nominal_decay = -a.max_pole_real
             if not (a.stable and zeta_ok and -a.max_pole_real >= decay_target):
@@ -183,7 +186,8 @@ def with_margin(targets: RobustTargets, margin):
         targets, decay_rate_1_s=targets.decay_rate_1_s * margin,
         nominal_decay_rate_1_s=targets.nominal_decay_rate_1_s * margin, zeta=targets.zeta * margin,
         hf_gain_nm_rad=targets.hf_gain_nm_rad / margin, dc_stiffness_nm_rad=targets.dc_stiffness_nm_rad * margin,
-        spread_decay_rate_1_s=targets.spread_decay_rate_1_s * margin, spread_zeta=targets.spread_zeta * margin)
+        spread_decay_rate_1_s=targets.spread_decay_rate_1_s * margin, spread_zeta=targets.spread_zeta * margin,
+        nominal_zeta=targets.nominal_zeta * margin)
 
 
 def hardest_conditions(conditions, chosen=None):

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from .errors import SpecError
 from .resources import MODELS_DIR
+from .rig import ACTUATOR_KEYS, SENSOR_KEYS, ActuatorSpec, SensorSpec, actuators_from_dict, sensors_from_dict
 
 __all__ = ["LinkSpec", "ArmSpec", "load_arm_spec", "arm_spec_from_dict", "arm_spec_as_dict", "DEFAULT_ARM_SPEC_PATH",
            "DAMPED_ARM_SPEC_PATH", "MOTORS_ARM_SPEC_PATH"]
@@ -91,6 +92,13 @@ class ArmSpec:
     gravity : bool
         Gravity along −y, in the plane of motion (a vertical arm); off in the paper. It acts on
         the MuJoCo model only: the FEM model is the horizontal-plane linearization.
+    sensors : SensorSpec
+        What the controller reads: encoder counts and noise, strain gauges' noise, offset and
+        anti-alias filter, a sensor delay (:mod:`flexsim.rig`; ideal by default).
+    actuators : ActuatorSpec
+        What drives the joints: gear, torque constant and current limit, current-loop lag or
+        voltage drive, viscous and Coulomb friction (:mod:`flexsim.rig`; ideal torque sources by
+        default).
     name : str
     source : str or None
         The file it was read from (not part of equality).
@@ -118,6 +126,8 @@ class ArmSpec:
     elements_per_link: int = 10
     segments_per_link: int = 10
     gravity: bool = False
+    sensors: SensorSpec = SensorSpec()
+    actuators: ActuatorSpec = ActuatorSpec()
     name: str = "arm"
     source: str | None = field(default=None, compare=False)
 
@@ -158,6 +168,8 @@ _SECTIONS = {
     "inertia": _INERTIA_KEYS,
     "damping": _DAMPING_KEYS,
     "discretization": _MODEL_KEYS,
+    "sensors": SENSOR_KEYS,
+    "actuators": ACTUATOR_KEYS,
 }
 
 
@@ -171,7 +183,8 @@ def arm_spec_as_dict(spec: ArmSpec) -> dict:
     Returns
     -------
     dict
-        Sections ``arm``, ``link1``, ``link2``, ``inertia``, ``damping``, ``discretization``.
+        Sections ``arm``, ``link1``, ``link2``, ``inertia``, ``damping``, ``discretization``, and
+        ``sensors`` / ``actuators`` where they are not the ideal rig's.
 
     Examples
     --------
@@ -187,6 +200,8 @@ def arm_spec_as_dict(spec: ArmSpec) -> dict:
         "inertia": {k: getattr(spec, k) for k in _INERTIA_KEYS},
         "damping": {k: getattr(spec, k) for k in _DAMPING_KEYS},
         "discretization": {k: getattr(spec, k) for k in _MODEL_KEYS},
+        **({} if spec.sensors.ideal else {"sensors": spec.sensors.to_dict()}),
+        **({} if spec.actuators.ideal else {"actuators": spec.actuators.to_dict()}),
     }
 
 
@@ -241,6 +256,10 @@ def arm_spec_from_dict(data: dict, source: str | None = None) -> ArmSpec:
                 raise SpecError(f"{where}discretization.{key} = {value!r}: must be {low} … {high} ({why}; 10 is "
                                 f"the default)")
             kwargs[key] = value
+    if "sensors" in data:
+        kwargs["sensors"] = sensors_from_dict(data["sensors"], where)
+    if "actuators" in data:
+        kwargs["actuators"] = actuators_from_dict(data["actuators"], where)
     return ArmSpec(link1=links[0], link2=links[1], source=source, **kwargs)
 
 

@@ -1,0 +1,146 @@
+"""The rig's sensors in the closed-loop engine: what the controller reads of the MuJoCo arm.
+
+:class:`RigSensors` is prepared once per run (:func:`rig_sensors`) from the spec's ``[sensors]``
+and ``[actuators]`` (:mod:`flexsim.rig`) and the arm's chain; :class:`SensorStage` applies it to a
+lock-step batch, sample by sample, vectorized over the arms:
+
+- encoders: the joint angle plus its noise (the run's and the spec's), rounded to the count
+  (``round(θ/q)·q``, q = 2π / (counts · gear ratio));
+- strain gauges: the bending strain at each link's root, (h/2)·κ(0), read from the chain — the
+  hinge at the middle of segment i carries the moment k·φᵢ = EI·φᵢ/ℓ, so κᵢ = φᵢ/ℓ at
+  xᵢ = (i − ½)ℓ, and the root value is extrapolated linearly from the first two hinges,
+  κ(0) = 1.5 κ₁ − 0.5 κ₂ (exact for the linear moment of a tip load) —, through the
+  first-order anti-alias filter integrated over every physics substep, plus offset and noise;
+- a sensor delay: the controller reads the sensors' values of ``delay_samples`` samples ago (the
+  values at rest before the first ones arrive).
+
+An ideal rig whose controller reads only the joints and v_tip has no stage: the engine's own
+arithmetic, bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["RigSensors", "rig_sensors", "SensorStage", "root_strain_weights"]
+
+
+def root_strain_weights(link, segments):
+    """(w₁, w₂): the root strain of a chain link is w₁ φ₁ + w₂ φ₂ of its first two hinge angles."""
+    le = link.length_m / segments
+    c = 0.5 * link.thickness_m / le
+    return 1.5 * c, -0.5 * c
+
+
+@dataclass(frozen=True)
+class RigSensors:
+    """One run's sensors (see the module notes).
+
+    Attributes
+    ----------
+    quantum_rad : ndarray (2,)
+        Encoder step per joint (0: exact).
+    strain_qpos : ndarray (2, 2) of int
+        qpos addresses of the first two hinges of each link.
+    strain_weights : ndarray (2, 2)
+        Their weights (:func:`root_strain_weights`).
+    strain_offset : ndarray (2,)
+    strain_noise : ndarray (N, 2) or None
+        The gauges' noise at every sample.
+    filter_alpha : float
+        Per physics substep, the filter's step 1 − exp(−h/T) (0: no filter).
+    delay_samples : int
+    """
+
+    quantum_rad: np.ndarray
+    strain_qpos: np.ndarray
+    strain_weights: np.ndarray
+    strain_offset: np.ndarray
+    strain_noise: np.ndarray | None
+    filter_alpha: float
+    delay_samples: int
+
+    def strain(self, qpos):
+        """Root strain of both links for qpos rows (..., nq) → (..., 2)."""
+        return (qpos[..., self.strain_qpos] * self.strain_weights).sum(axis=-1)
+
+
+def rig_sensors(spec, arm, nsamples, seed, timestep_s, channels):
+    """The run's :class:`RigSensors`, or None where the engine needs none (an ideal rig read
+    through the joints and v_tip only)."""
+    sensors = spec.sensors
+    reads_strain = any(c.startswith("strain") for c in channels)
+    if sensors.ideal and not reads_strain:
+        return None
+    m = arm.model
+    n = arm.segments
+    qpos = np.array([[int(m.jnt_qposadr[m.joint(f"link{k}_h{i}").id]) for i in (1, 2)] for k in (1, 2)])
+    weights = np.array([root_strain_weights(link, n) for link in spec.links])
+    noise = None
+    if sensors.strain_noise:
+        rng = np.random.default_rng(seed + sensors.seed_offset)
+        noise = rng.normal(0.0, sensors.strain_noise, (nsamples, 2))
+    tf = sensors.strain_filter_s
+    return RigSensors(np.asarray(sensors.quantum_rad(spec.actuators), float), qpos, weights,
+                      np.asarray(sensors.strain_offset, float), noise,
+                      0.0 if not tf else -math.expm1(-timestep_s / tf), int(sensors.delay_samples))
+
+
+class SensorStage:
+    """The sensors of a lock-step batch (every run has its :class:`RigSensors`)."""
+
+    def __init__(self, rigs, q_off, start_states):
+        self.rigs = rigs
+        nb = len(rigs)
+        self.q_off = q_off
+        self.quantum = np.array([r.quantum_rad for r in rigs])
+        self.quantized = bool((self.quantum > 0).any())
+        self.offset = np.array([r.strain_offset for r in rigs])
+        self.alpha = np.array([r.filter_alpha for r in rigs])[:, None]
+        self.filtered = bool((self.alpha > 0).any())
+        self.delay = np.array([r.delay_samples for r in rigs])
+        self.dmax = int(self.delay.max())
+        # one batch, one chain layout: the hinges' addresses are shared, the weights per arm
+        self.index = q_off + rigs[0].strain_qpos
+        self.weights = np.array([r.strain_weights for r in rigs])
+        self.state = self._strain(start_states)          # the filters' outputs, at rest
+        self.history = None
+
+    def _strain(self, states, rows=slice(None)):
+        """Root strain of both links (rows, 2) from full states (rows, nstate)."""
+        return (states[:, self.index] * self.weights[rows]).sum(axis=-1)
+
+    def read(self, k, theta, reference, measured_reference, X, v_meas):
+        """What the controllers read at sample k: (encoder angles (nb, 2), channels (nb, 3): v_tip,
+        strain_root1, strain_root2)."""
+        angles = theta + (reference - measured_reference)               # the encoder noise
+        if self.quantized:
+            q = self.quantum
+            angles = np.where(q > 0, np.round(angles / np.where(q > 0, q, 1.0)) * q, angles)
+        strain = self.state if self.filtered else self._strain(X)
+        strain = strain + self.offset
+        noise = [r.strain_noise[k] if r.strain_noise is not None and k < len(r.strain_noise) else (0.0, 0.0)
+                 for r in self.rigs]
+        strain = strain + np.asarray(noise, float)
+        values = np.column_stack([angles, v_meas, strain])
+        if not self.dmax:
+            return values[:, :2], values[:, 2:]
+        if self.history is None:                       # before the first readings arrive: the ones at rest
+            self.history = np.repeat(values[None], self.dmax + 1, axis=0)
+        self.history = np.roll(self.history, 1, axis=0)
+        self.history[0] = values
+        out = self.history[self.delay, np.arange(len(self.rigs))]
+        return out[:, :2], out[:, 2:]
+
+    def substeps(self, states, rows):
+        """The filters over one sample's substeps: ``states`` (len(rows), substeps, nstate)."""
+        if not self.filtered:
+            return
+        a = self.alpha[rows]
+        y = self.state[rows]
+        for i in range(states.shape[1]):
+            y = y + a * (self._strain(states[:, i], rows) - y)
+        self.state[rows] = y

@@ -1,0 +1,87 @@
+"""The collocated joint controller with strain-gauge feedback: what a rig that measures its
+links' root strain (and no tip deflection) can run.
+
+Per joint, the collocated terms of :class:`~flexsim.collocated.CollocatedStructure` on its own
+error (positive real: they damp every mode whatever the arm), plus, from each link's root strain
+εₖ, a rate term to both joints::
+
+    τⱼ = Kⱼ(s) eⱼ + Σₖ gⱼₖ · s/(s/pₖ + 1) · εₖ
+
+The root strain is the link's root bending moment over its section modulus — the torque the
+link's flexure exerts on its joint — so its rate fed back to the joint torque damps the flexible
+modes of each link directly, with little dependence on their shapes (which payload, E and the
+configuration change); the high-pass leaves the static strain (a payload's, a gauge offset) alone.
+"""
+
+from __future__ import annotations
+
+import math
+
+import control
+import numpy as np
+import scipy.linalg
+
+from .collocated import CollocatedStructure, collocated_matrices
+
+__all__ = ["StrainStructure", "STRAIN_CHANNELS"]
+
+#: The channels the structure reads after (e1, e2).
+STRAIN_CHANNELS = ("strain_root1", "strain_root2")
+
+#: Gains are parameterized in units of this (N·m·s per unit strain).
+_GAIN_SCALE = 10.0
+
+
+class StrainStructure(CollocatedStructure):
+    """:class:`~flexsim.collocated.CollocatedStructure` reading ``strain_root1``,
+    ``strain_root2`` too (module notes). Parameters: the collocated ones, then the four gains
+    gⱼₖ (signed, in units of 10 N·m·s) and the logarithms of the two poles pₖ (rad/s)."""
+
+    def __init__(self, terms=4, dc_stiffness_nm_rad=0.33, max_pole_rad_s=2000.0, start=None, lowpass_terms=0):
+        super().__init__(terms, dc_stiffness_nm_rad, max_pole_rad_s, tip_feedback=False, start=start,
+                         lowpass_terms=lowpass_terms)
+        self.nmeas = 4
+        self.nparams = 2 * self.per + 6
+        self.name = self.name[:-1] + ", root-strain-rate feedback)"
+
+    def strain_terms(self, x):
+        """(gains (2 joints × 2 links) in N·m·s per unit strain, poles per link in rad/s)."""
+        t = np.asarray(x, float)[2 * self.per:]
+        return _GAIN_SCALE * t[:4].reshape(2, 2), np.exp(t[4:6])
+
+    def matrices(self, x):
+        A, B, C, D = collocated_matrices(self.gains(x))
+        g, p = self.strain_terms(x)
+        n = A.shape[0]
+        # g s/(s/p + 1) ε = g p ε − g p² x_ε with x_ε' = −p x_ε + ε: one state per link
+        A2 = scipy.linalg.block_diag(A, np.diag(-p))
+        B2 = np.zeros((n + 2, 4))
+        B2[:n, :2] = B
+        B2[n:, 2:] = np.eye(2)
+        C2 = np.hstack([C, -g * p[None, :] ** 2])
+        D2 = np.hstack([D, g * p[None, :]])
+        return A2, B2, C2, D2
+
+    def initial(self, rng=None):
+        x = super().initial(None)
+        x = np.concatenate([x, [0.0, 0.0, 0.0, 0.0, math.log(30.0), math.log(30.0)]])
+        if rng is not None:
+            x = x + rng.normal(scale=0.3, size=x.size)
+        lo, hi = self.bounds()
+        return np.clip(x, lo + 1e-9, hi - 1e-9)
+
+    def bounds(self):
+        lo, hi = super().bounds()
+        return (np.concatenate([lo, [-100.0] * 4 + [math.log(1.0)] * 2]),
+                np.concatenate([hi, [100.0] * 4 + [math.log(self.max_pole)] * 2]))
+
+    def describe(self, x):
+        g, p = self.strain_terms(x)
+        return {"structure": self.name, "gains": self.gains(x).to_dict(),
+                "strain_feedback": {"gain_nms": [[float(v) for v in row] for row in g],
+                                    "pole_rad_s": [float(v) for v in p],
+                                    "reads": list(STRAIN_CHANNELS)}}
+
+    def controller(self, x, name="K_robust"):
+        A, B, C, D = self.matrices(x)
+        return control.ss(A, B, C, D, inputs=["e1", "e2", *STRAIN_CHANNELS], outputs=["tau1", "tau2"], name=name)

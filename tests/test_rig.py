@@ -1,0 +1,238 @@
+"""The rig's sensors and actuators (flexsim.rig, flexsim.sensing): each effect against a hand
+computation, the linear plant against MuJoCo, and the ideal rig unchanged."""
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from flexsim.control_laws import CallableLaw
+from flexsim.controller_files import load_controller
+from flexsim.errors import SpecError
+from flexsim.fem import arm_fem
+from flexsim.linear_loop import controller_channels, simulate_sampled_loop
+from flexsim.mujoco_arm import MujocoArm
+from flexsim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, prepare_run, run_closed_loops
+from flexsim.noise_torque import noise_torque_rms
+from flexsim.resources import CONTROLLERS_DIR, MODELS_DIR
+from flexsim.sensing import root_strain_weights
+from flexsim.spec import MOTORS_ARM_SPEC_PATH, arm_spec_as_dict, arm_spec_from_dict, load_arm_spec
+
+RIG = MODELS_DIR / "two_link_rig.toml"
+
+
+@pytest.fixture(scope="module")
+def motors():
+    return load_arm_spec(MOTORS_ARM_SPEC_PATH)
+
+
+@pytest.fixture(scope="module")
+def rig():
+    return load_arm_spec(RIG)
+
+
+def _with(spec, sensors=None, actuators=None):
+    d = arm_spec_as_dict(spec)
+    d.pop("sensors", None)
+    d.pop("actuators", None)
+    if sensors:
+        d["sensors"] = sensors
+    if actuators:
+        d["actuators"] = actuators
+    return arm_spec_from_dict(d, source=spec.source)
+
+
+def test_the_ideal_rig_is_todays_arm_bit_for_bit(motors):
+    """Sections stating the ideal rig change nothing: the same dict, MJCF, FEM and run."""
+    explicit = _with(motors, {"encoder_counts_per_rev": [0, 0], "strain_noise": 0.0, "delay_samples": 0},
+                     {"drive": "torque", "gear_ratio": [1, 1], "viscous_nms_rad": 0.0})
+    assert explicit == motors and "sensors" not in arm_spec_as_dict(explicit)
+    from flexsim.mjcf import build_mjcf
+
+    assert build_mjcf(explicit) == build_mjcf(motors)
+    K, _ = load_controller(CONTROLLERS_DIR / "recommended.npz")
+    arm = MujocoArm.from_spec(motors)
+    run = ClosedLoopRun(motors, arm, K, Reference((0.5, 1.0), (0.6, 1.1), "quintic", 0.1), RunOptions(0.15))
+    assert prepare_run(run).rig is None                      # the engine's own arithmetic, no stage
+    a, b = run_closed_loops([run, ClosedLoopRun(explicit, arm, K, run.reference, run.options)], linear_twin=False)
+    assert np.array_equal(a.theta, b.theta) and np.array_equal(a.torque, b.torque)
+
+
+@pytest.mark.parametrize("body, needle", [
+    ({"sensors": {"strain_noise": 0.5}}, "sensors.strain_noise"),
+    ({"sensors": {"encoder_counts_per_rev": [2000.5, 1]}}, "whole numbers"),
+    ({"sensors": {"delay_samples": -1}}, "sensors.delay_samples"),
+    ({"actuators": {"drive": "pwm"}}, "actuators.drive"),
+    ({"actuators": {"gear_ratio": [0.5, 1]}}, "actuators.gear_ratio"),
+    ({"actuators": {"current_limit_a": 2.0}}, "needs torque_constant_nm_a"),
+    ({"actuators": {"drive": "voltage"}}, "needs resistance_ohm"),
+    ({"actuators": {"coulomb_nm": [1e-3, 1e-3, 1e-3]}}, "one value per joint"),
+    ({"sensors": {"strain_gain": 1.0}}, "unknown key sensors.strain_gain"),
+])
+def test_bad_rig_values_name_the_key(motors, body, needle):
+    d = arm_spec_as_dict(motors)
+    for section, values in body.items():
+        d[section] = values
+    with pytest.raises(SpecError, match=needle.replace(".", r"\.")):
+        arm_spec_from_dict(d)
+
+
+def test_encoder_reading_is_the_count_of_the_angle(rig):
+    """At rest at an angle between counts, a law reads round(θ/q)·q, q = 2π/(2000 · 50)."""
+    spec = _with(rig, {"encoder_counts_per_rev": [2000, 500]}, {"gear_ratio": [50, 10]})
+    seen = []
+    law = CallableLaw(lambda t, m: seen.append(m["theta_rad"].copy()) or (0.0, 0.0), name="reader", reads_v_tip=False)
+    start = (0.123456789, -0.4321)
+    run = ClosedLoopRun(spec, MujocoArm.from_spec(spec), law, Reference(start, start, "quintic", 0.01),
+                        RunOptions(0.003))
+    run_closed_loops([run], linear_twin=False)
+    q = (2 * math.pi / (2000 * 50), 2 * math.pi / (500 * 10))
+    expected = [round(a / qi) * qi for a, qi in zip(start, q)]
+    assert np.allclose(seen[0], expected, rtol=0, atol=1e-15)
+    assert abs(seen[0][0] - start[0]) > 1e-7 and abs(seen[0][0] - start[0]) <= q[0] / 2
+
+
+def test_coulomb_friction_breaks_away_at_its_torque():
+    """The elbow with Coulomb friction f: under 0.8 f it stays put (stiction, not creep); under
+    3 f it turns as the frictionless elbow does under 2 f (friction f against its motion, its
+    reaction on link 1 like the motor's) — while it turns one way: over the first 10 ms (later,
+    link 1's bending makes the elbow's relative velocity swing and the friction with it)."""
+    base = load_arm_spec(MOTORS_ARM_SPEC_PATH)
+    f = 5e-3
+    rough = MujocoArm.from_spec(_with(base, actuators={"coulomb_nm": [0.0, f]}))
+    smooth = MujocoArm.from_spec(base)
+
+    def moved(arm, tau, time_s):
+        n = int(round(time_s / arm.timestep_s))
+        return arm.simulate(np.tile(tau, (n, 1)), arm.timestep_s).theta[-1, 1] - arm.rest_qpos()[arm.elbow]
+
+    assert abs(moved(rough, (0.0, 0.8 * f), 0.2)) < 1e-4 * abs(moved(smooth, (0.0, 0.8 * f), 0.2))
+    assert abs(moved(rough, (0.0, 1.2 * f), 0.2)) > 100 * abs(moved(rough, (0.0, 0.8 * f), 0.2))
+    assert moved(rough, (0.0, 3 * f), 0.01) == pytest.approx(moved(smooth, (0.0, 2 * f), 0.01), rel=1e-6)
+
+
+def test_current_loop_lag_has_its_time_constant():
+    """A torque step through a 100 Hz current loop reaches 1 − 1/e of itself at T = 1/(2π·100)."""
+    base = load_arm_spec(MOTORS_ARM_SPEC_PATH)
+    arm = MujocoArm.from_spec(_with(base, actuators={"drive": "current", "current_loop_hz": [100.0, 400.0]}))
+    m, d = arm.model, mujoco.MjData(arm.model)
+    d.ctrl[:] = (1e-3, 1e-3)
+    T, h = (1 / (2 * math.pi * 100), 1 / (2 * math.pi * 400)), m.opt.timestep
+    steps = int(round(T[0] / h))
+    for _ in range(steps):
+        mujoco.mj_step(m, d)
+    expected = [1e-3 * (1 - math.exp(-steps * h / Ti)) for Ti in T]
+    assert np.allclose(d.act, expected, rtol=1e-9)          # the torque the next step applies
+    # the FEM plant carries the same lag: a pole at −1/T per joint
+    ev = np.linalg.eigvals(arm_fem(_with(base, actuators={"drive": "current", "current_loop_hz": [100.0, 400.0]}))
+                           .state_matrices().A)
+    for Ti in T:
+        assert np.min(np.abs(ev + 1 / Ti)) < 1e-6 / Ti
+
+
+def test_root_strain_of_a_bent_link_is_beam_theory():
+    """A tip force F bends link 2 (joints held): the gauges read (h/2)·F·L/EI, in MuJoCo (its own
+    Jacobian of the force, its hinge springs) and in the FEM."""
+    spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
+    arm = MujocoArm.from_spec(spec)
+    m, d = arm.model, mujoco.MjData(arm.model)
+    d.qpos[:] = arm.rest_qpos()
+    mujoco.mj_forward(m, d)
+    n, link = arm.segments, spec.link2
+    F = 0.02
+    tip = m.site(f"link2_s{n + 1}").id
+    normal = d.site_xmat[tip].reshape(3, 3)[:, 1]           # the tip's lateral direction
+    qfrc = np.zeros(m.nv)
+    mujoco.mj_applyFT(m, d, F * normal, np.zeros(3), d.site_xpos[tip], m.site_bodyid[tip], qfrc)
+    hinges = [m.joint(f"link2_h{i}").id for i in range(1, n + 1)]
+    phi = [qfrc[m.jnt_dofadr[j]] / m.jnt_stiffness[j] for j in hinges]     # small deflection: k φ = Jᵀ F
+    w = root_strain_weights(link, n)
+    beam = 0.5 * link.thickness_m * F * link.length_m / link.flexural_rigidity_n_m2
+    assert w[0] * phi[0] + w[1] * phi[1] == pytest.approx(beam, rel=2e-3)
+    fem = arm_fem(spec)
+    load = np.zeros(fem.ndof)
+    load[fem.coordinate_names.index(f"l2_v{fem.elements_per_link}")] = F
+    assert fem.output_rows["strain_root2"] @ fem.static_deflection(load) == pytest.approx(beam, rel=1e-9)
+
+
+def test_mujoco_strain_follows_the_fem_strain_on_a_small_pulse(rig):
+    """Joint torques through the rig (lag, friction viscous, gauges' filter): the strain MuJoCo's
+    chain gives, read by a law, against the FEM plant's filtered strain outputs under the same
+    sampled torques."""
+    spec = _with(rig, {"strain_filter_hz": 200.0}, {"drive": "current", "current_loop_hz": [1000.0, 1000.0],
+                                                     "viscous_nms_rad": [2e-4, 1e-4]})
+    rate, T = 1000.0, 0.3
+    t = np.arange(int(rate * T)) / rate
+    pulse = np.where(t < 0.1, np.sin(2 * np.pi * t / 0.1), 0.0)[:, None] * np.array([4e-3, 1e-3])
+    seen = []
+    law = CallableLaw(lambda ts, m: seen.append(m["strain"].copy()) or pulse[int(round(ts * rate))], name="pulse",
+                      reads_v_tip=False)
+    start = spec.initial_angles_rad
+    run = ClosedLoopRun(spec, MujocoArm.from_spec(spec), law, Reference(start, start, "quintic", 0.01),
+                        RunOptions(T, rate_hz=rate))
+    run_closed_loops([run], linear_twin=False)
+    fem = arm_fem(spec)
+    P = fem.state_matrices(("theta1", "theta2", "v_tip", "strain_root1", "strain_root2"))
+    from flexsim.linear_sim import zoh_discretize
+
+    Phi, Gam = zoh_discretize(P.A, P.B, 1 / rate)
+    x, lin = np.zeros(P.A.shape[0]), []
+    for u in pulse:
+        lin.append(P.C[3:] @ x)
+        x = Phi @ x + Gam @ u
+    mj = np.array(seen) - np.asarray(spec.sensors.strain_offset) - spec.sensors.strain_noise * 0
+    lin = np.array(lin)
+    for k in range(2):
+        err = np.sqrt(np.mean((mj[:, k] - lin[:, k]) ** 2)) / np.sqrt(np.mean(lin[:, k] ** 2))
+        assert err < 0.12, (k, err)
+
+
+def test_sensor_delay_in_the_twin_is_a_late_reading():
+    """The twin's sensor delay: the controller sees θ of d samples ago, the reference now (a hand
+    loop of a one-state plant)."""
+    from flexsim.fem import PlantMatrices
+
+    a, b, dt = -2.0, 3.0, 0.01
+    P = PlantMatrices(np.diag([a, a, a]), np.array([[b, 0.0], [0.0, b], [0.0, 0.0]]), np.eye(3))
+    Kd = (np.zeros((0, 0)), np.zeros((0, 2)), np.zeros((2, 0)), np.diag([1.5, 0.7]))
+    r = np.ones((30, 2))
+    theta, _, _ = simulate_sampled_loop(P, Kd, r, dt, (0.0, 0.0), (), sensor_delay_samples=2)
+    phi, gam = math.exp(a * dt), b * (math.exp(a * dt) - 1) / a
+    x, out = np.zeros(2), []
+    hist = [np.zeros(2), np.zeros(2)]
+    for k in range(30):
+        out.append(x.copy())
+        seen = hist[-2]
+        hist.append(x.copy())
+        x = phi * x + gam * np.array([1.5, 0.7]) * (r[k] - seen)
+    assert np.allclose(theta, out, atol=1e-12)
+
+
+def test_noise_torque_is_what_mujoco_applies(motors):
+    """The linear RMS of the torque encoder noise causes, against the torque MuJoCo's arm gets at
+    rest under the same noise (the recommended controller, 1 kHz)."""
+    K, _ = load_controller(CONTROLLERS_DIR / "recommended.npz")
+    lin = noise_torque_rms(motors, K, 1000.0, run_noise_rad=1e-4)["rms_nm"]
+    start = motors.initial_angles_rad
+    run = ClosedLoopRun(motors, MujocoArm.from_spec(motors), K, Reference(start, start, "quintic", 0.01),
+                        RunOptions(2.0, noise_std_rad=1e-4, seed=11))
+    tau = run_closed_loops([run], linear_twin=False)[0].torque[500:]
+    assert np.allclose(tau.std(axis=0), lin, rtol=0.1)
+    # quantization alone: q²/12 per encoder, half the torque variance of a noise of q/√6
+    q = 2 * math.pi / (2000 * 50)
+    spec = _with(motors, {"encoder_counts_per_rev": [2000, 2000]}, {"gear_ratio": [50, 50]})
+    quant = noise_torque_rms(spec, K, 1000.0)["rms_nm"]
+    assert np.allclose(quant, noise_torque_rms(motors, K, 1000.0, run_noise_rad=q / math.sqrt(12))["rms_nm"])
+
+
+def test_controller_inputs_name_the_channels():
+    import control
+
+    K = control.ss(np.zeros((0, 0)), np.zeros((0, 4)), np.zeros((2, 0)), np.zeros((2, 4)),
+                   inputs=["e1", "e2", "strain_root1", "strain_root2"], outputs=["tau1", "tau2"])
+    assert controller_channels(K) == ("strain_root1", "strain_root2")
+    bad = control.ss(np.zeros((0, 0)), np.zeros((0, 4)), np.zeros((2, 0)), np.zeros((2, 4)),
+                     inputs=["e1", "e2", "x", "y"], outputs=["tau1", "tau2"])
+    with pytest.raises(SpecError, match="measured channel"):
+        controller_channels(bad)
