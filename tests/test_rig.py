@@ -236,3 +236,42 @@ def test_controller_inputs_name_the_channels():
                      inputs=["e1", "e2", "x", "y"], outputs=["tau1", "tau2"])
     with pytest.raises(SpecError, match="measured channel"):
         controller_channels(bad)
+
+
+def test_a_rig_family_edits_the_arm_case_by_case():
+    """``rig_variants`` replace the suite arm's keys per case; a case without them keys its rows as
+    before the field existed (no 'rig' in its dict)."""
+    from flexsim.evaluation.cases import case_setting
+    from flexsim.evaluation.suite import load_suite, suite_from_dict
+
+    suite = load_suite(MODELS_DIR / "scenarios" / "rig.toml")
+    friction = [c for c in suite.cases if c.family == "rig-friction"]
+    assert len(friction) == 8 and len({c.rig for c in friction}) == 4
+    spec, arm, _, _ = case_setting(friction[3], suite.arm_spec)
+    assert spec.actuators.coulomb_nm == (5e-3, 2.5e-3)
+    assert spec.actuators.current_loop_hz == (1000.0, 1000.0)          # the rest is the rig's own
+    assert float(arm.model.dof_frictionloss[arm.model.jnt_dofadr[arm.model.joint("shoulder").id]]) == 5e-3
+    plain = next(c for c in suite.cases if c.family == "rig-delay")
+    assert plain.rig is None and "rig" not in plain.to_dict()
+    bad = {"suite": {"name": "x", "arm_spec": "models/two_link_rig.toml"},
+           "family": [{"name": "f", "moves_deg": [[[0, 0], [1, 1]]],
+                       "rig_variants": [{"actuators": {"coulomb_nm": -1.0}}]}]}
+    with pytest.raises(SpecError, match=r"rig_variants\[0\]\.actuators\.coulomb_nm"):
+        suite_from_dict(bad)
+
+
+def test_a_strain_reading_run_does_not_depend_on_its_batch(rig):
+    """A controller on the gauges (noise, offset, filter, quantized encoders) gives the same bits
+    alone and beside another arm."""
+    import control
+
+    K = control.ss(np.diag([-50.0, -50.0]), np.hstack([np.zeros((2, 2)), np.eye(2)]),
+                   np.array([[-2e4, 0.0], [0.0, -5e3]]), np.array([[1.0, 0.0, 400.0, 0.0], [0.0, 0.4, 0.0, 100.0]]),
+                   inputs=["e1", "e2", "strain_root1", "strain_root2"], outputs=["tau1", "tau2"])
+    arm = MujocoArm.from_spec(rig)
+    ref = Reference((0.5, 1.0), (0.55, 1.05), "quintic", 0.1)
+    a = ClosedLoopRun(rig, arm, K, ref, RunOptions(0.2, noise_std_rad=1e-5, seed=4))
+    b = ClosedLoopRun(rig, arm, K, Reference((0.0, 0.5), (0.1, 0.4), "quintic", 0.1), RunOptions(0.3, seed=9))
+    alone = run_closed_loops([a], linear_twin=False)[0]
+    both = run_closed_loops([b, a], linear_twin=False)[1]
+    assert alone.stable and np.array_equal(alone.torque, both.torque) and np.array_equal(alone.theta, both.theta)

@@ -68,8 +68,12 @@ def _cmd_robust(args):
 
     rep = robustness_grid(spec, K, grid, rate_hz=args.rate, progress=progress, delay_samples=args.delay_samples,
                           margins=not args.no_margins)
+    from ..noise_torque import noise_torque_rms
+
+    noise = noise_torque_rms(spec, K, args.rate, args.delay_samples, run_noise_rad=args.noise)
     data = rep.to_dict() | {"controller": args.controller, "time_s": time.perf_counter() - t0,
-                            "controller_gains": controller_gains(K, args.rate)}
+                            "controller_gains": controller_gains(K, args.rate),
+                            "noise_torque": noise | {"run_noise_rad": args.noise}}
     if args.plot:
         data["plot"], data["plot_sigma"] = args.plot, _plots(args, record, spec, K, data)
     if args.json:
@@ -82,9 +86,25 @@ def _cmd_robust(args):
     print(f"  controller: high-frequency gain {_fmt(g['hf_gain_nm_rad'][0], '.3g')} / {_fmt(g['hf_gain_nm_rad'][1], '.3g')} "
           f"N·m/rad, DC stiffness {_fmt(g['dc_stiffness_nm_rad'][0], '.3g')} / {_fmt(g['dc_stiffness_nm_rad'][1], '.3g')} "
           f"N·m/rad (shoulder / elbow)")
+    nt = data["noise_torque"]
+    print(f"  sensor noise and quantization at the spec's configuration ({_noise_sources(spec, args.noise)}): "
+          f"RMS torque {_fmt(nt['rms_nm'][0], '.3g')} / {_fmt(nt['rms_nm'][1], '.3g')} N·m (shoulder / elbow)")
     print(f"  ({data['time_s']:.1f} s)" + (f"; heat map: {args.plot}; S, T, KS: {data['plot_sigma']}"
                                           if args.plot else ""))
     return 0
+
+
+def _noise_sources(spec, run_noise_rad):
+    s = spec.sensors
+    parts = [f"encoder noise {run_noise_rad:g} rad"] if run_noise_rad else []
+    if s.encoder_noise_rad:
+        parts.append(f"the spec's encoder noise {s.encoder_noise_rad:g} rad")
+    if any(s.encoder_counts_per_rev):
+        parts.append("encoder counts " + " / ".join(f"{c:g}" for c in s.counts_per_joint_rev(spec.actuators))
+                     + " per joint revolution")
+    if s.strain_noise:
+        parts.append(f"gauge noise {s.strain_noise:g}")
+    return ", ".join(parts) or "none: an ideal rig"
 
 
 def register(add):
@@ -104,5 +124,8 @@ def register(add):
                    help="skip the disk and delay margins of the sampled loop (about 0.1 s per point)")
     p.add_argument("--plot", type=_png, metavar="FILE.png", help="heat map over θ2 × payload, and FILE_sigma.png: singular "
                                                      "values of S, T and KS at the spec's configuration")
+    p.add_argument("--noise", type=float, default=1e-4, metavar="RAD",
+                   help="encoder noise per sample of the run (rad, default 1e-4, the suite's noise family), on top "
+                        "of the spec's [sensors]: for the RMS torque sensor noise and quantization cause")
     p.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
     p.set_defaults(func=_cmd_robust)

@@ -54,6 +54,7 @@ def _cmd_synth_robust(args):
     from ..arm_synthesis import save_controller
     from ..robust_design import DEFAULT_CONDITIONS, SPREAD_CORNERS, LoopCondition, RobustTargets, synthesize_robust
     from ..spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+    from ..strain_structure import STRAIN_CHANNELS
 
     spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
     out = _synth_out(args, "robust")
@@ -63,11 +64,12 @@ def _cmd_synth_robust(args):
     else:
         conditions = (LoopCondition(args.rate, args.delay_samples or 0),)
     targets = RobustTargets(nominal_decay_rate_1_s=args.nominal_decay or RobustTargets().nominal_decay_rate_1_s)
-    start = _robust_start(args.start, reads == "theta+tip", terms) if args.start else None
+    measure = {"theta": False, "theta+tip": True, "theta+strain": STRAIN_CHANNELS}[reads]
+    start = _robust_start(args.start, measure, terms) if args.start else None
     print(f"robust structured H∞ design ({reads}, {terms} terms per joint) for {spec.name} over the grid"
           f"{' and the suite spread' if args.spread else ''}, loops: {', '.join(c.label() for c in conditions)}, "
           f"nominal decay {targets.nominal_decay_rate_1_s:g} 1/s (several minutes) ...", file=sys.stderr, flush=True)
-    d = synthesize_robust(spec, measure_v_tip=reads == "theta+tip", terms=terms, conditions=conditions,
+    d = synthesize_robust(spec, measure_v_tip=measure, terms=terms, conditions=conditions,
                           targets=targets, name=Path(out).stem, start_x=start,
                           spread=SPREAD_CORNERS if args.spread else None,
                           progress=lambda msg: print(msg, file=sys.stderr, flush=True))
@@ -95,16 +97,21 @@ def _robust_start(path, tip, terms):
     """The parameters of a robust controller file, for a warm start of the same structure."""
     from ..collocated import CollocatedStructure
     from ..controller_files import read_controller
+    from ..strain_structure import StrainStructure
 
     _, record = read_controller(path)
     rounds = (record.get("robust") or {}).get("rounds") or []
     x = rounds[-1].get("parameters") if rounds else None
-    nparams = CollocatedStructure(terms, tip_feedback=tip).nparams
+    nparams = (StrainStructure(terms) if isinstance(tip, tuple) else CollocatedStructure(terms, tip_feedback=tip)).nparams
     if record.get("method") != "robust" or x is None or len(x) != nparams:
-        raise SpecError(f"--start {path}: not a robust controller of this structure ({'theta+tip' if tip else 'theta'}, "
+        raise SpecError(f"--start {path}: not a robust controller of this structure ({_reads_name(tip)}, "
                         f"{terms} terms: {nparams} parameters); pass a file written by flexsim synth --method robust "
                         f"with the same --reads and --terms")
     return x
+
+
+def _reads_name(measure):
+    return "theta+strain" if isinstance(measure, tuple) else "theta+tip" if measure else "theta"
 
 
 def _grid_check_lines(checks):
@@ -130,6 +137,9 @@ def _cmd_synth_lqg(args):
     spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
     out = _synth_out(args, "lqg")
     reads = args.reads or "theta+tip"
+    if reads == "theta+strain":
+        raise SpecError("lqg reads the joints and v_tip (theta or theta+tip); for the strain gauges use the robust "
+                        "method (theta+strain)")
     delay = 1 if args.delay_samples is None else args.delay_samples
     print(f"LQG ({reads}) for {spec.name} at its own configuration, discrete at {args.rate:g} Hz with a "
           f"{delay}-sample delay ...", file=sys.stderr, flush=True)
@@ -268,8 +278,10 @@ def register(add):
                      "the spec's own full-order FEM.")
     p.add_argument("--method", required=True, choices=list(METHODS), metavar="METHOD",
                    help="; ".join(f"{m.name}: {m.summary}" for m in METHODS.values()))
-    p.add_argument("--reads", choices=["theta", "theta+tip"], default=None,
-                   help="robust, lqg: what the controller measures (default theta+tip: joint angles and v_tip)")
+    p.add_argument("--reads", choices=["theta", "theta+tip", "theta+strain"], default=None,
+                   help="robust, lqg: what the controller measures (default theta+tip: joint angles and v_tip; "
+                        "theta+strain, robust only: the encoders and each link's root strain gauge, what a lab rig "
+                        "measures)")
     p.add_argument("--terms", type=_bounded(int, 1, 6), default=None, metavar="N",
                    help="robust: derivative/lead terms per joint (default 4)")
     p.add_argument("--delay-samples", type=int, choices=(0, 1), default=None, metavar="0|1",

@@ -9,20 +9,34 @@ import functools
 from .fast_path import FAST_TIMESTEP_S
 from .suite import Case
 
-__all__ = ["case_run", "case_setting"]
+__all__ = ["case_run", "case_setting", "with_rig"]
 
 
 @functools.lru_cache(maxsize=32)
-def _arm(spec_path, payload_kg, e_factor, beta, hub, armature_factor, fast):
+def _arm(spec_path, payload_kg, e_factor, beta, hub, armature_factor, fast, rig=None):
     from ..loop_analysis import arm_variant
     from ..mujoco_arm import MujocoArm
     from ..spec import load_arm_spec
 
     spec = load_arm_spec(spec_path)
+    if rig is not None:
+        spec = with_rig(spec, rig)
     spec = arm_variant(spec, spec.payload_mass_kg if payload_kg is None else payload_kg, e_factor, hub,
                        armature_factor, beta)
     options = {"integrator": "discrete", "timestep_s": FAST_TIMESTEP_S} if fast else {}
     return spec, MujocoArm.from_spec(spec, **options)
+
+
+def with_rig(spec, rig_json):
+    """The spec with a case's ``[sensors]`` / ``[actuators]`` keys (JSON text) replacing its own."""
+    import json
+
+    from ..spec import arm_spec_as_dict, arm_spec_from_dict
+
+    d = arm_spec_as_dict(spec)
+    for section, body in json.loads(rig_json).items():
+        d[section] = {**d.get(section, {}), **body}
+    return arm_spec_from_dict(d, source=spec.source)
 
 
 @functools.lru_cache(maxsize=8)
@@ -69,7 +83,7 @@ def case_setting(case: Case, arm_spec_path, fast=False):
     from ..mujoco_loop import Reference, RunOptions, TorqueDisturbance
 
     spec, arm = _arm(str(arm_spec_path), case.payload_kg, case.e_factor, case.stiffness_damping_s,
-                     case.hub_inertia_kg_m2, case.armature_factor, bool(fast))
+                     case.hub_inertia_kg_m2, case.armature_factor, bool(fast), case.rig)
     dist = TorqueDisturbance(case.disturbance[0], case.disturbance[1], tuple(case.disturbance[2:])) \
         if case.disturbance else None
     options = RunOptions(duration_s=case.duration_s, rate_hz=case.rate_hz, noise_std_rad=case.noise_std_rad,

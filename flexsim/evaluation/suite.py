@@ -30,7 +30,7 @@ _SUITE_KEYS = {"name", "seed", "arm_spec", "rate_hz", "duration_s"}
 #: The keys every family may set, whatever its kind (each kind adds its own: :data:`FAMILY_KINDS`).
 _COMMON_KEYS = frozenset({"name", "kind", "profile", "move_time_s", "duration_s", "draws", "payload_kg", "e_factor",
                           "stiffness_damping_s", "hub_inertia_kg_m2", "armature_factor", "noise_std_rad",
-                          "torque_limit_nm", "rate_hz", "delay_samples"})
+                          "torque_limit_nm", "rate_hz", "delay_samples", "rig_variants"})
 _RANGES = ("payload_kg", "e_factor", "stiffness_damping_s", "hub_inertia_kg_m2", "armature_factor")
 
 
@@ -56,9 +56,15 @@ class Case:
     torque_limit_nm: float | None = None
     delay_samples: int = 0
     seed: int = 0
+    #: JSON of ``[sensors]`` / ``[actuators]`` keys replacing the suite arm's (a family's
+    #: ``rig_variants``), or None: the suite's arm as it is
+    rig: str | None = None
 
     def to_dict(self):
-        return asdict(self)
+        d = asdict(self)
+        if d["rig"] is None:            # a case without rig edits keys its rows as before they existed
+            del d["rig"]
+        return d
 
 
 @dataclass(frozen=True)
@@ -235,6 +241,32 @@ def _ranges(fam, where):
     return ranges
 
 
+def _rig_variants(fam, where):
+    """A family's ``rig_variants``: tables of ``sensors`` / ``actuators`` keys, each replacing the
+    suite arm's (checked as a spec section is); [None] without."""
+    import json
+
+    from ..rig import actuators_from_dict, sensors_from_dict
+
+    variants = fam.get("rig_variants")
+    if variants is None:
+        return [None]
+    w = where("rig_variants")
+    if not isinstance(variants, list) or not variants:
+        raise SpecError(f"{w} = {variants!r}: a list of tables such as {{actuators = {{coulomb_nm = [2e-3, 1e-3]}}}}")
+    out = []
+    for i, v in enumerate(variants):
+        if not isinstance(v, dict) or not v or set(v) - {"sensors", "actuators"}:
+            raise SpecError(f"{w}[{i}] = {v!r}: a table of 'sensors' and/or 'actuators' keys")
+        for section, check in (("sensors", sensors_from_dict), ("actuators", actuators_from_dict)):
+            if section in v:
+                if not isinstance(v[section], dict):
+                    raise SpecError(f"{w}[{i}].{section} = {v[section]!r}: a table of its keys")
+                check(v[section], f"{w}[{i}].")
+        out.append(json.dumps(v, sort_keys=True))
+    return out
+
+
 def _family(fi, fam, source, seed, rate, duration):
     """One family's cases and warnings."""
     fname = fam.get("name", f"family{fi + 1}")
@@ -258,9 +290,10 @@ def _family(fi, fam, source, seed, rate, duration):
         warnings.append(f"family {fname!r}: the pulse starts at {disturbance[0]:g} s, after the run ends "
                         f"({common['duration_s']:g} s): it never acts")
     ranges = _ranges(fam, where)
+    variants = _rig_variants(fam, where)
     rng = np.random.default_rng([seed, fi])
     cases = []
-    for start, target in pairs:
+    for (start, target), rig in ((p, v) for p in pairs for v in variants):
         for _ in range(draws):
             drawn = {key: float(rng.uniform(*ranges[key])) for key in _RANGES if key in ranges}
             case_seed = int(rng.integers(0, 2**31 - 1))
@@ -269,7 +302,7 @@ def _family(fi, fam, source, seed, rate, duration):
                 disturbance=disturbance, payload_kg=drawn.get("payload_kg"), e_factor=drawn.get("e_factor", 1.0),
                 stiffness_damping_s=drawn.get("stiffness_damping_s"),
                 hub_inertia_kg_m2=drawn.get("hub_inertia_kg_m2"), armature_factor=drawn.get("armature_factor", 1.0),
-                seed=case_seed, **common))
+                seed=case_seed, rig=rig, **common))
     return fname, kind, cases, warnings
 
 
