@@ -8,6 +8,7 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - Physics and validation: physics.md
+  - The rig: rig.md
   - Synthesis: synthesis.md
   - Controllers: controllers.md
   - Input shaping: shaping.md

@@ -54,6 +54,7 @@ class Batch:
         self.h, self.dt = float(m0.opt.timestep), runs[0].sample_period_s
         self._start_states(m0)
         self.stage = (SensorStage([r.rig for r in runs], self.q_off, self.X) if runs[0].rig is not None else None)
+        self.readings = (np.zeros((self.nb, max(r.nsamples for r in runs), 4)) if self.stage is not None else None)
         self._controllers()
         self._inputs()
         self._outputs(m0, nthread)
@@ -126,6 +127,7 @@ class Batch:
         self.theta, self.v_tip, self.torque = np.zeros((nb, nmax, 2)), np.zeros((nb, nmax)), np.zeros((nb, nmax, 2))
         self.shape_qpos = [[] for _ in self.runs]
         self.failed_at = [None] * nb
+        self.reasons = [""] * nb
         self.u = np.zeros((nb, self.nu))
         self.held = np.zeros((nb, self.nu))          # the torque waiting one sample (delay_samples = 1)
         self.active = np.arange(nb)
@@ -176,6 +178,7 @@ class Batch:
         """:meth:`compute` through the rig's sensors (:class:`flexsim.sensing.SensorStage`)."""
         u, ref = self.u, self.refs[:, k]
         angles, readings = self.stage.read(k, self.theta[:, k], ref, self.meas_ref[:, k], self.X, self.v_meas)
+        self.readings[:, k, :2], self.readings[:, k, 2:] = angles, readings[:, 1:]
         error = ref - angles
         for rows, step, nk, _, z, channels in self.ctrl:
             z[:, nk:nk + 2] = error[rows]
@@ -243,6 +246,11 @@ class Batch:
         active = self.active
         bad = diverged(self.X[active, 0], (k + 1) * self.substeps * self.h, self.v_meas[active],
                        self.X[active][:, self.joint_columns], self.L2[active])
+        nan_torque = ~np.isfinite(self.torque[active, k]).all(axis=1)     # MuJoCo zeroed it with a warning
+        if nan_torque.any():
+            for j in active[nan_torque]:
+                self.reasons[j] = "torque"
+            bad = bad | nan_torque
         if not bad.any() and k + 1 < self.next_end:
             return False
         done = (self.lengths[active] == k + 1) | bad
@@ -256,6 +264,15 @@ class Batch:
             self.models_active = [self.models[j] for j in self.active]
             self.next_end = int(self.lengths[self.active].min())
         return False
+
+    def _rig_signals(self, j, n):
+        """What the rig's sensors gave arm j's controller, per sample (recorded beside its signals)."""
+        if self.readings is None:
+            return {}
+        r = self.readings[j, :n]
+        return {"rig encoders/theta1 read": ("rad", r[:, 0].copy()), "rig encoders/theta2 read": ("rad", r[:, 1].copy()),
+                "rig strain gauges/strain_root1 read": ("1 (strain)", r[:, 2].copy()),
+                "rig strain gauges/strain_root2 read": ("1 (strain)", r[:, 3].copy())}
 
     # --- the run ----------------------------------------------------------------------------------
 
@@ -276,5 +293,5 @@ class Batch:
             rows = self.shape_qpos[j][:(n + self.every[j] - 1) // self.every[j]]
             traces.append(LoopTrace(self.theta[j, :n].copy(), self.v_tip[j, :n].copy(), self.torque[j, :n].copy(),
                                     np.array(rows).reshape(len(rows), self.nq), self.failed_at[j],
-                                    _law_signals(r.controller, n)))
+                                    {**_law_signals(r.controller, n), **self._rig_signals(j, n)}, self.reasons[j]))
         return traces

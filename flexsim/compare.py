@@ -85,14 +85,23 @@ class ResponseComparison:
     v_tip_mujoco: np.ndarray
     shape_fem: np.ndarray | None
     shape_mujoco: np.ndarray | None
+    #: the root strain gauges' bending strain (K, 2), links 1 and 2 (FEM ``strain_root{k}``, the
+    #: chain's extrapolated root curvature: :func:`flexsim.sensing.root_strain_weights`), through the
+    #: spec's anti-alias filter if it has one
+    strain_fem: np.ndarray | None = None
+    strain_mujoco: np.ndarray | None = None
 
     @property
     def nrmse(self):
-        return {
+        out = {
             "theta1": nrmse(self.theta_mujoco[:, 0], self.theta_fem[:, 0]),
             "theta2": nrmse(self.theta_mujoco[:, 1], self.theta_fem[:, 1]),
             "v_tip": nrmse(self.v_tip_mujoco, self.v_tip_fem),
         }
+        if self.strain_fem is not None:
+            for k in range(2):
+                out[f"strain_root{k + 1}"] = nrmse(self.strain_mujoco[:, k], self.strain_fem[:, k])
+        return out
 
     @property
     def joint_excursion_deg(self):
@@ -121,7 +130,8 @@ def compare_response(spec, arm: MujocoArm, fem=None, amplitude_deg=DEFAULT_AMPLI
     t = np.arange(steps) * h
     tau = pulse_torque(fem, t, amplitude_deg, pulse_time_s)
     traj = arm.simulate(tau, h, qpos0=arm.rest_qpos(fem.theta_rad))
-    x, y = simulate_zoh(fem.state_space(("theta1", "theta2", "v_tip")), tau, h)
+    x, y = simulate_zoh(fem.state_space(("theta1", "theta2", "v_tip", "strain_root1", "strain_root2")), tau, h)
+    strain_mj = _chain_strain(spec, arm, traj.qpos)
     every = max(1, int(round(record_dt_s / h)))
     sel = np.arange(0, steps, every)
     theta0 = np.asarray(fem.theta_rad)
@@ -133,7 +143,27 @@ def compare_response(spec, arm: MujocoArm, fem=None, amplitude_deg=DEFAULT_AMPLI
         shape_fem = arm_shape(spec, q, fem.elements_per_link)
         shape_mj = traj.shape_xy[sel]
     return ResponseComparison(float(amplitude_deg), t[sel], tau[sel], y[sel, :2] + theta0, traj.theta[sel],
-                              y[sel, 2], traj.v_tip[sel], shape_fem, shape_mj)
+                              y[sel, 2], traj.v_tip[sel], shape_fem, shape_mj, y[sel, 3:5], strain_mj[sel])
+
+
+def _chain_strain(spec, arm, qpos):
+    """The root strain of both links of the chain for qpos rows (K, nq) → (K, 2)."""
+    from .sensing import root_strain_weights
+
+    m = arm.model
+    out = np.empty((len(qpos), 2))
+    for k, link in enumerate(spec.links):
+        w = root_strain_weights(link, arm.segments)
+        i1, i2 = (int(m.jnt_qposadr[m.joint(f"link{k + 1}_h{i}").id]) for i in (1, 2))
+        out[:, k] = w[0] * qpos[:, i1] + w[1] * qpos[:, i2]
+    tf = spec.sensors.strain_filter_s
+    if tf > 0:                  # what the gauges read: through their anti-alias filter, as the FEM's outputs are
+        a = -np.expm1(-arm.timestep_s / tf)
+        y = out[0].copy()
+        for j in range(len(out)):
+            y += a * (out[j] - y)
+            out[j] = y
+    return out
 
 
 def sweep_amplitudes(spec, arm, fem=None, amplitudes_deg=SWEEP_AMPLITUDES_DEG, progress=None, **kwargs):

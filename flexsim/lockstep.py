@@ -83,6 +83,9 @@ class LoopTrace:
     shape_qpos: np.ndarray
     failed_at: int | None
     signals: dict = field(default_factory=dict)
+    #: why it stopped at ``failed_at``: "torque" (the controller's torque was NaN or inf), or ""
+    #: (the divergence rule, :func:`flexsim.mujoco_arm.diverged`)
+    reason: str = ""
 
     @property
     def nsamples(self):
@@ -170,7 +173,7 @@ def _run_one(run):
     d = _data_at(m, run.start_qpos)
     v_meas = d.sensordata[v_adr]
     h = float(m.opt.timestep)
-    failed_at = None
+    failed_at, reason = None, ""
     for k in range(n):
         q = d.qpos
         theta[k, 0] = q[i1]
@@ -196,13 +199,17 @@ def _run_one(run):
             if limit is not None:
                 np.clip(u, -limit, limit, out=u)
         torque[k] = u
+        if not (np.isfinite(u[0]) and np.isfinite(u[1])):     # MuJoCo would zero it with a warning
+            failed_at, reason = k, "torque"
+            break
         v_tip[k] = sample_step(m, d, u, None if dist is None else dist[k], dofs, substeps, v_adr)
         v_meas = d.sensordata[v_adr]
         if diverged(d.time, (k + 1) * substeps * h, v_meas, (d.qpos[i1], d.qpos[i2]), L2):
             failed_at = k                          # samples 0 … k − 1 are the arm's; k's step is not
             break
-    return [_trace(theta, v_tip, torque, shape_qpos, every, n if failed_at is None else failed_at, failed_at,
-                   m.nq, law)]
+    trace = _trace(theta, v_tip, torque, shape_qpos, every, n if failed_at is None else failed_at, failed_at, m.nq, law)
+    trace.reason = reason
+    return [trace]
 
 
 def _data_at(m, qpos):

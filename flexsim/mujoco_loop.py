@@ -358,6 +358,9 @@ def _finish(run, inputs, trace, linear_twin):
                                  reference.end_time_s) if n > 1 else {})
     stable = trace.failed_at is None
     message = "" if stable else (
+        f"the controller's torque at t = {trace.failed_at * dt:.4g} s is not finite (NaN or inf): the run stops "
+        f"there (MuJoCo would zero it and go on); the trace up to then is kept"
+        if getattr(trace, "reason", "") == "torque" else
         f"closed loop diverged at t = {trace.failed_at * dt:.4g} s (NaN, MuJoCo reset, tip deflection > "
         f"{RUNAWAY_DEFLECTION:g}·L2 or a joint beyond {JOINT_BOUND_RAD:.3g} rad): the controller destabilizes the arm, or the timestep "
         f"{arm.timestep_s:g} s is too large for its gains; the trace up to then is kept")

@@ -68,5 +68,5 @@ def test_compare_json(tmp_path, capsys):
                  "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert len(data["modes"]["fem_hz"]) == len(data["modes"]["mujoco_hz"]) == len(data["modes"]["rel_err"])
-    assert set(data["response"]["nrmse"]) == {"theta1", "theta2", "v_tip"}
+    assert set(data["response"]["nrmse"]) == {"theta1", "theta2", "v_tip", "strain_root1", "strain_root2"}
     assert (tmp_path / "compare.png").exists() and (tmp_path / "compare.rrd").exists()

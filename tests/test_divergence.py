@@ -116,3 +116,27 @@ def test_run_stable_says_bounded_and_linear_loop_apart(tmp_path, capsys):
     d = json.loads(capsys.readouterr().out)
     assert d["mujoco_bounded"] is True and d["linear_loop_stable"] == {"start": True, "target": False}
     assert d["stable"] is False
+
+
+@pytest.mark.parametrize("alone", [True, False])
+def test_a_non_finite_torque_ends_the_run_as_a_failure(alone):
+    """A law that returns NaN (then inf) at 20 ms is not a stable run (MuJoCo would zero the torque
+    with a warning and go on): it stops there, alone (the lean path) or in a batch, and says why."""
+    from flexsim.control_laws import CallableLaw
+
+    spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
+    arm = MujocoArm.from_spec(spec)
+
+    def bad(t, m):
+        return (0.0, math.nan) if 0.02 <= t < 0.03 else (math.inf, 0.0) if t >= 0.03 else (1e-3, 0.0)
+
+    ref = Reference((0.5, 1.0), (0.5, 1.0), "quintic", 0.1)
+    runs = [ClosedLoopRun(spec, arm, CallableLaw(bad, name="bad"), ref, RunOptions(0.1))]
+    if not alone:
+        runs.append(ClosedLoopRun(spec, arm, read_controller(REC)[0], ref, RunOptions(0.1)))
+    results = run_closed_loops(runs, linear_twin=False)
+    r = results[0]
+    assert not r.stable and len(r.time_s) == 20 and "not finite" in r.message
+    assert np.all(np.isfinite(r.torque))
+    if not alone:
+        assert results[1].stable and len(results[1].time_s) == 100

@@ -70,8 +70,10 @@ def test_small_pulse_matches_linear_fem(paper_spec, arm10, fem10):
     r = compare_response(paper_spec, arm10, fem10, amplitude_deg=0.02, duration_s=1.0, shapes=False)
     assert r.joint_excursion_deg.max() < 1.0
     nr = r.nrmse
-    # Measured: v_tip 0.41 %, θ1 0.20 %, θ2 0.80 %; the bounds are 3× that.
+    # Measured: v_tip 0.41 %, θ1 0.20 %, θ2 0.80 %, root strain 0.12 % / 0.24 %; the bounds are 3× that.
     assert nr["v_tip"] < 0.012 and nr["theta1"] < 0.006 and nr["theta2"] < 0.024, nr
+    assert nr["strain_root1"] < 0.0036 and nr["strain_root2"] < 0.0072, nr
+    assert np.abs(r.strain_fem).max(axis=0).min() > 1e-7          # both gauges see the pulse
 
 
 def test_nonlinearity_grows_with_amplitude(paper_spec, arm10, fem10):

@@ -82,7 +82,10 @@ def _outputs(controllers, rows, suite, out, fast, args):
         files.append(out / "workspace_tip.png")
     worst = record_worst_cases(controllers, rows, suite, out, fast=args.fast)
     files += [Path(p) for _, p in worst.values()]
-    text = report_markdown(rows, suite, fast=fast, files=[f.relative_to(out) for f in files])
+    from ..evaluation.sensor_torque import sensor_torques
+
+    text = report_markdown(rows, suite, fast=fast, files=[f.relative_to(out) for f in files],
+                           sensor_torque=sensor_torques(controllers, suite))
     write_text_atomic(out / "report.md", text)
     return text, files, worst
 

@@ -100,6 +100,10 @@ def _cmd_compare(args):
         raise SpecError(f"--duration {args.duration!r}: must be > 0 s")
     fem = arm_fem(spec, elements=args.elements)
     arm = MujocoArm.from_spec(spec, args.segments)
+    if any(spec.actuators.coulomb_nm):
+        print(f"note: {spec.name} has Coulomb joint friction {list(spec.actuators.coulomb_nm)} N·m, which MuJoCo "
+              f"models and the linear FEM cannot: a pulse that does not break the joints away leaves them stuck in "
+              f"MuJoCo only (set actuators.coulomb_nm = 0 in an overlay to compare the rest)", file=sys.stderr)
     modes = compare_modes(spec, arm, fem)
     response = compare_response(spec, arm, fem, args.amplitude_deg, args.duration)
     sweep = None
@@ -130,7 +134,8 @@ def _cmd_compare(args):
         print(f"{k:>4}  {a:>10.3f}  {b:>11.3f}  {100 * e:>7.3f}%")
     nr = response.nrmse
     print(f"pulse of {args.amplitude_deg:g} deg per joint over {args.duration:g} s: NRMSE theta1 "
-          f"{100 * nr['theta1']:.2f}%, theta2 {100 * nr['theta2']:.2f}%, v_tip {100 * nr['v_tip']:.2f}%")
+          f"{100 * nr['theta1']:.2f}%, theta2 {100 * nr['theta2']:.2f}%, v_tip {100 * nr['v_tip']:.2f}%, root strain "
+          f"{100 * nr['strain_root1']:.2f}% / {100 * nr['strain_root2']:.2f}% (links 1 / 2)")
     for r in sweep or []:
         nr = r.nrmse
         print(f"  {r.amplitude_deg:>6g} deg (moves {r.joint_excursion_deg.max():8.3f} deg): theta1 "

@@ -56,11 +56,12 @@ def summary_rows(rows):
     return out
 
 
-def report_markdown(rows, suite: Suite, fast=None, files=()) -> str:
+def report_markdown(rows, suite: Suite, fast=None, files=(), sensor_torque=()) -> str:
     """Per controller and scenario family: success rate, settling (median, worst), final error,
     residual tip vibration, tip deflection during the move, the time reference shaping added, peak
     torque, control energy; ``fast``: the list of
-    :func:`~flexsim.evaluation.runner.fast_path_error` results, if measured."""
+    :func:`~flexsim.evaluation.runner.fast_path_error` results, if measured; ``sensor_torque``: the
+    :func:`~flexsim.evaluation.sensor_torque.sensor_torques` of the controllers."""
     lines = [f"# Evaluation of suite {suite.name!r} ({len(suite.cases)} cases per controller)", ""]
     for e in fast or ():
         lines += [f"Fast path for {e['controller']} (MuJoCo `discrete`, {e['timestep_s']:g} s steps) against the "
@@ -84,6 +85,15 @@ def report_markdown(rows, suite: Suite, fast=None, files=()) -> str:
                      f"{fmt(s['settling_median_s'])} | {worst} | {fmt(s['final_error_worst_rad'])} | {fmt(tip)} | "
                      f"{fmt(None if s['tip_peak_worst_m'] is None else 1e3 * s['tip_peak_worst_m'])} | "
                      f"{fmt(s['added_worst_s'])} | {fmt(s['peak_torque_nm'])} | {fmt(s['energy_median'])} |")
+    if sensor_torque:
+        st = sensor_torque[0]
+        lines += ["", f"RMS torque the sensors cause (linear sampled loop at the arm's own configuration, "
+                      f"{st['rate_hz']:g} Hz: encoder noise {st['noise_rad']:g} rad, the arm's encoder counts and "
+                      f"gauge noise; Coulomb friction and backlash are MuJoCo's alone):", "",
+                  "| controller | shoulder (N·m) | elbow (N·m) |", "|---|---|---|"]
+        for s in sensor_torque:
+            rms = s["rms_nm"] or (None, None)
+            lines.append(f"| {s['controller']} | {fmt(rms[0], '.3g')} | {fmt(rms[1], '.3g')} |")
     if files:
         lines += ["", "Files: " + ", ".join(f"[{Path(f).name}]({Path(f).as_posix()})" for f in files)]
     return "\n".join(lines) + "\n"
