@@ -7,7 +7,11 @@ damping, over the 132-point grid: stable points in the three loops (1 kHz with a
 delay, 500 Hz, 1 kHz: exact ZOH, Tustin controller), the least disk margin and delay margin of
 the 1 kHz loop with the delay (0 where it is unstable), the controller's high-frequency gain and
 DC stiffness per joint, its order; with ``--evaluation DIR`` (the ``--out`` of
-``flexsim evaluate`` on the standard suite) its successes there. BLAS pinned to one thread.
+``flexsim evaluate`` on the standard suite) its successes there; on the rig
+(``models/two_link_rig.toml``: lag, friction, gauges' filter in the FEM) its stable points in the
+three loops, the RMS torque its sensors cause there (1 kHz with the delay, 1e-4 rad of encoder
+noise besides the rig's counts and gauges), and with ``--rig-evaluation DIR`` (``flexsim evaluate
+--suite models/scenarios/rig.toml``) its successes on the rig suite. BLAS pinned to one thread.
 """
 
 import os
@@ -23,20 +27,23 @@ from pathlib import Path  # noqa: E402
 
 from flexsim.controller_files import load_controller  # noqa: E402
 from flexsim.loop_analysis import GridSpec, controller_gains, robustness_grid  # noqa: E402
+from flexsim.noise_torque import noise_torque_rms  # noqa: E402
 from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-CONTROLLERS = ["recommended", "robust_spread", "robust", "robust_2dof", "tuned", "lqg", "pd", "h2", "hinf", "mixed_n5"]
+CONTROLLERS = ["recommended", "rig_robust", "rig_robust_2dof", "robust_spread", "robust", "robust_2dof", "tuned", "lqg",
+               "pd", "h2", "hinf", "mixed_n5"]
+RIG = ROOT / "models" / "two_link_rig.toml"
 LOOPS = ((1000.0, 1), (500.0, 0), (1000.0, 0))
 
 
-def successes(evaluation, controller):
-    """(successes, cases) of the standard suite's rows for this controller file, as stored by
+def successes(evaluation, controller, suite_path=None):
+    """(successes, cases) of a suite's rows for this controller file, as stored by
     ``flexsim evaluate`` (each row under the key of what made it; None if any is missing)."""
     from flexsim.evaluation import load_suite
     from flexsim.evaluation.runner import _stored_row, case_key
 
-    suite = load_suite()
+    suite = load_suite(suite_path)
     rows = [_stored_row(evaluation, controller, c, case_key(controller, c, suite.arm_spec)) for c in suite.cases]
     return None if any(r is None for r in rows) else (sum(r["success"] for r in rows), len(rows))
 
@@ -44,9 +51,11 @@ def successes(evaluation, controller):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--evaluation", metavar="DIR")
+    ap.add_argument("--rig-evaluation", metavar="DIR")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
+    rig = load_arm_spec(RIG)
     t0 = time.perf_counter()
     rows = []
     for name in CONTROLLERS:
@@ -61,6 +70,12 @@ def main():
                 row["disk_margin"] = s["min_disk_margin"]
                 row["disk_gain_margin_db"] = s["min_disk_gain_margin_db"]
                 row["delay_margin_ms"] = None if s["min_delay_margin_s"] is None else 1e3 * s["min_delay_margin_s"]
+        for rate, delay in LOOPS:
+            rep = robustness_grid(rig, K, GridSpec(), rate, continuous=False, delay_samples=delay)
+            row[f"rig_stable_{rate:g}_{delay}"] = rep.summary("sampled")["stable"]
+        row["rig_noise_torque_nm"] = noise_torque_rms(rig, K, 1000.0, 1, run_noise_rad=1e-4)["rms_nm"]
+        row["rig_suite"] = (successes(args.rig_evaluation, ROOT / "controllers" / f"{name}.npz",
+                                      ROOT / "models" / "scenarios" / "rig.toml") if args.rig_evaluation else None)
         g = controller_gains(K, 1000.0)
         row["hf_gain_nm_rad"], row["dc_stiffness_nm_rad"] = g["hf_gain_nm_rad"], g["dc_stiffness_nm_rad"]
         row["suite"] = successes(args.evaluation, ROOT / "controllers" / f"{name}.npz") if args.evaluation else None
@@ -71,14 +86,20 @@ def main():
         print(json.dumps(rows, indent=2))
         return
     f = lambda x, spec=".3g": "—" if x is None else format(x, spec)  # noqa: E731
-    print("| design | suite (of 60) | stable of 132: 1 kHz + delay / 500 Hz / 1 kHz | least disk margin, 1 kHz + delay (gain ±dB; 0: a point unstable) "
-          "| least delay margin (ms) | HF gain (N·m/rad) | DC stiffness (N·m/rad) | order | synthesis (s) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| design | suite (of 60) | rig suite (of 18) | stable of 132: 1 kHz + delay / 500 Hz / 1 kHz | on the rig | "
+          "least disk margin, 1 kHz + delay (gain ±dB; 0: a point unstable) "
+          "| least delay margin (ms) | sensor noise torque on the rig (mN·m RMS) | HF gain (N·m/rad) | "
+          "DC stiffness (N·m/rad) | order | synthesis (s) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         suite = "—" if r["suite"] is None else f"{r['suite'][0]}/{r['suite'][1]}"
-        print(f"| {r['controller']} ({r['method']}) | {suite} | {r['stable_1000_1']} / {r['stable_500_0']} / "
-              f"{r['stable_1000_0']} | {f(r['disk_margin'])} (±{f(r['disk_gain_margin_db'], '.2f')}) | "
-              f"{f(r['delay_margin_ms'])} | {f(r['hf_gain_nm_rad'][0])} / {f(r['hf_gain_nm_rad'][1])} | "
+        rig_suite = "—" if r["rig_suite"] is None else f"{r['rig_suite'][0]}/{r['rig_suite'][1]}"
+        nt = [1e3 * v for v in r["rig_noise_torque_nm"]]
+        print(f"| {r['controller']} ({r['method']}) | {suite} | {rig_suite} | {r['stable_1000_1']} / {r['stable_500_0']} / "
+              f"{r['stable_1000_0']} | {r['rig_stable_1000_1']} / {r['rig_stable_500_0']} / {r['rig_stable_1000_0']} | "
+              f"{f(r['disk_margin'])} (±{f(r['disk_gain_margin_db'], '.2f')}) | {f(r['delay_margin_ms'])} | "
+              f"{f(nt[0])} / {f(nt[1])} | "
+              f"{f(r['hf_gain_nm_rad'][0])} / {f(r['hf_gain_nm_rad'][1])} | "
               f"{f(r['dc_stiffness_nm_rad'][0])} / {f(r['dc_stiffness_nm_rad'][1])} | {r['order']} | "
               f"{f(r['synthesis_s'], '.0f')} |")
     print(f"\n({time.perf_counter() - t0:.0f} s; motor preset, full-order FEM, its own damping; OPENBLAS_NUM_THREADS=1)")

@@ -20,6 +20,9 @@ from .errors import SpecError
 
 __all__ = ["RigidArmModel", "RigidFeedforward", "FEEDFORWARDS"]
 
+#: Below this joint rate (rad/s) the Coulomb friction the feedforward cancels fades out (tanh).
+FRICTION_SMOOTHING_RAD_S = 1e-3
+
 #: The feedforward kinds a run takes (``--feedforward``).
 FEEDFORWARDS = ("none", "rigid")
 
@@ -85,7 +88,14 @@ class RigidFeedforward:
     def __call__(self, t):
         model = RigidArmModel.from_spec(self.spec)
         r, v, a = self.reference.derivatives(np.asarray(t, float))
-        return model.torque(r, v, a)
+        tau = model.torque(r, v, a)
+        act = getattr(self.spec, "actuators", None)
+        if act is not None and (any(act.coulomb_nm) or any(act.joint_damping_nms_rad)):
+            # the joints' own friction along the reference: viscous (with back-EMF) and Coulomb,
+            # its sign smoothed over FRICTION_SMOOTHING_RAD_S so it starts and stops with the move
+            tau = tau + np.asarray(act.joint_damping_nms_rad) * v + np.asarray(act.coulomb_nm) * np.tanh(
+                v / FRICTION_SMOOTHING_RAD_S)
+        return tau
 
     def to_dict(self):
         return {"kind": self.kind, "model": "rigid inverse dynamics (links straight)",

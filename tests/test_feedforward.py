@@ -54,6 +54,40 @@ def test_rigid_feedforward_is_mujocos_inverse_dynamics_with_the_links_straight(m
         np.testing.assert_allclose(model.torque(th, qd, qdd)[0], d.qfrc_inverse[dofs], rtol=1e-9, atol=1e-12)
 
 
+def test_the_feedforward_cancels_the_rigs_joint_friction_as_mujocos_inverse_dynamics_does():
+    """On the rig (viscous and Coulomb joint friction: MuJoCo's damping and frictionloss; torque
+    drive, since inverse dynamics has no actuator lag) the feedforward along a reference moving at
+    these rates is MuJoCo's inverse dynamics, friction included."""
+    from flexsim.feedforward import RigidFeedforward
+    from flexsim.resources import MODELS_DIR
+    from flexsim.spec import arm_spec_as_dict, arm_spec_from_dict
+
+    d0 = arm_spec_as_dict(load_arm_spec(MODELS_DIR / "two_link_rig.toml"))
+    d0["actuators"]["drive"] = "torque"
+    spec = arm_variant(arm_spec_from_dict(d0), 0.2, 1.0)
+    arm = MujocoArm.from_spec(spec, 4)
+    m, d = arm.model, mujoco.MjData(arm.model)
+    dofs = [int(m.jnt_dofadr[m.joint(j).id]) for j in ("shoulder", "elbow")]
+
+    class Motion:                   # one instant of a reference: (θ, θ̇, θ̈)
+        def __init__(self, *v):
+            self.v = v
+
+        def derivatives(self, t):
+            return tuple(np.atleast_2d(x) for x in self.v)
+
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        th, qd, qdd = rng.uniform(-3, 3, 2), rng.normal(0, 2, 2), rng.normal(0, 5, 2)
+        d.qpos[:], d.qvel[:], d.qacc[:] = 0.0, 0.0, 0.0
+        d.qpos[arm.shoulder], d.qpos[arm.elbow] = th
+        d.qvel[dofs], d.qacc[dofs] = qd, qdd
+        mujoco.mj_inverse(m, d)
+        tau = RigidFeedforward(spec, Motion(th, qd, qdd))(np.zeros(1))[0]
+        np.testing.assert_allclose(tau, d.qfrc_inverse[dofs], rtol=1e-6, atol=1e-9)
+        assert np.all(np.abs(tau - RigidArmModel.from_spec(spec).torque(th, qd, qdd)[0]) > 1e-3)   # friction counted
+
+
 @pytest.mark.parametrize("profile", ["quintic", "septic", "shaped"])
 def test_reference_derivatives_are_the_references_own(profile):
     base = Reference((0.1, -0.3), (0.9, 0.4), "septic" if profile == "septic" else "quintic", 0.8)

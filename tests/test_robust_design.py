@@ -45,6 +45,36 @@ def test_generalized_plant_closes_the_same_loop_as_the_loop_analysis(spec, condi
     assert np.allclose(keep(mine), keep(theirs), rtol=1e-6, atol=1e-6)
 
 
+@pytest.mark.parametrize("condition", DEFAULT_CONDITIONS[:2], ids=lambda c: c.label())
+def test_the_strain_structure_closes_the_rigs_loop_as_the_loop_analysis_does(condition):
+    """On the rig (motor lag, joint friction, the gauges' filter as FEM states) with a sensor
+    delay of one sample: the generalized plant the design optimizes and the loop analysis that
+    checks it give the same closed-loop poles for a controller reading the gauges."""
+    from flexsim.linear_loop import plant_outputs
+    from flexsim.resources import MODELS_DIR
+    from flexsim.spec import arm_spec_as_dict, arm_spec_from_dict
+    from flexsim.strain_structure import STRAIN_CHANNELS, StrainStructure
+
+    d = arm_spec_as_dict(load_arm_spec(MODELS_DIR / "two_link_rig.toml"))
+    d["sensors"]["delay_samples"] = 1
+    rig = arm_spec_from_dict(d)
+    fem = arm_fem(rig)
+    S = StrainStructure(terms=2)
+    x = S.initial(np.random.default_rng(3))
+    x[-6:-2] = [2.0, -3.0, 0.5, -4.0]                 # strain gains that matter
+    Kc = S.controller(x)
+    P = arm_generalized_plant(fem, condition, RobustWeights(), measure_v_tip=STRAIN_CHANNELS)
+    Kd = control.ss(*tustin(Kc.A, Kc.B, Kc.C, Kc.D, 1.0 / condition.rate_hz), 1.0 / condition.rate_hz)
+    mine = closed_loop_poles(P, Kd, S.nmeas, 2)
+    Acl = loop_matrices(fem.state_matrices(plant_outputs(STRAIN_CHANNELS)), Kc, condition.rate_hz,
+                        condition.delay_samples, sensor_delay_samples=1)
+    with np.errstate(divide="ignore"):
+        theirs = np.log(np.linalg.eigvals(Acl).astype(complex)) * condition.rate_hz
+    keep = lambda s: np.sort_complex(s[np.isfinite(s) & (s.real > -5e3)])     # the z = 0 poles of the delays
+    assert np.allclose(keep(mine), keep(theirs), rtol=1e-6, atol=1e-6)
+    assert P.nstates >= 2 * fem.ndof + 2 + 2 + 4       # lags, filters, the delayed measurements
+
+
 def test_controller_gains_in_closed_form():
     K, _ = pd_controller((0.7, 0.4), (0.02, 0.01), 1500.0)
     g = controller_gains(K, 1000.0)
