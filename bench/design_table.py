@@ -1,6 +1,6 @@
 """What each committed design holds and what it costs, in one table (the README's).
 
-    .venv/bin/python bench/design_table.py [--evaluation DIR] [--json]
+    .venv/bin/python bench/design_table.py [--evaluation DIR] [--rig-evaluation DIR] [--only a,b] [--json]
 
 Per controller, on the motor preset (the standard suite's arm), full-order FEM with its own
 damping, over the 132-point grid: stable points in the three loops (1 kHz with a one-sample
@@ -48,31 +48,41 @@ def successes(evaluation, controller, suite_path=None):
     return None if any(r is None for r in rows) else (sum(r["success"] for r in rows), len(rows))
 
 
+def loops(arm, K, prefix):
+    """Stable points per loop, the least margins of the 1 kHz loop with the delay and its nominal
+    decay, over the full grid of ``arm``; keys with ``prefix``."""
+    row = {}
+    for rate, delay in LOOPS:
+        rep = robustness_grid(arm, K, GridSpec(), rate, continuous=False, delay_samples=delay,
+                              margins=(rate, delay) == (1000.0, 1))
+        s = rep.summary("sampled")
+        row[f"{prefix}stable_{rate:g}_{delay}"] = s["stable"]
+        if "min_disk_margin" in s:
+            row[f"{prefix}disk_margin"] = s["min_disk_margin"]
+            row[f"{prefix}disk_gain_margin_db"] = s["min_disk_gain_margin_db"]
+            row[f"{prefix}delay_margin_ms"] = None if s["min_delay_margin_s"] is None else 1e3 * s["min_delay_margin_s"]
+            row[f"{prefix}nominal_decay_1_s"] = next(-p["max_pole_real"] for p in s["points"]
+                                                     if abs(p["theta2_rad"] - arm.initial_angles_rad[1]) < 1e-9
+                                                     and p["payload_kg"] == arm.payload_mass_kg and p["e_factor"] == 1.0)
+    return row
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--evaluation", metavar="DIR")
     ap.add_argument("--rig-evaluation", metavar="DIR")
+    ap.add_argument("--only", metavar="NAMES", help="comma-separated controller names (default: every committed one)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
     rig = load_arm_spec(RIG)
     t0 = time.perf_counter()
     rows = []
-    for name in CONTROLLERS:
+    for name in (args.only.split(",") if args.only else CONTROLLERS):
         K, record = load_controller(ROOT / "controllers" / f"{name}.npz")
         row = {"controller": name, "method": record.get("method"), "order": int(K.nstates)}
-        for rate, delay in LOOPS:
-            rep = robustness_grid(spec, K, GridSpec(), rate, continuous=False, delay_samples=delay,
-                                  margins=(rate, delay) == (1000.0, 1))
-            s = rep.summary("sampled")
-            row[f"stable_{rate:g}_{delay}"] = s["stable"]
-            if "min_disk_margin" in s:
-                row["disk_margin"] = s["min_disk_margin"]
-                row["disk_gain_margin_db"] = s["min_disk_gain_margin_db"]
-                row["delay_margin_ms"] = None if s["min_delay_margin_s"] is None else 1e3 * s["min_delay_margin_s"]
-        for rate, delay in LOOPS:
-            rep = robustness_grid(rig, K, GridSpec(), rate, continuous=False, delay_samples=delay)
-            row[f"rig_stable_{rate:g}_{delay}"] = rep.summary("sampled")["stable"]
+        row.update(loops(spec, K, ""))
+        row.update(loops(rig, K, "rig_"))
         row["rig_noise_torque_nm"] = noise_torque_rms(rig, K, 1000.0, 1, run_noise_rad=1e-4)["rms_nm"]
         row["rig_suite"] = (successes(args.rig_evaluation, ROOT / "controllers" / f"{name}.npz",
                                       ROOT / "models" / "scenarios" / "rig.toml") if args.rig_evaluation else None)
@@ -102,7 +112,15 @@ def main():
               f"{f(r['hf_gain_nm_rad'][0])} / {f(r['hf_gain_nm_rad'][1])} | "
               f"{f(r['dc_stiffness_nm_rad'][0])} / {f(r['dc_stiffness_nm_rad'][1])} | {r['order']} | "
               f"{f(r['synthesis_s'], '.0f')} |")
-    print(f"\n({time.perf_counter() - t0:.0f} s; motor preset, full-order FEM, its own damping; OPENBLAS_NUM_THREADS=1)")
+    print("\nOn the rig (models/two_link_rig.toml), 1 kHz with a one-sample delay, 132 points:\n")
+    print("| design | nominal decay (1/s) | least disk margin (gain ±dB) | least delay margin (ms) | sensor noise torque (mN·m RMS) |")
+    print("|---|---|---|---|---|")
+    for r in rows:
+        nt = [1e3 * v for v in r["rig_noise_torque_nm"]]
+        print(f"| {r['controller']} | {f(r.get('rig_nominal_decay_1_s'))} | {f(r.get('rig_disk_margin'))} "
+              f"(±{f(r.get('rig_disk_gain_margin_db'), '.2f')}) | {f(r.get('rig_delay_margin_ms'))} | "
+              f"{f(nt[0])} / {f(nt[1])} |")
+    print(f"\n({time.perf_counter() - t0:.0f} s; full-order FEM, its own damping; OPENBLAS_NUM_THREADS=1)")
 
 
 if __name__ == "__main__":

@@ -270,9 +270,9 @@ class Batch:
         if self.readings is None:
             return {}
         r = self.readings[j, :n]
-        return {"rig encoders/theta1 read": ("rad", r[:, 0].copy()), "rig encoders/theta2 read": ("rad", r[:, 1].copy()),
-                "rig strain gauges/strain_root1 read": ("1 (strain)", r[:, 2].copy()),
-                "rig strain gauges/strain_root2 read": ("1 (strain)", r[:, 3].copy())}
+        return {"encoders/theta1_read": ("rad", r[:, 0].copy()), "encoders/theta2_read": ("rad", r[:, 1].copy()),
+                "strain_gauges/strain_root1_read": ("1 (strain)", r[:, 2].copy()),
+                "strain_gauges/strain_root2_read": ("1 (strain)", r[:, 3].copy())}
 
     # --- the run ----------------------------------------------------------------------------------
 

@@ -242,7 +242,7 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
                   targets: RobustTargets = RobustTargets(), weights: RobustWeights = RobustWeights(),
                   measure_v_tip=False, terms=3, start: CollocatedGains = None, rounds=4, add_per_round=6,
                   options: StructuredOptions | None = None, design_conditions=None, start_x=None, margin=1.03,
-                  spread=None, tip_rolloff_rad_s=None, progress=None):
+                  spread=None, tip_rolloff_rad_s=None, progress=None, lowpass_min_nm_rad=None):
     """Robust collocated design (with tip-rate feedback if ``measure_v_tip``) over the grid.
 
     Returns
@@ -262,10 +262,12 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
         _, start_x, _ = design_robust(spec, conditions, grid, easier, weights, measure_v_tip, terms, start=start,
                                       rounds=1, add_per_round=add_per_round, options=options,
                                       design_conditions=design_conditions, margin=margin, spread=spread,
-                                      tip_rolloff_rad_s=tip_rolloff_rad_s, progress=progress)
+                                      tip_rolloff_rad_s=tip_rolloff_rad_s, progress=progress,
+                                      lowpass_min_nm_rad=lowpass_min_nm_rad)
         _say(progress, f"continuation: then {targets.nominal_decay_rate_1_s:g} 1/s from there")
     if _channels(measure_v_tip) == STRAIN_CHANNELS:
-        structure = StrainStructure(terms, targets.dc_stiffness_nm_rad * margin, targets.max_pole_rad_s, start=start)
+        structure = StrainStructure(terms, targets.dc_stiffness_nm_rad * margin, targets.max_pole_rad_s, start=start,
+                                    lowpass_min_nm_rad=lowpass_min_nm_rad)
     else:
         structure = CollocatedStructure(terms, targets.dc_stiffness_nm_rad * margin, targets.max_pole_rad_s,
                                         tip_feedback=bool(measure_v_tip), start=start,
@@ -275,7 +277,7 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
     ms = initial_model_set(spec, design_conditions, grid, design_targets, weights, measure_v_tip, spread)
     options = options or StructuredOptions(starts=1, rounds=3, max_iterations=60, grid_points=160)
     x = None if start_x is None else np.asarray(start_x, float)
-    history = []
+    history, kept = [], []
     result = None
     for r in range(rounds):
         _say(progress, f"round {r + 1}: {len(ms.points)} arm variants x {len(design_conditions)} loop conditions "
@@ -295,6 +297,7 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
         x = result.parameters
         check = check_targets(spec, structure.controller(x), conditions, grid, targets, spread=spread)
         history.append(_round_record(ms, result, x, check))
+        kept.append((np.array(x, copy=True), result.to_dict(), list(ms.labels)))
         _say(progress, f"  worst-case gamma {result.gamma:.4g}; grid misses: " +
              ", ".join(f"{c['misses']} at {LoopCondition(c['rate_hz'], c['delay_samples']).label()}"
                        for c in check["conditions"]) + (f"; spread misses: {len(history[-1]['spread_misses'])}"
@@ -302,18 +305,28 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
         misses = check["misses"] + check.get("spread", {}).get("misses", [])
         if not misses or not _add_misses(ms, misses, add_per_round):
             break
-    info = {"rounds": history, "result": result.to_dict(), "plants": ms.labels, "time_s": time.perf_counter() - t0,
+    # The round that misses least (grid first, then spread; the later of equals): a grown set can
+    # pull the search to a worse design than the round before (seen on the strain structure:
+    # round 2 met every grid target, round 3 missed 42 points).
+    best = min(range(len(history)), key=lambda i: (len(history[i]["grid_misses"]), len(history[i]["spread_misses"]),
+                                                   -i))
+    x, result_dict, labels = kept[best]
+    if best != len(history) - 1:
+        _say(progress, f"  the design of round {best + 1} misses least: kept")
+    info = {"rounds": history, "result": result_dict, "plants": labels, "time_s": time.perf_counter() - t0,
             "targets": targets.to_dict(), "design_margin": margin, "weights": weights.to_dict(),
             "conditions": [c.to_dict() for c in conditions],
-            "design_conditions": [c.to_dict() for c in design_conditions], "grid_met": not history[-1]["grid_misses"],
-            "spread_met": not history[-1]["spread_misses"],
-            "final_check": history[-1]}
+            "design_conditions": [c.to_dict() for c in design_conditions], "grid_met": not history[best]["grid_misses"],
+            "spread_met": not history[best]["spread_misses"], "kept_round": best + 1,
+            "final_check": history[best]}
     return structure, x, info
 
 
 def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEFAULT_CONDITIONS,
                       targets: RobustTargets = RobustTargets(), weights: RobustWeights = RobustWeights(),
-                      grid: GridSpec = GridSpec(), name="robust", start_x=None, spread=None, progress=None):
+                      grid: GridSpec = GridSpec(), name="robust", start_x=None, spread=None, progress=None,
+                      design_conditions=None, margin=1.03, options=None, rounds=4, allow_misses=False,
+                      lowpass_min_nm_rad=None):
     """:func:`design_robust`, refused unless every grid point meets every target under every
     loop condition, as an :class:`~flexsim.arm_synthesis.ArmController` with its record.
 
@@ -341,6 +354,16 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
         miss is in the record (``spread_check``), not a refusal: the grid's targets decide.
     progress : callable, optional
         Called with one line of text per step.
+    design_conditions, margin, options, rounds
+        Passed to :func:`design_robust` (the loops in the design set, the margin the design aims
+        beyond the targets, the search's options, the active-set rounds).
+    allow_misses : bool
+        Return the controller even if grid points miss a target (its record says which:
+        ``robust.grid_met`` false and ``robust.grid_misses``), instead of raising.
+    lowpass_min_nm_rad : pair of float, optional
+        The strain structure only: a low-pass stiffness term per joint of at least this gain
+        (N·m/rad), for joints with Coulomb friction
+        (:func:`flexsim.strain_structure.friction_stiffness`).
 
     Returns
     -------
@@ -350,14 +373,17 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
     Raises
     ------
     SynthesisError
-        When grid points still miss a target after the rounds (no controller is returned).
+        When grid points still miss a target after the rounds (no controller is returned), unless
+        ``allow_misses``.
     """
     from .arm_synthesis import ArmController, controller_record, system_name
 
     t0 = time.perf_counter()
     structure, x, info = design_robust(spec, conditions, grid, targets, weights, measure_v_tip, terms,
-                                       start_x=start_x, spread=spread, progress=progress)
-    if not info["grid_met"]:
+                                       start_x=start_x, spread=spread, progress=progress,
+                                       design_conditions=design_conditions, margin=margin, options=options,
+                                       rounds=rounds, lowpass_min_nm_rad=lowpass_min_nm_rad)
+    if not info["grid_met"] and not allow_misses:
         misses = info["final_check"]["grid_misses"]
         raise SynthesisError(f"robust: {len(misses)} grid points still miss a target after {len(info['rounds'])} "
                              f"rounds (first: θ2 = {math.degrees(misses[0][0]):.0f}°, payload {misses[0][1]:g} kg, "
@@ -369,6 +395,8 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
               "rounds": info["rounds"], "targets": info["targets"], "weights": info["weights"],
               "conditions": info["conditions"], "design_conditions": info["design_conditions"],
               "grid_check": info["final_check"]["conditions"], "time_s": info["time_s"],
+              "grid_met": info["grid_met"], "grid_misses": info["final_check"]["grid_misses"],
+              "kept_round": info["kept_round"], "parameters": [float(v) for v in x],
               **({"spread_points": [list(p) for p in spread], "spread_conditions": [c.to_dict() for c in SPREAD_CONDITIONS],
                   "spread_check": {**info["final_check"].get("spread", {}),
                                    "misses": info["final_check"]["spread_misses"]}} if spread else {})}

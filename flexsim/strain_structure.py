@@ -11,6 +11,10 @@ The root strain is the link's root bending moment over its section modulus — t
 link's flexure exerts on its joint — so its rate fed back to the joint torque damps the flexible
 modes of each link directly, with little dependence on their shapes (which payload, E and the
 configuration change); the high-pass leaves the static strain (a payload's, a gauge offset) alone.
+
+With ``lowpass_min_nm_rad`` each joint also has a low-pass stiffness term k/(s/b + 1) on its error
+of at least that k: static stiffness beyond kp, for joints with Coulomb friction f, which stop
+anywhere within f / (DC stiffness) of their target (:func:`friction_stiffness`).
 """
 
 from __future__ import annotations
@@ -23,10 +27,16 @@ import scipy.linalg
 
 from .collocated import CollocatedStructure, collocated_matrices
 
-__all__ = ["StrainStructure", "STRAIN_CHANNELS"]
+__all__ = ["StrainStructure", "STRAIN_CHANNELS", "friction_stiffness"]
 
 #: The channels the structure reads after (e1, e2).
 STRAIN_CHANNELS = ("strain_root1", "strain_root2")
+
+def friction_stiffness(spec, band_rad):
+    """The DC stiffness per joint (N·m/rad) that breaks a joint with the spec's Coulomb friction
+    away before its error falls below ``band_rad``: f / band."""
+    return tuple(f / band_rad for f in spec.actuators.coulomb_nm)
+
 
 #: Gains are parameterized in units of this (N·m·s per unit strain).
 _GAIN_SCALE = 10.0
@@ -37,9 +47,13 @@ class StrainStructure(CollocatedStructure):
     ``strain_root2`` too (module notes). Parameters: the collocated ones, then the four gains
     gⱼₖ (signed, in units of 10 N·m·s) and the logarithms of the two poles pₖ (rad/s)."""
 
-    def __init__(self, terms=4, dc_stiffness_nm_rad=0.33, max_pole_rad_s=2000.0, start=None, lowpass_terms=0):
+    def __init__(self, terms=4, dc_stiffness_nm_rad=0.33, max_pole_rad_s=2000.0, start=None, lowpass_terms=0,
+                 lowpass_min_nm_rad=None):
+        if lowpass_min_nm_rad is not None:
+            lowpass_terms = max(1, lowpass_terms)
         super().__init__(terms, dc_stiffness_nm_rad, max_pole_rad_s, tip_feedback=False, start=start,
                          lowpass_terms=lowpass_terms)
+        self.lowpass_min = None if lowpass_min_nm_rad is None else tuple(float(k) for k in lowpass_min_nm_rad)
         self.nmeas = 4
         self.nparams = 2 * self.per + 6
         self.name = self.name[:-1] + ", root-strain-rate feedback)"
@@ -72,6 +86,10 @@ class StrainStructure(CollocatedStructure):
 
     def bounds(self):
         lo, hi = super().bounds()
+        if self.lowpass_min is not None:       # the first low-pass term of each joint: at least this stiffness
+            for j, k in enumerate(self.lowpass_min):
+                i = j * self.per + 1 + 2 * self.terms
+                lo[i] = max(lo[i], math.log(k))
         return (np.concatenate([lo, [-100.0] * 4 + [math.log(1.0)] * 2]),
                 np.concatenate([hi, [100.0] * 4 + [math.log(self.max_pole)] * 2]))
 

@@ -228,3 +228,46 @@ def test_collocated_structure_options_realize_their_transfer_functions():
     assert np.abs(np.asarray(K.D)[:, 2]).max() == 0.0
     with pytest.raises(Exception, match="tip_rolloff_rad_s"):
         CollocatedStructure(2, tip_rolloff_rad_s=40.0)                 # needs the tip term
+
+
+@pytest.fixture(scope="module")
+def rig_check():
+    """The committed rig controller on the rig's own full-order FEM (motor lag, joint friction,
+    the gauges' filter as states), 132 points, three loops: the figures computed here."""
+    from flexsim.resources import MODELS_DIR
+
+    K, record = load_controller(CONTROLLERS_DIR / "rig_robust.npz")
+    rig = load_arm_spec(MODELS_DIR / "two_link_rig.toml")
+    targets = RobustTargets(nominal_decay_rate_1_s=2.0, nominal_zeta=0.10)
+    return K, record, check_targets(rig, K, DEFAULT_CONDITIONS, GridSpec(), targets)
+
+
+def test_the_rig_controller_reads_only_encoders_and_gauges_and_holds_the_rig(rig_check):
+    from flexsim.linear_loop import controller_channels
+    from flexsim.strain_structure import STRAIN_CHANNELS
+
+    K, record, check = rig_check
+    assert controller_channels(K) == STRAIN_CHANNELS and record["runs_on"] == "models/two_link_rig.toml"
+    for c in check["conditions"]:
+        assert c["stable"] == c["total"] == 132, c
+        assert c["max_pole_real"] <= -1.0 and c["nominal_decay_rate_1_s"] >= 2.0, c
+    delay, slow, _ = check["conditions"]
+    assert delay["min_zeta_flex12"] >= 0.05 and slow["min_zeta_flex12"] >= 0.05
+    g = check["gains"]
+    assert max(g["hf_gain_nm_rad"]) <= 50.0 and min(g["dc_stiffness_nm_rad"]) >= 0.3
+    # the nominal point (π/6, π/3), no payload, E × 1: ζ ≥ 0.10 of modes 1–2 in every loop
+    from flexsim.resources import MODELS_DIR
+
+    rig = load_arm_spec(MODELS_DIR / "two_link_rig.toml")
+    for c in DEFAULT_CONDITIONS:
+        a = analyze_loop(rig, K, c.rate_hz, delay_samples=c.delay_samples)
+        assert a.stable and min(a.zeta_flex[:2]) >= 0.10 and -a.max_pole_real >= 2.0, (c, a.zeta_flex[:2])
+    assert record["robust"]["grid_misses"] == [list(p) for p in check["misses"]]
+
+
+@pytest.mark.xfail(strict=True, reason="issue 27's ζ ≥ 0.05 everywhere is missed at one point of 132 in the 1 kHz "
+                                       "loop without a delay: θ2 = 0, no payload, E × 0.8 reaches ζ 0.041 "
+                                       "(docs/rig.md); the delayed and the 500 Hz loops hold it")
+def test_the_rig_controller_damps_modes_1_2_at_every_point_of_every_loop(rig_check):
+    _, _, check = rig_check
+    assert all(c["min_zeta_flex12"] >= 0.05 for c in check["conditions"]) and not check["misses"]

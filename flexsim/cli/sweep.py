@@ -29,7 +29,7 @@ def _cmd_sweep_robust(args):
 
         record = read_controller(start_file)[1]
         try:
-            start = record["robust"]["rounds"][-1]["parameters"]
+            start = record["robust"].get("parameters") or record["robust"]["rounds"][-1]["parameters"]
         except (KeyError, IndexError):
             raise SpecError(f"--start {start_file}: not a robust design's record (no robust.rounds parameters)") from None
     t_start = time.perf_counter()

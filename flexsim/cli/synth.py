@@ -63,8 +63,12 @@ def _cmd_synth_robust(args):
         conditions = DEFAULT_CONDITIONS
     else:
         conditions = (LoopCondition(args.rate, args.delay_samples or 0),)
-    targets = RobustTargets(nominal_decay_rate_1_s=args.nominal_decay or RobustTargets().nominal_decay_rate_1_s)
     measure = {"theta": False, "theta+tip": True, "theta+strain": STRAIN_CHANNELS}[reads]
+    strain = reads == "theta+strain"
+    # the gauges' structure: every loop in the design set (its strain-rate feedback breaks the rule
+    # that a loop holding 1 kHz with a delay holds 1 kHz) and the rig's nominal damping ζ ≥ 0.10
+    targets = RobustTargets(nominal_decay_rate_1_s=args.nominal_decay or RobustTargets().nominal_decay_rate_1_s,
+                            nominal_zeta=0.10 if strain else 0.0)
     start = _robust_start(args.start, measure, terms) if args.start else None
     print(f"robust structured H∞ design ({reads}, {terms} terms per joint) for {spec.name} over the grid"
           f"{' and the suite spread' if args.spread else ''}, loops: {', '.join(c.label() for c in conditions)}, "
@@ -72,6 +76,7 @@ def _cmd_synth_robust(args):
     d = synthesize_robust(spec, measure_v_tip=measure, terms=terms, conditions=conditions,
                           targets=targets, name=Path(out).stem, start_x=start,
                           spread=SPREAD_CORNERS if args.spread else None,
+                          design_conditions=conditions if strain else None,
                           progress=lambda msg: print(msg, file=sys.stderr, flush=True))
     save_controller(out, d)
     r = d.record
@@ -101,7 +106,7 @@ def _robust_start(path, tip, terms):
 
     _, record = read_controller(path)
     rounds = (record.get("robust") or {}).get("rounds") or []
-    x = rounds[-1].get("parameters") if rounds else None
+    x = (record.get("robust") or {}).get("parameters") or (rounds[-1].get("parameters") if rounds else None)
     nparams = (StrainStructure(terms) if isinstance(tip, tuple) else CollocatedStructure(terms, tip_feedback=tip)).nparams
     if record.get("method") != "robust" or x is None or len(x) != nparams:
         raise SpecError(f"--start {path}: not a robust controller of this structure ({_reads_name(tip)}, "

@@ -89,7 +89,7 @@ def report_markdown(rows, suite: Suite, fast=None, files=(), sensor_torque=()) -
         st = sensor_torque[0]
         lines += ["", f"RMS torque the sensors cause (linear sampled loop at the arm's own configuration, "
                       f"{st['rate_hz']:g} Hz: encoder noise {st['noise_rad']:g} rad, the arm's encoder counts and "
-                      f"gauge noise; Coulomb friction and backlash are MuJoCo's alone):", "",
+                      f"gauge noise; Coulomb friction is MuJoCo's alone):", "",
                   "| controller | shoulder (N·m) | elbow (N·m) |", "|---|---|---|"]
         for s in sensor_torque:
             rms = s["rms_nm"] or (None, None)

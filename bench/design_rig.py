@@ -1,0 +1,95 @@
+"""The rig's robust controller, committed as controllers/rig_robust.npz: the collocated structure
+with root-strain-rate feedback (`--reads theta+strain`) for models/two_link_rig.toml, designed as
+`flexsim synth --method robust --reads theta+strain --config models/two_link_rig.toml` designs it
+(the design set holding all three loops — the strain-rate feedback breaks the rule that a loop
+holding 1 kHz with a delay holds 1 kHz without — and the rig's nominal damping target, ζ ≥ 0.10
+at the spec's configuration), five active-set rounds, but written even if grid points miss a
+target: its record then says which (``robust.grid_met``, ``robust.grid_misses``). The command
+refuses such a design; this script is how the committed one, which misses one point, was made.
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/design_rig.py [--out controllers/rig_robust.npz]
+
+About 5 minutes on 2 cores with one BLAS thread. Then `flexsim shape --controller
+controllers/rig_robust.npz --shaper zv --shaper-at target --feedforward rigid --out
+controllers/rig_robust_2dof.npz` makes its two-degree-of-freedom form. ``--parameters FILE.npy``
+writes the file of given parameters (its checks computed from them) without the search.
+"""
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main():
+    from flexsim.arm_synthesis import save_controller
+    from flexsim.robust_design import DEFAULT_CONDITIONS, RobustTargets, synthesize_robust
+    from flexsim.spec import load_arm_spec
+    from flexsim.strain_structure import STRAIN_CHANNELS
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--out", default=str(ROOT / "controllers" / "rig_robust.npz"))
+    ap.add_argument("--parameters", metavar="FILE.npy",
+                    help="skip the search: the structure's parameters (numpy .npy); the record's grid checks are "
+                         "computed from them")
+    args = ap.parse_args()
+    spec = load_arm_spec(ROOT / "models" / "two_link_rig.toml")
+    targets = RobustTargets(nominal_zeta=0.10)
+    if args.parameters:
+        return _from_parameters(spec, targets, args)
+
+    def say(m):
+        print(m, file=sys.stderr, flush=True)
+
+    d = synthesize_robust(spec, measure_v_tip=STRAIN_CHANNELS, terms=4, targets=targets, name=Path(args.out).stem,
+                          design_conditions=DEFAULT_CONDITIONS, rounds=5, allow_misses=True, progress=say)
+    save_controller(args.out, d)
+    _report(d.record, args.out)
+
+
+def _from_parameters(spec, targets, args):
+    """The controller file of given parameters: its record's checks computed here (the search's
+    own history is not: the record says so)."""
+    import time
+
+    import numpy as np
+
+    from flexsim.arm_synthesis import ArmController, controller_record, save_controller, system_name
+    from flexsim.loop_analysis import GridSpec, controller_gains
+    from flexsim.robust_design import DEFAULT_CONDITIONS, check_targets
+    from flexsim.strain_structure import StrainStructure
+
+    t0 = time.perf_counter()
+    x = np.load(args.parameters)
+    structure = StrainStructure(4, targets.dc_stiffness_nm_rad * 1.03, targets.max_pole_rad_s)
+    name = Path(args.out).stem
+    K = structure.controller(x, name=system_name(name))
+    check = check_targets(spec, K, DEFAULT_CONDITIONS, GridSpec(), targets)
+    robust = {"made_by": f"bench/design_rig.py --parameters {Path(args.parameters).name}: the checks computed from "
+                         f"the parameters, the search's history not kept",
+              "targets": targets.to_dict(), "conditions": [c.to_dict() for c in DEFAULT_CONDITIONS],
+              "design_conditions": [c.to_dict() for c in DEFAULT_CONDITIONS], "grid_check": check["conditions"],
+              "grid_met": not check["misses"], "grid_misses": [list(p) for p in check["misses"]],
+              "rounds": [{"parameters": [float(v) for v in x]}]}
+    record = controller_record(spec, K, "robust", name, 1000.0, t0, **structure.describe(x), robust=robust,
+                               controller_gains=controller_gains(K, 1000.0))
+    save_controller(args.out, ArmController("robust", K, record))
+    _report(record, args.out)
+
+
+def _report(record, out):
+    r = record["robust"]
+    for c in r["grid_check"]:
+        print(f"  {c['rate_hz']:g} Hz, {c['delay_samples']}-sample delay: {c['stable']}/{c['total']} stable, least "
+              f"ζ(1,2) {c['min_zeta_flex12']:.4f}, slowest {c['max_pole_real']:.3f} 1/s, nominal decay "
+              f"{c['nominal_decay_rate_1_s']:.3f} 1/s, {c['misses']} points miss a target")
+    print(f"grid met: {r['grid_met']}; misses: {r['grid_misses']}; wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
