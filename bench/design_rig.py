@@ -9,7 +9,7 @@ refuses such a design; this script is how the committed one, which misses one po
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/design_rig.py [--out controllers/rig_robust.npz]
 
-About 5 minutes on 2 cores with one BLAS thread. Then `flexsim shape --controller
+About 5 minutes on 2 cores with one BLAS thread (``--refine``: a second stage, about an hour). Then `flexsim shape --controller
 controllers/rig_robust.npz --shaper zv --shaper-at target --feedforward rigid --out
 controllers/rig_robust_2dof.npz` makes its two-degree-of-freedom form. ``--parameters FILE.npy``
 writes the file of given parameters (its checks computed from them) without the search.
@@ -28,12 +28,15 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def main():
     from flexsim.arm_synthesis import save_controller
-    from flexsim.robust_design import DEFAULT_CONDITIONS, RobustTargets, synthesize_robust
+    from flexsim.robust_design import DEFAULT_CONDITIONS, SPREAD_CORNERS, RobustTargets, synthesize_robust
     from flexsim.spec import load_arm_spec
     from flexsim.strain_structure import STRAIN_CHANNELS
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default=str(ROOT / "controllers" / "rig_robust.npz"))
+    ap.add_argument("--refine", action="store_true",
+                    help="a second stage from the first's design: margin 1.10 and the suite's hub-inertia and rotor "
+                         "spread held stable (SPREAD_CORNERS), five rounds, the round that misses least kept")
     ap.add_argument("--parameters", metavar="FILE.npy",
                     help="skip the search: the structure's parameters (numpy .npy); the record's grid checks are "
                          "computed from them")
@@ -48,6 +51,11 @@ def main():
 
     d = synthesize_robust(spec, measure_v_tip=STRAIN_CHANNELS, terms=4, targets=targets, name=Path(args.out).stem,
                           design_conditions=DEFAULT_CONDITIONS, rounds=5, allow_misses=True, progress=say)
+    if args.refine:
+        say("stage 2: from stage 1, margin 1.10, the suite's spread held stable")
+        d = synthesize_robust(spec, measure_v_tip=STRAIN_CHANNELS, terms=4, targets=targets, name=Path(args.out).stem,
+                              start_x=d.record["robust"]["parameters"], design_conditions=DEFAULT_CONDITIONS,
+                              spread=SPREAD_CORNERS, margin=1.10, rounds=5, allow_misses=True, progress=say)
     save_controller(args.out, d)
     _report(d.record, args.out)
 
@@ -61,17 +69,24 @@ def _from_parameters(spec, targets, args):
 
     from flexsim.arm_synthesis import ArmController, controller_record, save_controller, system_name
     from flexsim.loop_analysis import GridSpec, controller_gains
-    from flexsim.robust_design import DEFAULT_CONDITIONS, check_targets
+    from flexsim.robust_design import DEFAULT_CONDITIONS, SPREAD_CORNERS, check_targets
     from flexsim.strain_structure import StrainStructure
 
     t0 = time.perf_counter()
     x = np.load(args.parameters)
-    structure = StrainStructure(4, targets.dc_stiffness_nm_rad * 1.03, targets.max_pole_rad_s)
+    margin = 1.10 if args.refine else 1.03
+    structure = StrainStructure(4, targets.dc_stiffness_nm_rad * margin, targets.max_pole_rad_s)
     name = Path(args.out).stem
     K = structure.controller(x, name=system_name(name))
-    check = check_targets(spec, K, DEFAULT_CONDITIONS, GridSpec(), targets)
-    robust = {"made_by": f"bench/design_rig.py --parameters {Path(args.parameters).name}: the checks computed from "
-                         f"the parameters, the search's history not kept",
+    spread = SPREAD_CORNERS if args.refine else None
+    check = check_targets(spec, K, DEFAULT_CONDITIONS, GridSpec(), targets, spread=spread)
+    robust = {"made_by": f"bench/design_rig.py{' --refine' if args.refine else ''} --parameters "
+                         f"{Path(args.parameters).name}: the parameters its search reached, the checks computed "
+                         f"from them, the search's history not kept",
+              "design_margin": margin,
+              **({"spread_points": [list(p) for p in SPREAD_CORNERS],
+                  "spread_check": {k: ([list(p) for p in v] if k == "misses" else v)
+                                   for k, v in check["spread"].items()}} if spread else {}),
               "targets": targets.to_dict(), "conditions": [c.to_dict() for c in DEFAULT_CONDITIONS],
               "design_conditions": [c.to_dict() for c in DEFAULT_CONDITIONS], "grid_check": check["conditions"],
               "grid_met": not check["misses"], "grid_misses": [list(p) for p in check["misses"]],

@@ -4,6 +4,8 @@ sampled-data (what the MuJoCo runs do), both on the FEM plant, simulated exactly
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 from .linear_sim import simulate_zoh, zoh_discretize
@@ -30,15 +32,24 @@ def controller_channels(K) -> tuple:
     """
     from .errors import SpecError
 
-    names = list(getattr(K, "input_labels", None) or getattr(K, "inputs", None) or [])
+    names = [str(n) for n in (getattr(K, "input_labels", None) or getattr(K, "inputs", None) or [])]
     if K.noutputs != 2 or K.ninputs < 2 or K.ninputs > 2 + len(CHANNELS):
         raise SpecError(f"controller has {K.ninputs} inputs and {K.noutputs} outputs: expected inputs (e1, e2[, "
                         f"measured channels: any of {', '.join(CHANNELS)}]) and outputs (tau1, tau2)")
-    extra = tuple(str(n) for n in names[2:K.ninputs])
-    if len(extra) == K.ninputs - 2 and all(c in CHANNELS for c in extra) and len(set(extra)) == len(extra):
+    unnamed = len(names) != K.ninputs or all(re.fullmatch(r"u\[\d+\]", n) for n in names)   # python-control's own
+    if unnamed:
+        if K.ninputs == 2:
+            return ()
+        if K.ninputs == 3:
+            return ("v_tip",)
+        raise SpecError(f"controller with {K.ninputs} unnamed inputs: name them (e1, e2, then the channels it reads, "
+                        f"any of {', '.join(CHANNELS)})")
+    if names[:2] != ["e1", "e2"]:
+        raise SpecError(f"controller inputs {names!r}: the first two must be e1, e2 (r − θ of the shoulder and the "
+                        f"elbow, rad), in that order")
+    extra = tuple(names[2:])
+    if all(c in CHANNELS for c in extra) and len(set(extra)) == len(extra):
         return extra
-    if K.ninputs == 3:
-        return ("v_tip",)
     raise SpecError(f"controller inputs {names!r}: after e1, e2 each input must name a measured channel, one of "
                     f"{', '.join(CHANNELS)}, once")
 

@@ -354,7 +354,7 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
         miss is in the record (``spread_check``), not a refusal: the grid's targets decide.
     progress : callable, optional
         Called with one line of text per step.
-    design_conditions, margin, options, rounds
+    design_conditions, margin, options, rounds : see :func:`design_robust`
         Passed to :func:`design_robust` (the loops in the design set, the margin the design aims
         beyond the targets, the search's options, the active-set rounds).
     allow_misses : bool

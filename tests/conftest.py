@@ -1,11 +1,19 @@
 import os
-import shutil
-import subprocess
-from pathlib import Path
 
-import pytest
+# One BLAS thread for the whole suite, set before numpy loads (and inherited by the processes the
+# tests start, Dask's workers among them, which pin their own to one): results that go through
+# BLAS then round alike in every process, and two threads do not oversubscribe the 2-core
+# machines the suite runs on.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from flexsim.spec import load_arm_spec
+import shutil  # noqa: E402
+import subprocess  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import pytest  # noqa: E402
+
+from flexsim.spec import load_arm_spec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -119,6 +119,20 @@ def test_a_random_policy_ends_by_truncation_or_divergence_and_diverged_is_termin
         e.step(np.zeros(2))
 
 
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_a_non_finite_action_ends_the_episode_as_the_vector_env_does(bad):
+    """The single environment: a NaN or inf torque is the divergence penalty and the end (MuJoCo
+    would zero it with a warning and go on), the observation the last good one, no further step."""
+    e = gym.make("flexsim/FlexibleArm-v0", families=["moves"]).unwrapped
+    obs, _ = e.reset(seed=0)
+    obs1, *_ = e.step(np.zeros(2))
+    obs2, r, term, trunc, info = e.step(np.array([0.0, bad]))
+    assert term and not trunc and r == -100.0 and info["diverged"] and info["non_finite_action"]
+    np.testing.assert_array_equal(obs2, obs1)
+    with pytest.raises(SpecError, match="after the episode ended"):
+        e.step(np.zeros(2))
+
+
 def test_bad_arguments_name_the_field():
     with pytest.raises(SpecError, match="families"):
         gym.make("flexsim/FlexibleArm-v0", families=["nope"])

@@ -236,6 +236,17 @@ def test_controller_inputs_name_the_channels():
                      inputs=["e1", "e2", "x", "y"], outputs=["tau1", "tau2"])
     with pytest.raises(SpecError, match="measured channel"):
         controller_channels(bad)
+    # a copy of a committed file with its inputs renamed is refused, not run as the original
+    from flexsim.controller_files import ControllerMatrices
+
+    K3, _ = load_controller(CONTROLLERS_DIR / "recommended.npz")
+    for names, needle in ((("e2", "e1", "v_tip"), "first two must be e1, e2"), (("x", "y", "z"), "first two"),
+                          (("e1", "e2", "v_tip1"), "measured channel")):
+        M = ControllerMatrices(K3.A, K3.B, K3.C, K3.D, names, ("tau1", "tau2"))
+        with pytest.raises(SpecError, match=needle):
+            controller_channels(M)
+    unnamed = control.ss(K3.A, K3.B, K3.C, K3.D)                  # python-control's u[0], u[1], u[2]: v_tip
+    assert controller_channels(unnamed) == ("v_tip",)
 
 
 def test_a_rig_family_edits_the_arm_case_by_case():

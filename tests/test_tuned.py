@@ -125,19 +125,24 @@ def test_mujoco_torque_disturbance_recovers(motors, arm, recommended):
 
 @pytest.mark.slow
 def test_recommended_is_what_synth_tuned_makes(recommended, motors):
-    """The committed design is reproducible: `flexsim synth --method tuned` (about 2 minutes)."""
+    """The committed design is reproducible: `flexsim synth --method tuned` (about 2 minutes) makes
+    the same loop — the figures the tuning optimizes, on the full-order FEM, within 2 %."""
     from flexsim.arm_synthesis import synthesize_collocated
 
     d = synthesize_collocated(motors, "tuned", rate_hz=RATE)      # refuses unless every grid point meets its targets
     assert d.record["tuning"]["grid_met"]
-    # The optimum is flat in some directions, and the path of SLSQP moves with the floating-point
-    # order of the BLAS (seen: kp 0.8 % apart with and without OPENBLAS_NUM_THREADS=1): the
-    # controllers agree as transfer functions, to a few per cent, over the loop's band.
-    K = d.controller
-    for w in np.logspace(-1, 3.5, 30):
-        a, b = K(1j * w), recommended[0](1j * w)
-        for i in range(2):
-            assert abs(a[i, i] - b[i, i]) <= 0.05 * abs(b[i, i])
+    # The optimum is flat in some directions: the derivative poles above the sample rate move with
+    # the floating-point order of the BLAS (seen: 23.4 and 14.8 krad/s for the shoulder's fastest,
+    # on two machines with the same library versions) while the loop they make does not. So the
+    # loops are compared, not the gains: nominal decay and damping of modes 1–2 sampled at 1 kHz,
+    # and the grid's least damping and slowest pole (measured 0.2–1.2 % apart).
+    def figures(K):
+        a = analyze_loop(motors, K, RATE)
+        g = robustness_grid(motors, K, GridSpec(), RATE, continuous=False).summary("sampled")
+        assert g["stable"] == g["total"]
+        return [-a.max_pole_real, *a.zeta_flex[:2], g["min_zeta_flex12"], -g["max_pole_real"]]
+
+    np.testing.assert_allclose(figures(d.controller), figures(recommended[0]), rtol=0.02)
 
 
 def test_pd_baseline_kd_tuned_for_first_mode_damping(motors):

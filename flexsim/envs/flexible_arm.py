@@ -135,7 +135,13 @@ class FlexibleArmEnv(gym.Env):
 
     def step(self, action):
         ep = self._running()
-        u = np.clip(np.asarray(action, np.float64).reshape(2), -ep.limit, ep.limit)
+        u = np.asarray(action, np.float64).reshape(2)
+        if np.all(np.isfinite(u)):
+            u = np.clip(u, -ep.limit, ep.limit)
+        else:                                # the engine's rule: a non-finite torque ends the run as a failure
+            ep.failed = True
+            return ep.last_obs, self.divergence_penalty, True, False, ep.info() | {"diverged": True,
+                                                                                   "non_finite_action": True}
         if ep.delay_samples:
             u, ep.held = ep.held, u
         k = ep.k
