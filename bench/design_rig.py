@@ -37,6 +37,8 @@ def main():
     ap.add_argument("--refine", action="store_true",
                     help="a second stage from the first's design: margin 1.10 and the suite's hub-inertia and rotor "
                          "spread held stable (SPREAD_CORNERS), five rounds, the round that misses least kept")
+    ap.add_argument("--search-s", type=float, metavar="S",
+                    help="with --parameters: the wall time the search took, for the record's time_s")
     ap.add_argument("--parameters", metavar="FILE.npy",
                     help="skip the search: the structure's parameters (numpy .npy); the record's grid checks are "
                          "computed from them")
@@ -93,6 +95,9 @@ def _from_parameters(spec, targets, args):
               "rounds": [{"parameters": [float(v) for v in x]}]}
     record = controller_record(spec, K, "robust", name, 1000.0, t0, **structure.describe(x), robust=robust,
                                controller_gains=controller_gains(K, 1000.0))
+    if args.search_s:
+        record["time_s"] = args.search_s + record["time_s"]
+        robust["search_time_s"] = args.search_s
     save_controller(args.out, ArmController("robust", K, record))
     _report(record, args.out)
 

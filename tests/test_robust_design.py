@@ -265,9 +265,10 @@ def test_the_rig_controller_reads_only_encoders_and_gauges_and_holds_the_rig(rig
     assert record["robust"]["grid_misses"] == [list(p) for p in check["misses"]]
 
 
-@pytest.mark.xfail(strict=True, reason="issue 27's ζ ≥ 0.05 everywhere is missed at one point of 132 in the 1 kHz "
-                                       "loop without a delay: θ2 = 0, no payload, E × 0.8 reaches ζ 0.041 "
-                                       "(docs/rig.md); the delayed and the 500 Hz loops hold it")
 def test_the_rig_controller_damps_modes_1_2_at_every_point_of_every_loop(rig_check):
-    _, _, check = rig_check
+    """The issue's ζ ≥ 0.05 at all 132 points of each loop, with no point missing any target, and
+    the suite's hub-inertia and rotor spread held stable (what its record claims, checked on the
+    spread corners at their 1 kHz loop)."""
+    K, record, check = rig_check
     assert all(c["min_zeta_flex12"] >= 0.05 for c in check["conditions"]) and not check["misses"]
+    assert record["robust"]["grid_met"] and not record["robust"]["spread_check"]["misses"]
