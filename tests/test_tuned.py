@@ -127,22 +127,33 @@ def test_mujoco_torque_disturbance_recovers(motors, arm, recommended):
 def test_recommended_is_what_synth_tuned_makes(recommended, motors):
     """The committed design is reproducible: `flexsim synth --method tuned` (about 2 minutes) makes
     the same loop — the figures the tuning optimizes, on the full-order FEM, within 2 %."""
-    from flexsim.arm_synthesis import synthesize_collocated
+    import os
+    import subprocess
+    import sys
+    import tempfile
 
-    d = synthesize_collocated(motors, "tuned", rate_hz=RATE)      # refuses unless every grid point meets its targets
-    assert d.record["tuning"]["grid_met"]
+    # The command itself (it refuses unless every grid point meets its targets), in its own
+    # process with two BLAS threads: the suite pins one, and this tuning takes 1.5× as long on one.
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "tuned.npz"
+        env = {**os.environ, "OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2"}
+        subprocess.run([sys.executable, "-m", "flexsim.cli", "synth", "--method", "tuned", "--rate", str(RATE),
+                        "--out", str(out)], check=True, env=env, capture_output=True)
+        K, record = load_controller(out)
+    assert record["tuning"]["grid_met"]
     # The optimum is flat in some directions: the derivative poles above the sample rate move with
     # the floating-point order of the BLAS (seen: 23.4 and 14.8 krad/s for the shoulder's fastest,
     # on two machines with the same library versions) while the loop they make does not. So the
-    # loops are compared, not the gains: nominal decay and damping of modes 1–2 sampled at 1 kHz,
-    # and the grid's least damping and slowest pole (measured 0.2–1.2 % apart).
+    # loops are compared, not the gains: nominal decay and damping of modes 1–2 sampled at 1 kHz
+    # and the grid's slowest pole (measured 0.1–1.3 % apart), and the grid's least damping above
+    # its target in both (0.068 committed, 0.070 remade: not a figure the tuning pins).
     def figures(K):
         a = analyze_loop(motors, K, RATE)
         g = robustness_grid(motors, K, GridSpec(), RATE, continuous=False).summary("sampled")
-        assert g["stable"] == g["total"]
-        return [-a.max_pole_real, *a.zeta_flex[:2], g["min_zeta_flex12"], -g["max_pole_real"]]
+        assert g["stable"] == g["total"] and g["min_zeta_flex12"] >= 0.05
+        return [-a.max_pole_real, *a.zeta_flex[:2], -g["max_pole_real"]]
 
-    np.testing.assert_allclose(figures(d.controller), figures(recommended[0]), rtol=0.02)
+    np.testing.assert_allclose(figures(K), figures(recommended[0]), rtol=0.02)
 
 
 def test_pd_baseline_kd_tuned_for_first_mode_damping(motors):
