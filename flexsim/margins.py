@@ -250,6 +250,8 @@ def sensitivities(loop: SampledLoop, omega):
     omega : ndarray
         Frequencies, rad/s (up to π·rate).
 
+    Notes
+    -----
     With τ_applied = z^{−d} τ_cmd and the controller's first two inputs e = r − θ:
     (I + L) τ_cmd = K_e r, so KS = (I + L)^{−1} K_e, T = G_θ z^{−d} KS, S = I − T.
     """

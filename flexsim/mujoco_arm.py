@@ -52,7 +52,15 @@ def diverged(time_s, expected_time_s, v_tip_m, theta_rad, link2_length_m):
     theta_rad : array_like, (..., 2)
         The joint angles.
     link2_length_m : float or ndarray
+        Link 2's length.
 
+    Returns
+    -------
+    bool or ndarray of bool
+        True where any of these holds:
+
+    Notes
+    -----
     - MuJoCo reset the state: its bad-acceleration check (a NaN or huge qacc) restarts the data at
       time 0, so the time is not the one the steps taken should have reached;
     - the tip deflection runs away (beyond :data:`RUNAWAY_DEFLECTION` of link 2's length);

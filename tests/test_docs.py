@@ -40,9 +40,11 @@ def _documented(doc):
 
 
 def test_docs_site_builds_strict(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-q", "-d", str(tmp_path / "site")],
+    # no -q: it hides the warnings from strict mode's count, and a build with warnings would pass
+    r = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-d", str(tmp_path / "site")],
                        cwd=ROOT, capture_output=True, text=True, env=dict(os.environ, NO_MKDOCS_2_WARNING="1"))
     assert r.returncode == 0, r.stderr[-3000:]
+    assert "WARNING" not in r.stderr, r.stderr[-3000:]
     cli = (tmp_path / "site" / "cli" / "index.html").read_text()
     assert "flexsim synth" in cli and "--delay-samples" in cli          # generated from the parser
     assert "hinfstruct" in (tmp_path / "site" / "api" / "index.html").read_text()
