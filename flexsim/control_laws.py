@@ -216,7 +216,16 @@ class CallableLaw(ControlLaw):
             self.f.reset(sample_period_s)
 
     def update(self, measured):
-        u = np.asarray(self.f(measured["t_s"], measured), float).reshape(-1)
+        t = measured["t_s"]
+        try:
+            out = self.f(t, measured)
+        except Exception as exc:               # the user's code: its failure in one line, with when
+            raise SpecError(f"control law {self.name!r} raised {type(exc).__name__} at t = {t:g} s: {exc}") from exc
+        try:
+            u = np.asarray(out, float).reshape(-1)
+        except (TypeError, ValueError):
+            raise SpecError(f"control law {self.name!r} returned {out!r} at t = {t:g} s: it must return (tau1, tau2) "
+                            f"in N·m") from None
         if u.shape != (2,):
             raise SpecError(f"control law {self.name!r} returned {u.shape[0]} torques at t = {measured['t_s']:g} s: "
                             f"it must return (tau1, tau2) in N·m")

@@ -195,6 +195,14 @@ def build_mjcf(spec: ArmSpec, segments: int | None = None, timestep_s: float | N
         omega_max = chain_max_omega_rad_s(spec, n)
         timestep_s = float(f"{timestep_margin * 2.0 / omega_max:.3g}")
         if timestep_s < MIN_AUTO_TIMESTEP_S:
+            fewer = next((k for k in range(n - 1, 1, -1)
+                          if timestep_margin * 2.0 / chain_max_omega_rad_s(spec, k) >= MIN_AUTO_TIMESTEP_S), None)
+            if fewer is not None:             # the segment count, not the spec, asks for the tiny step
+                raise SpecError(
+                    f"{n} segments per link: the chain's highest mode ({omega_max:.3g} rad/s) needs a timestep of "
+                    f"{timestep_s:.3g} s, {1 / timestep_s:.3g} steps per simulated second (at most "
+                    f"{1 / MIN_AUTO_TIMESTEP_S:.3g}); this arm takes at most {fewer} segments per link with an "
+                    f"automatic timestep (or give the timestep yourself)")
             raise SpecError(
                 f"the chain's highest mode ({omega_max:.3g} rad/s with {n} segments per link) needs a timestep of "
                 f"{timestep_s:.3g} s, {1 / timestep_s:.3g} steps per simulated second (at most "

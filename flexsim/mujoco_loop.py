@@ -31,6 +31,11 @@ __all__ = ["Reference", "RunOptions", "RunResult", "TorqueDisturbance", "ClosedL
            "run_closed_loops", "prepare_run", "loop_signals", "with_linear_twin", "rigid_shape"]
 
 
+#: Below this sample rate a divergence is blamed on the rate (the arm's first flexible modes are
+#: at 34–41 Hz: a loop sampled slower than a few times that cannot hold them).
+SLOW_RATE_HZ = 100.0
+
+
 @dataclass(frozen=True)
 class Reference:
     """Joint references from ``start_rad`` to ``target_rad``: a step at t = 0 (as in the paper), a
@@ -362,8 +367,11 @@ def _finish(run, inputs, trace, linear_twin):
         f"there (MuJoCo would zero it and go on); the trace up to then is kept"
         if getattr(trace, "reason", "") == "torque" else
         f"closed loop diverged at t = {trace.failed_at * dt:.4g} s (NaN, MuJoCo reset, tip deflection > "
-        f"{RUNAWAY_DEFLECTION:g}·L2 or a joint beyond {JOINT_BOUND_RAD:.3g} rad): the controller destabilizes the arm, or the timestep "
-        f"{arm.timestep_s:g} s is too large for its gains; the trace up to then is kept")
+        f"{RUNAWAY_DEFLECTION:g}·L2 or a joint beyond {JOINT_BOUND_RAD:.3g} rad): " + (
+            f"the sample rate {options.rate_hz:g} Hz is far too slow for a loop around an arm whose first modes "
+            f"ring at tens of Hz (the committed designs run at 500 Hz–1 kHz)" if options.rate_hz < SLOW_RATE_HZ else
+            f"the controller destabilizes the arm, or the timestep {arm.timestep_s:g} s is too large for its gains")
+        + "; the trace up to then is kept")
     return RunResult(t, ref, theta, v_tip, tau, t[sel], shapes, rigid_shape(spec, theta[sel]), linear, metrics,
                      lin_metrics, stable, message=message, reference_spec=reference, options=options,
                      info={"timestep_s": arm.timestep_s, "substeps": inputs.substeps, "segments": arm.segments,

@@ -64,3 +64,15 @@ class FilteredP(BatchedControlLaw):
 
 
 FILTERED_P = FilteredP()
+
+
+def raising(t_s, measured):
+    """A law whose code fails at its 4th sample."""
+    if t_s > 0.0025:
+        raise ValueError("gain table not loaded")
+    return (0.0, 0.0)
+
+
+def strings(t_s, measured):
+    """A law that returns what no torque is."""
+    return ("a", "b")

@@ -21,6 +21,8 @@ def files(tmp_path_factory):
     good = (ROOT / "controllers" / "h2.npz").read_bytes()
     (d / "truncated.npz").write_bytes(good[:3000])
     (d / "text.npz").write_text("not a controller\n")
+    (d / "copy.npz").write_bytes((ROOT / "controllers" / "pd.npz").read_bytes())
+    (d / "copy.json").write_text((ROOT / "controllers" / "pd.json").read_text())
     z = dict(np.load(ROOT / "controllers" / "pd.npz"))
     z["A"] = z["A"].copy()
     z["A"][0, 0] = np.nan
@@ -100,6 +102,14 @@ CASES = [
     (["evaluate", "--controllers", REC, "--scheduler", ""], "tcp://HOST:PORT"),
     (["evaluate", "--controllers", f"{ROOT}/controllers/h2.npz,{ROOT}/controllers/sweep/h2.npz"],
      "'h2': two controllers share a name"),
+    (["robust", "--controller", REC, "--grid", "theta2=0 theta2=1"], "theta2 given twice"),
+    (["shape", "--controller", "{d}/copy.npz", "--out", "{d}/copy.npz"], "is the --controller file itself"),
+    (["shape", "--controller", REC, "--out", "noext"], "controller files end in .npz"),
+    (["run", "--controller", "own_controllers:raising", "--duration", "1.5"],
+     "raised ValueError at t = 0.003 s: gain table not loaded"),
+    (["run", "--controller", "own_controllers:strings", "--duration", "1.5"], "returned ('a', 'b')"),
+    (["run", "--controller", "os:system", "--duration", "1.5"], "raised TypeError"),
+    (["compare", "--segments", "60", "--duration", "0.01"], "at most 55 segments per link"),
 ]
 
 

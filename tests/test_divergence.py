@@ -77,6 +77,7 @@ def test_run_at_2_hz_exits_2_saying_diverged(tmp_path, capsys):
     out, err = capsys.readouterr()
     assert code == 2
     assert "diverged" in err.splitlines()[-1]
+    assert "the sample rate 2 Hz is far too slow" in err.splitlines()[-1] and "timestep" not in err.splitlines()[-1]
     assert json.loads(out)["stable"] is False
     # a two-degree-of-freedom controller designs its shaper from that loop first: refused before
     # any step, in one line saying why

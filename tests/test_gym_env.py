@@ -2,6 +2,7 @@
 two interfaces — the recommended controller as a policy reproduces the engine's run of the same case
 to the bit; the vector environment reproduces each arm alone."""
 
+import math
 import subprocess
 import sys
 import warnings
@@ -143,6 +144,21 @@ def test_bad_arguments_name_the_field():
         e.step(np.zeros(2))
     with pytest.raises(SpecError, match="case 'x'"):
         e.reset(options={"case": "x"})
+    with pytest.raises(SpecError, match="case 3: a case id"):
+        e.reset(options={"case": 3})
+    with pytest.raises(SpecError, match=r"families 'moves': a list of family names, e.g. \['moves'\]"):
+        gym.make("flexsim/FlexibleArm-v0", families="moves")
+    for weights in ({"tracking": math.nan}, {"effort": math.inf}):
+        with pytest.raises(SpecError, match="reward_weights"):
+            gym.make("flexsim/FlexibleArm-v0", reward_weights=weights)
+    with pytest.raises(SpecError, match="divergence_penalty"):
+        gym.make("flexsim/FlexibleArm-v0", divergence_penalty=math.nan)
+    moves = gym.make("flexsim/FlexibleArm-v0", families=["moves"]).unwrapped
+    with pytest.raises(SpecError, match="'noise-000': not among this environment's families"):
+        moves.reset(options={"case": "noise-000"})
+    moves.reset(options={"case": "moves-000"})
+    with pytest.raises(SpecError, match=r"action .*: two joint torques"):
+        moves.step(np.zeros(3))
 
 
 def test_vector_env_arms_are_each_arm_alone_to_the_bit(env):

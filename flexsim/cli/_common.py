@@ -124,6 +124,9 @@ def _grid(text):
         if not sep or key not in fields:
             raise argparse.ArgumentTypeError(f"{item!r}: expected theta2=..., payload=... or e=... "
                                              f"(e.g. 'theta2=-150:150:30deg payload=0,0.2 e=1')")
+        if fields[key] in values:
+            raise argparse.ArgumentTypeError(f"{item!r}: {key} given twice; list every value once, e.g. "
+                                             f"'{key}=0,1' (the second would replace the first)")
         deg = key == "theta2" and rest.endswith("deg")
         body = rest[:-3] if deg else rest
         try:

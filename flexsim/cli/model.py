@@ -73,7 +73,7 @@ def _register_model(add):
     sub = p.add_subparsers(dest="model_command", metavar="ACTION", required=True)
     b = sub.add_parser("build", help="write the MJCF file", description="Write the MJCF model generated from the arm spec.")
     b.add_argument("--config", metavar="F", help="arm spec TOML (default models/two_link.toml)")
-    b.add_argument("--segments", type=_segments, metavar="N", help="segments per link, 2-60 (default: spec)")
+    b.add_argument("--segments", type=_segments, metavar="N", help="segments per link, 2-60 (default: spec; a stiff arm takes fewer with the automatic timestep, and the error says how many)")
     b.add_argument("--timestep", type=float, metavar="S",
                    help="physics timestep in s (default: half the explicit limit 2/ω_max of the chain)")
     b.add_argument("--integrator", default="implicitfast", choices=list(INTEGRATORS),
@@ -149,7 +149,7 @@ def _register_compare(add):
 
     p = add("compare", "Check the MuJoCo model against the FEM model: frequencies and pulse responses.")
     p.add_argument("--config", metavar="F", help="arm spec TOML (default models/two_link.toml)")
-    p.add_argument("--segments", type=_segments, metavar="N", help="MuJoCo segments per link, 2-60 (default: spec)")
+    p.add_argument("--segments", type=_segments, metavar="N", help="MuJoCo segments per link, 2-60 (default: spec; a stiff arm takes fewer with the automatic timestep, and the error says how many)")
     p.add_argument("--elements", type=_elements, metavar="N", help="FEM elements per link, 2-200 (default: spec)")
     p.add_argument("--amplitude-deg", type=float, default=DEFAULT_AMPLITUDE_DEG, metavar="DEG",
                    help=f"rigid joint excursion of the pulse, degrees per joint (default {DEFAULT_AMPLITUDE_DEG})")

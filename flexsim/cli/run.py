@@ -258,7 +258,7 @@ def _add_run_options(p, duration=3.0):
                    help="arm spec TOML (default: the arm a pd/tuned controller was designed for, as its record says, "
                         "else models/two_link_damped.toml: Table I with beta = 2e-5 s; the undamped paper preset "
                         "leaves its kHz modes marginally unstable under the LMI controllers)")
-    p.add_argument("--segments", type=_segments, metavar="N", help="MuJoCo segments per link, 2-60 (default: spec)")
+    p.add_argument("--segments", type=_segments, metavar="N", help="MuJoCo segments per link, 2-60 (default: spec; a stiff arm takes fewer with the automatic timestep, and the error says how many)")
 
 
 def _controllers_dir():

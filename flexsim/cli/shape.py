@@ -13,12 +13,16 @@ def register(add):
                      "reference and feeds forward (run, evaluate and the linear twin apply it).")
     p.add_argument("--controller", type=_path, required=True, metavar="FILE.npz",
                    help="the feedback controller file")
-    p.add_argument("--shaper", choices=["none", "zv", "zvd", "zvdd", "ei"], default="zv")
+    p.add_argument("--shaper", choices=["none", "zv", "zvd", "zvdd", "ei"], default="zv",
+                   help="the input shaper on the reference, designed on the closed loop's slowest modes "
+                        "(default zv; zvd, zvdd and ei are more robust to a mode's shift and slower)")
     p.add_argument("--shaper-modes", type=_positive_int, default=1, metavar="N",
                    help="the N slowest closed-loop modes (default 1)")
     p.add_argument("--shaper-at", choices=["start", "target", "path"], default="start",
                    help="whose closed-loop modes: the move's start, its target, or both (path)")
-    p.add_argument("--feedforward", choices=["none", "rigid"], default="rigid")
+    p.add_argument("--feedforward", choices=["none", "rigid"], default="rigid",
+                   help="rigid: the rigid arm's inverse dynamics (and its joints' own friction) along the shaped "
+                        "reference, added to the feedback's torque (default)")
     p.add_argument("--out", type=_path, required=True, metavar="FILE.npz")
     p.set_defaults(func=_cmd_shape)
 
@@ -36,10 +40,16 @@ def _cmd_shape(args):
     plan = TwoDof(args.shaper, args.shaper_modes, args.shaper_at, args.feedforward)
     if not plan.active:
         raise SpecError("--shaper none --feedforward none: nothing to add; name a shaper or a feedforward")
-    K, record = load_controller(args.controller)
     out = Path(args.out)
+    if out.suffix != ".npz":
+        raise SpecError(f"--out {str(out)!r}: controller files end in .npz")
+    source = Path(args.controller)
+    if out.resolve() in (source.resolve(), source.with_suffix(".npz").resolve()):
+        raise SpecError(f"--out {str(out)!r} is the --controller file itself: it would be replaced by its shaped "
+                        f"copy; write the copy to another file")
     check_destination(out)
     check_destination(out.with_suffix(".json"))
+    K, record = load_controller(args.controller)
 
     from types import SimpleNamespace
 

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import math
+
 import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium import spaces
 
 from ..errors import SpecError
+from ..evaluation.suite import Case
 from ..lockstep import sample_step
 from ..mujoco_arm import diverged
 from .episode import Episode, OBSERVATION, REWARD_WEIGHTS, reset_option, reward_terms
@@ -103,6 +106,8 @@ class FlexibleArmEnv(gym.Env):
         from ..evaluation.suite import load_suite
 
         self.suite = load_suite(None if suite == "standard" else suite)
+        if isinstance(families, str):
+            raise SpecError(f"families {families!r}: a list of family names, e.g. [{families!r}]")
         self.cases = [c for c in self.suite.cases if families is None or c.family in set(families)]
         if not self.cases:
             known = sorted({c.family for c in self.suite.cases})
@@ -116,6 +121,13 @@ class FlexibleArmEnv(gym.Env):
         if bad:
             raise SpecError(f"reward_weights {sorted(bad)!r}: the terms are {', '.join(REWARD_WEIGHTS)}")
         self.reward_weights = {**REWARD_WEIGHTS, **(reward_weights or {})}
+        for name, w in self.reward_weights.items():
+            if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w):
+                raise SpecError(f"reward_weights[{name!r}] = {w!r}: a finite number")
+        if isinstance(divergence_penalty, bool) or not isinstance(divergence_penalty, (int, float)) \
+                or not math.isfinite(divergence_penalty):
+            raise SpecError(f"divergence_penalty {divergence_penalty!r}: a finite number (the reward of a diverged "
+                            f"step, -100 by default)")
         self.divergence_penalty = float(divergence_penalty)
         self.torque_budget_nm = float(torque_budget_nm)
         self.fast = bool(fast)
@@ -135,7 +147,11 @@ class FlexibleArmEnv(gym.Env):
 
     def step(self, action):
         ep = self._running()
-        u = np.asarray(action, np.float64).reshape(2)
+        try:
+            u = np.asarray(action, np.float64).reshape(2)
+        except (TypeError, ValueError):
+            raise SpecError(f"action {action!r}: two joint torques (N·m), shoulder and elbow, within "
+                            f"±{self.torque_budget_nm:g}") from None
         if np.all(np.isfinite(u)):
             u = np.clip(u, -ep.limit, ep.limit)
         else:                                # the engine's rule: a non-finite torque ends the run as a failure
@@ -196,11 +212,16 @@ class FlexibleArmEnv(gym.Env):
         if case is None:
             return self.cases[int(self.np_random.integers(len(self.cases)))]
         if isinstance(case, str):
-            for c in self.suite.cases:
+            for c in self.cases:
                 if c.case_id == case:
                     return c
-            raise SpecError(f"case {case!r}: not in suite {self.suite.name!r} (cases such as "
-                            f"{', '.join(c.case_id for c in self.suite.cases[:3])}, …)")
+            where = ("not among this environment's families" if any(c.case_id == case for c in self.suite.cases)
+                     else f"not in suite {self.suite.name!r}")
+            raise SpecError(f"case {case!r}: {where} (cases such as "
+                            f"{', '.join(c.case_id for c in self.cases[:3])}, …)")
+        if not isinstance(case, Case):
+            raise SpecError(f"case {case!r}: a case id such as {self.cases[0].case_id!r}, or a "
+                            f"flexsim.evaluation.suite.Case")
         return case
 
     def _running(self):
