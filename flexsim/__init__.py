@@ -1,6 +1,6 @@
 """flexsim: a testbed for robust control of flexible-link robot arms.
 
-Data flows one way (see DESIGN.md)::
+Data flows one way (docs/architecture.md)::
 
     ArmSpec ─┬─► FEM linear model ─► design plant ─► LMI synthesis ─► controller
              └─► MJCF ─► MuJoCo nonlinear arm ◄── closed-loop run ◄──┘ ─► metrics, .rrd, figures

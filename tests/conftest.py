@@ -30,8 +30,44 @@ def pytest_sessionstart(session):
     session.config._flexsim_git_status = _git_status()
 
 
+#: The slowest test re-runs `flexsim synth --method tuned` (about a minute): started in the
+#: background as soon as the test is collected, on the core the (serial) suite leaves idle, and
+#: waited for by the test (``tuned_synthesis``).
+TUNED_TEST = "test_tuned.py::test_recommended_is_what_synth_tuned_makes"
+
+
+def pytest_collection_finish(session):
+    import sys
+    import tempfile
+
+    if not any(item.nodeid.endswith(TUNED_TEST) for item in session.items):
+        return
+    tmp = tempfile.mkdtemp(prefix="flexsim-tuned-")
+    out = Path(tmp) / "tuned.npz"
+    with open(Path(tmp) / "stderr.txt", "w") as err:          # a file, not a pipe: its progress never blocks it
+        proc = subprocess.Popen([sys.executable, "-m", "flexsim.cli", "synth", "--method", "tuned", "--rate", "1000",
+                                 "--out", str(out)], stdout=subprocess.DEVNULL, stderr=err)
+    session.config._flexsim_tuned = (proc, out, tmp)
+
+
+@pytest.fixture(scope="session")
+def tuned_synthesis(request):
+    """The file the background `flexsim synth --method tuned` wrote (it is waited for here)."""
+    proc, out, tmp = request.config._flexsim_tuned
+    proc.wait()
+    assert proc.returncode == 0, (Path(tmp) / "stderr.txt").read_text()[-2000:]
+    return out
+
+
 def pytest_sessionfinish(session, exitstatus):
     """The suite must leave the checkout as it found it (no stray logs, no rewritten files)."""
+    tuned = getattr(session.config, "_flexsim_tuned", None)
+    if tuned is not None:
+        proc, _, tmp = tuned
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        shutil.rmtree(tmp, ignore_errors=True)
     before = getattr(session.config, "_flexsim_git_status", None)
     after = _git_status()
     if before is None or after is None or os.environ.get("FLEXSIM_SKIP_GIT_CHECK"):

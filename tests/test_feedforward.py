@@ -38,20 +38,26 @@ def arm(motors):
     return MujocoArm.from_spec(motors)
 
 
-def test_rigid_feedforward_is_mujocos_inverse_dynamics_with_the_links_straight(motors):
-    spec = arm_variant(motors, 0.2, 1.0, 3e-4, 1.1)            # payload, hub and rotors all in it
+def _inverse_dynamics(spec, count):
+    """(θ, θ̇, θ̈, MuJoCo's joint torques for them with the links held straight), ``count`` draws."""
     arm = MujocoArm.from_spec(spec, 4)
     m, d = arm.model, mujoco.MjData(arm.model)
     dofs = [int(m.jnt_dofadr[m.joint(j).id]) for j in ("shoulder", "elbow")]
-    model = RigidArmModel.from_spec(spec)
     rng = np.random.default_rng(0)
-    for _ in range(6):
+    for _ in range(count):
         th, qd, qdd = rng.uniform(-3, 3, 2), rng.normal(0, 2, 2), rng.normal(0, 5, 2)
         d.qpos[:], d.qvel[:], d.qacc[:] = 0.0, 0.0, 0.0
         d.qpos[arm.shoulder], d.qpos[arm.elbow] = th
         d.qvel[dofs], d.qacc[dofs] = qd, qdd
         mujoco.mj_inverse(m, d)
-        np.testing.assert_allclose(model.torque(th, qd, qdd)[0], d.qfrc_inverse[dofs], rtol=1e-9, atol=1e-12)
+        yield th, qd, qdd, d.qfrc_inverse[dofs].copy()
+
+
+def test_rigid_feedforward_is_mujocos_inverse_dynamics_with_the_links_straight(motors):
+    spec = arm_variant(motors, 0.2, 1.0, 3e-4, 1.1)            # payload, hub and rotors all in it
+    model = RigidArmModel.from_spec(spec)
+    for th, qd, qdd, tau in _inverse_dynamics(spec, 6):
+        np.testing.assert_allclose(model.torque(th, qd, qdd)[0], tau, rtol=1e-9, atol=1e-12)
 
 
 def test_the_feedforward_cancels_the_rigs_joint_friction_as_mujocos_inverse_dynamics_does():
@@ -65,9 +71,6 @@ def test_the_feedforward_cancels_the_rigs_joint_friction_as_mujocos_inverse_dyna
     d0 = arm_spec_as_dict(load_arm_spec(MODELS_DIR / "two_link_rig.toml"))
     d0["actuators"]["drive"] = "torque"
     spec = arm_variant(arm_spec_from_dict(d0), 0.2, 1.0)
-    arm = MujocoArm.from_spec(spec, 4)
-    m, d = arm.model, mujoco.MjData(arm.model)
-    dofs = [int(m.jnt_dofadr[m.joint(j).id]) for j in ("shoulder", "elbow")]
 
     class Motion:                   # one instant of a reference: (θ, θ̇, θ̈)
         def __init__(self, *v):
@@ -76,15 +79,9 @@ def test_the_feedforward_cancels_the_rigs_joint_friction_as_mujocos_inverse_dyna
         def derivatives(self, t):
             return tuple(np.atleast_2d(x) for x in self.v)
 
-    rng = np.random.default_rng(0)
-    for _ in range(4):
-        th, qd, qdd = rng.uniform(-3, 3, 2), rng.normal(0, 2, 2), rng.normal(0, 5, 2)
-        d.qpos[:], d.qvel[:], d.qacc[:] = 0.0, 0.0, 0.0
-        d.qpos[arm.shoulder], d.qpos[arm.elbow] = th
-        d.qvel[dofs], d.qacc[dofs] = qd, qdd
-        mujoco.mj_inverse(m, d)
+    for th, qd, qdd, tau_mj in _inverse_dynamics(spec, 4):
         tau = RigidFeedforward(spec, Motion(th, qd, qdd))(np.zeros(1))[0]
-        np.testing.assert_allclose(tau, d.qfrc_inverse[dofs], rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(tau, tau_mj, rtol=1e-6, atol=1e-9)
         assert np.all(np.abs(tau - RigidArmModel.from_spec(spec).torque(th, qd, qdd)[0]) > 1e-3)   # friction counted
 
 

@@ -124,22 +124,12 @@ def test_mujoco_torque_disturbance_recovers(motors, arm, recommended):
 
 
 @pytest.mark.slow
-def test_recommended_is_what_synth_tuned_makes(recommended, motors):
-    """The committed design is reproducible: `flexsim synth --method tuned` (about 2 minutes) makes
-    the same loop — the figures the tuning optimizes, on the full-order FEM, within 2 %."""
-    import os
-    import subprocess
-    import sys
-    import tempfile
-
-    # The command itself (it refuses unless every grid point meets its targets), in its own
-    # process with two BLAS threads: the suite pins one, and this tuning takes 1.5× as long on one.
-    with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "tuned.npz"
-        env = {**os.environ, "OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2"}
-        subprocess.run([sys.executable, "-m", "flexsim.cli", "synth", "--method", "tuned", "--rate", str(RATE),
-                        "--out", str(out)], check=True, env=env, capture_output=True)
-        K, record = load_controller(out)
+def test_recommended_is_what_synth_tuned_makes(recommended, motors, tuned_synthesis):
+    """The committed design is reproducible: `flexsim synth --method tuned` (about a minute, run
+    in the background from the start of the session: tests/conftest.py) makes the same loop — the
+    figures the tuning optimizes, on the full-order FEM, within 2 %. The command refuses unless
+    every grid point meets its targets."""
+    K, record = load_controller(tuned_synthesis)
     assert record["tuning"]["grid_met"]
     # The optimum is flat in some directions: the derivative poles above the sample rate move with
     # the floating-point order of the BLAS (seen: 23.4 and 14.8 krad/s for the shoulder's fastest,
