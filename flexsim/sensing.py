@@ -94,7 +94,6 @@ class SensorStage:
 
     def __init__(self, rigs, q_off, start_states):
         self.rigs = rigs
-        nb = len(rigs)
         self.q_off = q_off
         self.quantum = np.array([r.quantum_rad for r in rigs])
         self.quantized = bool((self.quantum > 0).any())
@@ -108,6 +107,11 @@ class SensorStage:
         self.weights = np.array([r.strain_weights for r in rigs])
         self.state = self._strain(start_states)          # the filters' outputs, at rest
         self.history = None
+        n = max((len(r.strain_noise) for r in rigs if r.strain_noise is not None), default=0)
+        self.noise = np.zeros((len(rigs), n, 2))           # every arm's gauge noise, zeros past its end
+        for j, r in enumerate(rigs):
+            if r.strain_noise is not None:
+                self.noise[j, :len(r.strain_noise)] = r.strain_noise
 
     def _strain(self, states, rows=slice(None)):
         """Root strain of both links (rows, 2) from full states (rows, nstate)."""
@@ -120,11 +124,12 @@ class SensorStage:
         if self.quantized:
             q = self.quantum
             angles = np.where(q > 0, np.round(angles / np.where(q > 0, q, 1.0)) * q, angles)
-        strain = self.state if self.filtered else self._strain(X)
+        strain = self._strain(X)
+        if self.filtered:                              # arms with a filter read its output, the others the strain
+            strain = np.where(self.alpha > 0, self.state, strain)
         strain = strain + self.offset
-        noise = [r.strain_noise[k] if r.strain_noise is not None and k < len(r.strain_noise) else (0.0, 0.0)
-                 for r in self.rigs]
-        strain = strain + np.asarray(noise, float)
+        if k < self.noise.shape[1]:
+            strain = strain + self.noise[:, k]
         values = np.column_stack([angles, v_meas, strain])
         if not self.dmax:
             return values[:, :2], values[:, 2:]

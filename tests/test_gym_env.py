@@ -157,6 +157,8 @@ def test_bad_arguments_name_the_field():
     with pytest.raises(SpecError, match="'noise-000': not among this environment's families"):
         moves.reset(options={"case": "noise-000"})
     moves.reset(options={"case": "moves-000"})
+    with pytest.raises(SpecError, match="reads strain_root1, strain_root2: the environment observes"):
+        ControllerPolicy(str(ROOT / "controllers" / "rig_robust.npz"))
     with pytest.raises(SpecError, match=r"action .*: two joint torques"):
         moves.step(np.zeros(3))
 

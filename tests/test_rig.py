@@ -286,3 +286,22 @@ def test_a_strain_reading_run_does_not_depend_on_its_batch(rig):
     alone = run_closed_loops([a], linear_twin=False)[0]
     both = run_closed_loops([b, a], linear_twin=False)[1]
     assert alone.stable and np.array_equal(alone.torque, both.torque) and np.array_equal(alone.theta, both.theta)
+
+
+def test_arms_with_and_without_the_gauges_filter_share_a_batch(rig):
+    """In one batch, an arm whose gauges have no filter reads the same strain as it does alone."""
+    import control
+
+    K = control.ss(np.zeros((0, 0)), np.zeros((0, 4)), np.zeros((2, 0)),
+                   np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.4, 0.0, 0.0]]),
+                   inputs=["e1", "e2", "strain_root1", "strain_root2"], outputs=["tau1", "tau2"])
+    plain = _with(rig, {**rig.sensors.to_dict(), "strain_filter_hz": 0.0}, rig.actuators.to_dict())
+    arm = MujocoArm.from_spec(rig)
+    ref = Reference((0.5, 1.0), (0.55, 1.05), "quintic", 0.1)
+    a = ClosedLoopRun(plain, arm, K, ref, RunOptions(0.15, seed=2))
+    b = ClosedLoopRun(rig, arm, K, ref, RunOptions(0.15, seed=2))
+    alone = run_closed_loops([a], linear_twin=False)[0]
+    both = run_closed_loops([b, a], linear_twin=False)
+    read = "strain_gauges/strain_root2_read"
+    assert np.array_equal(alone.controller_signals[read][1], both[1].controller_signals[read][1])
+    assert not np.array_equal(both[0].controller_signals[read][1], both[1].controller_signals[read][1])

@@ -48,6 +48,12 @@ class ControllerPolicy:
                                 f"is the case's: pass feedback_only=True to run its feedback alone, or its feedback "
                                 f"file ({record.get('feedback_from', 'feedback_from in its record')})")
         self.template = as_law(controller)
+        if any(c != "v_tip" for c in self.template.channels):
+            from ..errors import SpecError
+
+            raise SpecError(f"controller {self.template.name!r} reads {', '.join(self.template.channels)}: the "
+                            f"environment observes the joints and v_tip only; run it with flexsim run or evaluate, "
+                            f"whose engine reads the rig's strain gauges")
         self.law = None
 
     def reset(self, sample_period_s):
