@@ -53,7 +53,8 @@ class Batch:
         self.joint_columns = [self.q_off + int(arm.shoulder), self.q_off + int(arm.elbow)]
         self.h, self.dt = float(m0.opt.timestep), runs[0].sample_period_s
         self._start_states(m0)
-        self.stage = (SensorStage([r.rig for r in runs], self.q_off, self.X) if runs[0].rig is not None else None)
+        self.stage = (SensorStage([r.rig for r in runs], self.q_off, self.X, self.substeps)
+                      if runs[0].rig is not None else None)
         self.readings = (np.zeros((self.nb, max(r.nsamples for r in runs), 4)) if self.stage is not None else None)
         self._controllers()
         self._inputs()

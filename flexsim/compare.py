@@ -147,21 +147,17 @@ def compare_response(spec, arm: MujocoArm, fem=None, amplitude_deg=DEFAULT_AMPLI
 
 
 def _chain_strain(spec, arm, qpos):
-    """The root strain of both links of the chain for qpos rows (K, nq) → (K, 2)."""
-    from .sensing import root_strain_weights
+    """The root strain of both links of the chain for qpos rows (K, nq) → (K, 2), as the gauges
+    read it (:mod:`flexsim.sensing`: the first two hinges of each link, through the spec's filter
+    at every physics step)."""
+    from .sensing import rig_sensors
 
-    m = arm.model
-    out = np.empty((len(qpos), 2))
-    for k, link in enumerate(spec.links):
-        w = root_strain_weights(link, arm.segments)
-        i1, i2 = (int(m.jnt_qposadr[m.joint(f"link{k + 1}_h{i}").id]) for i in (1, 2))
-        out[:, k] = w[0] * qpos[:, i1] + w[1] * qpos[:, i2]
-    tf = spec.sensors.strain_filter_s
-    if tf > 0:                  # what the gauges read: through their anti-alias filter, as the FEM's outputs are
-        a = -np.expm1(-arm.timestep_s / tf)
+    rig = rig_sensors(spec, arm, len(qpos), 0, arm.timestep_s, ("strain_root1", "strain_root2"))
+    out = rig.strain(qpos)
+    if rig.filter_alpha:
         y = out[0].copy()
         for j in range(len(out)):
-            y += a * (out[j] - y)
+            y += rig.filter_alpha * (out[j] - y)
             out[j] = y
     return out
 

@@ -194,13 +194,6 @@ class FemModel:
         C = np.hstack([np.array([self.output_rows[o] for o in outputs]), np.zeros((len(outputs), n))])
         return _with_rig(PlantMatrices(A, B, C), self.spec, outputs)
 
-    @property
-    def rig_states(self) -> tuple:
-        """Names of the states :meth:`state_matrices` appends after [q; q̇] for the spec's rig: the
-        motors' torque lags (``lag_tau1``, ``lag_tau2``) and the gauges' filters (``filter_<output>``
-        per strain output asked for)."""
-        return _rig_state_names(self.spec, None)
-
     def state_space(self, outputs=("theta1", "theta2", "v_tip"), name="arm_fem") -> "control.StateSpace":
         """The state space of Eq. 10, x = [q; q̇], with named signals.
 

@@ -54,6 +54,11 @@ def _pair(where, value, *, low=0.0, high=math.inf, integer=False, what="a number
     return tuple(out)
 
 
+def _as_dict(spec):
+    """A section's TOML table: every field, tuples as lists."""
+    return {f.name: (list(v) if isinstance(v, tuple) else v) for f in fields(spec) for v in [getattr(spec, f.name)]}
+
+
 @dataclass(frozen=True)
 class SensorSpec:
     """What the controller reads (``[sensors]``); every field with its unit, 0 for ideal.
@@ -104,8 +109,7 @@ class SensorSpec:
         return tuple(2 * math.pi / c if c else 0.0 for c in self.counts_per_joint_rev(actuators))
 
     def to_dict(self):
-        return {f.name: (list(v) if isinstance(v, tuple) else v) for f in fields(self)
-                for v in [getattr(self, f.name)]}
+        return _as_dict(self)
 
 
 @dataclass(frozen=True)
@@ -174,8 +178,7 @@ class ActuatorSpec:
         return None if all(math.isinf(x) for x in limits) else limits
 
     def to_dict(self):
-        return {f.name: (list(v) if isinstance(v, tuple) else v) for f in fields(self)
-                for v in [getattr(self, f.name)]}
+        return _as_dict(self)
 
 
 SENSOR_KEYS = tuple(f.name for f in fields(SensorSpec))

@@ -92,7 +92,7 @@ def rig_sensors(spec, arm, nsamples, seed, timestep_s, channels):
 class SensorStage:
     """The sensors of a lock-step batch (every run has its :class:`RigSensors`)."""
 
-    def __init__(self, rigs, q_off, start_states):
+    def __init__(self, rigs, q_off, start_states, substeps=1):
         self.rigs = rigs
         self.q_off = q_off
         self.quantum = np.array([r.quantum_rad for r in rigs])
@@ -100,6 +100,10 @@ class SensorStage:
         self.offset = np.array([r.strain_offset for r in rigs])
         self.alpha = np.array([r.filter_alpha for r in rigs])[:, None]
         self.filtered = bool((self.alpha > 0).any())
+        # the filter over one sample in closed form: y ← (1 − a)^S y + Σᵢ a (1 − a)^(S−1−i) sᵢ
+        keep = 1.0 - self.alpha
+        self.carry = keep ** substeps                                          # (nb, 1)
+        self.gain = self.alpha * keep ** np.arange(substeps - 1, -1, -1)[None, :]   # (nb, S)
         self.delay = np.array([r.delay_samples for r in rigs])
         self.dmax = int(self.delay.max())
         # one batch, one chain layout: the hinges' addresses are shared, the weights per arm
@@ -144,8 +148,5 @@ class SensorStage:
         """The filters over one sample's substeps: ``states`` (len(rows), substeps, nstate)."""
         if not self.filtered:
             return
-        a = self.alpha[rows]
-        y = self.state[rows]
-        for i in range(states.shape[1]):
-            y = y + a * (self._strain(states[:, i], rows) - y)
-        self.state[rows] = y
+        strain = (states[:, :, self.index] * self.weights[rows][:, None]).sum(axis=-1)       # (rows, S, 2)
+        self.state[rows] = self.carry[rows] * self.state[rows] + np.einsum("rs,rsk->rk", self.gain[rows], strain)

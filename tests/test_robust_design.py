@@ -272,3 +272,19 @@ def test_the_rig_controller_damps_modes_1_2_at_every_point_of_every_loop(rig_che
     K, record, check = rig_check
     assert all(c["min_zeta_flex12"] >= 0.05 for c in check["conditions"]) and not check["misses"]
     assert record["robust"]["grid_met"] and not record["robust"]["spread_check"]["misses"]
+
+
+def test_the_strain_structures_friction_stiffness_floor_bounds_its_low_pass_terms():
+    """``lowpass_min_nm_rad``: one low-pass term per joint whose gain cannot go below the floor
+    f / band of the rig's Coulomb friction (2 / 1 mN·m over 0.01°: 11.46 / 5.73 N·m/rad)."""
+    from flexsim.resources import MODELS_DIR
+    from flexsim.strain_structure import StrainStructure, friction_stiffness
+
+    floor = friction_stiffness(load_arm_spec(MODELS_DIR / "two_link_rig.toml"), math.radians(0.01))
+    assert floor == pytest.approx((2e-3 / math.radians(0.01), 1e-3 / math.radians(0.01)), rel=1e-12)
+    S = StrainStructure(terms=2, lowpass_min_nm_rad=floor)
+    lo, _ = S.bounds()
+    g = S.gains(S.initial())
+    assert S.lowpass == 1 and len(lo) == S.nparams
+    assert [j.lowpass_nm_rad[0] for j in (g.shoulder, g.elbow)] >= [k * (1 - 1e-9) for k in floor]
+    assert np.exp(lo[[1 + 2 * 2, S.per + 1 + 2 * 2]]) == pytest.approx(floor)
