@@ -85,17 +85,23 @@ def atomic_path(path):
     error and on SIGTERM.
     """
     path = check_destination(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    except OSError as exc:
-        raise SpecError(f"output {str(path)!r} cannot be written: {exc.strerror}; choose another path") from None
-    os.close(fd)
     _install_sigterm()
-    _PENDING.add(tmp)
-    umask = os.umask(0)
-    os.umask(umask)
+    tmp = None
     try:
+        # Ctrl-C or SIGTERM between creating the temporary and naming it here would leave it
+        # behind (handlers run between any two bytecodes): both wait until it is registered.
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+            _PENDING.add(tmp)
+            os.close(fd)
+        except OSError as exc:
+            raise SpecError(f"output {str(path)!r} cannot be written: {exc.strerror}; choose another path") from None
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+        umask = os.umask(0)
+        os.umask(umask)
         yield Path(tmp)
         os.chmod(tmp, 0o666 & ~umask)   # mkstemp makes 0600; give the file ordinary permissions
         check_destination(path)         # nothing became a link or a directory meanwhile
@@ -106,8 +112,9 @@ def atomic_path(path):
         raise SpecError(f"output {str(path)!r} could not be written: {exc.strerror or exc}; free some space or "
                         f"choose another path (nothing was left half written)") from None
     except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
+        if tmp is not None:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
         raise
     finally:
         _PENDING.discard(tmp)

@@ -116,18 +116,26 @@ class ControllerRecord:
         return run_spec_path(self.runs_on, self.method, self.arm_spec)
 
 
+#: The ``method`` of a controller given as an object (no file, no record of its own).
+OBJECT_METHODS = ("user", "law")
+
+
 def run_spec_path(runs_on, method, arm_spec) -> Path:
     """The arm spec file a controller runs on: ``runs_on`` when its record states it (and it
     exists), else the rule of its method's registration (older files): the spec it was made for
     (``arm_spec``) for a method registered to run on its own arm; the damped preset otherwise, and
-    for a method no one registered."""
+    for a method no one registered. A controller object without a record (``package.module:object``,
+    method ``user`` or ``law``) runs on the motor preset, the arm of the standard suite, so ``run``
+    and ``evaluate`` run it on one arm."""
     from .methods import METHODS
-    from .spec import DAMPED_ARM_SPEC_PATH
+    from .spec import DAMPED_ARM_SPEC_PATH, MOTORS_ARM_SPEC_PATH
 
     if runs_on:
         p = PROJECT_ROOT / runs_on
         if p.is_file():
             return p
+    if method in OBJECT_METHODS:
+        return MOTORS_ARM_SPEC_PATH
     registered = METHODS.get(method)
     if registered is not None and registered.runs_on == "own" and arm_spec:
         p = PROJECT_ROOT / arm_spec

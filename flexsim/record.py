@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import contextlib
 import shutil
+from typing import NamedTuple
+from pathlib import Path
 
 import numpy as np
 import rerun as rr
@@ -16,7 +18,7 @@ import rerun.blueprint as rrb
 
 from .atomic import atomic_path
 
-__all__ = ["write_recording", "send_scalars", "send_shapes", "to_view_xy", "arm_view", "read_recording",
+__all__ = ["write_recording", "send_scalars", "send_shapes", "to_view_xy", "arm_view", "read_recording", "read_signals", "Signal",
            "blueprint_names", "view", "rrb", "PANELS", "COLORS"]
 
 #: Colours per model/role, RGB 0–255.
@@ -120,6 +122,89 @@ def read_recording(path):
                                 if ":" in n}
     out["__blueprints__"] = len(reader.blueprints())
     return out
+
+
+class Signal(NamedTuple):
+    """One recorded time series: sample times (s, ascending), values (one column per series),
+    the unit, and the series' names as the viewer shows them."""
+
+    time_s: np.ndarray
+    values: np.ndarray
+    unit: str | None
+    names: tuple
+
+
+def read_signals(path) -> dict:
+    """Every time series of a flexsim ``.rrd`` as numpy arrays, to read a run back from Python.
+
+    Parameters
+    ----------
+    path : str or Path
+        A recording written by ``flexsim run``, ``demo``, ``evaluate`` (its worst cases) or
+        :func:`record_run`.
+
+    Returns
+    -------
+    dict
+        entity path (``"/signals/theta1/mujoco"``, ``"/signals/torque/mujoco"``,
+        ``"/controller/strain_gauges/strain_root1_read"``, …) → :class:`Signal`: the sample
+        times (s), the values (one column per series: the torque's two joints), the unit
+        (``"rad"``, ``"mm"`` — v_tip is recorded in mm —, ``"N·m"``, ``"1"`` for a strain; ``None``
+        where the recording states none) and the series' names.
+
+    Raises
+    ------
+    SpecError
+        The file is missing or not a recording.
+
+    Examples
+    --------
+    >>> from flexsim.record import read_signals
+    >>> signals = read_signals("runs/demo.rrd")                      # doctest: +SKIP
+    >>> t, theta1, unit, _ = signals["/signals/theta1/mujoco"]      # doctest: +SKIP
+    >>> float(theta1[-1, 0]), unit                                   # doctest: +SKIP
+    (1.5707..., 'rad')
+    """
+    import pyarrow as pa
+    from rerun.chunk import RrdReader
+
+    from .errors import SpecError
+
+    if not Path(path).is_file():
+        raise SpecError(f"recording {str(path)!r}: no such file")
+    try:
+        chunks = list(RrdReader(str(path)).stream().to_chunks())
+    except Exception as exc:                        # rerun's own error type differs by release
+        raise SpecError(f"recording {str(path)!r}: not a rerun recording ({exc})") from None
+    parts, names = {}, {}
+    for chunk in chunks:
+        batch = chunk.to_record_batch()
+        columns = batch.schema.names
+        if chunk.is_static:
+            if "SeriesLines:names" in columns:
+                names[chunk.entity_path] = tuple(batch.column("SeriesLines:names").to_pylist()[-1] or ())
+            continue
+        if "time" not in columns or "Scalars:scalars" not in columns:
+            continue
+        t = np.asarray(batch.column("time").cast(pa.int64()), float) * 1e-9        # ns durations
+        v = np.asarray(batch.column("Scalars:scalars").to_pylist(), float)
+        parts.setdefault(chunk.entity_path, []).append((t, v.reshape(len(t), -1)))
+    out = {}
+    for entity, pieces in parts.items():
+        t = np.concatenate([a for a, _ in pieces])
+        v = np.concatenate([b for _, b in pieces])
+        order = np.argsort(t, kind="stable")
+        series = names.get(entity, ())
+        out[entity] = Signal(t[order], v[order], _unit_of(entity, series), series)
+    return out
+
+
+def _unit_of(entity, series):
+    """A series' unit: the one its name states ("theta1_read (rad)"), else its panel's."""
+    for text in (*series, PANELS.get(entity.split("/")[2], "") if entity.startswith("/signals/") else ""):
+        if text.endswith(")") and "(" in text:
+            return text[text.rindex("(") + 1:-1]
+    return None
 
 
 def blueprint_names(path):

@@ -254,3 +254,100 @@ def test_no_library_message_names_a_command_line_flag():
                 for m in pattern.finditer(text):
                     found.append(f"{path.relative_to(ROOT)}:{node.lineno}: {m.group(1)} in {text[:60]!r}")
     assert not found, "\n".join(found)
+
+
+def _rrd_full(monkeypatch):
+    """A disk with room for the rows, the table and the report, not for a recording."""
+    import errno
+
+    import flexsim.atomic as atomic
+
+    real = atomic.os.replace
+
+    def replace(src, dst):
+        if str(dst).endswith(".rrd"):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(src, dst)
+    monkeypatch.setattr(atomic.os, "replace", replace)
+
+
+def test_a_full_disk_at_the_worst_case_recording_keeps_the_report(tmp_path, capsys, monkeypatch):
+    """Rows and table fit, the worst-case recording does not: the report is written and says which
+    recording is missing and why; before, the evaluation ended in a traceback without a report."""
+    (tmp_path / "s.toml").write_text('[suite]\nname = "one"\narm_spec = "models/two_link_motors.toml"\n'
+                                     'duration_s = 0.2\n[[family]]\nname = "m"\nkind = "move"\nmove_time_s = 0.1\n'
+                                     'moves_deg = [[[30, 60], [31, 61]]]\n')
+    _rrd_full(monkeypatch)
+    assert main(["evaluate", "--controllers", "controllers/pd.npz", "--suite", str(tmp_path / "s.toml"),
+                 "--workers", "1", "--out", str(tmp_path / "ev")]) == 0
+    err = capsys.readouterr().err
+    assert "the worst case of pd (m-000) was not recorded" in err and "No space left on device" in err
+    report = (tmp_path / "ev" / "report.md").read_text()
+    assert "| pd | m |" in report and "Worst case of pd (m-000) not recorded:" in report
+    assert not list((tmp_path / "ev").glob("*.rrd"))
+    assert not [p for p in tmp_path.rglob(".*") if p.is_file()]             # no temporary file left
+
+
+def test_a_full_disk_in_demo_is_one_line(tmp_path, capsys, monkeypatch):
+    _rrd_full(monkeypatch)
+    assert main(["demo", "--duration", "0.2", "--out", str(tmp_path / "d.rrd")]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert "could not be written: No space left on device" in lines[-1] and len(lines) == 1
+    assert not [p for p in tmp_path.rglob("*") if p.is_file()]
+
+
+def test_a_two_dof_controller_at_a_rate_its_loop_cannot_hold_still_gets_a_report(tmp_path, capsys):
+    """At 100 Hz the recommended loop is unstable: its rows say "not run" (why, in the row), no
+    worst case is re-run for a recording (there is nothing to shape for), and the report is written;
+    before, the worst-case step redesigned the shaper, failed, and the evaluation ended without one."""
+    (tmp_path / "s.toml").write_text('[suite]\nname = "slow"\narm_spec = "models/two_link_motors.toml"\n'
+                                     'rate_hz = 100.0\nduration_s = 0.5\n[[family]]\nname = "m"\nkind = "move"\n'
+                                     'move_time_s = 0.3\nmoves_deg = [[[30, 60], [33, 62]]]\n')
+    assert main(["evaluate", "--controllers", "controllers/recommended.npz", "--suite", str(tmp_path / "s.toml"),
+                 "--workers", "1", "--out", str(tmp_path / "ev")]) == 0
+    out = capsys.readouterr().out
+    report = (tmp_path / "ev" / "report.md").read_text()
+    assert "| recommended | m | 0/1 | 0 |" in report and "1 not run" in report
+    assert "no worst case recorded" in out and not list((tmp_path / "ev").glob("*.rrd"))
+
+
+@pytest.mark.parametrize("rate", [3.0, 7.0, 66.0])
+def test_a_suite_sampled_too_slowly_to_see_the_first_mode_is_refused(tmp_path, capsys, rate):
+    """At 3 Hz over 0.5 s two samples read a tip peak of 0 and a stable arm; at 7 Hz a two-DOF
+    controller's loop cannot be shaped. A rate not above twice the first flexible mode (33.1 Hz on
+    the motor preset, `flexsim modes`) is refused before any work, naming the case and the rate."""
+    (tmp_path / "s.toml").write_text(f'[suite]\nname = "slow"\narm_spec = "models/two_link_motors.toml"\n'
+                                     f'rate_hz = {rate}\nduration_s = 0.5\n[[family]]\nname = "m"\nkind = "move"\n'
+                                     f'move_time_s = 0.3\nmoves_deg = [[[30, 60], [33, 62]]]\n')
+    assert main(["evaluate", "--controllers", "controllers/recommended.npz", "--suite", str(tmp_path / "s.toml"),
+                 "--out", str(tmp_path / "ev")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"samples at {rate:g} Hz" in err and "33.1 Hz" in err and "> 66.29" in err
+    assert not (tmp_path / "ev").exists()
+
+
+@pytest.mark.parametrize("argv", [
+    ["synth", "--method", "pd", "--out", "{f}.npz"],
+    ["shape", "--controller", "controllers/robust.npz", "--shaper", "zv", "--out", "{f}.npz"],
+    ["run", "--controller", "controllers/pd.npz", "--duration", "0.05", "--out", "{f}.rrd"],
+    ["demo", "--duration", "0.05", "--out", "{f}.rrd"],
+    ["model", "build", "--segments", "4", "--out", "{f}.xml"],
+    ["modes", "--plot", "{f}.png"],
+    ["robust", "--controller", "controllers/pd.npz", "--grid", "theta2=0 payload=0 e=1", "--no-margins",
+     "--plot", "{f}.png"],
+])
+def test_no_command_replaces_an_existing_file_without_overwrite(argv, tmp_path, capsys):
+    """One rule for every writer: an existing output is refused before any work, in one line naming
+    it and the flag, and left as it was; ``--overwrite`` replaces it. (``shape --out`` replaced a
+    file without a word.)"""
+    stem = str(tmp_path / "old")
+    args = [a.replace("{f}", stem) for a in argv]
+    target = Path(next(a for a in args if a.startswith(stem)))
+    target.write_bytes(b"the user's own file")
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{str(target)!r} exists" in err and "--overwrite" in err
+    assert target.read_bytes() == b"the user's own file"
+    if argv[0] in ("model", "modes"):                      # the cheap ones: --overwrite replaces it
+        assert main(args + ["--overwrite"]) == 0
+        assert target.read_bytes() != b"the user's own file"

@@ -93,6 +93,35 @@ def test_recording_holds_every_signal(spec, arm, controllers, tmp_path):
     assert rec["__blueprints__"] == 1
 
 
+def test_read_signals_gives_back_the_runs_arrays_in_their_units(spec, arm, controllers, tmp_path):
+    """What a user reads back from a .rrd (:func:`flexsim.record.read_signals`) is the run in
+    memory: times, angles in rad, v_tip in mm, both torques, the linear twin; a missing file and
+    a file that is not a recording are refused by name."""
+    from flexsim.errors import SpecError
+    from flexsim.record import read_signals
+
+    th0 = spec.initial_angles_rad
+    r = run_closed_loop(spec, arm, controllers["mixed_n5"], Reference(th0, (th0[0] + 0.2, th0[1] - 0.1), "quintic", 0.3),
+                        RunOptions(duration_s=0.4))
+    s = read_signals(record_run(r, tmp_path / "run.rrd"))
+    t, theta2, unit, names = s["/signals/theta2/mujoco"]
+    np.testing.assert_allclose(t, r.time_s, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(theta2[:, 0], r.theta[:, 1])
+    assert unit == "rad" and names == ("MuJoCo",)
+    assert s["/signals/v_tip/mujoco"].unit == "mm"
+    np.testing.assert_allclose(s["/signals/v_tip/mujoco"].values[:, 0], 1e3 * r.v_tip, rtol=1e-15)
+    torque = s["/signals/torque/mujoco"]
+    assert torque.unit == "N·m" and torque.names == ("tau1", "tau2")
+    np.testing.assert_array_equal(torque.values, r.torque)
+    np.testing.assert_array_equal(s["/signals/theta1/linear"].values[:, 0], r.linear["theta"][:, 0])
+    np.testing.assert_array_equal(s["/signals/theta1/reference"].values[:, 0], r.reference[:, 0])
+    with pytest.raises(SpecError, match="no such file"):
+        read_signals(tmp_path / "none.rrd")
+    (tmp_path / "x.rrd").write_text("not a recording")
+    with pytest.raises(SpecError, match="not a rerun recording"):
+        read_signals(tmp_path / "x.rrd")
+
+
 def test_destabilizing_controller_is_stopped_with_partial_recording(spec, arm, tmp_path, capsys):
     # Positive feedback on the joint errors: τ = −50·e.
     bad = control.ss([], [], [], -50 * np.eye(2), inputs=["e1", "e2"], outputs=["tau1", "tau2"])

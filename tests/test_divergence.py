@@ -89,7 +89,7 @@ def test_run_at_2_hz_exits_2_saying_diverged(tmp_path, capsys):
 
 def test_diverged_rows_have_no_metrics_and_their_own_column(tmp_path):
     suite = suite_from_dict({"suite": {"name": "slow", "arm_spec": "models/two_link_motors.toml", "duration_s": 3.0},
-                             "family": [{"name": "slow", "kind": "move", "move_time_s": 1.0, "rate_hz": 2.0,
+                             "family": [{"name": "slow", "kind": "move", "move_time_s": 1.0, "rate_hz": 100.0,
                                          "moves_deg": [[[30, 60], [60, 90]]]},
                                         {"name": "fine", "kind": "move", "move_time_s": 0.2, "duration_s": 0.4,
                                          "moves_deg": [[[30, 60], [32, 62]]]}]}, source=str(tmp_path / "s.toml"))

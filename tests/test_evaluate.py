@@ -216,7 +216,7 @@ def test_dask_local_cluster_gives_the_same_rows_even_when_a_worker_dies(suite_fi
         killed = []
 
         def progress(done, total, rate, eta):
-            if done < total and not killed:                  # mid-evaluation: lose a worker, hard
+            if rate > 0 and done < total and not killed:   # mid-evaluation: lose a worker, hard
                 addr, pid = next(iter(pids.items()))
                 os.kill(pid, signal.SIGKILL)
                 killed.append(addr)

@@ -141,7 +141,7 @@ def test_shape_writes_a_two_dof_file_that_run_applies_and_flags_override(tmp_pat
     assert main(args) == 0
     own = json.loads(capsys.readouterr().out)["reference"]
     assert own["shaper"]["kind"] == "zv" and own["feedforward"]["kind"] == "rigid" and own["added_s"] > 0.1
-    assert main(args + ["--shaper", "none", "--feedforward", "none"]) == 0
+    assert main(args + ["--shaper", "none", "--feedforward", "none", "--overwrite"]) == 0
     plain = json.loads(capsys.readouterr().out)["reference"]
     assert plain["shaper"] is None and plain["feedforward"] is None and plain["added_s"] == 0.0
 

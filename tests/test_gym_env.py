@@ -26,7 +26,9 @@ TWO_DOF = str(ROOT / "controllers" / "recommended.npz")
 
 @pytest.fixture(scope="module")
 def env():
-    e = gym.make("flexsim/FlexibleArm-v0")
+    # a budget that never binds: the engine runs a case without a torque limit unclipped (the steps
+    # take 1.6 N·m), so the policy's episode is the engine's run to the bit only without the clip
+    e = gym.make("flexsim/FlexibleArm-v0", torque_budget_nm=5.0)
     yield e
     e.close()
 
@@ -55,6 +57,31 @@ def test_gymnasium_checker_passes():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")                   # its advice on unbounded / unnormalized Boxes
         check_env(e, skip_render_check=True)
+
+
+def test_the_action_space_is_the_motor_budget_and_random_actions_keep_the_arm(tmp_path):
+    """The action space is the motors' budget: the standard suite's 0.2 N·m (its [suite]), the rig's
+    current limit × torque constant × gear (1.5 A · 7.1e-3 N·m/A · 50), and a suite stating neither
+    is refused by name. Random actions within it run a whole episode without the arm running away
+    (at the old ±5 N·m, ``action_space.sample()`` diverged within 30–400 samples)."""
+    e = gym.make("flexsim/FlexibleArm-v0", families=["moves"]).unwrapped
+    assert e.action_space.high.tolist() == [0.2, 0.2] and e.action_space.low.tolist() == [-0.2, -0.2]
+    rig = gym.make("flexsim/FlexibleArm-v0", suite=str(ROOT / "models" / "scenarios" / "rig.toml")).unwrapped
+    np.testing.assert_allclose(rig.action_space.high, [1.5 * 7.1e-3 * 50] * 2, rtol=1e-12)
+    e.reset(seed=1)
+    e.action_space.seed(1)
+    n, term, trunc = 0, False, False
+    while not (term or trunc):
+        _, _, term, trunc, info = e.step(e.action_space.sample())
+        n += 1
+    assert trunc and not term and n == e.episode.nsamples
+    assert np.abs(info["torque_nm"]).max() <= 0.2
+    text = (ROOT / "models" / "scenarios" / "standard.toml").read_text().replace("torque_budget_nm = 0.2\n", "")
+    (tmp_path / "s.toml").write_text(text.replace('arm_spec = "models/', f'arm_spec = "{ROOT}/models/'))
+    with pytest.raises(SpecError, match="torque_budget_nm"):
+        gym.make("flexsim/FlexibleArm-v0", suite=str(tmp_path / "s.toml"))
+    assert gym.make("flexsim/FlexibleArm-v0", suite=str(tmp_path / "s.toml"),
+                    torque_budget_nm=0.3).unwrapped.action_space.high.tolist() == [0.3, 0.3]
 
 
 def test_a_seeded_reset_gives_the_same_episode_bit_for_bit(env):

@@ -28,12 +28,17 @@ def _start(out):
 def _wait_for_rows(out, proc, n=1, timeout=120):
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
-        rows = list((out / "rows").glob("*/*.json"))
+        rows = _rows(out)
         if len(rows) >= n:
             return rows
         assert proc.poll() is None, proc.stderr.read()
         time.sleep(0.1)
     raise AssertionError("no row within the timeout")
+
+
+def _rows(out):
+    """The finished rows (a row being written is a hidden temporary beside them)."""
+    return [p for p in (out / "rows").glob("*/*.json") if not p.name.startswith(".")]
 
 
 def _alive(marker):
@@ -62,7 +67,8 @@ def test_interrupt_stops_within_2_s_and_keeps_the_rows(tmp_path, sig):
     err = proc.stderr.read()
     assert proc.returncode == 130, err
     assert elapsed < 2.0, f"stopped after {elapsed:.1f} s"
-    kept = list((out / "rows").glob("*/*.json"))
+    kept = _rows(out)
+    assert not [p for p in (out / "rows").glob("*/.*")], "a temporary file was left behind"
     assert kept and f"{len(kept)} of 180 rows finished and kept" in err.splitlines()[-1]
     time.sleep(0.5)
     assert not _alive(str(out)), "a worker outlived the interrupted evaluation"

@@ -71,6 +71,25 @@ def test_example_own_controller_runs(tmp_path):
     assert "| K_PD | **all** |" in r.stdout and "| pd | **all** |" in r.stdout
 
 
+def test_the_readme_own_controller_runs_as_written_on_the_arm_evaluate_uses(tmp_path):
+    """``flexsim run --controller examples.own_controller:K_PD`` with its defaults (as the README
+    writes it) runs on the motor preset, the standard suite's arm, says so, and settles; before,
+    an object without a record fell back to the damped preset without motors and diverged at
+    0.024 s."""
+    from flexsim.evaluation import load_suite
+
+    r = subprocess.run([sys.executable, "-m", "flexsim.cli", "run", "--controller", "examples.own_controller:K_PD",
+                        "--out", str(tmp_path / "k.rrd"), "--json"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = json.loads(r.stdout)
+    motors = load_suite().arm_spec
+    assert Path(motors).name == "two_link_motors.toml"
+    assert "has no record: it runs on models/two_link_motors.toml" in r.stderr
+    assert out["stable"] is True and out["mujoco_bounded"] is True
+    assert max(abs(out["theta1"]["steady_state_error_rad"]), abs(out["theta2"]["steady_state_error_rad"])) < 1e-3
+
+
 _LAW_ONLY = NAMING + ("linear_final_error_rad",)           # a law has no linear twin
 
 
@@ -139,6 +158,8 @@ def test_example_scheduled_runs_and_its_recording_shows_the_schedule(tmp_path):
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "scheduling signal -60.0°" in r.stdout
+    steps = [line for line in r.stdout.splitlines() if line.startswith("[")]
+    assert [s[:5] for s in steps] == ["[1/3]", "[2/3]", "[3/3]"]          # progress before each long step
     entities = read_recording(out)
     assert entities["/controller/schedule/theta2"]["rows"] == 2000
     assert any(n.startswith("controller: schedule") for n in blueprint_names(out))

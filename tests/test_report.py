@@ -108,7 +108,9 @@ def test_the_worst_case_order():
     assert worst_case(ROWS, "nobody") is None
     assert worst_case(ROWS, "a")["case_id"] == "n-2"              # diverged first
     stable = [r for r in ROWS if r["case_id"] != "n-2" or r["controller"] != "a"]
-    assert worst_case(stable, "a")["case_id"] == "n-3"            # no limits known (refused): over limits
+    # n-3 was refused before its first step ("not run"): nothing ran, so it is never the worst case
+    # to record (its re-run would be refused again); the unsettled n-1 is
+    assert worst_case(stable, "a")["case_id"] == "n-1"
     over = _row("a", "m", 7, stable=True, settled=True, within_limits=False, settling_after_move_s=0.1,
                 final_error_rad=1e-6)
     rest = [r for r in stable if r["case_id"] != "n-3"]

@@ -146,7 +146,7 @@ def test_an_asymmetric_disturbance_moves_the_joint_it_pushes(tmp_path, capsys):
     for pulse in ("0.1,0.05,0,0.02", "0.1,0.05,0.02,0"):
         assert main(["run", "--controller", str(ROOT / "controllers" / "recommended.npz"), "--start", "30deg,60deg",
                      "--target", "30deg,60deg", "--duration", "0.6", "--disturbance", pulse, "--json",
-                     "--out", str(tmp_path / "d.rrd")]) == 0
+                     "--out", str(tmp_path / f"d{len(out)}.rrd")]) == 0
         out[pulse] = json.loads(capsys.readouterr().out)
     elbow, shoulder = out["0.1,0.05,0,0.02"], out["0.1,0.05,0.02,0"]
     assert elbow["theta2"]["peak_deviation_rad"] > 2 * elbow["theta1"]["peak_deviation_rad"]

@@ -187,6 +187,26 @@ def _path(text):
     return text
 
 
+def _add_overwrite(p):
+    """``--overwrite``: the one rule of every command that writes files."""
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace output files that exist (without it, an existing output is refused before any work)")
+
+
+def _claim_output(path, flag, args):
+    """An output file, checked before any work: one flexsim may write (:func:`~flexsim.atomic.check_destination`)
+    and, unless ``--overwrite`` was given, one that does not exist yet."""
+    from pathlib import Path
+
+    from ..atomic import check_destination
+
+    path = check_destination(Path(path))
+    if path.exists() and not getattr(args, "overwrite", False):
+        raise SpecError(f"{flag} {str(path)!r} exists: flexsim replaces a file only when asked; add --overwrite, or "
+                        f"give another path")
+    return path
+
+
 def _png(text):
     """A figure's path: figures are PNG, so the name says .png."""
     _path(text)

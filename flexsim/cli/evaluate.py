@@ -11,8 +11,11 @@ from ._common import _bounded, _cores, _path, _print_json
 # --- evaluate -------------------------------------------------------------------------------------
 
 def _print_progress(done, total, rate, eta):
-    print(f"\r  {done}/{total} cases, {rate * 3600:.0f} cases/h, ETA {eta:.0f} s", end="", file=sys.stderr,
-          flush=True)
+    if rate > 0:
+        text = f"{done}/{total} cases, {rate * 3600:.0f} cases/h, ETA {eta:.0f} s"
+    else:                                               # the start: nothing timed yet
+        text = f"{done}/{total} cases{' (kept from an earlier run)' if done else ''}, the first batch running"
+    print(f"\r  {text}\033[K", end="", file=sys.stderr, flush=True)
     if done == total:
         print(file=sys.stderr)
 
@@ -73,19 +76,30 @@ def _outputs(controllers, rows, suite, out, fast, args):
     from ..evaluation.report import plot_boxes, plot_workspace
     from ..evaluation.runner import record_worst_cases
 
-    files = []
-    if plot_boxes(rows, out / "boxplots.png") is not False:
-        files.append(out / "boxplots.png")
-    if plot_workspace(rows, suite, out / "workspace.png"):
-        files.append(out / "workspace.png")
-    if plot_workspace(rows, suite, out / "workspace_tip.png", metric="tip"):
-        files.append(out / "workspace_tip.png")
-    worst = record_worst_cases(controllers, rows, suite, out, fast=args.fast)
+    from ..errors import FlexsimError
+
+    files, failed = [], {}
+    figures = (("boxplots.png", lambda p: plot_boxes(rows, p) is not False),
+               ("workspace.png", lambda p: plot_workspace(rows, suite, p)),
+               ("workspace_tip.png", lambda p: plot_workspace(rows, suite, p, metric="tip")))
+    for name, draw in figures:
+        try:
+            if draw(out / name):
+                files.append(out / name)
+        except (FlexsimError, OSError) as exc:        # a full disk: the report still says what ran
+            print(f"flexsim evaluate: {name} not written: {exc}", file=sys.stderr)
+            failed[name] = ("figure", str(exc))
+    not_recorded = {}
+    print(f"  recording each controller's worst case ({len(controllers)} run(s)) …", file=sys.stderr, flush=True)
+    worst = record_worst_cases(controllers, rows, suite, out, fast=args.fast, failed=not_recorded)
+    for name, (case_id, why) in not_recorded.items():
+        print(f"flexsim evaluate: the worst case of {name} ({case_id}) was not recorded: {why}", file=sys.stderr)
     files += [Path(p) for _, p in worst.values()]
     from ..evaluation.sensor_torque import sensor_torques
 
     text = report_markdown(rows, suite, fast=fast, files=[f.relative_to(out) for f in files],
-                           sensor_torque=sensor_torques(controllers, suite))
+                           sensor_torque=sensor_torques(controllers, suite), not_recorded=not_recorded,
+                           not_written={k: why for k, (_, why) in failed.items()})
     write_text_atomic(out / "report.md", text)
     return text, files, worst
 
@@ -105,6 +119,9 @@ def _cmd_evaluate(args):
 
         _check_scheduler_address(args.scheduler)          # before the banner names it
     suite = load_suite(args.suite)
+    from ..evaluation.runner import check_sample_rates
+
+    check_sample_rates(suite)                             # before the banner: one line
     for w in suite.warnings:
         print(f"flexsim evaluate: warning: {w}", file=sys.stderr)
     if args.samples is not None:
@@ -127,8 +144,9 @@ def _cmd_evaluate(args):
                      "figures": [str(f) for f in files if f.suffix == ".png"]})
         return 0
     print(text)
-    print(f"report: {out / 'report.md'}; table: {out / 'results.parquet'}; worst cases: "
-          f"{', '.join(p for _, p in worst.values())} (open with: rerun FILE)")
+    recorded = (f"worst cases: {', '.join(p for _, p in worst.values())} (open with: rerun FILE)" if worst else
+                "no worst case recorded (no case ran, or see above)")
+    print(f"report: {out / 'report.md'}; table: {out / 'results.parquet'}; {recorded}")
     return 0
 
 

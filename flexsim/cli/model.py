@@ -6,7 +6,8 @@ import math
 import sys
 
 from ..errors import SpecError
-from ._common import _angles, _duration, _elements, _path, _png, _positive_int, _print_json, _segments
+from ._common import (_add_overwrite, _angles, _claim_output, _duration, _elements, _path, _png, _positive_int, _print_json,
+                      _segments)
 
 
 # --- modes --------------------------------------------------------------------------------------
@@ -15,6 +16,8 @@ def _cmd_modes(args):
     from ..fem import arm_fem
     from ..spec import load_arm_spec
 
+    if args.plot:
+        _claim_output(args.plot, "--plot", args)
     spec = load_arm_spec(args.config)
     model = arm_fem(spec, args.theta, args.elements)
     modes = model.modes
@@ -57,6 +60,7 @@ def _cmd_model_build(args):
     from ..mujoco_arm import MujocoArm
     from ..spec import load_arm_spec
 
+    _claim_output(args.out, "--out", args)
     spec = load_arm_spec(args.config)
     xml = build_mjcf(spec, args.segments, timestep_s=args.timestep, integrator=args.integrator)
     arm = MujocoArm.from_xml(xml)   # refuse to write what MuJoCo would not load
@@ -80,6 +84,7 @@ def _register_model(add):
                    help="MuJoCo integrator (default implicitfast: implicit in the hinge damping; discrete: stable at "
                         "large steps but numerically damped, not for free vibration)")
     b.add_argument("--out", type=_path, default="models/two_link.xml", metavar="FILE.xml", help="default models/two_link.xml")
+    _add_overwrite(b)
     b.set_defaults(func=_cmd_model_build)
 
 
@@ -180,6 +185,7 @@ def _register_modes(add):
                    help="configuration θ1,θ2 in rad, or with 'deg' suffix (default: spec's initial angles)")
     p.add_argument("--count", type=_positive_int, default=8, metavar="K", help="modes to list (default 8)")
     p.add_argument("--plot", type=_png, metavar="FILE.png", help="draw the first four mode shapes on the arm")
+    _add_overwrite(p)
     p.add_argument("--json", action="store_true", help="print the numbers as JSON on stdout")
     p.set_defaults(func=_cmd_modes)
 

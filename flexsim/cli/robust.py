@@ -7,7 +7,7 @@ import sys
 import time
 
 from ..errors import SpecError
-from ._common import _fmt, _grid, _png, _print_json, _rate
+from ._common import _add_overwrite, _claim_output, _fmt, _grid, _png, _print_json, _rate
 
 
 # --- robust ---------------------------------------------------------------------------------------
@@ -56,6 +56,11 @@ def _cmd_robust(args):
     K, record = load_controller(args.controller)
     spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
     grid = args.grid or GridSpec()
+    if args.plot:
+        from pathlib import Path
+
+        _claim_output(args.plot, "--plot", args)
+        _claim_output(Path(args.plot).with_name(Path(args.plot).stem + "_sigma.png"), "--plot's S/T/KS figure", args)
     if grid.size > 5000:
         raise SpecError(f"--grid has {grid.size} points: at most 5000 (about a second per 50 points)")
     t0 = time.perf_counter()
@@ -124,6 +129,7 @@ def register(add):
                    help="skip the disk and delay margins of the sampled loop (about 0.1 s per point)")
     p.add_argument("--plot", type=_png, metavar="FILE.png", help="heat map over θ2 × payload, and FILE_sigma.png: singular "
                                                      "values of S, T and KS at the spec's configuration")
+    _add_overwrite(p)
     p.add_argument("--noise", type=float, default=1e-4, metavar="RAD",
                    help="encoder noise per sample of the run (rad, default 1e-4, the suite's noise family), on top "
                         "of the spec's [sensors]: for the RMS torque sensor noise and quantization cause")

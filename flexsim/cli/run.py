@@ -7,7 +7,7 @@ import math
 import sys
 
 from ..errors import SpecError
-from ._common import _angles, _bounded, _disturbance, _duration, _move_time, _noise, _path, _positive_int, _print_json, _rate, _report_error, _seed, _segments, _torque
+from ._common import _add_overwrite, _claim_output, _angles, _bounded, _disturbance, _duration, _move_time, _noise, _path, _positive_int, _print_json, _rate, _report_error, _seed, _segments, _torque
 
 
 # --- run, paper, demo -------------------------------------------------------------------------------
@@ -187,14 +187,13 @@ def _run_command(args, recorder):
     K, record = read_controller(args.controller)
     check_rate(record, args.rate)
     spec = load_arm_spec(args.config or run_arm_spec_path(record))
+    _say_arm_of_object("run", args, record, spec)
     arm = MujocoArm.from_spec(spec, args.segments)
     reference = _reference_from_args(spec, args)
     linear = hasattr(K, "A")                # a state space; a general control law has no linear form
     reference, feedforward, planned = _planned_reference(args, spec, K, record, reference, linear)
     out = args.out or f"runs/{controller_id(args.controller)}.rrd"
-    from ..atomic import check_destination
-
-    check_destination(out)
+    _claim_output(out, "--out" if args.out else "the recording", args)
     warning = _unfinished_warning(reference, args.duration)
     if warning:
         print(f"flexsim run: {warning}", file=sys.stderr)
@@ -221,6 +220,19 @@ def _run_command(args, recorder):
     head = (f"{record.get('name', args.controller)} on MuJoCo ({arm.segments} segments, {args.rate:g} Hz control, "
             f"{result.info.get('substeps', '?')} physics steps per sample)")
     return _report_run("run", head, result, reference, out, error, planned)
+
+
+def _say_arm_of_object(command, args, record, spec):
+    """A controller object has no record to say its arm: say which one it runs on, and how to
+    choose another (``evaluate`` runs it on its suite's arm, the same preset for the standard one)."""
+    from ..controller_record import OBJECT_METHODS
+
+    if args.config is None and record.get("method") in OBJECT_METHODS:
+        import os
+
+        where = os.path.relpath(spec.source) if spec.source else spec.name
+        print(f"flexsim {command}: {args.controller} has no record: it runs on {where} (the arm of the standard "
+              f"suite, as in evaluate); --config FILE runs it on another", file=sys.stderr)
 
 
 def _report_run(command, head, result, reference, out, error, planned=None):
@@ -255,9 +267,9 @@ def _add_run_options(p, duration=3.0):
                    help="1: a one-sample computation delay (the torque computed at a sample is applied from the next; "
                         "also in the linear twin)")
     p.add_argument("--config", metavar="F",
-                   help="arm spec TOML (default: the arm a pd/tuned controller was designed for, as its record says, "
-                        "else models/two_link_damped.toml: Table I with beta = 2e-5 s; the undamped paper preset "
-                        "leaves its kHz modes marginally unstable under the LMI controllers)")
+                   help="arm spec TOML (default: the arm the controller's record says it runs on; a controller "
+                        "object without a record: models/two_link_motors.toml, as evaluate's standard suite; an older "
+                        "file without one: models/two_link_damped.toml, Table I with beta = 2e-5 s)")
     p.add_argument("--segments", type=_segments, metavar="N", help="MuJoCo segments per link, 2-60 (default: spec; a stiff arm takes fewer with the automatic timestep, and the error says how many)")
 
 
@@ -306,6 +318,7 @@ def _register_run(add):
                         "controller file's own rule, else none)")
     _add_run_options(p)
     p.add_argument("--out", type=_path, metavar="FILE.rrd", help="recording (default runs/CONTROLLER.rrd)")
+    _add_overwrite(p)
     p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
     p.set_defaults(func=_cmd_run)
 
@@ -345,11 +358,10 @@ def _cmd_demo(args):
     path = Path(args.controller)
     K, record = read_controller(path)
     spec = load_arm_spec(args.config or run_arm_spec_path(record))
+    _say_arm_of_object("demo", args, record, spec)
     arm = MujocoArm.from_spec(spec, args.segments)
     reference = _reference_from_args(spec, args)
-    from ..atomic import check_destination
-
-    check_destination(args.out)
+    _claim_output(args.out, "--out", args)
     from ..two_dof import TwoDof
 
     plan = TwoDof.from_record(record) if hasattr(K, "A") else TwoDof()
@@ -369,6 +381,7 @@ def _register_demo(add):
     p.add_argument("--move-time", type=_move_time, default=1.0, metavar="T")
     _add_run_options(p, duration=3.0)
     p.add_argument("--out", type=_path, default="runs/demo.rrd", metavar="FILE.rrd")
+    _add_overwrite(p)
     p.set_defaults(func=_cmd_demo)
 
 

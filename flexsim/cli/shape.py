@@ -4,7 +4,7 @@ carries its reference shaping and feedforward rule (:mod:`flexsim.two_dof`)."""
 from __future__ import annotations
 
 from ..errors import SpecError
-from ._common import _path, _positive_int
+from ._common import _add_overwrite, _claim_output, _path, _positive_int
 
 
 def register(add):
@@ -24,13 +24,13 @@ def register(add):
                    help="rigid: the rigid arm's inverse dynamics (and its joints' own friction) along the shaped "
                         "reference, added to the feedback's torque (default)")
     p.add_argument("--out", type=_path, required=True, metavar="FILE.npz")
+    _add_overwrite(p)
     p.set_defaults(func=_cmd_shape)
 
 
 def _cmd_shape(args):
     from pathlib import Path
 
-    from ..atomic import check_destination
     from ..controller_files import is_reference, load_controller, save_controller
     from ..two_dof import TwoDof
 
@@ -47,8 +47,8 @@ def _cmd_shape(args):
     if out.resolve() in (source.resolve(), source.with_suffix(".npz").resolve()):
         raise SpecError(f"--out {str(out)!r} is the --controller file itself: it would be replaced by its shaped "
                         f"copy; write the copy to another file")
-    check_destination(out)
-    check_destination(out.with_suffix(".json"))
+    _claim_output(out, "--out", args)
+    _claim_output(out.with_suffix(".json"), "--out's record", args)
     K, record = load_controller(args.controller)
 
     from types import SimpleNamespace

@@ -6,7 +6,7 @@ import json
 import sys
 
 from ..errors import SpecError
-from ._common import _bounded, _fmt, _pair, _path, _print_json, _rate, _verification_lines
+from ._common import _add_overwrite, _bounded, _fmt, _pair, _path, _print_json, _rate, _verification_lines
 
 
 # --- synth, sweep ---------------------------------------------------------------------------------
@@ -23,13 +23,13 @@ def _synth_out(args, name):
     committed controllers/ are replaced only when asked for by name."""
     from pathlib import Path
 
-    from ..atomic import check_destination
+    from ._common import _claim_output
 
     out = Path(args.out or f"runs/controllers/{name}.npz")
     if out.suffix != ".npz":
         raise SpecError(f"--out {str(out)!r}: controller files end in .npz")
-    check_destination(out)
-    check_destination(out.with_suffix(".json"))
+    _claim_output(out, "--out", args)
+    _claim_output(out.with_suffix(".json"), "--out's record", args)
     return str(out)
 
 
@@ -316,6 +316,7 @@ def register(add):
                                                  "models/two_link_motors.toml for the others)")
     p.add_argument("--design", metavar="F", help="design spec TOML (default models/design.toml)")
     p.add_argument("--out", type=_path, metavar="FILE.npz", help="default runs/controllers/METHOD.npz (mixed: mixed_nN.npz); "
-                                                   "--out controllers/NAME.npz replaces a committed one")
+                                                   "--out controllers/NAME.npz --overwrite replaces a committed one")
+    _add_overwrite(p)
     p.add_argument("--json", action="store_true", help="print a summary as JSON on stdout")
     p.set_defaults(func=_cmd_synth)

@@ -15,7 +15,28 @@ from ..lockstep import sample_step
 from ..mujoco_arm import diverged
 from .episode import Episode, OBSERVATION, REWARD_WEIGHTS, reset_option, reward_terms
 
-__all__ = ["FlexibleArmEnv"]
+__all__ = ["FlexibleArmEnv", "motor_budget_nm"]
+
+
+def motor_budget_nm(suite) -> float:
+    """The torque per joint (N·m) a policy may command on ``suite``'s arm: its motors' limit where
+    its spec states one (the lower joint's), else the suite's ``torque_budget_nm``.
+
+    Raises
+    ------
+    SpecError
+        Neither states one: give ``torque_budget_nm``.
+    """
+    from ..spec import load_arm_spec
+
+    limits = load_arm_spec(suite.arm_spec).actuators.torque_limit_nm
+    if limits is not None:
+        return float(min(limits))
+    if suite.torque_budget_nm is not None:
+        return float(suite.torque_budget_nm)
+    raise SpecError(f"suite {suite.name!r}: neither its arm ({suite.arm_spec.name}: no [actuators] current limit) "
+                    f"nor its [suite] states a torque_budget_nm; give torque_budget_nm= (N·m per joint) to the "
+                    f"environment, or add it to the suite's [suite] table")
 
 
 class FlexibleArmEnv(gym.Env):
@@ -32,7 +53,8 @@ class FlexibleArmEnv(gym.Env):
 
     ## Action Space
 
-    ``Box(-torque_budget_nm, torque_budget_nm, (2,), float64)``: the shoulder and elbow torques
+    ``Box(-torque_budget_nm, torque_budget_nm, (2,), float64)`` (the motor budget, 0.2 N·m on the
+    standard suite; see ``torque_budget_nm``): the shoulder and elbow torques
     (N·m) held over the sample (zero-order hold); clipped at the case's own torque limit where it
     has one, and applied one sample late in the cases with a computation delay.
 
@@ -77,8 +99,11 @@ class FlexibleArmEnv(gym.Env):
         ``"standard"`` (flexsim's 60-case suite) or a suite TOML file.
     families : sequence of str, optional
         Only the cases of these families.
-    torque_budget_nm : float
-        The motor budget: the action space's bound.
+    torque_budget_nm : float, optional
+        The motor budget per joint (N·m): the action space's bound. By default the arm's own
+        (its ``[actuators]``' current limit × torque constant × gear ratio, the lower joint's),
+        else the suite's ``torque_budget_nm`` (the standard suite: 0.2 N·m, its limits family's
+        budget; useful torques of a move are 0.02–0.2 N·m).
     reward_weights : dict, optional
         ``tracking``, ``vibration``, ``effort`` (any subset).
     divergence_penalty : float
@@ -101,7 +126,7 @@ class FlexibleArmEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
 
-    def __init__(self, suite="standard", families=None, torque_budget_nm=5.0, reward_weights=None,
+    def __init__(self, suite="standard", families=None, torque_budget_nm=None, reward_weights=None,
                  divergence_penalty=-100.0, fast=False, render_mode=None):
         from ..evaluation.suite import load_suite
 
@@ -113,8 +138,11 @@ class FlexibleArmEnv(gym.Env):
             known = sorted({c.family for c in self.suite.cases})
             raise SpecError(f"families {list(families)!r}: no case of suite {self.suite.name!r} is in them; its "
                             f"families are {', '.join(known)}")
-        if not torque_budget_nm > 0:
-            raise SpecError(f"torque_budget_nm {torque_budget_nm!r}: must be > 0 N·m")
+        if torque_budget_nm is None:
+            torque_budget_nm = motor_budget_nm(self.suite)
+        if isinstance(torque_budget_nm, bool) or not isinstance(torque_budget_nm, (int, float)) \
+                or not (math.isfinite(torque_budget_nm) and torque_budget_nm > 0):
+            raise SpecError(f"torque_budget_nm {torque_budget_nm!r}: a finite torque > 0 N·m per joint")
         if render_mode not in (None, "rgb_array"):
             raise SpecError(f"render_mode {render_mode!r}: None or 'rgb_array'")
         bad = set(reward_weights or {}) - set(REWARD_WEIGHTS)

@@ -71,7 +71,7 @@ class FlexibleArmVectorEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(self, num_envs=16, suite="standard", families=None, torque_budget_nm=5.0, reward_weights=None,
+    def __init__(self, num_envs=16, suite="standard", families=None, torque_budget_nm=None, reward_weights=None,
                  divergence_penalty=-100.0, fast=False, nthread=1, render_mode=None):
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise SpecError(f"num_envs {num_envs!r}: a whole number >= 1")

@@ -56,12 +56,15 @@ def summary_rows(rows):
     return out
 
 
-def report_markdown(rows, suite: Suite, fast=None, files=(), sensor_torque=()) -> str:
+def report_markdown(rows, suite: Suite, fast=None, files=(), sensor_torque=(), not_recorded=None,
+                    not_written=None) -> str:
     """Per controller and scenario family: success rate, settling (median, worst), final error,
     residual tip vibration, tip deflection during the move, the time reference shaping added, peak
     torque, control energy; ``fast``: the list of
     :func:`~flexsim.evaluation.runner.fast_path_error` results, if measured; ``sensor_torque``: the
-    :func:`~flexsim.evaluation.sensor_torque.sensor_torques` of the controllers."""
+    :func:`~flexsim.evaluation.sensor_torque.sensor_torques` of the controllers; ``not_recorded``:
+    {controller: (case id, why)} for worst cases whose recording could not be made;
+    ``not_written``: {figure file: why} for figures that could not be written."""
     lines = [f"# Evaluation of suite {suite.name!r} ({len(suite.cases)} cases per controller)", ""]
     for e in fast or ():
         lines += [f"Fast path for {e['controller']} (MuJoCo `discrete`, {e['timestep_s']:g} s steps) against the "
@@ -96,6 +99,10 @@ def report_markdown(rows, suite: Suite, fast=None, files=(), sensor_torque=()) -
             lines.append(f"| {s['controller']} | {fmt(rms[0], '.3g')} | {fmt(rms[1], '.3g')} |")
     if files:
         lines += ["", "Files: " + ", ".join(f"[{Path(f).name}]({Path(f).as_posix()})" for f in files)]
+    for name, (case_id, why) in sorted((not_recorded or {}).items()):
+        lines += ["", f"Worst case of {name} ({case_id}) not recorded: {why}"]
+    for name, why in sorted((not_written or {}).items()):
+        lines += ["", f"{name} not written: {why}"]
     return "\n".join(lines) + "\n"
 
 
@@ -219,9 +226,10 @@ def _size_label(c):
 
 
 def worst_case(rows, controller):
-    """The controller's worst row: unstable, then over limits, then unsettled (largest final error
-    first), then the longest settling time."""
-    sel = [r for r in rows if r["controller"] == controller]
+    """The controller's worst row that ran: unstable, then over limits, then unsettled (largest
+    final error first), then the longest settling time. A case "not run" (refused before its first
+    step) has nothing to record and is never the worst."""
+    sel = [r for r in rows if r["controller"] == controller and not _not_run(r)]
     if not sel:
         return None
 

@@ -213,8 +213,28 @@ def evaluate(controllers, suite: Suite, out, workers=1, progress=None, scheduler
     """
     out = Path(out)
     _check_controllers([str(c) for c in controllers])
+    check_sample_rates(suite)
     with output_lock(out):
         return _evaluate(controllers, suite, out, workers, progress, scheduler, fast, batch)
+
+
+def check_sample_rates(suite: Suite):
+    """Refuse a suite whose sample rate cannot see the vibration it measures: every case's rate
+    must be above twice the arm's first flexible mode (Nyquist; the FEM at the spec's own
+    configuration). Below it the tip's peak and residual, read at the samples, alias to nonsense
+    (at 3 Hz two samples of a 0.5 s run read a tip peak of 0 and a "stable" arm)."""
+    from ..fem import arm_fem
+    from ..spec import load_arm_spec
+
+    slow = min(suite.cases, key=lambda c: c.rate_hz, default=None)
+    if slow is None:
+        return
+    f1 = float(arm_fem(load_arm_spec(suite.arm_spec)).modes.frequencies_hz[0])
+    if slow.rate_hz <= 2.0 * f1:
+        raise SpecError(f"suite {suite.name!r}: case {slow.case_id} samples at {slow.rate_hz:g} Hz, not above twice "
+                        f"the arm's first flexible mode ({f1:.3g} Hz, {suite.arm_spec.name} at its own "
+                        f"configuration): its samples cannot see the vibration the rows measure; give rate_hz "
+                        f"> {2 * f1:.4g}")
 
 
 def _evaluate(controllers, suite, out, workers, progress, scheduler, fast, batch):
@@ -230,13 +250,15 @@ def _evaluate(controllers, suite, out, workers, progress, scheduler, fast, batch
     total = done + len(todo)
     t0 = time.perf_counter()
     count = [done]
+    if progress and todo:
+        progress(done, total, 0.0, math.inf)            # at once: the first batch takes seconds
 
     def finished(items, rows):
         for (c, case), row in zip(items, rows):
             row["case_key"] = keys[(c, case.case_id)]
             write_text_atomic(_row_path(out, controller_id(c), case.case_id, row["case_key"]),
                               dumps(row, sort_keys=True) + "\n")
-            count[0] += 1                        # per row: an interrupt between two still counts right
+            count[0] += 1                        # per row, for the progress line
         if progress:
             rate = (count[0] - done) / max(time.perf_counter() - t0, 1e-9)
             eta = (total - count[0]) / rate if rate > 0 else math.inf
@@ -245,7 +267,11 @@ def _evaluate(controllers, suite, out, workers, progress, scheduler, fast, batch
     try:
         _run_all(todo, suite, finished, workers, scheduler, fast, batch)
     except KeyboardInterrupt:
-        raise EvaluationInterrupted(count[0], total, out) from None
+        # Counted from what is stored: an interrupt between a row's rename and its count would
+        # otherwise say one row fewer than the folder keeps.
+        kept = sum(_stored_row(out, c, case, keys[(str(c), case.case_id)]) is not None
+                   for c in controllers for case in suite.cases)
+        raise EvaluationInterrupted(kept, total, out) from None
     rows, missing = [], []
     for c in controllers:
         for case in suite.cases:
@@ -368,12 +394,17 @@ def _check_controllers(paths):
                         f"object's name), which keys their rows; rename a copy")
 
 
-def record_worst_cases(controllers, rows, suite: Suite, out_dir, fast=False):
+def record_worst_cases(controllers, rows, suite: Suite, out_dir, fast=False, failed=None):
     """Re-run each controller's worst case (:func:`~flexsim.evaluation.report.worst_case`) alone
     with shapes and write ``worst-<stem>.rrd``; returns {controller stem: (case id, path)}. The
-    runner owns every physics run; the report only reads rows."""
+    runner owns every physics run; the report only reads rows.
+
+    A recording that cannot be made (its case refused again, a full disk) is not a lost
+    evaluation: ``failed`` (a dict, if given) gets {controller stem: (case id, why)}, and the
+    others are still recorded."""
     import dataclasses
 
+    from ..errors import FlexsimError
     from ..mujoco_loop import run_closed_loops
     from ..record import record_run
     from .report import worst_case
@@ -385,10 +416,15 @@ def record_worst_cases(controllers, rows, suite: Suite, out_dir, fast=False):
         w = worst_case(rows, name)
         if w is None or w["case_id"] not in cases:
             continue
-        run = case_run(c, cases[w["case_id"]], suite.arm_spec, fast)
-        run = dataclasses.replace(run, options=dataclasses.replace(run.options, shape_every=5))
-        result = run_closed_loops([run])[0]
         path = Path(out_dir) / f"worst-{name}.rrd"
-        record_run(result, path, title=f"flexsim evaluate worst {name} {w['case_id']}")
+        try:
+            run = case_run(c, cases[w["case_id"]], suite.arm_spec, fast)
+            run = dataclasses.replace(run, options=dataclasses.replace(run.options, shape_every=5))
+            result = run_closed_loops([run])[0]
+            record_run(result, path, title=f"flexsim evaluate worst {name} {w['case_id']}")
+        except (FlexsimError, OSError) as exc:
+            if failed is not None:
+                failed[name] = (w["case_id"], str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+            continue
         written[name] = (w["case_id"], str(path))
     return written

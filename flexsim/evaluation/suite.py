@@ -12,6 +12,7 @@ is the same whatever else the suite holds after it and whoever runs it.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -26,7 +27,7 @@ __all__ = ["Case", "Suite", "load_suite", "suite_from_dict", "STANDARD_SUITE_PAT
 
 STANDARD_SUITE_PATH = PROJECT_ROOT / "models" / "scenarios" / "standard.toml"
 
-_SUITE_KEYS = {"name", "seed", "arm_spec", "rate_hz", "duration_s"}
+_SUITE_KEYS = {"name", "seed", "arm_spec", "rate_hz", "duration_s", "torque_budget_nm"}
 #: The keys every family may set, whatever its kind (each kind adds its own: :data:`FAMILY_KINDS`).
 _COMMON_KEYS = frozenset({"name", "kind", "profile", "move_time_s", "duration_s", "draws", "payload_kg", "e_factor",
                           "stiffness_damping_s", "hub_inertia_kg_m2", "armature_factor", "noise_std_rad",
@@ -75,10 +76,11 @@ class Suite:
     source: str | None = None
     kinds: dict = field(default_factory=dict)      # family name → kind
     warnings: tuple = ()                           # what the file asks that makes little sense
+    torque_budget_nm: float | None = None          # the motors' budget a policy gets (Gymnasium), N·m per joint
 
     def head(self, n):
         """The suite's first ``n`` cases (``--samples``)."""
-        return Suite(self.name, self.arm_spec, self.cases[:n], self.source, self.kinds, self.warnings)
+        return dataclasses.replace(self, cases=self.cases[:n])
 
 
 def _where(src, fam, key):
@@ -176,10 +178,10 @@ def _disturbance_family(fam, where):
 
 
 def _suite_head(head, source, root):
-    """[suite]: (name, seed, rate, duration, arm spec path)."""
+    """[suite]: (name, seed, rate, duration, arm spec path, torque budget or None)."""
     if not isinstance(head, dict):
         raise SpecError(f"{source + ': ' if source else ''}suite = {head!r}: [suite] is a table (name, seed, "
-                        f"arm_spec, rate_hz, duration_s)")
+                        f"arm_spec, rate_hz, duration_s, torque_budget_nm)")
     for key in head:
         if key not in _SUITE_KEYS:
             raise SpecError(f"{_where(source, None, key)}: unknown key; allowed: {', '.join(sorted(_SUITE_KEYS))}")
@@ -197,7 +199,10 @@ def _suite_head(head, source, root):
     if not arm_path.is_file():
         raise SpecError(f"{_where(source, None, 'arm_spec')} = {arm!r}: no such file (looked for {str(arm_path)!r}"
                         f"{' and ' + repr(str(near)) if near is not None and near != arm_path else ''})")
-    return head.get("name", "suite"), seed, rate, duration, arm_path
+    budget = head.get("torque_budget_nm")
+    if budget is not None:
+        budget = _num(_where(source, None, "torque_budget_nm"), budget, 0, 1e3, low_open=True)
+    return head.get("name", "suite"), seed, rate, duration, arm_path, budget
 
 
 def _common(fam, where, rate, duration):
@@ -312,7 +317,7 @@ def suite_from_dict(data, source=None, root=PROJECT_ROOT) -> Suite:
         if key not in ("suite", "family"):
             raise SpecError(f"{source + ': ' if source else ''}unknown section [{key}]; allowed: [suite], [[family]]")
     where = source + ": " if source else ""
-    name, seed, rate, duration, arm_path = _suite_head(data.get("suite", {}), source, root)
+    name, seed, rate, duration, arm_path, budget = _suite_head(data.get("suite", {}), source, root)
     families = data.get("family", [])
     if not isinstance(families, list) or not families:
         raise SpecError(f"{where}no [[family]] tables: a suite needs at least one")
@@ -328,7 +333,7 @@ def suite_from_dict(data, source=None, root=PROJECT_ROOT) -> Suite:
     if len(set(ids)) != len(ids):
         raise SpecError(f"{where}two families share a name: case ids must be unique")
     return Suite(name=str(name), arm_spec=arm_path, cases=cases, source=source, kinds=kinds,
-                 warnings=tuple(warnings))
+                 warnings=tuple(warnings), torque_budget_nm=budget)
 
 
 def load_suite(path=None) -> Suite:
