@@ -46,7 +46,7 @@ from .synthesis.structured import DampingBand, StructuredOptions, hinfstruct
 
 __all__ = ["LoopCondition", "RobustWeights", "RobustTargets", "DEFAULT_CONDITIONS", "SPREAD_CORNERS",
            "SPREAD_CONDITIONS", "arm_generalized_plant", "design_robust", "check_targets", "synthesize_robust",
-           "hardest_conditions", "with_margin"]
+           "hardest_conditions", "with_margin", "least_missing_round"]
 
 
 @dataclass(frozen=True)
@@ -305,11 +305,7 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
         misses = check["misses"] + check.get("spread", {}).get("misses", [])
         if not misses or not _add_misses(ms, misses, add_per_round):
             break
-    # The round that misses least (grid first, then spread; the later of equals): a grown set can
-    # pull the search to a worse design than the round before (seen on the strain structure:
-    # round 2 met every grid target, round 3 missed 42 points).
-    best = min(range(len(history)), key=lambda i: (len(history[i]["grid_misses"]), len(history[i]["spread_misses"]),
-                                                   -i))
+    best = least_missing_round(history)
     x, result_dict, labels = kept[best]
     if best != len(history) - 1:
         _say(progress, f"  the design of round {best + 1} misses least: kept")
@@ -320,6 +316,27 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
             "spread_met": not history[best]["spread_misses"], "kept_round": best + 1,
             "final_check": history[best]}
     return structure, x, info
+
+
+def least_missing_round(history) -> int:
+    """The index of the round to keep: the fewest grid misses, then the fewest spread misses, the
+    later of equals. A grown model set can pull the search to a worse design than the round before
+    (seen on the strain structure: round 2 met every grid target, round 3 missed 42 points).
+
+    Parameters
+    ----------
+    history : list of dict
+        Per round, ``grid_misses`` and ``spread_misses`` (lists).
+
+    Examples
+    --------
+    >>> least_missing_round([{"grid_misses": [1], "spread_misses": []},
+    ...                      {"grid_misses": [], "spread_misses": [1, 2]},
+    ...                      {"grid_misses": [3, 4], "spread_misses": []}])
+    1
+    """
+    return min(range(len(history)), key=lambda i: (len(history[i]["grid_misses"]), len(history[i]["spread_misses"]),
+                                                   -i))
 
 
 def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEFAULT_CONDITIONS,

@@ -351,3 +351,17 @@ def test_no_command_replaces_an_existing_file_without_overwrite(argv, tmp_path, 
     if argv[0] in ("model", "modes"):                      # the cheap ones: --overwrite replaces it
         assert main(args + ["--overwrite"]) == 0
         assert target.read_bytes() != b"the user's own file"
+
+
+def test_the_rate_check_finds_the_slowest_family_wherever_it_is(tmp_path, capsys):
+    """Where the candidates differ: the first family samples at 1 kHz, the third at 50 Hz — the
+    check names the third's case, not the first's."""
+    (tmp_path / "s.toml").write_text('[suite]\nname = "mixed"\narm_spec = "models/two_link_motors.toml"\n'
+                                     'duration_s = 0.5\n'
+                                     + "".join(f'[[family]]\nname = "f{i}"\nkind = "move"\nrate_hz = {r}\n'
+                                               f'move_time_s = 0.3\nmoves_deg = [[[30, 60], [33, 62]]]\n'
+                                               for i, r in enumerate((1000.0, 500.0, 50.0, 800.0))))
+    assert main(["evaluate", "--controllers", "controllers/pd.npz", "--suite", str(tmp_path / "s.toml"),
+                 "--out", str(tmp_path / "ev")]) == 2
+    err = capsys.readouterr().err
+    assert "case f2-000 samples at 50 Hz" in err

@@ -266,3 +266,64 @@ def test_example_spec_to_recording_runs(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     assert "stable at 1000 Hz" in r.stdout and out.is_file()
     assert read_recording(out)["/signals/theta1/mujoco"]["rows"] == 1500
+
+
+def _short_suite(tmp_path, arm_spec, duration_s=0.02, budget="torque_budget_nm = 0.2\n"):
+    path = tmp_path / "short.toml"
+    path.write_text(f'[suite]\nname = "short"\narm_spec = "{arm_spec}"\nduration_s = {duration_s}\n{budget}'
+                    '[[family]]\nname = "m"\nkind = "move"\nmove_time_s = 0.01\n'
+                    'moves_deg = [[[30, 60], [31, 61]], [[0, 0], [1, 1]]]\n')
+    return str(path)
+
+
+def test_the_budget_is_the_weaker_motors_where_the_joints_differ(tmp_path):
+    """Two amplifiers of different current limits: the action space is bounded by the weaker
+    joint's torque (one bound for both; the stronger one's would let the weaker motor be asked for
+    torque it cannot give)."""
+    (tmp_path / "rig.toml").write_text(f'base = "{ROOT}/models/two_link_rig.toml"\n[arm]\nname = "uneven"\n'
+                                       '[actuators]\ncurrent_limit_a = [1.5, 0.75]\n')
+    e = gym.make("flexsim/FlexibleArm-v0", suite=_short_suite(tmp_path, tmp_path / "rig.toml", budget="")).unwrapped
+    np.testing.assert_allclose(e.action_space.high, [0.75 * 7.1e-3 * 50] * 2, rtol=1e-12)
+
+
+def test_the_observed_tip_rate_is_the_backward_difference_of_the_observed_tip(env):
+    """obs[5] is (v_tip now − v_tip a sample ago) / dt, checked on the observations themselves
+    (a finite difference of index 4): a reversed difference reads the tip's rate with its sign
+    flipped."""
+    push = type("Push", (), {"reset": lambda self, dt: None, "__call__": lambda self, obs: np.array([0.05, 0.0])})()
+    out = _episode(env, "moves-005", push, steps=60)                  # a shoulder torque bends the links
+    obs, dt = out["obs"], 1e-3
+    np.testing.assert_allclose(obs[1:, 5], np.diff(obs[:, 4]) / dt, rtol=1e-12, atol=1e-15)
+    assert obs[0, 5] == 0.0 and np.abs(obs[1:, 5]).max() > 1e-4       # at rest, then bending (m/s)
+
+
+def test_a_reset_after_an_ended_arm_runs_the_cases_it_was_given(tmp_path):
+    """A vector arm that ended is restarted on the next step (next-step autoreset) — unless
+    ``reset`` came first: then the next step runs the case ``reset`` was given, from its first
+    sample, with no second restart."""
+    vec = gym.make_vec("flexsim/FlexibleArm-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                       suite=_short_suite(tmp_path, ROOT / "models" / "two_link_motors.toml"))
+    vec.reset(seed=0, options={"cases": ["m-000", "m-001"]})
+    for _ in range(20):                                   # 0.02 s at 1 kHz: both arms end at the 20th step
+        _, _, term, trunc, _ = vec.step(np.zeros((2, 2)))
+    assert (term | trunc).all()
+    obs, infos = vec.reset(options={"cases": ["m-001", "m-000"]})
+    assert list(infos["case_id"]) == ["m-001", "m-000"]
+    obs, rewards, term, trunc, infos = vec.step(np.zeros((2, 2)))
+    assert list(infos["case_id"]) == ["m-001", "m-000"] and np.all(infos["time_s"] == 1e-3)
+    assert np.all(rewards != 0.0)                             # a step of the case, not a restart's zero
+    vec.close()
+
+
+def test_the_last_sample_is_the_last_step(tmp_path):
+    """An episode of N samples takes exactly N steps: the N-th is truncated, the (N+1)-th refused."""
+    e = gym.make("flexsim/FlexibleArm-v0", suite=_short_suite(tmp_path, ROOT / "models" / "two_link_motors.toml")
+                 ).unwrapped
+    e.reset(options={"case": "m-000"})
+    n = e.episode.nsamples
+    assert n == 20
+    for k in range(n):
+        _, _, term, trunc, _ = e.step(np.zeros(2))
+        assert not term and trunc == (k == n - 1)
+    with pytest.raises(SpecError, match="after the episode ended"):
+        e.step(np.zeros(2))

@@ -137,3 +137,16 @@ def test_a_record_that_is_not_one_is_refused_naming_the_field(data, words):
 
     with pytest.raises(SpecError, match=words):
         ControllerRecord.from_dict(data)
+
+
+@pytest.mark.parametrize("record, arm", [
+    ({"method": "user", "source": "pkg:K"}, MOTORS_ARM_SPEC_PATH),           # a StateSpace object
+    ({"method": "law", "law": "CallableLaw", "source": "pkg:f"}, MOTORS_ARM_SPEC_PATH),   # a ControlLaw / callable
+    ({"method": "nobody-registered"}, DAMPED_ARM_SPEC_PATH),                   # an old file of an unknown method
+    ({"method": "law", "runs_on": "models/two_link_rig.toml"}, MOTORS_ARM_SPEC_PATH.with_name("two_link_rig.toml")),
+])
+def test_a_controller_without_a_record_of_its_arm_runs_where_each_rule_says(record, arm):
+    """Where the candidates differ: a controller object of either kind (StateSpace, control law)
+    runs on the motor preset, the standard suite's arm, as in evaluate; an old file of an unknown
+    method on the damped preset; a stated ``runs_on`` before either rule."""
+    assert run_arm_spec_path(record) == arm

@@ -305,3 +305,41 @@ def test_arms_with_and_without_the_gauges_filter_share_a_batch(rig):
     read = "strain_gauges/strain_root2_read"
     assert np.array_equal(alone.controller_signals[read][1], both[1].controller_signals[read][1])
     assert not np.array_equal(both[0].controller_signals[read][1], both[1].controller_signals[read][1])
+
+
+def test_a_runs_budget_and_the_amplifiers_limit_the_lower_wins_per_joint():
+    """Where the candidates differ: a case's 0.2 N·m budget below the rig's 0.53 N·m amplifiers
+    binds; a 1 N·m budget above them does not; without a budget the amplifiers alone, per joint;
+    an ideal arm keeps the run's own."""
+    from flexsim.mujoco_loop import torque_limits
+
+    rig = load_arm_spec(RIG)
+    amp = 50 * 7.1e-3 * 1.5
+    np.testing.assert_allclose(torque_limits(0.2, rig), (0.2, 0.2))
+    np.testing.assert_allclose(torque_limits(1.0, rig), (amp, amp), rtol=1e-12)
+    np.testing.assert_allclose(torque_limits(None, rig), (amp, amp), rtol=1e-12)
+    uneven = rig.replace(actuators=rig.actuators.__class__(**{**rig.actuators.__dict__, "current_limit_a": (1.5, 0.5)}))
+    np.testing.assert_allclose(torque_limits(0.3, uneven), (0.3, 50 * 7.1e-3 * 0.5), rtol=1e-12)
+    assert torque_limits(0.2, load_arm_spec(MOTORS_ARM_SPEC_PATH)) == 0.2
+
+
+def test_a_delayed_sensor_reads_the_arm_at_rest_until_its_first_reading_arrives():
+    """With a delay of d samples the controller reads, at sample k, the sensors of sample k − d;
+    before any has arrived (k < d) the arm at rest, as at sample 0 — not zeros (a zero encoder
+    reading at θ = (0.5, 1.0) rad would be a 1 rad step in the controller's error). By hand, on a
+    sensor stage of two arms with delays 1 and 2."""
+    from flexsim.sensing import RigSensors, SensorStage
+
+    def rig(delay):
+        return RigSensors(quantum_rad=np.zeros(2), strain_qpos=np.array([[0, 1], [2, 3]]),
+                          strain_weights=np.array([[1.5, -0.5], [1.5, -0.5]]), strain_offset=np.zeros(2),
+                          strain_noise=None, filter_alpha=0.0, delay_samples=delay)
+    stage = SensorStage([rig(1), rig(2)], q_off=0, start_states=np.zeros((2, 4)))
+    thetas = [np.array([[0.5, 1.0], [0.5, 1.0]]) + 0.1 * k for k in range(4)]
+    states = [np.full((2, 4), 1e-3 * (k + 1)) for k in range(4)]
+    reads = [stage.read(k, thetas[k], np.zeros((2, 2)), np.zeros((2, 2)), states[k], np.zeros(2)) for k in range(4)]
+    for k, (angles, channels) in enumerate(reads):
+        for arm, d in ((0, 1), (1, 2)):
+            src = max(k - d, 0)                                   # the reading of sample k − d, or sample 0's
+            np.testing.assert_allclose(angles[arm], thetas[src][arm], rtol=0, atol=1e-15)
+            np.testing.assert_allclose(channels[arm, 1:], [1e-3 * (src + 1)] * 2, rtol=1e-12)   # (1.5 − 0.5) · x

@@ -288,3 +288,17 @@ def test_the_strain_structures_friction_stiffness_floor_bounds_its_low_pass_term
     assert S.lowpass == 1 and len(lo) == S.nparams
     assert [j.lowpass_nm_rad[0] for j in (g.shoulder, g.elbow)] >= [k * (1 - 1e-9) for k in floor]
     assert np.exp(lo[[1 + 2 * 2, S.per + 1 + 2 * 2]]) == pytest.approx(floor)
+
+
+def test_the_round_kept_is_the_one_that_misses_least_grid_before_spread_later_of_equals():
+    """The robust search keeps the round that misses least, where the rounds differ: fewest grid
+    misses first (a round with no grid miss beats one with no spread miss), then fewest spread
+    misses, and of two equal rounds the later (it was designed on the larger model set)."""
+    from flexsim.robust_design import least_missing_round
+
+    def r(grid, spread):
+        return {"grid_misses": list(range(grid)), "spread_misses": list(range(spread))}
+    assert least_missing_round([r(2, 0), r(0, 3), r(1, 0)]) == 1          # grid before spread
+    assert least_missing_round([r(0, 2), r(0, 1), r(0, 4)]) == 1          # then spread
+    assert least_missing_round([r(1, 1), r(0, 0), r(3, 0), r(0, 0)]) == 3  # the later of equals
+    assert least_missing_round([r(5, 5)]) == 0
