@@ -14,7 +14,20 @@ class SpecError(FlexsimError, ValueError):
 
 
 class SynthesisError(FlexsimError, RuntimeError):
-    """A controller synthesis was infeasible, failed in the solver, or did not verify."""
+    """A controller synthesis was infeasible, failed in the solver, or did not verify.
+
+    Attributes
+    ----------
+    best : object or None
+        What the synthesis found before it failed, where it found anything worth keeping (for
+        :func:`flexsim.synthesis.hinfstruct`: a dict with the best stabilizing controller found,
+        its parameters and its worst-case norm as the search computed it; None if no start
+        stabilized every plant).
+    """
+
+    def __init__(self, message, best=None):
+        super().__init__(message)
+        self.best = best
 
 
 class SimulationDiverged(FlexsimError, RuntimeError):

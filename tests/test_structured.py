@@ -40,10 +40,15 @@ def test_reduced_orders_and_pid_report_gamma_at_or_above_the_optimum():
         r = hinfstruct(p.system, structure, p.ny, p.nu, options=StructuredOptions(starts=2))
         assert r.gamma >= p.hinf_opt * (1 - 1e-6)
         assert _norm_on(p.system, r.controller, p.ny, p.nu) == pytest.approx(r.gamma, rel=1e-6)
-    q = load_compleib("EB1")                      # one measurement, one control: a PID fits
-    r = hinfstruct(q.system, Pid(1, 1), q.ny, q.nu, options=StructuredOptions(starts=2))
+    # one measurement, one control: a PID's shape fits — without its integrator, which no gain can
+    # stabilize here (y/u has a zero at s = 0: the integrator's pole stays at 0, a hidden mode, and
+    # the verification refuses it; before, the sign of its round-off let it pass)
+    q = load_compleib("EB1")
+    r = hinfstruct(q.system, Pid(1, 1, integral=False), q.ny, q.nu, options=StructuredOptions(starts=2))
     assert r.gamma >= q.hinf_opt * (1 - 1e-6)
-    assert r.controller.nstates == 2 and _norm_on(q.system, r.controller, q.ny, q.nu) == pytest.approx(r.gamma, rel=1e-6)
+    assert r.controller.nstates == 1 and _norm_on(q.system, r.controller, q.ny, q.nu) == pytest.approx(r.gamma, rel=1e-6)
+    with pytest.raises(SynthesisError, match="not stable"):
+        hinfstruct(q.system, Pid(1, 1), q.ny, q.nu, options=StructuredOptions(starts=2))
 
 
 def _perturbed(P, factor):
@@ -193,3 +198,99 @@ def test_h2_gradient_is_the_adjoints_against_central_differences(dt):
             prob._cache = (None, None)
             vals.append(prob.evaluate(x)["nu"][0])
         assert J[j] == pytest.approx((vals[0] - vals[1]) / (2 * h), rel=1e-5, abs=1e-9)
+
+
+def _random_plant(rng, n, nw, nu, nz, ny, d22, dt=None):
+    A = rng.normal(size=(n, n)) - 3 * np.eye(n)
+    if dt is not None:
+        A = A / (1.2 * np.abs(np.linalg.eigvals(A)).max())
+    D = rng.normal(size=(nz + ny, nw + nu))
+    if not d22:
+        D[nz:, nw:] = 0.0
+    return control.ss(A, rng.normal(size=(n, nw + nu)), rng.normal(size=(nz + ny, n)), D, *(() if dt is None else (dt,)))
+
+
+@pytest.mark.parametrize("d22, nk, dt", [(False, 0, None), (False, 3, None), (True, 2, None), (True, 0, 0.01),
+                                          (False, 2, 0.01)])
+def test_the_explicit_lft_is_python_controls_where_that_one_is_well_posed(d22, nk, dt):
+    """flexsim's closed-loop assembly (used by the verification) against python-control's
+    ``lft`` on random plants: with and without D22, static and dynamic controllers, continuous
+    and discrete — the same frequency response (the state bases may differ)."""
+    from flexsim.synthesis.structured import lft
+
+    rng = np.random.default_rng(7 + nk + 10 * d22)
+    P = _random_plant(rng, 4, 2, 2, 3, 2, d22, dt)
+    Ak = rng.normal(size=(nk, nk)) - 2 * np.eye(nk) if nk else np.zeros((0, 0))
+    K = control.ss(Ak, rng.normal(size=(nk, 2)), rng.normal(size=(2, nk)), 0.1 * rng.normal(size=(2, 2)),
+                   *(() if dt is None else (dt,)))
+    mine, theirs = lft(P, K, 2, 2), P.lft(K, nu=2, ny=2)
+    s = 1j * np.logspace(-2, 2, 9) if dt is None else np.exp(1j * np.linspace(0.01, 3.1, 9))
+    for z in s:
+        np.testing.assert_allclose(mine(z), theirs(z), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(np.asarray(mine.A))),
+                               np.sort_complex(np.linalg.eigvals(np.asarray(theirs.A))), rtol=1e-8, atol=1e-10)
+
+
+@pytest.mark.parametrize("name", ["HE1", "REA1", "REA2", "DIS2"])
+def test_static_feedback_on_hard_plants_returns_a_stabilizing_controller(name):
+    """Order 0 on HE1, REA1, REA2 drove the gains to 4e7–6e8 and python-control's rank test in the
+    final LFT raised a raw ValueError; on DIS2 the first phase stalled at Re s = +1.26 (random
+    static gains stabilize it). Now each returns a controller, checked here: A + B2·K·C2 (D22 = 0)
+    stable, and its norm recomputed by SLICOT on the loop assembled here."""
+    p = load_compleib(name)
+    r = hinfstruct(p.system, 0, p.ny, p.nu, options=StructuredOptions(starts=2))
+    A, B, C, D = (np.asarray(M, float) for M in (p.system.A, p.system.B, p.system.C, p.system.D))
+    K = np.asarray(r.controller.D, float)
+    nw, nz = B.shape[1] - p.nu, C.shape[0] - p.ny
+    Acl = A + B[:, nw:] @ K @ C[nz:]
+    assert np.linalg.eigvals(Acl).real.max() < 0
+    cl = control.ss(Acl, B[:, :nw] + B[:, nw:] @ K @ D[nz:, :nw], C[:nz] + D[:nz, nw:] @ K @ C[nz:],
+                    D[:nz, :nw] + D[:nz, nw:] @ K @ D[nz:, :nw])
+    assert float(control.linfnorm(cl, tol=1e-10)[0]) == pytest.approx(r.gamma, rel=1e-6)
+    assert len(r.start_parameters) == 2 and any(x is not None for x in r.start_parameters)
+
+
+def test_caps_stop_the_search_and_keep_what_it_found():
+    """An evaluation cap or a time cap ends the search: the best controller so far is verified and
+    returned (or a SynthesisError carries it); the starts say which cap stopped them; bad caps are
+    refused naming the option."""
+    p = load_compleib("AC4")
+    for options, words in ((StructuredOptions(starts=3, max_evaluations=40), "the evaluation cap (40)"),
+                           (StructuredOptions(starts=3, time_limit_s=0.2), "the time cap (0.2 s)")):
+        try:
+            r = hinfstruct(p.system, 1, p.ny, p.nu, options=options)
+            log, got = r.starts, r
+        except SynthesisError as exc:
+            log, got = (exc.best or {}).get("starts", []), exc
+        assert any(words in str(e.get("outcome")) for e in log), log
+        assert any("not run" in str(e.get("outcome")) for e in log) or len(log) == 3
+        if isinstance(got, SynthesisError):
+            assert "cap" in str(got)
+        else:
+            assert _norm_on(p.system, got.controller, p.ny, p.nu) == pytest.approx(got.gamma, rel=1e-6)
+            assert options.max_evaluations is None or got.evaluations <= options.max_evaluations + 1
+    for bad, field in (({"time_limit_s": 0.0}, "time_limit_s"), ({"max_evaluations": 0}, "max_evaluations"),
+                       ({"starts": 0}, "starts"), ({"time_limit_s": math.inf}, "time_limit_s")):
+        with pytest.raises(SynthesisError, match=field):
+            StructuredOptions(**bad)
+
+
+def test_a_failed_search_carries_the_best_stabilizing_controller():
+    """Bounds no controller meets: the error says so and carries the best stabilizing controller
+    the search found (its matrices and objective), checked stable here."""
+    p = load_compleib("AC4")
+    with pytest.raises(SynthesisError) as exc:
+        hinfstruct(p.system, 0, p.ny, p.nu, gamma_max=0.5 * p.hinf_opt, options=StructuredOptions(starts=1))
+    best = exc.value.best
+    assert best is not None and best["objective"] > 0.5 * p.hinf_opt
+    Ak, Bk, Ck, Dk = best["matrices"]
+    A, B, C = (np.asarray(M, float) for M in (p.system.A, p.system.B, p.system.C))
+    assert np.linalg.eigvals(A + B[:, -p.nu:] @ np.atleast_2d(Dk) @ C[-p.ny:]).real.max() < 0
+
+
+def test_progress_is_reported_within_rounds():
+    p = load_compleib("HE1")
+    lines = []
+    hinfstruct(p.system, 0, p.ny, p.nu, options=StructuredOptions(starts=1, progress=lines.append))
+    assert any("SQP iteration" in line and "evaluations" in line for line in lines), lines
+    assert any(line.startswith("start 1, round 1") for line in lines)

@@ -5,6 +5,7 @@ the step checked on the exact norms."""
 from __future__ import annotations
 
 import math
+import time
 from typing import TYPE_CHECKING
 
 import control
@@ -16,6 +17,12 @@ from ..errors import SynthesisError
 
 from ._structured_plant import _Plant, _freq_response, _freq_response_derivatives, _local_maxima
 from .structures import tustin
+
+
+
+class OutOfBudget(Exception):
+    """The time or evaluation cap of :class:`~flexsim.synthesis.StructuredOptions` was reached."""
+
 
 if TYPE_CHECKING:                                  # annotations only (no import cycle)
     from .structured import DampingBand, StructuredOptions
@@ -38,7 +45,17 @@ class _Problem:
         self.active = [np.zeros(0) for _ in self.plants]
         self.gain_grid = self.plants[0].grid
         self.evaluations = 0
+        self.deadline = math.inf                    # time.perf_counter() by which the search stops
         self._cache = (None, None)
+
+    def charge(self):
+        """Count one evaluation against the caps (:class:`OutOfBudget` past either)."""
+        self.evaluations += 1
+        cap = self.options.max_evaluations
+        if cap is not None and self.evaluations > cap:
+            raise OutOfBudget(f"the evaluation cap ({cap})")
+        if time.perf_counter() > self.deadline:
+            raise OutOfBudget(f"the time cap ({self.options.time_limit_s:g} s)")
 
     def controller(self, x, dt="first"):
         """The controller in the time domain of plants of sample time ``dt`` (default: the first
@@ -87,7 +104,7 @@ class _Problem:
         """
         if self._cache[0] is not None and np.array_equal(self._cache[0], x):
             return self._cache[1]
-        self.evaluations += 1
+        self.charge()
         x = np.asarray(x, float)
         groups = self._by_sample_time(x)
         np_ = x.size
@@ -276,8 +293,31 @@ def _bounds_list(structure):
     return [(None if not math.isfinite(a) else a, None if not math.isfinite(b) else b) for a, b in zip(lo, hi)]
 
 
+#: Parameters up to which a failed first phase is retried derivative-free (Nelder–Mead).
+DERIVATIVE_FREE_MAX_PARAMS = 60
+
+
 def _stabilize(prob: _Problem, x0):
-    """Phase 1: drive every pole constraint to ≥ 0 (minimize the worst violation t)."""
+    """Phase 1: drive every pole constraint to ≥ 0 (minimize the worst violation t), and check
+    that it did. SLSQP on the epigraph stalls where the worst pole's gradient jumps (the spectral
+    abscissa is not smooth: on COMPleib's DIS2 it stopped after two iterations at Re s = +1.26
+    while random static gains stabilize the plant); a small structure is then moved by
+    Nelder–Mead on the worst violation, which needs no gradient, and SLSQP finishes from there."""
+    x, it = _stabilize_sqp(prob, x0)
+    if prob.constraint_values(x).min() >= -1e-6 or x.size > DERIVATIVE_FREE_MAX_PARAMS:
+        return x, it
+
+    def violation(z):
+        c = prob.constraint_values(z)
+        return float(np.clip(-c.min(), -1.0, 1e3)) if np.all(np.isfinite(c)) else 1e3
+    best = min((x0, x), key=violation)
+    res = scipy.optimize.minimize(violation, best, method="Nelder-Mead",
+                                  options={"maxfev": 400 * (x.size + 1), "xatol": 1e-10, "fatol": 1e-12})
+    x2, it2 = _stabilize_sqp(prob, res.x)
+    return (x2 if violation(x2) <= violation(res.x) else res.x), it + int(res.nit) + it2
+
+
+def _stabilize_sqp(prob: _Problem, x0):
     c0 = prob.constraint_values(x0)
     if c0.min() >= 1e-9:
         return x0, 0
@@ -382,15 +422,27 @@ class _Epigraph:
         return np.concatenate(z0)
 
 
-def _solve_round(prob: _Problem, x0, mode, gamma_max, nu_max, weights):
-    """One SLSQP run on the epigraph over the current active frequency sets (exact Jacobians)."""
+#: SQP iterations between two progress lines within a round.
+PROGRESS_EVERY = 25
+
+
+def _solve_round(prob: _Problem, x0, mode, gamma_max, nu_max, weights, label=""):
+    """One SLSQP run on the epigraph over the current active frequency sets (exact Jacobians);
+    ``options.progress`` hears of it every :data:`PROGRESS_EVERY` iterations (``label`` first)."""
     model = _Epigraph(prob, x0, mode, gamma_max, nu_max, weights)
     z0 = model.start(x0)
     bounds = _bounds_list(prob.structure) + [(0.0, None)] * (z0.size - model.nx)
+    say, count = prob.options.progress, [0]
+
+    def callback(z):
+        count[0] += 1
+        if say and count[0] % PROGRESS_EVERY == 0:
+            say(f"{label}SQP iteration {count[0]}, {prob.evaluations} evaluations")
     res = scipy.optimize.minimize(model.objective, z0, jac=model.objective_jac, method="SLSQP",
                                   constraints=[{"type": "ineq", "fun": lambda z: model.constraints(z)[0],
                                                 "jac": lambda z: model.constraints(z)[1]}],
-                                  bounds=bounds, options={"maxiter": prob.options.max_iterations, "ftol": 1e-10})
+                                  bounds=bounds, callback=callback,
+                                  options={"maxiter": prob.options.max_iterations, "ftol": 1e-10})
     x = res.x[:model.nx]
     if not np.all(np.isfinite(x)):
         return x0, int(res.nit)

@@ -105,6 +105,12 @@ class StructuredOptions:
         Worst poles per pole constraint handed to the SQP model, each with its gradient.
     stabilize_iterations : int
         SLSQP iterations of the first phase (reaching the pole region).
+    time_limit_s : float or None
+        Wall time (s) after which the search stops and the best controller so far is verified and
+        returned (None: no cap).
+    max_evaluations : int or None
+        Evaluations of the closed loops (values with their gradients) after which the search
+        stops likewise (None: no cap).
     """
 
     starts: int = 3
@@ -118,6 +124,20 @@ class StructuredOptions:
     stability_margin: float = 1e-7
     pole_bundle: int = 3
     stabilize_iterations: int = 400
+    time_limit_s: float | None = None
+    max_evaluations: int | None = None
+
+    def __post_init__(self):
+        if self.time_limit_s is not None and not (math.isfinite(self.time_limit_s) and self.time_limit_s > 0):
+            raise SynthesisError(f"StructuredOptions.time_limit_s = {self.time_limit_s!r}: a finite time > 0 s, or "
+                                 f"None for no cap")
+        if self.max_evaluations is not None and (isinstance(self.max_evaluations, bool) or
+                                                 not isinstance(self.max_evaluations, int) or
+                                                 self.max_evaluations < 1):
+            raise SynthesisError(f"StructuredOptions.max_evaluations = {self.max_evaluations!r}: a whole number "
+                                 f">= 1, or None for no cap")
+        if isinstance(self.starts, bool) or not isinstance(self.starts, int) or self.starts < 1:
+            raise SynthesisError(f"StructuredOptions.starts = {self.starts!r}: a whole number >= 1")
 
 
 @dataclass(frozen=True)
@@ -146,8 +166,13 @@ class StructuredResult:
     objective : str
     iterations, rounds : int
     starts : list of dict
-        Per start: its worst-case objective (or why it failed).
+        Per start: its outcome, worst-case objective, γ and ν (or why it failed).
+    start_parameters : list of ndarray or None
+        Per start: the parameters it ended at (None where it found no controller meeting the
+        pole constraints); ``structure.matrices(p)`` gives the controller.
     time_s : float
+    evaluations : int
+        Closed-loop evaluations (values with gradients) of the whole search.
     """
 
     controller: control.StateSpace
@@ -166,6 +191,8 @@ class StructuredResult:
     rounds: int
     starts: list = field(default_factory=list)
     time_s: float = 0.0
+    start_parameters: list = field(default_factory=list)
+    evaluations: int = 0
 
     def to_dict(self):
         f = _finite
@@ -177,12 +204,12 @@ class StructuredResult:
                 "time_s": self.time_s}
 
 from ._structured_plant import _Plant, _finite  # noqa: E402
-from ._structured_search import (_Problem, _backtrack, _bounds_ok, _solve_round, _stabilize,  # noqa: E402, F401
-                                 _worst)
+from ._structured_search import (OutOfBudget, _Problem, _backtrack, _bounds_ok, _solve_round,  # noqa: E402, F401
+                                 _stabilize, _worst)
 
 
 def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=None, weights=None,
-               region=None, controller_gain_max=None, controller_gain_inputs=None, start=None, lmi_start=False,
+               region=None, controller_gain_max=None, controller_gain_inputs=None, start=None, lmi_start="auto",
                constraint_only=None, options: StructuredOptions | None = None) -> StructuredResult:
     """Fixed-structure controller minimizing the worst case over ``plants`` (see the module notes).
 
@@ -211,9 +238,12 @@ def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=
         The measurements that gain counts (default all).
     start : array_like or control.StateSpace, optional
         The first start: parameters, or a controller the structure can represent.
-    lmi_start : bool
+    lmi_start : bool or "auto"
         Full-order structures on one continuous plant: start from the LMI optimum
-        (:func:`~flexsim.synthesis.hinfsyn_lmi` / ``h2syn_lmi``).
+        (:func:`~flexsim.synthesis.hinfsyn_lmi` / ``h2syn_lmi``), a start scaled to the plant and
+        within 0.15 % of the optimum on COMPleib. ``"auto"`` (default): where it applies (a
+        full-order structure, one continuous plant, H∞ or H2 alone, no pole region or gain bound)
+        and the LMI solves; True: always, refused where it does not apply.
     constraint_only : sequence of bool, optional
         One per plant: True holds that plant's closed loop to its pole region (and stability) but
         leaves it out of the worst case minimized and reported (``gamma``, ``nu``); its own norms
@@ -270,26 +300,71 @@ def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=
         if x is None:
             raise SynthesisError(f"start controller: structure {structure.name!r} cannot represent it")
         firsts.append(x)
-    if lmi_start:
+    if lmi_start == "auto":
+        from .structures import FullOrder
+
+        if (isinstance(structure, FullOrder) and len(plants) == 1 and plants[0].isctime()
+                and structure.order == plants[0].nstates and mode in ("hinf", "h2") and region is None
+                and controller_gain_max is None and gamma_max is None and nu_max is None):
+            try:
+                firsts.append(_lmi_start(plants, structure, nmeas, ncon, nz2, mode))
+            except (SynthesisError, ValueError, np.linalg.LinAlgError) as exc:     # the search starts as it would
+                if options.progress:
+                    options.progress(f"no LMI start ({exc})")
+    elif lmi_start:
         firsts.append(_lmi_start(plants, structure, nmeas, ncon, nz2, mode))
     rng = np.random.default_rng(options.seed)
     starts = firsts + [structure.initial(None)] + [structure.initial(rng) for _ in range(max(options.starts - 1, 0))]
     starts = starts[:max(options.starts, len(firsts))]
 
+    if options.time_limit_s is not None:
+        prob.deadline = t0 + options.time_limit_s
     best, log, counts = None, [], [0, 0]          # counts: SQP iterations, frequency rounds
+    stabilizing, ended = [], []                  # per start: (x, objective) meeting the pole constraints, or None
     for k, x0 in enumerate(starts):
-        try:
-            found = _one_start(prob, k, np.asarray(x0, float), mode, gamma_max, nu_max, weights, log, counts)
-        except (np.linalg.LinAlgError, ValueError, SynthesisError) as exc:
-            log.append({"start": k, "outcome": f"failed: {exc}"})
+        if ended:
+            log.append({"start": k, "outcome": f"not run: {ended[0]} was reached"})
+            stabilizing.append(None)
             continue
+        held = []
+        try:
+            found = _one_start(prob, k, np.asarray(x0, float), mode, gamma_max, nu_max, weights, log, counts, held)
+        except OutOfBudget as exc:
+            ended.append(str(exc))
+            found = held[-1] if held and _bounds_ok(*held[-1][2:], gamma_max, nu_max) else None
+            log.append({"start": k, "outcome": f"stopped: {exc} was reached",
+                        "objective": _finite(held[-1][1]) if held else None})
+        except (np.linalg.LinAlgError, ValueError, ArithmeticError, SynthesisError) as exc:
+            log.append({"start": k, "outcome": f"failed: {type(exc).__name__}: {exc}"})
+            found = None
+        stabilizing.append(held[-1][:2] if held else None)
         if found is not None and (best is None or found[1] < best[1]):
-            best = found
+            best = found[:2]
+    kept = [s[0] if s is not None else None for s in stabilizing]
     if best is None:
+        stable = [s for s in stabilizing if s is not None]
+        near = min(stable, key=lambda s: s[1]) if stable else None
         raise SynthesisError(f"hinfstruct: no start reached a controller meeting the constraints on all "
-                             f"{len(plants)} plants ({'; '.join(str(e) for e in log)})")
-    return _verified(prob, plants, best[0], mode, nmeas, ncon, nz_inf, nz2, gamma_max, nu_max, counts[0],
-                     counts[1], log, t0)
+                             f"{len(plants)} plants{' within the bounds' if near is not None else ''} "
+                             f"({'; '.join(str(e) for e in log)})", best=_best_found(prob, near, log))
+    try:
+        return _verified(prob, plants, best[0], mode, nmeas, ncon, nz_inf, nz2, gamma_max, nu_max, counts[0],
+                         counts[1], log, t0, kept)
+    except SynthesisError as exc:
+        raise SynthesisError(str(exc), best=_best_found(prob, best, log)) from None
+    except (np.linalg.LinAlgError, ValueError, ArithmeticError) as exc:     # numerics of the final check
+        raise SynthesisError(f"hinfstruct: verification failed numerically ({type(exc).__name__}: {exc}); the best "
+                             f"controller found is in this error's best", best=_best_found(prob, best, log)) from None
+
+
+def _best_found(prob, found, log):
+    """What a failed search keeps: the best controller that met the pole constraints (its
+    parameters, state-space matrices and the worst-case objective the search computed), or None."""
+    if found is None:
+        return None
+    x, obj = found
+    return {"parameters": np.asarray(x, float), "matrices": prob.controller(x), "objective": _finite(obj),
+            "structure": prob.structure.describe(x), "starts": log}
 
 
 def _problem_shape(plants, structure, nmeas, ncon, nz2, gamma_max, nu_max):
@@ -324,10 +399,11 @@ def _problem_shape(plants, structure, nmeas, ncon, nz2, gamma_max, nu_max):
     return nz_inf, mode, None not in dts
 
 
-def _one_start(prob, k, x0, mode, gamma_max, nu_max, weights, log, counts):
+def _one_start(prob, k, x0, mode, gamma_max, nu_max, weights, log, counts, held):
     """One start: reach the pole region (phase 1), then frequency-refinement rounds of SQP on the
-    worst case. Returns (x, objective) if it ends within the bounds, else None; ``log`` gets its
-    outcome and ``counts`` its iterations and rounds."""
+    worst case. Returns (x, objective, γ, ν) if it ends within the bounds, else None; ``log`` gets
+    its outcome, ``counts`` its iterations and rounds, and ``held`` every accepted point
+    (x, objective, γ, ν), so a search stopped by a cap keeps the last."""
     x, it = _stabilize(prob, x0)
     counts[0] += it
     if prob.constraint_values(x).min() < -1e-6:
@@ -337,11 +413,13 @@ def _one_start(prob, k, x0, mode, gamma_max, nu_max, weights, log, counts):
     prob.active = [np.zeros(0) for _ in prob.plants]
     prob._cache = (None, None)
     obj, g, nu, exact = _worst(prob, x, mode, weights)
+    if math.isfinite(obj):
+        held.append((x, obj, g, nu))
     misses = 0
     for r in range(prob.options.rounds):
         counts[1] += 1
         prob.refresh_active(x, [e[1] for e in exact])
-        x_new, it = _solve_round(prob, x, mode, gamma_max, nu_max, weights)
+        x_new, it = _solve_round(prob, x, mode, gamma_max, nu_max, weights, label=f"start {k + 1}, round {r + 1}: ")
         counts[0] += it
         x_new, obj_new, g_new, nu_new, exact_new = _backtrack(prob, x, obj, x_new, mode, weights)
         if prob.options.progress:
@@ -360,10 +438,11 @@ def _one_start(prob, k, x0, mode, gamma_max, nu_max, weights, log, counts):
         misses = 0
         gain = (obj - obj_new) / max(abs(obj), 1e-300)
         x, obj, g, nu, exact = x_new, obj_new, g_new, nu_new, exact_new
+        held.append((x, obj, g, nu))
         if gain < prob.options.tol:
             break
     log.append({"start": k, "outcome": "ok", "objective": _finite(obj), "gamma": _finite(g), "nu": _finite(nu)})
-    return (x, obj) if _bounds_ok(g, nu, gamma_max, nu_max) else None
+    return (x, obj, g, nu) if _bounds_ok(g, nu, gamma_max, nu_max) else None
 
 
 def _lmi_start(plants, structure, nmeas, ncon, nz2, mode):
@@ -385,8 +464,46 @@ def closed_loop_poles(P, K, nmeas, ncon):
     return p.poles_s(p.loop(Kd)[0])
 
 
-def _verified(prob, plants, x, mode, nmeas, ncon, nz_inf, nz2, gamma_max, nu_max, iterations, rounds, log, t0):
-    """Rebuild every closed loop with python-control and recompute what the result claims."""
+def lft(P, K, nmeas, ncon):
+    """The closed loop of plant P (outputs [z; y], inputs [w; u]) with u = K y, assembled
+    explicitly. With D22 = 0 (every COMPleib plant, every generalized plant flexsim builds) the
+    loop is well posed at any controller gain, and no rank test is made: python-control's
+    ``lft`` tests I − D22·Dk numerically and refuses loops whose static gains reach 1e7–1e8
+    (COMPleib's HE1, REA1, REA2 at order 0), though nothing there is singular. With D22 ≠ 0,
+    I − D22·Dk is solved, and refused when singular to working precision."""
+    A, B, C, D = (np.asarray(M, float) for M in (P.A, P.B, P.C, P.D))
+    Ak, Bk, Ck, Dk = (np.atleast_2d(np.asarray(M, float)) for M in (K.A, K.B, K.C, K.D))
+    nw, nz = B.shape[1] - ncon, C.shape[0] - nmeas
+    B1, B2, C1, C2 = B[:, :nw], B[:, nw:], C[:nz], C[nz:]
+    D11, D12, D21, D22 = D[:nz, :nw], D[:nz, nw:], D[nz:, :nw], D[nz:, nw:]
+    nk = Ak.shape[0] if Ak.size else 0
+    if np.any(D22):
+        M = np.eye(nmeas) - D22 @ Dk
+        if np.linalg.cond(M) > 1e12:
+            raise SynthesisError(f"the loop is not well posed: I − D22·Dk is singular (condition "
+                                 f"{np.linalg.cond(M):.3g})")
+        Mi = np.linalg.inv(M)
+        # y = Mi (C2 x + D21 w + D22 Ck xk)
+        Cy, Dyw, Cyk = Mi @ C2, Mi @ D21, Mi @ D22 @ Ck if nk else np.zeros((nmeas, 0))
+    else:
+        Cy, Dyw, Cyk = C2, D21, np.zeros((nmeas, nk))
+    Cu = np.hstack([Dk @ Cy, (Ck if nk else np.zeros((ncon, 0))) + Dk @ Cyk])     # u = Cu [x; xk] + Du w
+    Du = Dk @ Dyw
+    Ax = np.hstack([A, np.zeros((A.shape[0], nk))]) + B2 @ Cu
+    Bx = B1 + B2 @ Du
+    if nk:
+        Akk = np.hstack([Bk @ Cy, Ak + Bk @ Cyk])
+        Acl, Bcl = np.vstack([Ax, Akk]), np.vstack([Bx, Bk @ Dyw])
+    else:
+        Acl, Bcl = Ax, Bx
+    Ccl = np.hstack([C1, np.zeros((nz, nk))]) + D12 @ Cu
+    Dcl = D11 + D12 @ Du
+    return control.ss(Acl, Bcl, Ccl, Dcl, *(() if P.isctime() else (P.dt,)))
+
+
+def _verified(prob, plants, x, mode, nmeas, ncon, nz_inf, nz2, gamma_max, nu_max, iterations, rounds, log, t0,
+              kept=()):
+    """Rebuild every closed loop (:func:`lft`) and recompute what the result claims."""
     from .verify import h2_norm
 
     Ak, Bk, Ck, Dk = prob.controller(x)
@@ -403,13 +520,17 @@ def _verified(prob, plants, x, mode, nmeas, ncon, nz_inf, nz2, gamma_max, nu_max
         band = prob.region_of(i)
         dt = None if P.isctime() else float(P.dt)
         Ki = K if dt == prob.dt else control.ss(*prob.controller(x, dt), dt, inputs=names_y, outputs=names_u)
-        cl = P.lft(Ki, nu=ncon, ny=nmeas)
+        cl = lft(P, Ki, nmeas, ncon)
         ev = np.linalg.eigvals(np.asarray(cl.A)) if cl.nstates else np.zeros(0)
         s = ev if dt is None else np.log(ev.astype(complex)) / dt
         mre = float(s.real.max()) if s.size else -math.inf
-        if not (np.all(np.isfinite(s)) and mre < 0):
+        # stable with the search's own margin (half of it): a pole on the axis to working precision
+        # (a controller integrator over a plant zero at s = 0) is not stable, whatever the sign of
+        # its round-off
+        if not (np.all(np.isfinite(s)) and mre < -0.5 * prob.options.stability_margin):
             raise SynthesisError(f"hinfstruct: verification: the closed loop on plant {i} is not stable (largest "
-                                 f"pole real part {mre:.3e} 1/s); the controller was not returned")
+                                 f"pole real part {mre:.3e} 1/s, not below -{0.5 * prob.options.stability_margin:g}); "
+                                 f"the controller was not returned")
         if mre > -band.min_decay_rate * (1 - 1e-3):
             raise SynthesisError(f"hinfstruct: verification: plant {i} has a pole at Re s = {mre:.4g} 1/s, the "
                                  f"constraint asks <= {-band.min_decay_rate:g}; the controller was not returned")
@@ -445,4 +566,5 @@ def _verified(prob, plants, x, mode, nmeas, ncon, nz_inf, nz2, gamma_max, nu_max
             raise SynthesisError(f"hinfstruct: verification: controller gain {gain.max():.4g} above the bound "
                                  f"{prob.gain_max:g}")
     return StructuredResult(K, Kc, np.asarray(x, float), prob.structure, gamma, nu, gammas, nus, max_re, min_z,
-                            peaks, mode, iterations, rounds, log, time.perf_counter() - t0)
+                            peaks, mode, iterations, rounds, log, time.perf_counter() - t0,
+                            [None if k is None else np.asarray(k, float) for k in kept], prob.evaluations)
