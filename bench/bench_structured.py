@@ -39,8 +39,8 @@ def regular_plants(max_states=40):
     for f in sorted(COMPLEIB_DIR.glob("*.json")):
         d = json.loads(f.read_text())
         if d.get("regular") and d.get("hinf_opt") and d["nx"] <= max_states:
-            out.append(d["name"])
-    return out
+            out.append((d["nx"], d["name"]))
+    return [name for _, name in sorted(out)]               # the small plants first
 
 
 def _search(p, order, starts, cap):

@@ -12,7 +12,8 @@ lost between design and run:
   estimator without delay — the measurement of sample k used for the torque of sample k — and
   the predictor form with a delay, whose held torques are states): process noise a
   white torque of ``torque_noise_nm`` (N·m/√Hz) at each motor, measurement noise the encoders'
-  ``encoder_noise_rad`` and, where the design reads it, the tip sensor's ``tip_noise_m``;
+  ``encoder_noise_rad`` and, where the design reads them, the tip sensor's ``tip_noise_m`` and the
+  root strain gauges' ``strain_noise`` (a rig without a tip sensor: ``channels=STRAIN_CHANNELS``);
   Riccati equations by scipy (checked against SLICOT through python-control's ``dlqr`` / ``dlqe``);
 - the discrete controller reads the tracking error e = r − θ (and v_tip), and is stored as its
   exact inverse-Tustin continuous equivalent: the run's Tustin discretization at the design rate
@@ -50,6 +51,7 @@ class LqgWeights:
     torque_noise_nm: float = 0.01       # Kalman: white torque at each motor (N·m/√Hz)
     encoder_noise_rad: float = 1e-3     # Kalman: encoder noise (rad, per sample)
     tip_noise_m: float = 1e-4           # Kalman: tip deflection sensor noise (m, per sample)
+    strain_noise: float = 1e-6          # Kalman: root strain gauge noise (strain, 1; per sample)
 
     def __post_init__(self):
         for name, value in self.__dict__.items():
@@ -122,20 +124,37 @@ class LqgDesign:
     delay_samples: int
 
 
+#: What an LQG may read besides the joint angles: its noise weight per channel.
+_CHANNEL_NOISE = {"v_tip": "tip_noise_m", "strain_root1": "strain_noise", "strain_root2": "strain_noise"}
+
+
+def _channels(measure_v_tip, channels):
+    """The channels read besides (e1, e2): ``channels`` if given, else v_tip or none."""
+    chosen = tuple(channels) if channels is not None else (("v_tip",) if measure_v_tip else ())
+    bad = [c for c in chosen if c not in _CHANNEL_NOISE]
+    if bad or len(set(chosen)) != len(chosen):
+        raise SpecError(f"lqg channels {list(chosen)!r}: each once, of {', '.join(_CHANNEL_NOISE)}")
+    return chosen
+
+
 def lqg_design(fem, rate_hz, delay_samples=0, measure_v_tip=True, weights: LqgWeights = LqgWeights(),
-               flexible_modes=None) -> LqgDesign:
-    """The discrete LQG design for the loop at ``rate_hz`` with ``delay_samples`` (module notes)."""
+               flexible_modes=None, channels=None) -> LqgDesign:
+    """The discrete LQG design for the loop at ``rate_hz`` with ``delay_samples`` (module notes);
+    ``channels``: what it reads besides the joints (default: v_tip if ``measure_v_tip``)."""
     if delay_samples not in (0, 1, 2):
         raise SpecError(f"delay_samples = {delay_samples!r}: 0, 1 or 2")
+    chosen = _channels(measure_v_tip, channels)
     nflex = _modes_kept(fem, rate_hz, flexible_modes)
-    P = arm_plant(fem, DesignSpec(modal_damping_ratio=0.0, flexible_modes=nflex), nflex)
+    # the regulator weighs v_tip whether or not it is read; the filter reads the chosen channels
+    outputs = ("theta1", "theta2", "v_tip") + tuple(c for c in chosen if c != "v_tip")
+    P = arm_plant(fem, DesignSpec(modal_damping_ratio=0.0, flexible_modes=nflex), nflex, outputs=outputs)
     A, B, C = (np.asarray(M, float) for M in (P.A, P.B, P.C))
     dt = 1.0 / rate_hz
     Phi0, Gam0 = zoh_discretize(A, B, dt)
     Phi, Gam = delay_chain(Phi0, Gam0, delay_samples)
     n = Phi.shape[0]
-    Cx = np.hstack([C, np.zeros((3, n - C.shape[1]))])
-    Cm = Cx if measure_v_tip else Cx[:2]
+    Cx = np.hstack([C, np.zeros((len(outputs), n - C.shape[1]))])
+    Cm = Cx[[0, 1] + [outputs.index(c) for c in chosen]]
     w = weights
     Cz = np.vstack([w.theta_per_rad * Cx[:2], w.tip_per_m * Cx[2:3]])
     Q = Cz.T @ Cz
@@ -143,7 +162,7 @@ def lqg_design(fem, rate_hz, delay_samples=0, measure_v_tip=True, weights: LqgWe
     # process noise: the white motor torque integrated over one sample enters like u
     Gw = np.vstack([Gam0, np.zeros((n - A.shape[0], 2))])
     W = w.torque_noise_nm ** 2 / dt * Gw @ Gw.T
-    V = np.diag([w.encoder_noise_rad ** 2] * 2 + ([w.tip_noise_m ** 2] if measure_v_tip else []))
+    V = np.diag([w.encoder_noise_rad ** 2] * 2 + [getattr(w, _CHANNEL_NOISE[c]) ** 2 for c in chosen])
     # the filter's Riccati equation is the regulator's dual; its gain transposed is Φ·M = Lp
     Lp = _dare_gain(Phi.T, Cm.T, W + 1e-18 * np.eye(n), V, "Kalman filter").T
     if delay_samples:
@@ -154,13 +173,13 @@ def lqg_design(fem, rate_hz, delay_samples=0, measure_v_tip=True, weights: LqgWe
         M = np.linalg.solve(Phi, Lp)
         IM = np.eye(n) - M @ Cm
         Ad, Bd, Cd, Dd = (Phi - Gam @ Kr) @ IM, (Phi - Gam @ Kr) @ M, -Kr @ IM, -Kr @ M
-    # y is the deviation (θ − r, v_tip) = S (e, v_tip)
-    S = np.diag([-1.0, -1.0, 1.0][:Cm.shape[0]])
+    # y is the deviation (θ − r, channels) = S (e, channels)
+    S = np.diag([-1.0, -1.0] + [1.0] * len(chosen))
     return LqgDesign(Phi, Gam, Cm, Kr, Lp, (Ad, Bd @ S, Cd, Dd @ S), dt, nflex, int(delay_samples))
 
 
 def lqg_controller(fem, rate_hz, delay_samples=0, measure_v_tip=True, weights: LqgWeights = LqgWeights(),
-                   flexible_modes=None):
+                   flexible_modes=None, channels=None):
     """The LQG controller of the arm model ``fem`` for the loop at ``rate_hz`` with
     ``delay_samples`` of computation delay (module notes, :func:`lqg_design`).
 
@@ -177,18 +196,22 @@ def lqg_controller(fem, rate_hz, delay_samples=0, measure_v_tip=True, weights: L
     weights : LqgWeights
     flexible_modes : int, optional
         Modes kept in the design model (default: those below four times Nyquist).
+    channels : tuple of str, optional
+        What it reads besides the joints: any of ``v_tip``, ``strain_root1``, ``strain_root2``
+        (default: v_tip where ``measure_v_tip``). A rig without a tip sensor reads the gauges.
 
     Returns
     -------
     K : control.StateSpace
-        Continuous (inverse Tustin at the rate), inputs (e1, e2[, v_tip]), outputs (tau1, tau2).
+        Continuous (inverse Tustin at the rate), inputs (e1, e2, then the channels), outputs
+        (tau1, tau2).
     info : dict
         ``flexible_modes``, ``design_states``, the regulator's and the estimator's slowest and
         fastest discrete poles (as continuous equivalents, 1/s).
     """
-    d = lqg_design(fem, rate_hz, delay_samples, measure_v_tip, weights, flexible_modes)
+    d = lqg_design(fem, rate_hz, delay_samples, measure_v_tip, weights, flexible_modes, channels)
     Ac, Bc, Cc, Dc = inverse_tustin(*d.discrete, d.dt_s)
-    inputs = ["e1", "e2"] + (["v_tip"] if measure_v_tip else [])
+    inputs = ["e1", "e2"] + list(_channels(measure_v_tip, channels))
     K = control.ss(Ac, Bc, Cc, Dc, inputs=inputs, outputs=["tau1", "tau2"], name="K_lqg")
 
     def poles(Acl):
@@ -203,7 +226,7 @@ def lqg_controller(fem, rate_hz, delay_samples=0, measure_v_tip=True, weights: L
 
 
 def synthesize_lqg(spec, rate_hz=1000.0, delay_samples=1, measure_v_tip=True, weights: LqgWeights = LqgWeights(),
-                   name="lqg", grid=None, progress=None):
+                   name="lqg", grid=None, progress=None, channels=None):
     """:func:`lqg_controller` at the spec's own configuration and payload, verified on the spec's
     full-order FEM, with what it holds over the robustness grid in its record (an LQG is made for
     one model: the record says how far that carries), as an
@@ -212,7 +235,7 @@ def synthesize_lqg(spec, rate_hz=1000.0, delay_samples=1, measure_v_tip=True, we
     Parameters
     ----------
     spec : ArmSpec
-    rate_hz, delay_samples, measure_v_tip, weights : see :func:`lqg_controller`
+    rate_hz, delay_samples, measure_v_tip, weights, channels : see :func:`lqg_controller`
     name : str
         The controller's name in its record.
     grid : GridSpec, optional
@@ -239,7 +262,7 @@ def synthesize_lqg(spec, rate_hz=1000.0, delay_samples=1, measure_v_tip=True, we
 
     t0 = time.perf_counter()
     fem = arm_fem(spec)
-    K, info = lqg_controller(fem, rate_hz, delay_samples, measure_v_tip, weights)
+    K, info = lqg_controller(fem, rate_hz, delay_samples, measure_v_tip, weights, channels=channels)
     own = analyze_loop(spec, K, rate_hz, fem=fem, delay_samples=delay_samples)
     if not own.stable:
         raise SynthesisError(f"lqg: the designed loop ({rate_hz:g} Hz, {delay_samples}-sample delay) is unstable on the "

@@ -129,3 +129,37 @@ def test_a_file_name_with_dots_is_a_controller_name(tmp_path):
     out = tmp_path / "lqg.v2.npz"
     assert main(["synth", "--method", "lqg", "--reads", "theta", "--out", str(out)]) == 0
     assert out.is_file()
+
+
+def test_an_lqg_reading_the_strain_gauges_holds_the_rig_and_damps_its_first_mode(tmp_path, capsys):
+    """A rig without a tip sensor: the LQG reads the encoders and both root gauges. Its Kalman
+    gain is SLICOT's for the strain rows (the gauges' noise in V), its inputs name the gauges, and
+    on the rig's own full-order FEM (motor lag, gauge filter, friction's viscous part), sampled with
+    the delay it was made for, the loop is stable and damps mode 1 beyond the rig's own damping."""
+    import control
+
+    from flexsim.resources import MODELS_DIR
+    from flexsim.strain_structure import STRAIN_CHANNELS
+
+    rig = load_arm_spec(MODELS_DIR / "two_link_rig.toml")
+    rfem = arm_fem(rig)
+    w = LqgWeights()
+    d = lqg_design(rfem, RATE, 1, weights=w, flexible_modes=6, channels=STRAIN_CHANNELS)
+    assert d.Cm.shape[0] == 4
+    n = d.Phi.shape[0]
+    Gw = np.vstack([zoh_discretize(*_modal(rfem, d), 1.0 / RATE)[1], np.zeros((2, 2))])
+    W = w.torque_noise_nm ** 2 * RATE * Gw @ Gw.T
+    V = np.diag([w.encoder_noise_rad ** 2] * 2 + [w.strain_noise ** 2] * 2)
+    Lp = control.dlqe(d.Phi, np.eye(n), d.Cm, (W + W.T) / 2 + 1e-18 * np.eye(n), V)[0]
+    np.testing.assert_allclose(d.Lp, Lp, rtol=1e-4, atol=1e-6 * np.abs(Lp).max())
+    K, _ = lqg_controller(rfem, RATE, 1, channels=STRAIN_CHANNELS)
+    assert list(K.input_labels) == ["e1", "e2", "strain_root1", "strain_root2"]
+    loop = analyze_loop(rig, K, RATE, fem=rfem, delay_samples=1)
+    assert loop.stable
+    open_zeta = rfem.modes.damping_ratio[0]
+    assert loop.to_dict()["zeta_flex"][0] > 5 * open_zeta                  # 0.068 against the rig's 0.006
+    with pytest.raises(Exception, match="each once"):
+        lqg_design(rfem, RATE, 1, channels=("strain_root1", "strain_root1"))
+    assert main(["synth", "--method", "lqg", "--reads", "theta+strain", "--config", str(MODELS_DIR / "two_link_rig.toml"),
+                 "--out", str(tmp_path / "l.npz"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["verification"]["sampled"]["stable"] is True

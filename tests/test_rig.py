@@ -343,3 +343,65 @@ def test_a_delayed_sensor_reads_the_arm_at_rest_until_its_first_reading_arrives(
             src = max(k - d, 0)                                   # the reading of sample k − d, or sample 0's
             np.testing.assert_allclose(angles[arm], thetas[src][arm], rtol=0, atol=1e-15)
             np.testing.assert_allclose(channels[arm, 1:], [1e-3 * (src + 1)] * 2, rtol=1e-12)   # (1.5 − 0.5) · x
+
+
+def test_the_sensor_stage_reads_what_each_sensor_makes_by_hand():
+    """A batch of two arms, one a full rig (a count, offset, noise, filter), one ideal but read
+    through the stage: each reading against its hand computation — the count of the noisy angle,
+    the filtered strain plus offset plus its sample's noise, the filter over a sample's substeps as
+    a loop over them; the ideal arm reads its angle and its raw strain untouched by the other's
+    count, offset or noise."""
+    from flexsim.sensing import RigSensors, SensorStage
+
+    S, q, a = 4, 1e-3, 0.3
+    noise = np.array([[2e-6, -1e-6], [5e-7, 3e-6], [-4e-6, 1e-6]])
+    full = RigSensors(quantum_rad=np.array([q, 2 * q]), strain_qpos=np.array([[0, 1], [2, 3]]),
+                      strain_weights=np.array([[1.5, -0.5], [3.0, -1.0]]), strain_offset=np.array([1e-5, -2e-5]),
+                      strain_noise=noise, filter_alpha=a, delay_samples=0)
+    ideal = RigSensors(quantum_rad=np.zeros(2), strain_qpos=full.strain_qpos,
+                       strain_weights=np.array([[1.5, -0.5], [3.0, -1.0]]), strain_offset=np.zeros(2),
+                       strain_noise=None, filter_alpha=0.0, delay_samples=0)
+    x0 = np.array([[1e-4, 2e-4, -1e-4, 3e-4], [1e-4, 2e-4, -1e-4, 3e-4]])
+    stage = SensorStage([full, ideal], q_off=0, start_states=x0, substeps=S)
+
+    def raw(x, w):                                         # (1.5 φ1 − 0.5 φ2, 3 φ1 − φ2) by hand
+        return np.array([w[0, 0] * x[0] + w[0, 1] * x[1], w[1, 0] * x[2] + w[1, 1] * x[3]])
+    y = raw(x0[0], full.strain_weights)                    # the filter at rest
+    rng = np.random.default_rng(3)
+    for k in range(3):
+        sub = rng.normal(0, 1e-4, (2, S, 4))               # the substeps' states of this sample
+        stage.substeps(sub, np.array([0, 1]))
+        for i in range(S):                                 # the filter, one substep at a time
+            y = (1 - a) * y + a * raw(sub[0, i], full.strain_weights)
+        theta, ref, mref = rng.normal(0, 1, (3, 2, 2))
+        X = sub[:, -1]
+        angles, channels = stage.read(k, theta, ref, mref, X, np.array([7e-3, 8e-3]))
+        seen = theta + (ref - mref)                         # the run's encoder noise: r − r_measured
+        np.testing.assert_allclose(angles[0], np.round(seen[0] / [q, 2 * q]) * [q, 2 * q], rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(angles[1], seen[1])
+        np.testing.assert_allclose(channels[0, 1:], y + full.strain_offset + noise[k], rtol=1e-12, atol=1e-18)
+        np.testing.assert_allclose(channels[1, 1:], raw(X[1], ideal.strain_weights), rtol=1e-12, atol=1e-18)
+        assert channels[:, 0].tolist() == [7e-3, 8e-3]      # v_tip passes through
+
+
+def test_rig_sensors_take_their_hinges_filter_and_seeded_noise_from_the_spec(rig):
+    """What a run's sensors are made of, against their definitions: the first two hinges of each
+    link (by MuJoCo's own names), the filter's step 1 − exp(−h/T), the gauges' noise N(0, σ) per
+    sample and link drawn from the run's seed plus ``seed_offset``; none without noise; and the
+    strain a recording or `compare` reads (``RigSensors.strain``) is w₁φ₁ + w₂φ₂."""
+    from flexsim.sensing import rig_sensors
+
+    spec = _with(rig, sensors={"strain_noise": 2e-6, "strain_filter_hz": 200.0, "seed_offset": 11})
+    arm = MujocoArm.from_spec(spec, 10)
+    m, h = arm.model, 1e-4
+    r = rig_sensors(spec, arm, 50, 5, h, ["v_tip", "strain_root1", "strain_root2"])
+    assert r.strain_qpos.tolist() == [[int(m.jnt_qposadr[m.joint(f"link{k}_h{i}").id]) for i in (1, 2)]
+                                      for k in (1, 2)]
+    assert r.filter_alpha == pytest.approx(1 - math.exp(-h * 2 * math.pi * 200.0), rel=1e-12)
+    np.testing.assert_array_equal(r.strain_noise, np.random.default_rng(5 + 11).normal(0.0, 2e-6, (50, 2)))
+    quiet = rig_sensors(_with(rig, sensors={"strain_filter_hz": 200.0}), arm, 50, 5, h, ["strain_root1"])
+    assert quiet.strain_noise is None
+    qpos = np.random.default_rng(1).normal(0, 1e-3, m.nq)
+    w = r.strain_weights
+    by_hand = [w[k, 0] * qpos[r.strain_qpos[k, 0]] + w[k, 1] * qpos[r.strain_qpos[k, 1]] for k in (0, 1)]
+    np.testing.assert_allclose(r.strain(qpos), by_hand, rtol=1e-12)

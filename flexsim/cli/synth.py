@@ -141,14 +141,14 @@ def _cmd_synth_lqg(args):
 
     spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
     out = _synth_out(args, "lqg")
+    from ..strain_structure import STRAIN_CHANNELS
+
     reads = args.reads or "theta+tip"
-    if reads == "theta+strain":
-        raise SpecError("lqg reads the joints and v_tip (theta or theta+tip); for the strain gauges use the robust "
-                        "method (theta+strain)")
+    channels = {"theta": (), "theta+tip": ("v_tip",), "theta+strain": STRAIN_CHANNELS}[reads]
     delay = 1 if args.delay_samples is None else args.delay_samples
     print(f"LQG ({reads}) for {spec.name} at its own configuration, discrete at {args.rate:g} Hz with a "
           f"{delay}-sample delay ...", file=sys.stderr, flush=True)
-    d = synthesize_lqg(spec, args.rate, delay, reads == "theta+tip", name=Path(out).stem,
+    d = synthesize_lqg(spec, args.rate, delay, name=Path(out).stem, channels=channels,
                        progress=lambda msg: print(msg, file=sys.stderr, flush=True))
     save_controller(out, d)
     r = d.record
@@ -285,7 +285,7 @@ def register(add):
                    help="; ".join(f"{m.name}: {m.summary}" for m in METHODS.values()))
     p.add_argument("--reads", choices=["theta", "theta+tip", "theta+strain"], default=None,
                    help="robust, lqg: what the controller measures (default theta+tip: joint angles and v_tip; "
-                        "theta+strain, robust only: the encoders and each link's root strain gauge, what a lab rig "
+                        "theta+strain: the encoders and each link's root strain gauge, what a lab rig "
                         "measures)")
     p.add_argument("--terms", type=_bounded(int, 1, 6), default=None, metavar="N",
                    help="robust: derivative/lead terms per joint (default 4)")

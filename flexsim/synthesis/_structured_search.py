@@ -54,6 +54,9 @@ class _Problem:
         cap = self.options.max_evaluations
         if cap is not None and self.evaluations > cap:
             raise OutOfBudget(f"the evaluation cap ({cap})")
+        self.check_time()
+
+    def check_time(self):
         if time.perf_counter() > self.deadline:
             raise OutOfBudget(f"the time cap ({self.options.time_limit_s:g} s)")
 
@@ -335,6 +338,7 @@ def _stabilize_sqp(prob: _Problem, x0):
     res = scipy.optimize.minimize(lambda z: z[-1], z0, method="SLSQP", jac=lambda z: np.r_[np.zeros(nx), 1.0],
                                   constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
                                   bounds=_bounds_list(prob.structure) + [(-0.02, None)],
+                                  callback=lambda z: prob.check_time(),
                                   options={"maxiter": prob.options.stabilize_iterations, "ftol": 1e-10})
     return res.x[:-1], int(res.nit)
 
@@ -438,6 +442,7 @@ def _solve_round(prob: _Problem, x0, mode, gamma_max, nu_max, weights, label="")
         count[0] += 1
         if say and count[0] % PROGRESS_EVERY == 0:
             say(f"{label}SQP iteration {count[0]}, {prob.evaluations} evaluations")
+        prob.check_time()                        # an SQP iteration on many parameters takes seconds
     res = scipy.optimize.minimize(model.objective, z0, jac=model.objective_jac, method="SLSQP",
                                   constraints=[{"type": "ineq", "fun": lambda z: model.constraints(z)[0],
                                                 "jac": lambda z: model.constraints(z)[1]}],
