@@ -404,7 +404,17 @@ def _one_start(prob, k, x0, mode, gamma_max, nu_max, weights, log, counts, held)
     worst case. Returns (x, objective, γ, ν) if it ends within the bounds, else None; ``log`` gets
     its outcome, ``counts`` its iterations and rounds, and ``held`` every accepted point
     (x, objective, γ, ν), so a search stopped by a cap keeps the last."""
-    x, it = _stabilize(prob, x0)
+    # the start itself is evaluated whatever the caps (a start that meets the constraints is kept
+    # even if a slow LMI start used the whole time cap): the caps stop the search from there
+    deadline, prob.deadline = prob.deadline, math.inf
+    try:
+        start_ok = prob.constraint_values(x0).min() >= 1e-9
+        start_worst = _worst(prob, x0, mode, weights) if start_ok else None
+    finally:
+        prob.deadline = deadline
+    if start_ok and math.isfinite(start_worst[0]):
+        held.append((x0, *start_worst[:3]))
+    x, it = (x0, 0) if start_ok else _stabilize(prob, x0)
     counts[0] += it
     if prob.constraint_values(x).min() < -1e-6:
         log.append({"start": k, "outcome": "pole constraints not met",
