@@ -405,3 +405,33 @@ def test_rig_sensors_take_their_hinges_filter_and_seeded_noise_from_the_spec(rig
     w = r.strain_weights
     by_hand = [w[k, 0] * qpos[r.strain_qpos[k, 0]] + w[k, 1] * qpos[r.strain_qpos[k, 1]] for k in (0, 1)]
     np.testing.assert_allclose(r.strain(qpos), by_hand, rtol=1e-12)
+
+
+def test_noise_torque_with_a_delay_and_from_the_gauges_is_what_mujoco_applies(rig):
+    """The two paths the first noise-torque test leaves out, each against MuJoCo at rest under the
+    same noise: a one-sample computation delay (the recommended controller, encoder noise), and a
+    controller reading the gauges with only the gauges' noise (rig_robust on the rig without
+    Coulomb friction, whose stick would make the loop nonlinear). The spec's encoder noise and a
+    run's add as variances; an unstable loop has no stationary torque (inf per joint)."""
+    import control
+
+    motors = load_arm_spec(MOTORS_ARM_SPEC_PATH)
+    K, _ = load_controller(CONTROLLERS_DIR / "recommended.npz")
+    start = motors.initial_angles_rad
+    lin = noise_torque_rms(motors, K, 1000.0, delay_samples=1, run_noise_rad=1e-4)["rms_nm"]
+    run = ClosedLoopRun(motors, MujocoArm.from_spec(motors), K, Reference(start, start, "quintic", 0.01),
+                        RunOptions(1.2, noise_std_rad=1e-4, seed=5, delay_samples=1))
+    tau = run_closed_loops([run], linear_twin=False)[0].torque[300:]
+    np.testing.assert_allclose(tau.std(axis=0), lin, rtol=0.1)
+    gauges = _with(rig, {"strain_noise": 2e-6}, {**arm_spec_as_dict(rig)["actuators"], "coulomb_nm": [0.0, 0.0]})
+    Ks, _ = load_controller(CONTROLLERS_DIR / "rig_robust.npz")
+    lin_s = noise_torque_rms(gauges, Ks, 1000.0)["rms_nm"]
+    run = ClosedLoopRun(gauges, MujocoArm.from_spec(gauges), Ks, Reference(start, start, "quintic", 0.01),
+                        RunOptions(1.2, seed=5))
+    tau = run_closed_loops([run], linear_twin=False)[0].torque[300:]
+    np.testing.assert_allclose(tau.std(axis=0), lin_s, rtol=0.1)
+    both = noise_torque_rms(_with(motors, {"encoder_noise_rad": 3e-4}), K, 1000.0, run_noise_rad=4e-4)["rms_nm"]
+    np.testing.assert_allclose(both, noise_torque_rms(motors, K, 1000.0, run_noise_rad=5e-4)["rms_nm"], rtol=1e-12)
+    bad = control.ss([], [], [], -50 * np.eye(2), inputs=["e1", "e2"], outputs=["tau1", "tau2"])
+    r = noise_torque_rms(motors, bad, 1000.0, run_noise_rad=1e-4)
+    assert r["stable"] is False and r["rms_nm"] == [math.inf, math.inf]

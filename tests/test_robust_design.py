@@ -302,3 +302,34 @@ def test_the_round_kept_is_the_one_that_misses_least_grid_before_spread_later_of
     assert least_missing_round([r(0, 2), r(0, 1), r(0, 4)]) == 1          # then spread
     assert least_missing_round([r(1, 1), r(0, 0), r(3, 0), r(0, 0)]) == 3  # the later of equals
     assert least_missing_round([r(5, 5)]) == 0
+
+
+def test_the_strain_structure_is_its_collocated_part_plus_strain_rate_terms_by_hand():
+    """StrainStructure's K(jω) against its definition, term by term: the joint-error columns are
+    the collocated structure's of the same leading parameters; each gauge column is
+    g·jω/(jω/p + 1) with g = 10·t (N·m·s per unit strain) and p = exp(t) (rad/s). Its default start
+    reads no strain (gains 0) with 30 rad/s poles; random starts scatter by 0.3 about it within the
+    bounds; its name says what it reads."""
+    from flexsim.strain_structure import StrainStructure
+
+    S = StrainStructure(terms=2)
+    C = CollocatedStructure(terms=2, dc_stiffness_nm_rad=0.33, max_pole_rad_s=2000.0, tip_feedback=False)
+    rng = np.random.default_rng(4)
+    lead = C.initial(rng)
+    t = np.array([0.3, -0.2, 0.05, 0.7, math.log(40.0), math.log(90.0)])
+    x = np.concatenate([lead, t])
+    w = 37.0
+    K = S.controller(x)(1j * w)
+    A, B, Cm, D = C.matrices(lead)
+    Kc = Cm @ np.linalg.solve(1j * w * np.eye(A.shape[0]) - A, B) + D
+    np.testing.assert_allclose(K[:, :2], Kc, rtol=1e-12)
+    g, p = 10.0 * t[:4].reshape(2, 2), np.exp(t[4:])
+    np.testing.assert_allclose(K[:, 2:], g * (1j * w) / (1j * w / p[None, :] + 1.0), rtol=1e-12)
+    x0 = S.initial()
+    np.testing.assert_array_equal(x0[-6:], [0.0, 0.0, 0.0, 0.0, math.log(30.0), math.log(30.0)])
+    lo, hi = S.bounds()
+    draws = np.array([S.initial(np.random.default_rng(s)) for s in range(40)])
+    assert np.all(draws > lo) and np.all(draws < hi)
+    spread = (draws - x0)[:, -6:-2]                      # the strain gains, far from their bounds
+    assert 0.25 < spread.std() < 0.35 and abs(spread.mean()) < 0.06
+    assert S.name.endswith(", root-strain-rate feedback)") and S.name[:-len(", root-strain-rate feedback)")] == C.name[:-1]
