@@ -432,6 +432,7 @@ def test_noise_torque_with_a_delay_and_from_the_gauges_is_what_mujoco_applies(ri
     np.testing.assert_allclose(tau.std(axis=0), lin_s, rtol=0.1)
     both = noise_torque_rms(_with(motors, {"encoder_noise_rad": 3e-4}), K, 1000.0, run_noise_rad=4e-4)["rms_nm"]
     np.testing.assert_allclose(both, noise_torque_rms(motors, K, 1000.0, run_noise_rad=5e-4)["rms_nm"], rtol=1e-12)
-    bad = control.ss([], [], [], -50 * np.eye(2), inputs=["e1", "e2"], outputs=["tau1", "tau2"])
-    r = noise_torque_rms(motors, bad, 1000.0, run_noise_rad=1e-4)
-    assert r["stable"] is False and r["rms_nm"] == [math.inf, math.inf]
+    for gain in (50.0, 0.05):             # far from and barely past the unit circle (|z| just above 1)
+        bad = control.ss([], [], [], -gain * np.eye(2), inputs=["e1", "e2"], outputs=["tau1", "tau2"])
+        r = noise_torque_rms(motors, bad, 1000.0, run_noise_rad=1e-4)
+        assert r["stable"] is False and r["rms_nm"] == [math.inf, math.inf]

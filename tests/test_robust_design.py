@@ -288,6 +288,15 @@ def test_the_strain_structures_friction_stiffness_floor_bounds_its_low_pass_term
     assert S.lowpass == 1 and len(lo) == S.nparams
     assert [j.lowpass_nm_rad[0] for j in (g.shoulder, g.elbow)] >= [k * (1 - 1e-9) for k in floor]
     assert np.exp(lo[[1 + 2 * 2, S.per + 1 + 2 * 2]]) == pytest.approx(floor)
+    for terms in (1, 3):                  # the floor is on the low-pass term whatever the lead terms before it
+        S3 = StrainStructure(terms=terms, lowpass_min_nm_rad=floor)
+        g3 = S3.gains(S3.initial())
+        assert [j.lowpass_nm_rad[0] for j in (g3.shoulder, g3.elbow)] >= [k * (1 - 1e-9) for k in floor]
+        lo3, _ = S3.bounds()
+        x = S3.initial()
+        x[:2 * S3.per] = np.maximum(lo3[:2 * S3.per], -30.0)     # every collocated parameter at its floor
+        g3 = S3.gains(x)
+        assert [j.lowpass_nm_rad[0] for j in (g3.shoulder, g3.elbow)] == pytest.approx(list(floor), rel=1e-9)
 
 
 def test_the_round_kept_is_the_one_that_misses_least_grid_before_spread_later_of_equals():
