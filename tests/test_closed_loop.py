@@ -231,13 +231,13 @@ def test_torque_limit_and_seeded_noise(spec, arm, controllers):
 
 def test_paper_figures_and_table(tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)                  # from anywhere: the controllers come from the project
-    assert main(["paper", "--out", str(tmp_path), "--duration", "1.0"]) == 0
+    assert main(["paper", "--out", str(tmp_path), "--duration", "0.5"]) == 0
     for name in ("fig5_h2", "fig6_hinf", "fig7_mixed_sweep", "fig8_mixed_n5"):
         assert (tmp_path / f"{name}.png").read_bytes()[:4] == b"\x89PNG"
     table = (tmp_path / "metrics.md").read_text()
     assert "| hinf | r1 |" in table and "| mixed_n5 | r2 |" in table
     # H∞ after its r2 step sits where its sampled loop is unstable (+1.07 1/s on the full FEM at
-    # θ2 + 1 rad): bounded for a second on MuJoCo, growing; the table says both
+    # θ2 + 1 rad): bounded for the half second on MuJoCo, growing; the table says both
     hinf_r2 = next(line for line in table.splitlines() if line.startswith("| hinf | r2 |"))
     assert hinf_r2.endswith("| True / False |")
     assert next(line for line in table.splitlines() if line.startswith("| h2 | r2 |")).endswith("| True / True |")

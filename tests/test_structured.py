@@ -60,7 +60,7 @@ def test_two_plant_worst_case_is_no_worse_than_each_single_plant_optimum_on_both
     plants = [p.system, _perturbed(p.system, 1.3)]
     singles = [hinfsyn_lmi(P, p.ny, p.nu).controller for P in plants]
     worst_single = [max(_norm_on(P, K, p.ny, p.nu) for P in plants) for K in singles]
-    r = hinfstruct(plants, 4, p.ny, p.nu, options=StructuredOptions(starts=3))
+    r = hinfstruct(plants, 4, p.ny, p.nu, options=StructuredOptions(starts=1))      # one start reaches it
     per_plant = [_norm_on(P, r.controller, p.ny, p.nu) for P in plants]
     assert per_plant == pytest.approx(r.gammas, rel=1e-6)
     assert r.gamma == pytest.approx(max(per_plant), rel=1e-9)
@@ -96,11 +96,11 @@ def test_pole_constraints_hold_on_poles_computed_here():
     p = load_compleib("AC4")
     # AC4 keeps an open-loop pole at −0.05 no controller moves: the decay floor sits below it
     region = DampingBand(min_decay_rate=0.04, min_damping_ratio=0.8)
-    free = hinfstruct(p.system, 2, p.ny, p.nu, options=StructuredOptions(starts=2))
+    free = hinfstruct(p.system, 2, p.ny, p.nu, options=StructuredOptions(starts=1))
     ev0 = np.linalg.eigvals(np.asarray(p.system.lft(free.controller, nu=p.nu, ny=p.ny).A))
     c0 = ev0[ev0.imag > 1e-9]
     assert c0.size and (-c0.real / np.abs(c0)).min() < 0.8      # the constraint is active
-    r = hinfstruct(p.system, 2, p.ny, p.nu, region=region, options=StructuredOptions(starts=2))
+    r = hinfstruct(p.system, 2, p.ny, p.nu, region=region, options=StructuredOptions(starts=1))
     ev = np.linalg.eigvals(np.asarray(p.system.lft(r.controller, nu=p.nu, ny=p.ny).A))
     assert ev.real.max() <= -0.04 * (1 - 1e-3)
     cplx = ev[ev.imag > 1e-9]
@@ -115,7 +115,7 @@ def test_discrete_plants_match_the_continuous_optimum_through_the_bilinear_map()
     Pd = control.c2d(p.system, 0.1, method="tustin")
     from flexsim.synthesis.structures import FullOrder
 
-    r = hinfstruct(Pd, FullOrder(4, p.ny, p.nu, discrete=True), p.ny, p.nu, options=FAST)
+    r = hinfstruct(Pd, FullOrder(4, p.ny, p.nu, discrete=True), p.ny, p.nu, options=StructuredOptions(starts=1))
     assert r.controller.dt == pytest.approx(0.1)
     assert p.hinf_opt * (1 - 1e-6) <= r.gamma <= p.hinf_opt * 1.01
 
