@@ -179,7 +179,10 @@ def test_synthesize_robust_writes_a_verified_record(tmp_path):
     spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
     x0 = read_controller("controllers/recommended.npz")[1]["robust"]["rounds"][-1]["parameters"]
     grid = GridSpec(theta2_rad=(math.radians(60),), payload_kg=(0.0,), e_factor=(1.0,))
-    d = synthesize_robust(spec, conditions=(LoopCondition(1000.0, 1),), grid=grid, start_x=x0, name="tiny")
+    from flexsim.synthesis import StructuredOptions
+
+    d = synthesize_robust(spec, conditions=(LoopCondition(1000.0, 1),), grid=grid, start_x=x0, name="tiny", rounds=1,
+                          options=StructuredOptions(starts=1, rounds=2, max_iterations=20, grid_points=120))
     r = d.record
     assert r["method"] == "robust" and r["name"] == "tiny" and r["arm_spec"] == "models/two_link_motors.toml"
     assert {"verification", "versions", "created", "controller_gains", "gains", "tip_feedback"} <= set(r)

@@ -422,9 +422,12 @@ def _one_start(prob, k, x0, mode, gamma_max, nu_max, weights, log, counts, held)
         return None
     prob.active = [np.zeros(0) for _ in prob.plants]
     prob._cache = (None, None)
-    obj, g, nu, exact = _worst(prob, x, mode, weights)
-    if math.isfinite(obj):
-        held.append((x, obj, g, nu))
+    if start_ok:                                  # x is the start: its exact norms are known (SLICOT per plant)
+        obj, g, nu, exact = start_worst
+    else:
+        obj, g, nu, exact = _worst(prob, x, mode, weights)
+        if math.isfinite(obj):
+            held.append((x, obj, g, nu))
     misses = 0
     for r in range(prob.options.rounds):
         counts[1] += 1
