@@ -42,6 +42,15 @@ def test_wheel_installed_outside_the_checkout_runs_demo_and_modes(tmp_path):
     file, models = where.stdout.split()
     assert file.startswith(site) and models.startswith(site)        # not the checkout
     exe = env_dir / "bin" / "flexsim"
+    # the version has one source (flexsim/__init__.py): the wheel's metadata and --version say it
+    import re
+
+    source = re.search(r'__version__ = "([^"]+)"', (ROOT / "flexsim" / "__init__.py").read_text()).group(1)
+    said = subprocess.run([str(exe), "--version"], capture_output=True, text=True, cwd=empty, env=env)
+    meta = subprocess.run([str(py), "-c", "import importlib.metadata as m; print(m.version('flexsim'))"],
+                          capture_output=True, text=True, cwd=empty, env=env)
+    assert said.stdout.strip() == f"flexsim {source}" and meta.stdout.strip() == source, (said, meta)
+    assert f"version = \"{source}\"" not in (ROOT / "pyproject.toml").read_text()       # not written twice
     modes = subprocess.run([str(exe), "modes", "--json"], capture_output=True, text=True, cwd=empty, env=env)
     assert modes.returncode == 0, modes.stderr
     assert abs(json.loads(modes.stdout)["frequencies_hz"][0] - 39.723) < 1e-3

@@ -31,6 +31,10 @@ def build_parser():
     parser = _Parser(
         prog="flexsim",
         description="Robust control testbed for flexible-link robot arms.")
+    from .. import __version__
+
+    parser.add_argument("--version", action="version", version=f"flexsim {__version__}",
+                        help="print the version and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     def add(name, help_text):
