@@ -88,7 +88,7 @@ def _outputs(controllers, rows, suite, out, fast, args):
                 files.append(out / name)
         except (FlexsimError, OSError) as exc:        # a full disk: the report still says what ran
             print(f"flexsim evaluate: {name} not written: {exc}", file=sys.stderr)
-            failed[name] = ("figure", str(exc))
+            failed[name] = str(exc)
     not_recorded = {}
     print(f"  recording each controller's worst case ({len(controllers)} run(s)) …", file=sys.stderr, flush=True)
     worst = record_worst_cases(controllers, rows, suite, out, fast=args.fast, failed=not_recorded)
@@ -99,7 +99,7 @@ def _outputs(controllers, rows, suite, out, fast, args):
 
     text = report_markdown(rows, suite, fast=fast, files=[f.relative_to(out) for f in files],
                            sensor_torque=sensor_torques(controllers, suite), not_recorded=not_recorded,
-                           not_written={k: why for k, (_, why) in failed.items()})
+                           not_written=failed)
     write_text_atomic(out / "report.md", text)
     return text, files, worst
 

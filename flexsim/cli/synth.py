@@ -6,7 +6,7 @@ import json
 import sys
 
 from ..errors import SpecError
-from ._common import _add_overwrite, _bounded, _fmt, _pair, _path, _print_json, _rate, _verification_lines
+from ._common import _add_overwrite, _bounded, _claim_output, _fmt, _pair, _path, _print_json, _rate, _verification_lines
 
 
 # --- synth, sweep ---------------------------------------------------------------------------------
@@ -22,8 +22,6 @@ def _synth_out(args, name):
     """Where the controller goes, checked before any solving. The default is under runs/, so the
     committed controllers/ are replaced only when asked for by name."""
     from pathlib import Path
-
-    from ._common import _claim_output
 
     out = Path(args.out or f"runs/controllers/{name}.npz")
     if out.suffix != ".npz":

@@ -19,7 +19,6 @@ from ._structured_plant import _Plant, _freq_response, _freq_response_derivative
 from .structures import tustin
 
 
-
 class OutOfBudget(Exception):
     """The time or evaluation cap of :class:`~flexsim.synthesis.StructuredOptions` was reached."""
 

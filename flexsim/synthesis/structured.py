@@ -485,30 +485,24 @@ def lft(P, K, nmeas, ncon):
     (COMPleib's HE1, REA1, REA2 at order 0), though nothing there is singular. With D22 ≠ 0,
     I − D22·Dk is solved, and refused when singular to working precision."""
     A, B, C, D = (np.asarray(M, float) for M in (P.A, P.B, P.C, P.D))
-    Ak, Bk, Ck, Dk = (np.atleast_2d(np.asarray(M, float)) for M in (K.A, K.B, K.C, K.D))
+    nk = K.nstates
+    Ak, Bk, Ck, Dk = (np.asarray(M, float).reshape(shape) for M, shape in
+                      ((K.A, (nk, nk)), (K.B, (nk, nmeas)), (K.C, (ncon, nk)), (K.D, (ncon, nmeas))))
     nw, nz = B.shape[1] - ncon, C.shape[0] - nmeas
     B1, B2, C1, C2 = B[:, :nw], B[:, nw:], C[:nz], C[nz:]
     D11, D12, D21, D22 = D[:nz, :nw], D[:nz, nw:], D[nz:, :nw], D[nz:, nw:]
-    nk = Ak.shape[0] if Ak.size else 0
+    Cy, Dyw, Cyk = C2, D21, np.zeros((nmeas, nk))           # y = Cy x + Dyw w + Cyk xk
     if np.any(D22):
         M = np.eye(nmeas) - D22 @ Dk
         if np.linalg.cond(M) > 1e12:
             raise SynthesisError(f"the loop is not well posed: I − D22·Dk is singular (condition "
                                  f"{np.linalg.cond(M):.3g})")
         Mi = np.linalg.inv(M)
-        # y = Mi (C2 x + D21 w + D22 Ck xk)
-        Cy, Dyw, Cyk = Mi @ C2, Mi @ D21, Mi @ D22 @ Ck if nk else np.zeros((nmeas, 0))
-    else:
-        Cy, Dyw, Cyk = C2, D21, np.zeros((nmeas, nk))
-    Cu = np.hstack([Dk @ Cy, (Ck if nk else np.zeros((ncon, 0))) + Dk @ Cyk])     # u = Cu [x; xk] + Du w
+        Cy, Dyw, Cyk = Mi @ C2, Mi @ D21, Mi @ D22 @ Ck
+    Cu = np.hstack([Dk @ Cy, Ck + Dk @ Cyk])                # u = Cu [x; xk] + Du w
     Du = Dk @ Dyw
-    Ax = np.hstack([A, np.zeros((A.shape[0], nk))]) + B2 @ Cu
-    Bx = B1 + B2 @ Du
-    if nk:
-        Akk = np.hstack([Bk @ Cy, Ak + Bk @ Cyk])
-        Acl, Bcl = np.vstack([Ax, Akk]), np.vstack([Bx, Bk @ Dyw])
-    else:
-        Acl, Bcl = Ax, Bx
+    Acl = np.vstack([np.hstack([A, np.zeros((A.shape[0], nk))]) + B2 @ Cu, np.hstack([Bk @ Cy, Ak + Bk @ Cyk])])
+    Bcl = np.vstack([B1 + B2 @ Du, Bk @ Dyw])
     Ccl = np.hstack([C1, np.zeros((nz, nk))]) + D12 @ Cu
     Dcl = D11 + D12 @ Du
     return control.ss(Acl, Bcl, Ccl, Dcl, *(() if P.isctime() else (P.dt,)))
