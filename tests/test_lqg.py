@@ -8,6 +8,7 @@ import pytest
 import scipy.signal
 
 from flexsim.cli import main
+from flexsim.errors import SpecError
 from flexsim.fem import arm_fem
 from flexsim.linear_loop import controller_layout, measurement_matrices
 from flexsim.linear_sim import zoh_discretize
@@ -158,7 +159,7 @@ def test_an_lqg_reading_the_strain_gauges_holds_the_rig_and_damps_its_first_mode
     assert loop.stable
     open_zeta = rfem.modes.damping_ratio[0]
     assert loop.to_dict()["zeta_flex"][0] > 5 * open_zeta                  # 0.068 against the rig's 0.006
-    with pytest.raises(Exception, match="each once"):
+    with pytest.raises(SpecError, match="each once"):
         lqg_design(rfem, RATE, 1, channels=("strain_root1", "strain_root1"))
     assert main(["synth", "--method", "lqg", "--reads", "theta+strain", "--config", str(MODELS_DIR / "two_link_rig.toml"),
                  "--out", str(tmp_path / "l.npz"), "--json"]) == 0
