@@ -17,6 +17,7 @@ import mujoco.rollout
 import numpy as np
 
 from .control_laws import LinearLaw
+from .friction_compensation import FrictionStage
 from .lockstep import LoopTrace, _law_signals, measurements
 from .mujoco_arm import diverged
 from .sensing import SensorStage
@@ -57,6 +58,8 @@ class Batch:
                       if runs[0].rig is not None else None)
         self.readings = (np.zeros((self.nb, max(r.nsamples for r in runs), 4)) if self.stage is not None else None)
         self._controllers()
+        rules = [r.friction_compensation for r in runs]
+        self.friction = FrictionStage(rules, self.dt) if any(x is not None for x in rules) else None
         self._inputs()
         self._outputs(m0, nthread)
 
@@ -108,7 +111,7 @@ class Batch:
         self.dist = _padded(runs, self.nmax, lambda r: r.disturbance)
         self.has_dist = any(r.disturbance is not None for r in runs)
         self.refs = _padded(runs, self.nmax, lambda r: r.measured_reference if r.reference is None else r.reference) \
-            if self.laws or self.batched or self.stage else None
+            if self.laws or self.batched or self.stage or self.friction else None
         limit = np.array([np.broadcast_to(np.inf if r.torque_limit_nm is None else np.asarray(r.torque_limit_nm, float),
                                           (2,)) for r in runs])
         self.has_ff = any(r.feedforward is not None for r in runs)
@@ -155,9 +158,20 @@ class Batch:
                     self.shape_qpos[j].append(q[j].copy())
 
     def compute(self, k):
-        """Measure and control: one einsum per linear controller, then the general laws."""
+        """Measure and control: one einsum per linear controller, then the general laws; then the
+        friction compensation, on what the encoders read."""
         if self.stage is not None:
-            return self._compute_rig(k)
+            angles = self._compute_rig(k)
+        else:
+            self._compute(k)
+            angles = self.theta[:, k] + (self.refs[:, k] - self.meas_ref[:, k]) if self.friction else None
+        if self.friction is not None:
+            ref = self.refs[:, k]
+            tau = self.friction.torque(slice(None), ref, angles, ref - angles)
+            self.u += tau
+            self.friction.record(k, tau)
+
+    def _compute(self, k):
         theta, u = self.theta, self.u
         for rows, step, nk, with_v, z, _ in self.ctrl:
             np.subtract(self.meas_ref[rows, k], theta[rows, k], out=z[:, nk:nk + 2])
@@ -197,6 +211,7 @@ class Batch:
                 u[j] = law.update({"t_s": k * self.dt, "theta_rad": angles[j].copy(), "reference_rad": ref[j].copy(),
                                    "error_rad": error[j].copy(), "v_tip_m": float(readings[j, 0]),
                                    "strain": readings[j, 1:].copy()})
+        return angles
 
     def actuate(self, k):
         """The torques applied at sample k: limited, delayed, the feedforward added; into the controls."""
@@ -294,5 +309,7 @@ class Batch:
             rows = self.shape_qpos[j][:(n + self.every[j] - 1) // self.every[j]]
             traces.append(LoopTrace(self.theta[j, :n].copy(), self.v_tip[j, :n].copy(), self.torque[j, :n].copy(),
                                     np.array(rows).reshape(len(rows), self.nq), self.failed_at[j],
-                                    {**_law_signals(r.controller, n), **self._rig_signals(j, n)}, self.reasons[j]))
+                                    {**_law_signals(r.controller, n), **self._rig_signals(j, n),
+                                     **(self.friction.signals(j, n) if self.friction is not None else {})},
+                                    self.reasons[j]))
         return traces

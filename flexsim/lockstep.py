@@ -57,6 +57,9 @@ class LoopInputs:
     feedforward: np.ndarray | None = None
     law_template: object = None            # the law object the run was given (a batched law's batch key)
     rig: object = None                     # the rig's sensors (flexsim.sensing.RigSensors), None: ideal
+    #: the controller's Coulomb friction compensation at rest
+    #: (:class:`flexsim.friction_compensation.FrictionCompensation`), None: none
+    friction_compensation: object = None
 
     @property
     def nsamples(self):
@@ -113,7 +116,8 @@ def run_lockstep(runs, nthread=1):
     traces = [None] * len(runs)
     for key, idx in groups.items():
         group = [runs[i] for i in idx]
-        lean = len(group) == 1 and not key[-1]          # the rig's sensors live in the batch path only
+        # the rig's sensors and the friction compensation live in the batch path only
+        lean = len(group) == 1 and not key[-1] and group[0].friction_compensation is None
         for i, trace in zip(idx, _run_one(group[0]) if lean else _run_group(group, nthread)):
             traces[i] = trace
     return traces

@@ -241,8 +241,10 @@ class ClosedLoopRun:
     """One closed-loop run to do: the arm's spec and MuJoCo model, the controller (a state space
     on inputs e = r − θ [, v_tip], continuous or discrete at the run's rate, or any
     :class:`~flexsim.control_laws.ControlLaw`: each run gets its own copy), the reference, the
-    options and an optional feedforward (a callable of the sample times giving motor torques
-    (K, 2), e.g. :class:`flexsim.feedforward.RigidFeedforward`)."""
+    options, an optional feedforward (a callable of the sample times giving motor torques
+    (K, 2), e.g. :class:`flexsim.feedforward.RigidFeedforward`) and an optional Coulomb friction
+    compensation at rest (:class:`flexsim.friction_compensation.FrictionCompensation`; MuJoCo
+    only: the linear twin has neither the friction nor the compensation)."""
 
     spec: object
     arm: MujocoArm
@@ -250,6 +252,7 @@ class ClosedLoopRun:
     reference: Reference
     options: RunOptions = RunOptions()
     feedforward: object = None
+    friction_compensation: object = None
 
 
 def loop_signals(reference, options: RunOptions):
@@ -285,7 +288,7 @@ def prepare_run(run: ClosedLoopRun) -> LoopInputs:
                       reference=ref, start_qpos=arm.rest_qpos(run.reference.start_rad), disturbance=dist,
                       torque_limit_nm=torque_limits(options.torque_limit_nm, spec),
                       delay_samples=options.delay_samples, shape_every=options.shape_every, feedforward=ff,
-                      law_template=template, rig=rig)
+                      law_template=template, rig=rig, friction_compensation=run.friction_compensation)
 
 
 def torque_limits(limit_nm, spec):
@@ -308,7 +311,7 @@ def run_closed_loops(runs, linear_twin=True, nthread=1) -> list:
 
 
 def run_closed_loop(spec, arm: MujocoArm, K, reference: Reference, options: RunOptions = RunOptions(),
-                    linear_twin=True, feedforward=None) -> RunResult:
+                    linear_twin=True, feedforward=None, friction_compensation=None) -> RunResult:
     """Run controller K (continuous, inputs e = r − θ [, v_tip]) on the MuJoCo arm: a lock-step
     batch of one (:func:`run_closed_loops`).
 
@@ -328,6 +331,9 @@ def run_closed_loop(spec, arm: MujocoArm, K, reference: Reference, options: RunO
     feedforward : callable, optional
         Motor torques (K, 2) at the sample times, added to the controller's
         (:class:`flexsim.feedforward.RigidFeedforward`).
+    friction_compensation : FrictionCompensation, optional
+        Coulomb friction compensation at rest, added to the controller's torques on MuJoCo
+        (:mod:`flexsim.friction_compensation`).
 
     Returns
     -------
@@ -339,7 +345,8 @@ def run_closed_loop(spec, arm: MujocoArm, K, reference: Reference, options: RunO
         On NaN, MuJoCo's bad-acceleration reset, or runaway tip deflection; ``exc.trace`` is the
         :class:`RunResult` up to that sample (stable = False).
     """
-    result = run_closed_loops([ClosedLoopRun(spec, arm, K, reference, options, feedforward)], linear_twin)[0]
+    result = run_closed_loops([ClosedLoopRun(spec, arm, K, reference, options, feedforward, friction_compensation)],
+                              linear_twin)[0]
     if not result.stable:
         raise SimulationDiverged(result.message, time_s=result.time_s, trace=result)
     return result

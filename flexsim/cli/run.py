@@ -68,6 +68,22 @@ def _late_disturbance_warning(args):
     return None
 
 
+def _friction_compensation(args, spec, K, record):
+    """The run's Coulomb friction compensation: the controller file's own rule, ``spec``'s (the arm
+    run) with ``--friction-compensation spec``, none with ``none``."""
+    from ..friction_compensation import FrictionCompensation
+
+    choice = getattr(args, "friction_compensation", None)
+    if choice == "none":
+        return None
+    if not hasattr(K, "A"):
+        if choice == "spec":
+            raise SpecError(f"--friction-compensation spec: compensates the friction beside a linear controller; "
+                            f"{args.controller!r} is a control law (add it to the law itself)")
+        return None
+    return FrictionCompensation.for_spec(spec) if choice == "spec" else FrictionCompensation.from_record(record)
+
+
 def _run_one(spec, arm, K, record, args, reference, out, recorder=None, feedforward=None):
     from ..errors import SimulationDiverged
     from ..mujoco_loop import RunOptions, run_closed_loop
@@ -82,7 +98,8 @@ def _run_one(spec, arm, K, record, args, reference, out, recorder=None, feedforw
     # With a recording process, the linear twin is computed there, beside the recording.
     twin_there = recorder is not None and bool(out) and hasattr(K, "A")    # a general law has no twin
     try:
-        result = run_closed_loop(spec, arm, K, reference, options, linear_twin=not twin_there, feedforward=feedforward)
+        result = run_closed_loop(spec, arm, K, reference, options, linear_twin=not twin_there, feedforward=feedforward,
+                                 friction_compensation=_friction_compensation(args, spec, K, record))
         error = None
     except SimulationDiverged as exc:
         result, error = exc.trace, exc
@@ -316,6 +333,10 @@ def _register_run(add):
     p.add_argument("--feedforward", choices=["none", "rigid"], default=None,
                    help="rigid: add the rigid arm's inverse-dynamics torque of the (shaped) reference (default: the "
                         "controller file's own rule, else none)")
+    p.add_argument("--friction-compensation", choices=["none", "spec"], default=None,
+                   help="Coulomb friction compensation at rest beside the controller (flexsim.friction_compensation): "
+                        "spec: from the arm's [actuators] coulomb_nm; none: off (default: the controller file's own "
+                        "rule, else none)")
     _add_run_options(p)
     p.add_argument("--out", type=_path, metavar="FILE.rrd", help="recording (default runs/CONTROLLER.rrd)")
     _add_overwrite(p)

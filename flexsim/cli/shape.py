@@ -1,5 +1,6 @@
 """``flexsim shape``: a two-degree-of-freedom controller — a copy of a controller file whose record
-carries its reference shaping and feedforward rule (:mod:`flexsim.two_dof`)."""
+carries its reference shaping and feedforward rule (:mod:`flexsim.two_dof`), and optionally its
+Coulomb friction compensation at rest (:mod:`flexsim.friction_compensation`)."""
 
 from __future__ import annotations
 
@@ -23,6 +24,12 @@ def register(add):
     p.add_argument("--feedforward", choices=["none", "rigid"], default="rigid",
                    help="rigid: the rigid arm's inverse dynamics (and its joints' own friction) along the shaped "
                         "reference, added to the feedback's torque (default)")
+    p.add_argument("--friction-compensation", choices=["none", "spec"], default="none",
+                   help="spec: add Coulomb friction compensation at rest, from the controller's own arm spec "
+                        "([actuators] coulomb_nm, its encoders' count step); default none")
+    p.add_argument("--friction-ramp-time", type=float, default=0.1, metavar="S",
+                   help="with --friction-compensation: the time in which a stuck joint's friction estimate grows by "
+                        "the spec's friction (s, default 0.1)")
     p.add_argument("--out", type=_path, required=True, metavar="FILE.npz")
     _add_overwrite(p)
     p.set_defaults(func=_cmd_shape)
@@ -38,8 +45,9 @@ def _cmd_shape(args):
         raise SpecError(f"--controller {args.controller!r}: give a controller file; an object's shaping is passed "
                         f"to flexsim run (--shaper, --feedforward)")
     plan = TwoDof(args.shaper, args.shaper_modes, args.shaper_at, args.feedforward)
-    if not plan.active:
-        raise SpecError("--shaper none --feedforward none: nothing to add; name a shaper or a feedforward")
+    if not plan.active and args.friction_compensation == "none":
+        raise SpecError("--shaper none --feedforward none: nothing to add; name a shaper, a feedforward or "
+                        "--friction-compensation spec")
     out = Path(args.out)
     if out.suffix != ".npz":
         raise SpecError(f"--out {str(out)!r}: controller files end in .npz")
@@ -50,11 +58,20 @@ def _cmd_shape(args):
     _claim_output(out, "--out", args)
     _claim_output(out.with_suffix(".json"), "--out's record", args)
     K, record = load_controller(args.controller)
+    extra = {}
+    if args.friction_compensation == "spec":
+        from ..controller_files import run_arm_spec_path
+        from ..friction_compensation import FrictionCompensation
+        from ..spec import load_arm_spec
+
+        fc = FrictionCompensation.for_spec(load_arm_spec(run_arm_spec_path(record)), ramp_time_s=args.friction_ramp_time)
+        extra["friction_compensation"] = fc.to_dict()
 
     from types import SimpleNamespace
 
     save_controller(out, SimpleNamespace(controller=K, record=dict(record, name=out.stem, two_dof=plan.to_dict(),
-                                                                   feedback_from=str(args.controller))))
+                                                                   feedback_from=str(args.controller), **extra)))
+    with_fc = ("; Coulomb friction compensation at rest from " + str(fc.coulomb_nm) + " N·m") if extra else ""
     print(f"{out}: {record.get('name')} with its reference shaped ({plan.shaper}, {plan.shaper_modes} mode(s) at the "
-          f"move's {plan.shaper_at}) and {plan.feedforward} feedforward, designed per move")
+          f"move's {plan.shaper_at}) and {plan.feedforward} feedforward, designed per move{with_fc}")
     return 0

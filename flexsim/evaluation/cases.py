@@ -50,6 +50,7 @@ def case_run(controller_path, case: Case, arm_spec_path, fast=False):
     """The :class:`flexsim.mujoco_loop.ClosedLoopRun` of one case (its arm variant, controller, reference
     and options)."""
     from ..controller_files import check_rate
+    from ..friction_compensation import FrictionCompensation
     from ..mujoco_loop import ClosedLoopRun
     from ..two_dof import TwoDof
 
@@ -64,7 +65,7 @@ def case_run(controller_path, case: Case, arm_spec_path, fast=False):
         ref, ff = planned.reference, planned.feedforward
     elif plan.active:
         ref, ff = plan.apply(known, K, ref, case.rate_hz, case.delay_samples)
-    return ClosedLoopRun(spec, arm, K, ref, options, ff)
+    return ClosedLoopRun(spec, arm, K, ref, options, ff, FrictionCompensation.from_record(record))
 
 
 @functools.lru_cache(maxsize=32)
