@@ -184,3 +184,24 @@ def test_shape_writes_the_rule_and_run_turns_it_off(tmp_path, capsys):
     err_on = max(abs(on["theta1"]["steady_state_error_rad"]), abs(on["theta2"]["steady_state_error_rad"]))
     err_off = max(abs(off["theta1"]["steady_state_error_rad"]), abs(off["theta2"]["steady_state_error_rad"]))
     assert err_on < BAND < err_off
+
+
+def test_the_committed_rig_controller_with_compensation_settles_where_the_feedback_alone_sticks():
+    """controllers/rig_robust_fc.npz is rig_robust's feedback with the rig spec's own rule; on the
+    rig suite's 2.5×-friction move and its frictionless one (MuJoCo, the suite's own rows) it
+    settles in the 0.01° band, where rig_robust_2dof — the same feedback, shaping and feedforward
+    without it — sticks out of the band at 2.5× friction."""
+    from flexsim.evaluation.runner import run_cases
+    from flexsim.evaluation.suite import load_suite
+
+    K_fc, record = load_controller(CONTROLLERS_DIR / "rig_robust_fc.npz")
+    K, _ = load_controller(CONTROLLERS_DIR / "rig_robust.npz")
+    assert np.array_equal(K_fc.A, K.A) and np.array_equal(K_fc.D, K.D)
+    assert FrictionCompensation.from_record(record) == FrictionCompensation.for_spec(_rig())
+    suite = load_suite(MODELS_DIR / "scenarios" / "rig.toml")
+    cases = [c for c in suite.cases if c.case_id in ("rig-friction-004", "rig-friction-007")]
+    items = [(str(CONTROLLERS_DIR / f), c) for f in ("rig_robust_fc.npz", "rig_robust_2dof.npz") for c in cases]
+    rows = run_cases(items, suite.arm_spec)
+    fc, plain = rows[:2], rows[2:]
+    assert all(r["success"] for r in fc), [(r["case_id"], r["final_error_rad"]) for r in fc]
+    assert not plain[1]["settled"] and plain[1]["final_error_rad"] > 5 * BAND

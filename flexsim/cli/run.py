@@ -219,6 +219,7 @@ def _run_command(args, recorder):
         print(f"flexsim run: {late}", file=sys.stderr)
     result, error = _run_one(spec, arm, K, record, args, reference, out, recorder, feedforward)
     linear_ok = _linear_loop_stable(spec, K, args, reference) if linear else None
+    fc = _friction_compensation(args, spec, K, record)
     # stable: the MuJoCo run stayed the arm's for its whole length AND the sampled linear loop is
     # stable at the start and the target; both said apart
     summary = {"controller": args.controller, "arm_spec": spec.name, "profile": reference.profile,
@@ -230,13 +231,14 @@ def _run_command(args, recorder):
                "reference": {"end_s": reference.end_time_s, "added_s": getattr(reference, "added_s", 0.0),
                              "shaper": reference.shaper.to_dict() if hasattr(reference, "shaper") else None,
                              "feedforward": feedforward.to_dict() if feedforward is not None else None,
-                             "planned": planned.to_dict() if planned is not None else None}}
+                             "planned": planned.to_dict() if planned is not None else None},
+               "friction_compensation": fc.to_dict() if fc is not None else None}
     if args.json:
         _print_json(summary)
         return _report_error("run", error)
     head = (f"{record.get('name', args.controller)} on MuJoCo ({arm.segments} segments, {args.rate:g} Hz control, "
             f"{result.info.get('substeps', '?')} physics steps per sample)")
-    return _report_run("run", head, result, reference, out, error, planned)
+    return _report_run("run", head, result, reference, out, error, planned, fc)
 
 
 def _say_arm_of_object(command, args, record, spec):
@@ -252,7 +254,7 @@ def _say_arm_of_object(command, args, record, spec):
               f"suite, as in evaluate); --config FILE runs it on another", file=sys.stderr)
 
 
-def _report_run(command, head, result, reference, out, error, planned=None):
+def _report_run(command, head, result, reference, out, error, planned=None, friction_compensation=None):
     """The human-readable end of `run` and `demo`: what moved, the metrics, where the recording is."""
     deg = lambda v: ", ".join(f"{math.degrees(a):.1f}" for a in v)  # noqa: E731
     print(f"{head}: {reference.profile} from ({deg(reference.start_rad)}) deg to ({deg(reference.target_rad)}) deg"
@@ -263,6 +265,10 @@ def _report_run(command, head, result, reference, out, error, planned=None):
               f"the reference ends at {reference.end_time_s:.3f} s")
     if result.feedforward is not None:
         print(f"  rigid inverse-dynamics feedforward: peak {abs(result.feedforward).max():.3g} N·m")
+    fc = friction_compensation
+    if fc is not None:
+        print(f"  Coulomb friction compensation at rest from {fc.coulomb_nm[0]:g} / {fc.coulomb_nm[1]:g} N·m (MuJoCo "
+              f"only: the linear twin has neither the friction nor the compensation)")
     if planned is not None:
         print(f"  planned within {planned.budget_nm:g} N·m: a {planned.move_time_s:.3f} s move (the linear loop's peak "
               f"{planned.peak_torque_nm:.3g} N·m)")
@@ -389,7 +395,8 @@ def _cmd_demo(args):
     reference, feedforward = plan.apply(spec, K, reference, args.rate, getattr(args, "delay_samples", 0))
     result, error = _run_one(spec, arm, K, record, args, reference, args.out, feedforward=feedforward)
     head = f"demo: {record['name']} controller ({record.get('method')}) on the nonlinear MuJoCo arm {spec.name}"
-    return _report_run("demo", head, result, reference, args.out, error)
+    return _report_run("demo", head, result, reference, args.out, error,
+                       friction_compensation=_friction_compensation(args, spec, K, record))
 
 
 def _register_demo(add):
