@@ -18,7 +18,7 @@ import numpy as np
 
 from .control_laws import LinearLaw
 from .friction_compensation import FrictionStage
-from .lockstep import LoopTrace, _law_signals, measurements
+from .loop_data import LoopTrace, _law_signals, measurements
 from .mujoco_arm import diverged
 from .sensing import SensorStage
 

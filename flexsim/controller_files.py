@@ -19,6 +19,7 @@ import numpy as np
 from .atomic import atomic_path, write_text_atomic
 from .errors import SpecError
 from .resources import CONTROLLERS_DIR, PROJECT_ROOT
+from .tustin import inverse_tustin
 
 __all__ = ["save_controller", "load_controller", "read_controller", "portable_source", "run_arm_spec_path",
            "CONTROLLERS_DIR", "COLLOCATED_METHODS", "is_reference", "controller_id", "check_rate"]
@@ -211,8 +212,6 @@ def _from_object(ref):
     if dt not in (0, None, False):
         if dt is True or not dt > 0:
             raise SpecError(f"controller {ref!r}: a discrete state space needs its sample time (dt = {dt!r})")
-        from .lqg import inverse_tustin
-
         A, B, C, D = inverse_tustin(A, B, C, D, float(dt))
         record["rate_hz"] = 1.0 / float(dt)
         record["discrete"] = True

@@ -37,8 +37,9 @@ import scipy.linalg
 from .design import DesignSpec, arm_plant
 from .errors import SpecError, SynthesisError
 from .linear_sim import delay_chain, zoh_discretize
+from .tustin import inverse_tustin
 
-__all__ = ["LqgWeights", "LqgDesign", "lqg_design", "lqg_controller", "synthesize_lqg", "inverse_tustin"]
+__all__ = ["LqgWeights", "LqgDesign", "lqg_design", "lqg_controller", "synthesize_lqg"]
 
 
 @dataclass(frozen=True)
@@ -60,23 +61,6 @@ class LqgWeights:
 
     def to_dict(self):
         return dict(self.__dict__)
-
-
-def inverse_tustin(Ad, Bd, Cd, Dd, dt_s):
-    """The continuous (A, B, C, D) whose Tustin discretization (:func:`flexsim.tustin.tustin`) at
-    ``dt_s`` is (Ad, Bd, Cd, Dd). Needs no eigenvalue of Ad at −1."""
-    n = Ad.shape[0]
-    if not n:
-        return Ad, Bd, Cd, Dd
-    I = np.eye(n)
-    try:
-        P = np.linalg.inv(Ad + I)
-    except np.linalg.LinAlgError:
-        raise SynthesisError("the discrete controller has a pole at z = -1: no continuous equivalent") from None
-    A = (2.0 / dt_s) * (Ad - I) @ P
-    B = (2.0 / dt_s) * P @ Bd
-    C = 2.0 * Cd @ P
-    return A, B, C, Dd - 0.5 * C @ Bd
 
 
 def _modes_kept(fem, rate_hz, flexible_modes):

@@ -22,7 +22,8 @@ import numpy as np
 from .control_laws import LinearLaw, as_law, fresh_law
 from .errors import SimulationDiverged, SpecError
 from .linear_loop import plant_outputs, simulate_sampled_loop
-from .lockstep import LoopInputs, run_lockstep
+from .lockstep import run_lockstep
+from .loop_data import LoopInputs
 from .metrics import manoeuvre_metrics
 from .mujoco_arm import JOINT_BOUND_RAD, RUNAWAY_DEFLECTION, MujocoArm
 from .sensing import rig_sensors

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import SpecError
+from .two_dof import TwoDof
 
 __all__ = ["PlannedMove", "plan_move", "kinematic_move_time", "time_optimal_reference"]
 
@@ -147,7 +148,8 @@ def plan_move(spec, K, start_rad, target_rad, budget_nm, rate_hz=1000.0, delay_s
     profile : {"septic", "quintic"}
         The move's shape, time-scaled.
     two_dof : TwoDof, optional
-        The controller's reference shaping and feedforward (default: rigid feedforward, no shaper).
+        The controller's reference shaping and feedforward (default, or a rule with neither: rigid
+        feedforward, no shaper).
     min_move_time_s, max_move_time_s : float
         The range searched; a move needing more than ``max_move_time_s`` is refused.
     margin : float
@@ -171,13 +173,15 @@ def plan_move(spec, K, start_rad, target_rad, budget_nm, rate_hz=1000.0, delay_s
     from .control_laws import LinearLaw
     from .fem import arm_fem
     from .linear_loop import plant_outputs
-    from .two_dof import TwoDof
 
+    if not hasattr(K, "A"):
+        raise SpecError("a planned move ('optimal') is planned on the linear loop; this controller is a control "
+                        "law without a linear form")
     if not budget_nm > 0:
         raise SpecError(f"torque budget {budget_nm!r} N·m: must be > 0 to plan a move within it")
     if profile not in ("septic", "quintic"):
         raise SpecError(f"planned profile {profile!r}: 'septic' or 'quintic' (a time-scaled rest-to-rest move)")
-    plan = two_dof or TwoDof(feedforward="rigid")
+    plan = two_dof if two_dof is not None and two_dof.active else TwoDof(feedforward="rigid")
     law = LinearLaw(K)
     law.reset(1.0 / rate_hz)
     # the loop linearized at the start, halfway and at the target: the plan holds along the path

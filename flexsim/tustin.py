@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["tustin"]
+from .errors import SynthesisError
+
+__all__ = ["tustin", "inverse_tustin"]
 
 
 def tustin(A, B, C, D, dt_s):
@@ -24,3 +26,20 @@ def tustin(A, B, C, D, dt_s):
     Cd = np.linalg.solve(ima.T, C.T).T
     Dd = D + 0.5 * (C @ Bd)
     return Ad, Bd, Cd, Dd
+
+
+def inverse_tustin(Ad, Bd, Cd, Dd, dt_s):
+    """The continuous (A, B, C, D) whose Tustin discretization (:func:`tustin`) at
+    ``dt_s`` is (Ad, Bd, Cd, Dd). Needs no eigenvalue of Ad at −1."""
+    n = Ad.shape[0]
+    if not n:
+        return Ad, Bd, Cd, Dd
+    I = np.eye(n)
+    try:
+        P = np.linalg.inv(Ad + I)
+    except np.linalg.LinAlgError:
+        raise SynthesisError("the discrete controller has a pole at z = -1: no continuous equivalent") from None
+    A = (2.0 / dt_s) * (Ad - I) @ P
+    B = (2.0 / dt_s) * P @ Bd
+    C = 2.0 * Cd @ P
+    return A, B, C, Dd - 0.5 * C @ Bd

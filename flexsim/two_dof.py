@@ -75,20 +75,6 @@ class TwoDof:
                                            "FEM of the arm it runs (its payload known) at the move's "
                                            f"{self.shaper_at}; the feedforward from that arm's rigid model"}
 
-    def plan(self, spec, K, reference, budget_nm, rate_hz, delay_samples=0, min_move_time_s=0.05,
-             velocity_limit_rad_s=None, acceleration_limit_rad_s2=None):
-        """The fastest septic move from ``reference``'s start to its target within ``budget_nm``,
-        with this rule's shaping and feedforward (rigid feedforward if the rule has none):
-        :func:`flexsim.planning.plan_move`."""
-        if not hasattr(K, "A"):
-            raise SpecError("a planned move ('optimal') is planned on the linear loop; this controller is a control "
-                            "law without a linear form")
-        from .planning import plan_move
-
-        return plan_move(spec, K, reference.start_rad, reference.target_rad, budget_nm, rate_hz, delay_samples,
-                         "septic", self if self.active else None, min_move_time_s=min_move_time_s,
-                         velocity_limit_rad_s=velocity_limit_rad_s, acceleration_limit_rad_s2=acceleration_limit_rad_s2)
-
     def apply(self, spec, K, reference, rate_hz, delay_samples=0):
         """(reference, feedforward or None) for one move: ``reference`` shaped for the closed loop
         of ``K`` on ``spec``'s FEM, and the rigid feedforward of what results."""

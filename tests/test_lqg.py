@@ -13,7 +13,8 @@ from flexsim.fem import arm_fem
 from flexsim.linear_loop import controller_layout, measurement_matrices
 from flexsim.linear_sim import zoh_discretize
 from flexsim.loop_analysis import analyze_loop, loop_matrices, sampled_loop_matrix
-from flexsim.lqg import LqgWeights, inverse_tustin, lqg_controller, lqg_design
+from flexsim.lqg import LqgWeights, lqg_controller, lqg_design
+from flexsim.tustin import inverse_tustin
 from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
 RATE = 1000.0

@@ -165,6 +165,7 @@ def _planned_reference(args, spec, K, record, reference, linear):
     or planned within --torque-limit (--profile optimal); (reference, feedforward, planned)."""
     import dataclasses
 
+    from ..planning import plan_move
     from ..two_dof import TwoDof
 
     if args.shaper not in (None, "none") and not linear:
@@ -182,7 +183,8 @@ def _planned_reference(args, spec, K, record, reference, linear):
     if args.torque_limit is None:
         raise SpecError("--profile optimal: plans the fastest move within the motor budget; give it with "
                         "--torque-limit NM")
-    planned = plan.plan(spec, K, reference, args.torque_limit, args.rate, args.delay_samples, args.move_time_min,
+    planned = plan_move(spec, K, reference.start_rad, reference.target_rad, args.torque_limit, args.rate,
+                        args.delay_samples, "septic", plan, min_move_time_s=args.move_time_min,
                         velocity_limit_rad_s=getattr(args, "velocity_limit", None),
                         acceleration_limit_rad_s2=getattr(args, "acceleration_limit", None))
     return planned.reference, planned.feedforward, planned

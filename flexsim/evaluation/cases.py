@@ -6,10 +6,13 @@ from __future__ import annotations
 
 import functools
 
-from .fast_path import FAST_TIMESTEP_S
 from .suite import Case
 
-__all__ = ["case_run", "case_setting", "with_rig"]
+__all__ = ["case_run", "case_setting", "with_rig", "FAST_TIMESTEP_S"]
+
+#: Physics timestep of an evaluation's fast path (MuJoCo ``discrete`` integrator; lowered to divide
+#: the sample period): :mod:`.fast_path` checks it earns its place.
+FAST_TIMESTEP_S = 1e-3
 
 
 @functools.lru_cache(maxsize=32)
@@ -52,6 +55,7 @@ def case_run(controller_path, case: Case, arm_spec_path, fast=False):
     from ..controller_files import check_rate
     from ..friction_compensation import FrictionCompensation
     from ..mujoco_loop import ClosedLoopRun
+    from ..planning import plan_move
     from ..two_dof import TwoDof
 
     K, record = _controller(str(controller_path))
@@ -61,7 +65,8 @@ def case_run(controller_path, case: Case, arm_spec_path, fast=False):
     ff = None
     known = _known_arm(str(arm_spec_path), case.payload_kg)    # the nominal arm with the case's payload
     if case.profile == "optimal":    # the fastest move within the budget, planned for this controller
-        planned = plan.plan(known, K, ref, case.torque_limit_nm, case.rate_hz, case.delay_samples, case.move_time_s)
+        planned = plan_move(known, K, ref.start_rad, ref.target_rad, case.torque_limit_nm, case.rate_hz,
+                            case.delay_samples, "septic", plan, min_move_time_s=case.move_time_s)
         ref, ff = planned.reference, planned.feedforward
     elif plan.active:
         ref, ff = plan.apply(known, K, ref, case.rate_hz, case.delay_samples)

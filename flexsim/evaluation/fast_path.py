@@ -7,12 +7,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import SpecError
+from .cases import FAST_TIMESTEP_S, case_run
 from .suite import Suite
 
 __all__ = ["FAST_TIMESTEP_S", "FAST_MAX_THETA_DIFF_RAD", "FAST_MAX_TIP_DIFF_REL", "fast_path_error", "check_fast_path"]
-
-#: Physics timestep of the fast path (MuJoCo ``discrete`` integrator; lowered to divide the sample period).
-FAST_TIMESTEP_S = 1e-3
 
 
 def fast_path_error(controller, suite: Suite, ncases=3):
@@ -23,7 +21,6 @@ def fast_path_error(controller, suite: Suite, ncases=3):
     paths — the fast path is only a valid stand-in where it does."""
     from ..controller_files import controller_id
     from ..mujoco_loop import run_closed_loops
-    from .cases import case_run
     from .rows import _row_values
 
     cases = suite.cases[::max(1, len(suite.cases) // ncases)][:ncases]

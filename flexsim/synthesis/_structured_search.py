@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import math
 import time
-from typing import TYPE_CHECKING
 
 import control
 import numpy as np
@@ -16,16 +15,14 @@ import scipy.optimize
 from ..errors import SynthesisError
 
 from ._structured_plant import _Plant, _freq_response, _freq_response_derivatives, _local_maxima
-from .structures import tustin
+from .structured_types import DampingBand, StructuredOptions
+from .structures import Structure, tustin
 
 
 class OutOfBudget(Exception):
     """The time or evaluation cap of :class:`~flexsim.synthesis.StructuredOptions` was reached."""
 
 
-if TYPE_CHECKING:                                  # annotations only (no import cycle)
-    from .structured import DampingBand, StructuredOptions
-    from .structures import Structure
 
 
 class _Problem:
