@@ -1,29 +1,65 @@
 """flexsim: a testbed for robust control of flexible-link robot arms.
 
+The front door: ``import flexsim as fx`` gives one function per main job, each loaded on first
+use (``import flexsim`` itself loads the spec types and the errors only)::
+
+    spec = fx.load_arm_spec(fx.MOTORS_ARM_SPEC_PATH)          # an arm (TOML)
+    fem = fx.arm_fem(spec)                                     # its FEM, linearized at rest
+    arm = fx.MujocoArm.from_spec(spec)                         # its MJCF chain on MuJoCo (fx.build_mjcf: the XML)
+    design = fx.synthesize(spec, "pd")                         # a controller by any registered method
+    fx.save_controller("runs/pd.npz", design)                  # … and read back: fx.load_controller
+    move = fx.Reference(start_rad, target_rad, "quintic", 1.0) # a move (fx.plan_move: the fastest in a budget)
+    result = fx.run_closed_loop(spec, arm, design.controller, move, fx.RunOptions(2.5))
+    fx.record_run(result, "runs/pd.rrd")                       # for the rerun viewer
+    fx.evaluate(["controllers/recommended.npz"], fx.load_suite(), "runs/evaluate")
+
 Data flows one way (docs/architecture.md)::
 
-    ArmSpec ─┬─► FEM linear model ─► design plant ─► LMI synthesis ─► controller
+    ArmSpec ─┬─► FEM linear model ─► design plant ─► synthesis ─► controller
              └─► MJCF ─► MuJoCo nonlinear arm ◄── closed-loop run ◄──┘ ─► metrics, .rrd, figures
 """
 
 from .errors import FlexsimError, SimulationDiverged, SpecError, SynthesisError
-from .spec import ArmSpec, LinkSpec, load_arm_spec
+from .spec import DAMPED_ARM_SPEC_PATH, DEFAULT_ARM_SPEC_PATH, MOTORS_ARM_SPEC_PATH, ArmSpec, LinkSpec, load_arm_spec
 
 __version__ = "0.1.0"
 
-# The FEM model pulls in python-control (and scipy.signal): loaded on first use, so that
-# `flexsim --help` and the commands that do not need it start fast.
-_LAZY = {"FemModel": "fem", "arm_fem": "fem", "link_fem": "fem"}
+#: The front door's names and the module each lives in, imported on first use: the FEM pulls in
+#: python-control and scipy.signal, MuJoCo and the synthesis stack (cvxpy) are heavier still, and
+#: `flexsim --help` and `import flexsim` must start fast (bench/bench_startup.py).
+_LAZY = {
+    # the model
+    "FemModel": "fem", "arm_fem": "fem", "link_fem": "fem",
+    "build_mjcf": "mjcf", "MujocoArm": "mujoco_arm",
+    # design
+    "synthesize": "methods",
+    "save_controller": "controller_files", "load_controller": "controller_files",
+    "analyze_loop": "loop_analysis", "robustness_grid": "loop_analysis",
+    # motion and simulation
+    "Reference": "mujoco_loop", "RunOptions": "mujoco_loop", "run_closed_loop": "mujoco_loop",
+    "plan_move": "planning", "FrictionCompensation": "friction_compensation",
+    # evaluation and recordings
+    "evaluate": "evaluation", "load_suite": "evaluation",
+    "record_run": "record", "read_signals": "record",
+}
 
 
 def __getattr__(name):
     if name in _LAZY:
         import importlib
 
-        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value                    # once: the next lookup is a plain attribute
+        return value
     raise AttributeError(f"module 'flexsim' has no attribute {name!r}")
 
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
+
+
 __all__ = [
-    "ArmSpec", "LinkSpec", "load_arm_spec", "FemModel", "arm_fem", "link_fem",
+    "ArmSpec", "LinkSpec", "load_arm_spec", "DEFAULT_ARM_SPEC_PATH", "DAMPED_ARM_SPEC_PATH", "MOTORS_ARM_SPEC_PATH",
+    *_LAZY,
     "FlexsimError", "SpecError", "SynthesisError", "SimulationDiverged",
 ]

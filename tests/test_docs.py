@@ -72,3 +72,31 @@ def test_examples_run(name):
     for test in doctest.DocTestFinder(recurse=False).find(obj, name):
         runner.run(test)
     assert runner.failures == 0 and runner.tries > 0
+
+
+def _python_block(text, marker):
+    lines = text.split(marker, 1)[1].splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("```python"))
+    end = next(i for i in range(start + 1, len(lines)) if lines[i].startswith("```"))
+    return "\n".join(lines[start + 1:end])
+
+
+def test_the_readme_python_example_runs_and_the_getting_started_page_shows_it(tmp_path):
+    code = _python_block((ROOT / "README.md").read_text(), "<!-- ci:python -->")
+    assert code in (ROOT / "docs" / "getting-started.md").read_text()
+    assert len(code.splitlines()) <= 12 and code.count("fx.") >= 7
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
+                       env=dict(os.environ, OPENBLAS_NUM_THREADS="1"))
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert re.match(r"final error \d\.\d\de-0\d rad, residual tip \d+\.\d{4} mm RMS", r.stdout)
+    assert (tmp_path / "runs" / "pd.rrd").stat().st_size > 10_000
+
+
+def test_the_front_door_names_resolve_and_import_lazily():
+    import flexsim
+
+    for name in flexsim.__all__:
+        assert getattr(flexsim, name) is not None, name
+    r = subprocess.run([sys.executable, "-c", "import sys, flexsim; print(sorted(m for m in ('mujoco', 'control', "
+                        "'cvxpy', 'scipy') if m in sys.modules))"], capture_output=True, text=True)
+    assert r.stdout.strip() == "[]", r.stdout

@@ -27,7 +27,7 @@ def test_synth_offers_exactly_the_registry():
     assert list(method.choices) == list(methods.METHODS)
 
 
-def synthesize_toy(spec, rate_hz, name, reads=None):
+def synthesize_toy(spec, *, rate_hz, name, progress=None, reads=None):
     import time
 
     from flexsim.arm_synthesis import ArmController, controller_record
@@ -56,6 +56,32 @@ def test_a_registered_toy_method_is_synthesized_and_its_options_checked(toy, tmp
     assert "--terms does not apply to --method toy (its options: --reads)" in capsys.readouterr().err
     with pytest.raises(Exception, match="registered twice"):
         methods.register(toy)
+
+
+def test_synthesize_dispatches_to_every_registered_method_with_one_signature(toy):
+    """The library's one way in: a registered method by name, its own options only."""
+    import flexsim as fx
+
+    spec = fx.load_arm_spec(fx.MOTORS_ARM_SPEC_PATH)
+    d = fx.synthesize(spec, "toy", reads="theta")
+    assert d.record["method"] == "toy" and d.record["reads"] == "theta"
+    with pytest.raises(fx.SpecError, match="option 'terms' is not one it takes .its options: reads"):
+        fx.synthesize(spec, "toy", terms=2)
+    with pytest.raises(fx.SpecError, match="unknown; registered: .*toy"):
+        fx.synthesize(spec, "nobody")
+    pd = fx.synthesize(spec, "pd", kp=(1.0, 1.0), kd=(0.05, 0.02))
+    assert pd.record["method"] == "pd" and pd.record["verification"]["sampled"]["stable"]
+    assert pd.record["gains"] == fx.synthesize(spec, "pd", kp=(1.0, 1.0), kd=(0.05, 0.02)).record["gains"]
+
+
+@pytest.mark.parametrize("name", sorted(methods.METHODS))
+def test_every_built_in_entry_has_the_one_signature(name):
+    import inspect
+
+    params = inspect.signature(methods.METHODS[name].load()).parameters
+    assert [p for p in ("rate_hz", "name", "progress") if params[p].kind is inspect.Parameter.KEYWORD_ONLY] == \
+        ["rate_hz", "name", "progress"]
+    assert set(methods.METHODS[name].options) <= set(params)
 
 
 @pytest.fixture

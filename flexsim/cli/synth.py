@@ -50,32 +50,30 @@ def _cmd_synth_robust(args):
     from pathlib import Path
 
     from ..arm_synthesis import save_controller
-    from ..robust_design import DEFAULT_CONDITIONS, SPREAD_CORNERS, LoopCondition, RobustTargets, synthesize_robust
+    from ..method_entries import _measure, _robust_start
+    from ..methods import synthesize
+    from ..robust_design import DEFAULT_CONDITIONS, LoopCondition, RobustTargets
     from ..spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
-    from ..strain_structure import STRAIN_CHANNELS
 
     spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
     out = _synth_out(args, "robust")
     reads, terms = args.reads or "theta+tip", args.terms or 4
-    if args.rate == 1000.0 and args.delay_samples is None:
-        conditions = DEFAULT_CONDITIONS
-    else:
-        conditions = (LoopCondition(args.rate, args.delay_samples or 0),)
-    measure = {"theta": False, "theta+tip": True, "theta+strain": STRAIN_CHANNELS}[reads]
-    strain = reads == "theta+strain"
-    # the gauges' structure: every loop in the design set (its strain-rate feedback breaks the rule
-    # that a loop holding 1 kHz with a delay holds 1 kHz) and the rig's nominal damping ζ ≥ 0.10
-    targets = RobustTargets(nominal_decay_rate_1_s=args.nominal_decay or RobustTargets().nominal_decay_rate_1_s,
-                            nominal_zeta=0.10 if strain else 0.0)
-    start = _robust_start(args.start, measure, terms) if args.start else None
+    conditions = (DEFAULT_CONDITIONS if args.rate == 1000.0 and args.delay_samples is None
+                  else (LoopCondition(args.rate, args.delay_samples or 0),))
+    channels = _measure(reads, "robust")
+    start = None
+    if args.start:
+        try:
+            start = _robust_start(args.start, {(): False, ("v_tip",): True}.get(channels, channels), terms, reads)
+        except SpecError as exc:
+            raise SpecError(f"--{exc}".replace("the same reads and terms", "the same --reads and --terms")) from None
+    nominal = args.nominal_decay or RobustTargets().nominal_decay_rate_1_s
     print(f"robust structured H∞ design ({reads}, {terms} terms per joint) for {spec.name} over the grid"
           f"{' and the suite spread' if args.spread else ''}, loops: {', '.join(c.label() for c in conditions)}, "
-          f"nominal decay {targets.nominal_decay_rate_1_s:g} 1/s (several minutes) ...", file=sys.stderr, flush=True)
-    d = synthesize_robust(spec, measure_v_tip=measure, terms=terms, conditions=conditions,
-                          targets=targets, name=Path(out).stem, start_x=start,
-                          spread=SPREAD_CORNERS if args.spread else None,
-                          design_conditions=conditions if strain else None,
-                          progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+          f"nominal decay {nominal:g} 1/s (several minutes) ...", file=sys.stderr, flush=True)
+    d = synthesize(spec, "robust", rate_hz=args.rate, name=Path(out).stem, reads=args.reads, terms=args.terms,
+                   delay_samples=args.delay_samples, spread=args.spread, nominal_decay=args.nominal_decay, start=start,
+                   progress=lambda msg: print(msg, file=sys.stderr, flush=True))
     save_controller(out, d)
     r = d.record
     if args.json:
@@ -96,27 +94,6 @@ def _cmd_synth_robust(args):
     return 0
 
 
-def _robust_start(path, tip, terms):
-    """The parameters of a robust controller file, for a warm start of the same structure."""
-    from ..collocated import CollocatedStructure
-    from ..controller_files import read_controller
-    from ..strain_structure import StrainStructure
-
-    _, record = read_controller(path)
-    rounds = (record.get("robust") or {}).get("rounds") or []
-    x = (record.get("robust") or {}).get("parameters") or (rounds[-1].get("parameters") if rounds else None)
-    nparams = (StrainStructure(terms) if isinstance(tip, tuple) else CollocatedStructure(terms, tip_feedback=tip)).nparams
-    if record.get("method") != "robust" or x is None or len(x) != nparams:
-        raise SpecError(f"--start {path}: not a robust controller of this structure ({_reads_name(tip)}, "
-                        f"{terms} terms: {nparams} parameters); pass a file written by flexsim synth --method robust "
-                        f"with the same --reads and --terms")
-    return x
-
-
-def _reads_name(measure):
-    return "theta+strain" if isinstance(measure, tuple) else "theta+tip" if measure else "theta"
-
-
 def _grid_check_lines(checks):
     from ..robust_design import LoopCondition
 
@@ -134,20 +111,17 @@ def _cmd_synth_lqg(args):
     from pathlib import Path
 
     from ..arm_synthesis import save_controller
-    from ..lqg import synthesize_lqg
+    from ..methods import synthesize
     from ..spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
     spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
     out = _synth_out(args, "lqg")
-    from ..strain_structure import STRAIN_CHANNELS
-
     reads = args.reads or "theta+tip"
-    channels = {"theta": (), "theta+tip": ("v_tip",), "theta+strain": STRAIN_CHANNELS}[reads]
     delay = 1 if args.delay_samples is None else args.delay_samples
     print(f"LQG ({reads}) for {spec.name} at its own configuration, discrete at {args.rate:g} Hz with a "
           f"{delay}-sample delay ...", file=sys.stderr, flush=True)
-    d = synthesize_lqg(spec, args.rate, delay, name=Path(out).stem, channels=channels,
-                       progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    d = synthesize(spec, "lqg", rate_hz=args.rate, name=Path(out).stem, reads=args.reads,
+                   delay_samples=args.delay_samples, progress=lambda msg: print(msg, file=sys.stderr, flush=True))
     save_controller(out, d)
     r = d.record
     if args.json:
@@ -173,11 +147,14 @@ def _cmd_synth_registered(args, method):
     from ..controller_files import save_controller
     from ..spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
+    from ..methods import synthesize
+
     spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
     out = _synth_out(args, method.name)
-    options = {o: getattr(args, o) for o in method.options if getattr(args, o) is not None}
+    options = {o: getattr(args, o) for o in method.options}
     print(f"{method.name}: {method.summary} ...", file=sys.stderr, flush=True)
-    d = method.load()(spec, rate_hz=args.rate, name=Path(out).stem, **options)
+    d = synthesize(spec, method.name, rate_hz=args.rate, name=Path(out).stem,
+                   progress=lambda msg: print(msg, file=sys.stderr, flush=True), **options)
     save_controller(out, d)
     if args.json:
         _print_json(d.record | {"file": out})
@@ -192,7 +169,8 @@ def _cmd_synth_collocated(args):
     """pd, tuned: the collocated designs on the motor preset."""
     from pathlib import Path
 
-    from ..arm_synthesis import save_controller, synthesize_collocated
+    from ..arm_synthesis import save_controller
+    from ..methods import synthesize
     from ..spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
     spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
@@ -200,9 +178,9 @@ def _cmd_synth_collocated(args):
     what = ("PD (kd tuned for first-mode damping)" if args.kd is None else "PD") if args.method == "pd" else \
         "multi-model tuned collocated controller (a few minutes)"
     print(f"{what} for {spec.name}, sampled at {args.rate:g} Hz ...", file=sys.stderr, flush=True)
-    d = synthesize_collocated(spec, args.method, rate_hz=args.rate, kp_nm_rad=args.kp or (1.0, 1.0),
-                              kd_nms_rad=args.kd, pole_rad_s=args.derivative_pole or 2000.0, name=Path(out).stem,
-                              progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    options = {"kp": args.kp, "kd": args.kd, "derivative_pole": args.derivative_pole} if args.method == "pd" else {}
+    d = synthesize(spec, args.method, rate_hz=args.rate, name=Path(out).stem,
+                   progress=lambda msg: print(msg, file=sys.stderr, flush=True), **options)
     save_controller(out, d)
     r = d.record
     if args.json:
@@ -220,34 +198,25 @@ def _print_verification(spec, record, where):
     print("\n".join(_verification_lines(record["verification"])))
 
 
-def _design_of(args):
-    """The design spec, with --order applied (4 rigid + 8 weight states + 2 per flexible mode)."""
-    from ..design import load_design_spec
-
-    design = load_design_spec(args.design)
-    if args.order is not None:
-        flex = (args.order - 12) // 2
-        if flex < 0 or 12 + 2 * flex != args.order:
-            raise SpecError(f"--order {args.order}: the design order is 4 rigid + 8 weight states + 2 per "
-                            f"flexible mode, so an even number >= 12")
-        design = type(design)(**{**design.to_dict(), "flexible_modes": flex}, source=design.source)
-    return design
-
-
 def _cmd_synth_lmi(args):
     """h2, hinf, mixed: the paper's LMI designs."""
-    from ..arm_synthesis import save_controller, synthesize
+    from ..arm_synthesis import save_controller
+    from ..methods import synthesize
     from ..spec import load_arm_spec
 
     spec = load_arm_spec(args.config)
-    design = _design_of(args)
     if args.method != "mixed" and args.n is not None:
         raise SpecError("--n applies to --method mixed only")
+    if args.order is not None and (args.order < 12 or args.order % 2):
+        raise SpecError(f"--order {args.order}: the design order is 4 rigid + 8 weight states + 2 per "
+                        f"flexible mode, so an even number >= 12")
     n = args.n if args.n is not None else 5.0
     out = _synth_out(args, args.method if args.method != "mixed" else f"mixed_n{n:g}")
-    print(f"synthesizing {args.method} controller (order {12 + 2 * design.flexible_modes}) ...", file=sys.stderr,
-          flush=True)
-    d = synthesize(spec, design, args.method, n=n, rate_hz=args.rate)
+    from pathlib import Path
+
+    d = synthesize(spec, args.method, rate_hz=args.rate, name=Path(out).stem, n=args.n, order=args.order,
+                   design=args.design,
+                   progress=lambda msg: print(msg, file=sys.stderr, flush=True))
     save_controller(out, d)
     if args.json:
         _print_json(_synth_summary(d) | {"file": out, "verification": d.record["verification"]})
