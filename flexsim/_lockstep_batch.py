@@ -23,7 +23,7 @@ from .mujoco_arm import diverged
 from .sensing import SensorStage
 
 #: Where each channel sits in the sensor stage's readings (v_tip, strain_root1, strain_root2).
-_CHANNEL_COLUMN = {"v_tip": 0, "strain_root1": 1, "strain_root2": 2}
+_CHANNEL_COLUMN = {"v_tip": 0, "strain_root1": 1, "strain_root2": 2, "accel_tip1": 3, "accel_tip2": 4}
 
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 _CONTROL = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED
@@ -54,9 +54,10 @@ class Batch:
         self.joint_columns = [self.q_off + int(arm.shoulder), self.q_off + int(arm.elbow)]
         self.h, self.dt = float(m0.opt.timestep), runs[0].sample_period_s
         self._start_states(m0)
-        self.stage = (SensorStage([r.rig for r in runs], self.q_off, self.X, self.substeps)
+        self.stage = (SensorStage([r.rig for r in runs], self.q_off, self.X, self.substeps, self.sd0)
                       if runs[0].rig is not None else None)
-        self.readings = (np.zeros((self.nb, max(r.nsamples for r in runs), 4)) if self.stage is not None else None)
+        width = 6 if self.stage is not None and self.stage.accel else 4
+        self.readings = (np.zeros((self.nb, max(r.nsamples for r in runs), width)) if self.stage is not None else None)
         self._controllers()
         rules = [r.friction_compensation for r in runs]
         self.friction = FrictionStage(rules, self.dt) if any(x is not None for x in rules) else None
@@ -69,12 +70,14 @@ class Batch:
         """Initial states and the first v_tip reading (mj_forward at rest)."""
         self.X = np.empty((self.nb, mujoco.mj_stateSize(m0, _STATE)))
         self.v_meas = np.empty(self.nb)
+        self.sd0 = np.empty((self.nb, m0.nsensordata))             # every sensor at rest
         for j, r in enumerate(self.runs):
             d = mujoco.MjData(r.arm.model)
             d.qpos[:] = r.start_qpos
             mujoco.mj_forward(r.arm.model, d)
             mujoco.mj_getState(r.arm.model, d, self.X[j], _STATE)
             self.v_meas[j] = d.sensordata[self.v_adr]
+            self.sd0[j] = d.sensordata
 
     def _controllers(self):
         """One contraction per distinct linear controller (z = [x_k; y] per arm); general laws apart."""
@@ -205,12 +208,14 @@ class Batch:
         for rows, law in self.batched:
             u[rows] = law.update_batch({"t_s": np.full(len(rows), k * self.dt), "theta_rad": angles[rows],
                                         "reference_rad": ref[rows], "error_rad": error[rows],
-                                        "v_tip_m": readings[rows, 0], "strain": readings[rows, 1:]})
+                                        "v_tip_m": readings[rows, 0], "strain": readings[rows, 1:3],
+                                        **({"accel_m_s2": readings[rows, 3:5]} if readings.shape[1] > 3 else {})})
         for j, law in self.laws:
             if self.failed_at[j] is None and k < self.lengths[j]:
                 u[j] = law.update({"t_s": k * self.dt, "theta_rad": angles[j].copy(), "reference_rad": ref[j].copy(),
                                    "error_rad": error[j].copy(), "v_tip_m": float(readings[j, 0]),
-                                   "strain": readings[j, 1:].copy()})
+                                   "strain": readings[j, 1:3].copy(),
+                                   **({"accel_m_s2": readings[j, 3:5].copy()} if readings.shape[1] > 3 else {})})
         return angles
 
     def actuate(self, k):
@@ -245,7 +250,7 @@ class Batch:
             self.v_tip[:, k] = self.sd[:, 0, v]        # sensors of the first substep: at sample k
             self.v_meas[:] = self.sd[:, -1, v]         # what the controller reads at k + 1
             if self.stage is not None:
-                self.stage.substeps(self.st, slice(None))
+                self.stage.substeps(self.st, slice(None), self.sd)
         else:
             na = len(active)
             self.pool.rollout(self.models_active, self.datas, np.ascontiguousarray(self.X[active]),
@@ -255,7 +260,7 @@ class Batch:
             self.v_tip[active, k] = self.sd[:na, 0, v]
             self.v_meas[active] = self.sd[:na, -1, v]
             if self.stage is not None:
-                self.stage.substeps(self.st[:na], active)
+                self.stage.substeps(self.st[:na], active, self.sd[:na])
 
     def check(self, k):
         """Divergence (every sample) and completion; True when no arm is left."""
@@ -286,9 +291,12 @@ class Batch:
         if self.readings is None:
             return {}
         r = self.readings[j, :n]
-        return {"encoders/theta1_read": ("rad", r[:, 0].copy()), "encoders/theta2_read": ("rad", r[:, 1].copy()),
-                "strain_gauges/strain_root1_read": ("1 (strain)", r[:, 2].copy()),
-                "strain_gauges/strain_root2_read": ("1 (strain)", r[:, 3].copy())}
+        out = {"encoders/theta1_read": ("rad", r[:, 0].copy()), "encoders/theta2_read": ("rad", r[:, 1].copy()),
+               "strain_gauges/strain_root1_read": ("1 (strain)", r[:, 2].copy()),
+               "strain_gauges/strain_root2_read": ("1 (strain)", r[:, 3].copy())}
+        for k in self.stage.accel_cols if self.stage.accel else ():
+            out[f"accelerometers/accel_tip{k + 1}_read"] = ("m/s²", r[:, 4 + k].copy())
+        return out
 
     # --- the run ----------------------------------------------------------------------------------
 

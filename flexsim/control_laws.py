@@ -41,6 +41,7 @@ MEASUREMENTS = {
     "error_rad": "rad (shoulder, elbow): reference − measured angles, what flexsim's linear controllers read",
     "v_tip_m": "m: link 2's tip deflection as its strain sensor reads it (one physics substep old)",
     "strain": "1 (link 1, link 2): the root strain gauges as they read (an arm with rig sensors only)",
+    "accel_m_s2": "m/s² (link 1, link 2): the tip accelerometers as they read (an arm that has them only)",
 }
 
 
@@ -176,7 +177,8 @@ class LinearLaw(ControlLaw):
         z, nk = self._z, self._nk
         z[0, nk:nk + 2] = measured["error_rad"]
         for i, c in enumerate(self._channels):
-            z[0, nk + 2 + i] = measured["v_tip_m"] if c == "v_tip" else measured["strain"][int(c[-1]) - 1]
+            z[0, nk + 2 + i] = (measured["v_tip_m"] if c == "v_tip" else
+                                measured["accel_m_s2" if c.startswith("accel") else "strain"][int(c[-1]) - 1])
         out = np.einsum("kj,ij->ki", z, self._step)
         z[0, :nk] = out[0, :nk]
         return out[0, nk:].copy()

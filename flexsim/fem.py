@@ -42,7 +42,15 @@ OUTPUTS = {
     "tip_y": "link 2 tip y displacement from the nominal configuration (m)",
     "strain_root1": "bending strain at link 1's root surface, (h/2)·v''(0) (1)",
     "strain_root2": "bending strain at link 2's root surface, (h/2)·v''(0) (1)",
+    "lateral_tip1": "link 1 tip displacement along link 1's normal n1 (m): L1·θ1 + v1(L1)",
+    "lateral_tip2": "link 2 tip displacement along link 2's normal n2 (m): cos θ2·(L1·θ1 + v1(L1)) + L2·α2 + v2(L2)",
+    "accel_tip1": "link 1 tip lateral acceleration (m/s²): what a tip accelerometer reads, d²/dt² lateral_tip1",
+    "accel_tip2": "link 2 tip lateral acceleration (m/s²): d²/dt² lateral_tip2",
 }
+
+#: Outputs that are accelerations: rows of q̈, so of the state and the torques (a feedthrough that
+#: the rig's current loop or the accelerometers' filter turns into states).
+ACCELERATIONS = {"accel_tip1": "lateral_tip1", "accel_tip2": "lateral_tip2"}
 
 _GAUSS_XI, _GAUSS_W = np.polynomial.legendre.leggauss(4)  # exact for the degree-6 mass integrands
 _GAUSS_XI = 0.5 * (_GAUSS_XI + 1.0)
@@ -182,17 +190,25 @@ class FemModel:
 
     def state_matrices(self, outputs=("theta1", "theta2", "v_tip")) -> "PlantMatrices":
         """A, B, C of :meth:`state_space` without python-control (what a run's linear twin needs)."""
-        unknown = [o for o in outputs if o not in self.output_rows]
+        unknown = [o for o in outputs if o not in self.output_rows and o not in ACCELERATIONS]
         if unknown:
-            raise SpecError(f"unknown FEM output(s) {unknown}; available: {', '.join(self.output_rows)}")
+            raise SpecError(f"unknown FEM output(s) {unknown}; available: {', '.join([*self.output_rows, *ACCELERATIONS])}")
         n = self.ndof
         Minv_K = np.linalg.solve(self.M, self.K)
         Minv_D = np.linalg.solve(self.M, self.D)
         Minv_F = np.linalg.solve(self.M, self.F)
         A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv_K, -Minv_D]])
         B = np.vstack([np.zeros_like(self.F), Minv_F])
-        C = np.hstack([np.array([self.output_rows[o] for o in outputs]), np.zeros((len(outputs), n))])
-        return _with_rig(PlantMatrices(A, B, C), self.spec, outputs)
+        C = np.zeros((len(outputs), 2 * n))
+        D = np.zeros((len(outputs), self.F.shape[1]))
+        for i, o in enumerate(outputs):
+            if o in ACCELERATIONS:              # a q̈ row: −r·M⁻¹(K q + D q̇) + r·M⁻¹F u
+                r = self.output_rows[ACCELERATIONS[o]]
+                C[i] = np.concatenate([-r @ Minv_K, -r @ Minv_D])
+                D[i] = r @ Minv_F
+            else:
+                C[i, :n] = self.output_rows[o]
+        return _with_rig(PlantMatrices(A, B, C), self.spec, outputs, D)
 
     def state_space(self, outputs=("theta1", "theta2", "v_tip"), name="arm_fem") -> "control.StateSpace":
         """The state space of Eq. 10, x = [q; q̇], with named signals.
@@ -225,16 +241,24 @@ def _rig_state_names(spec, outputs):
     lag = [f"lag_tau{j + 1}" for j, t in enumerate(spec.actuators.lag_s) if t > 0]
     filt = ([f"filter_{o}" for o in (outputs or ()) if o.startswith("strain")]
             if spec.sensors.strain_filter_s > 0 else [])
+    filt += ([f"filter_{o}" for o in (outputs or ()) if o.startswith("accel")]
+             if spec.sensors.accelerometer_filter_s > 0 else [])
     return tuple(lag + filt)
 
 
-def _with_rig(plant, spec, outputs):
+def _with_rig(plant, spec, outputs, D=None):
     """The plant with the rig's first-order states appended: each motor's torque lag
-    (τ̇ = (u − τ)/T, the input now the command) and each strain output's anti-alias filter
-    (ẏ_f = (y − y_f)/T_f, the output now the filtered strain). Ideal rig: the plant unchanged."""
-    if spec is None:
-        return plant
+    (τ̇ = (u − τ)/T, the input now the command) and each strain and acceleration output's
+    anti-alias filter (ẏ_f = (y − y_f)/T_f, the output now the filtered reading). Ideal rig: the
+    plant unchanged. ``D``: the outputs' feedthrough from the torques (the accelerations'); the
+    lag turns it into rows on the torque states, a filter into its own state's input; what is left
+    is refused (the loop machinery carries no feedthrough)."""
     A, B, C = plant
+    D = np.zeros((C.shape[0], B.shape[1])) if D is None else D
+    if spec is None:
+        if np.any(D):
+            raise SpecError("acceleration outputs need the arm's spec (its current loop or accelerometer filter)")
+        return plant
     lags = spec.actuators.lag_s
     if any(t > 0 for t in lags):
         n, nu = A.shape[0], B.shape[1]
@@ -250,21 +274,35 @@ def _with_rig(plant, spec, outputs):
         for j in range(nu):
             if lags[j] <= 0:
                 B2[:n, j] = B[:, j]
-        A, B, C = A2, B2, np.hstack([C, np.zeros((C.shape[0], m))])
-    tf = spec.sensors.strain_filter_s
-    strain = [i for i, o in enumerate(outputs) if o.startswith("strain")]
-    if tf > 0 and strain:
-        n, m = A.shape[0], len(strain)
+        C2 = np.hstack([C, np.zeros((C.shape[0], m))])
+        for i, j in enumerate(on):                # a feedthrough of the lagged torque: now its state
+            C2[:, n + i] = D[:, j]
+            D = D.copy()
+            D[:, j] = 0.0
+        A, B, C = A2, B2, C2
+    for prefix, tf in (("strain", spec.sensors.strain_filter_s), ("accel", spec.sensors.accelerometer_filter_s)):
+        rows = [i for i, o in enumerate(outputs) if o.startswith(prefix)]
+        if not (tf > 0 and rows):
+            continue
+        n, m = A.shape[0], len(rows)
         A2 = np.zeros((n + m, n + m))
         A2[:n, :n] = A
         B2 = np.vstack([B, np.zeros((m, B.shape[1]))])
         C2 = np.hstack([C, np.zeros((C.shape[0], m))])
-        for i, row in enumerate(strain):
+        for i, row in enumerate(rows):
             A2[n + i, :n] = C[row] / tf
             A2[n + i, n + i] = -1.0 / tf
+            B2[n + i] = D[row] / tf
             C2[row] = 0.0
             C2[row, n + i] = 1.0
+        D = D.copy()
+        D[rows] = 0.0
         A, B, C = A2, B2, C2
+    if np.any(D):
+        bad = [o for o, d in zip(outputs, D) if np.any(d)]
+        raise SpecError(f"outputs {bad}: an acceleration read straight from an ideal torque drive has a direct "
+                        f"feedthrough; give the accelerometers an anti-alias filter ([sensors] "
+                        f"accelerometer_filter_hz > 0) or the motors a current loop ([actuators] drive = \"current\")")
     return PlantMatrices(A, B, C)
 
 
@@ -437,6 +475,8 @@ def _output_rows(spec, theta, n, ndof, i_th1, i_th2, d1, d2, a, unit):
     n1, n2 = np.array([-np.sin(g1), np.cos(g1)]), np.array([-np.sin(g2), np.cos(g2)])
     rows["tip_x"] = a * n1[0] + b_tip * n2[0]
     rows["tip_y"] = a * n1[1] + b_tip * n2[1]
+    rows["lateral_tip1"] = a.copy()                    # the tip displacements along the links' normals
+    rows["lateral_tip2"] = np.cos(theta[1]) * a + b_tip
     for k, (link, dofs) in enumerate(((spec.link1, d1), (spec.link2, d2)), start=1):
         le = link.length_m / n
         _, _, d2N = hermite(0.0, le)

@@ -15,9 +15,9 @@ __all__ = ["closed_loop", "step_responses", "discretize_controller", "simulate_s
 
 
 #: The measured channels a controller may read after the tracking errors (e1, e2), by the FEM
-#: output that models each: link 2's tip deflection (m), and the strain-gauge bending strain at
-#: each link's root (1).
-CHANNELS = ("v_tip", "strain_root1", "strain_root2")
+#: output that models each: link 2's tip deflection (m), the strain-gauge bending strain at
+#: each link's root (1), and a tip accelerometer's lateral acceleration on each link (m/s²).
+CHANNELS = ("v_tip", "strain_root1", "strain_root2", "accel_tip1", "accel_tip2")
 
 
 def controller_channels(K) -> tuple:

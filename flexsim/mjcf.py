@@ -18,7 +18,9 @@ Names a user can rely on (see :class:`~flexsim.mujoco_arm.MujocoArm`):
 - sites ``link{k}_s{i}`` at the root (0), at every hinge (1…n) and at the tip (n+1)
 - actuators ``tau1``, ``tau2`` (torque motors, N·m); keyframe ``initial`` (the spec's angles)
 - sensors ``theta1``, ``theta2`` (joint angles), ``v_tip`` (link 2's tip position in link 2's
-  root frame: its y is the FEM's v_tip), ``shape_{k}_{i}`` (site positions)
+  root frame: its y is the FEM's v_tip), ``shape_{k}_{i}`` (site positions), and where the spec's
+  ``[sensors] accelerometers`` put one, ``accel_tip{k}`` (MuJoCo's accelerometer at link k's tip
+  site, in the tip piece's frame: its y is the lateral acceleration, gravity's part included)
 
 :func:`build_mjcf` is pure: the same spec and options always give the same text.
 """
@@ -223,6 +225,8 @@ def _document(spec, n, timestep_s, integrator):
     inner1 = "\n".join(x for x in (motor, link2) if x)
     link1 = _link_xml(spec, 1, n, inner1, "    ", timestep_s=timestep_s)
     gravity = "0 -9.81 0" if spec.gravity else "0 0 0"
+    accelerometers = "".join(f'\n    <accelerometer name="accel_tip{k}" site="link{k}_s{n + 1}"/>'
+                             for k, on in enumerate(spec.sensors.accelerometers, start=1) if on)
     shape_sensors = "\n".join(
         f'    <framepos name="shape_{k}_{i}" objtype="site" objname="link{k}_s{i}"/>'
         for k in (1, 2) for i in range(n + 2))
@@ -269,7 +273,7 @@ def _document(spec, n, timestep_s, integrator):
     <jointpos name="theta1" joint="shoulder"/>
     <jointpos name="theta2" joint="elbow"/>
     <framepos name="v_tip" objtype="site" objname="link2_s{n + 1}" reftype="body" refname="link2_p0"/>
-{shape_sensors}
+{shape_sensors}{accelerometers}
   </sensor>
   <keyframe>
     <key name="initial" qpos="{_vec(*qpos)}"/>

@@ -32,7 +32,8 @@ def sensor_noise_variances(spec, channels, run_noise_rad=0.0):
     s = spec.sensors
     q = s.quantum_rad(spec.actuators)
     enc = [run_noise_rad ** 2 + s.encoder_noise_rad ** 2 + qi ** 2 / 12.0 for qi in q]
-    return np.array(enc + [s.strain_noise ** 2 if c.startswith("strain") else 0.0 for c in channels])
+    return np.array(enc + [s.strain_noise ** 2 if c.startswith("strain") else
+                           s.accelerometer_noise_m_s2 ** 2 if c.startswith("accel") else 0.0 for c in channels])
 
 
 def noise_torque_rms(spec, K, rate_hz, delay_samples=0, run_noise_rad=0.0, theta_rad=None, fem=None):

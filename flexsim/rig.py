@@ -77,6 +77,18 @@ class SensorSpec:
         Offset of each link's gauge bridge (strain, 1).
     strain_filter_hz : float
         Corner of the gauges' first-order anti-alias filter (Hz), 0: none.
+    accelerometers : (bool, bool)
+        Whether link 1's and link 2's tip carry an accelerometer: it reads the tip's lateral
+        acceleration (m/s², along the link's normal in the plane of motion), the controller
+        channels ``accel_tip1``, ``accel_tip2``.
+    accelerometer_noise_m_s2 : float
+        Standard deviation of each accelerometer reading (m/s²).
+    accelerometer_bias_m_s2 : (float, float)
+        Each accelerometer's bias (m/s²).
+    accelerometer_filter_hz : float
+        Corner of the accelerometers' first-order anti-alias filter (Hz), 0: none (then the
+        motors need a current loop: an acceleration read straight from an ideal torque has a
+        direct feedthrough the linear loop does not carry).
     delay_samples : int
         Every sensor's reading reaches the controller this many samples late.
     seed_offset : int
@@ -90,6 +102,10 @@ class SensorSpec:
     strain_filter_hz: float = 0.0
     delay_samples: int = 0
     seed_offset: int = 7919
+    accelerometers: tuple = (False, False)
+    accelerometer_noise_m_s2: float = 0.0
+    accelerometer_bias_m_s2: tuple = (0.0, 0.0)
+    accelerometer_filter_hz: float = 0.0
 
     @property
     def ideal(self) -> bool:
@@ -99,6 +115,11 @@ class SensorSpec:
     def strain_filter_s(self) -> float:
         """Time constant of the anti-alias filter (s), 0 without one."""
         return 1.0 / (2 * math.pi * self.strain_filter_hz) if self.strain_filter_hz else 0.0
+
+    @property
+    def accelerometer_filter_s(self) -> float:
+        """Time constant of the accelerometers' anti-alias filter (s), 0 without one."""
+        return 1.0 / (2 * math.pi * self.accelerometer_filter_hz) if self.accelerometer_filter_hz else 0.0
 
     def counts_per_joint_rev(self, actuators: "ActuatorSpec") -> tuple:
         """Counts per joint revolution (0: no quantization), through the gear where one is given."""
@@ -193,7 +214,9 @@ def sensors_from_dict(body: dict, where="") -> SensorSpec:
         kw["encoder_counts_per_rev"] = _pair(w + "encoder_counts_per_rev", body["encoder_counts_per_rev"],
                                              high=1e9, integer=True, what="a whole number of counts (0: exact)")
     for key, high, what in (("encoder_noise_rad", 0.1, "radians"), ("strain_noise", 0.01, "a strain (1; 1e-6 is 1 µε)"),
-                            ("strain_filter_hz", 1e6, "hertz (0: no filter)")):
+                            ("strain_filter_hz", 1e6, "hertz (0: no filter)"),
+                            ("accelerometer_noise_m_s2", 100.0, "m/s²"),
+                            ("accelerometer_filter_hz", 1e6, "hertz (0: no filter)")):
         if key in body:
             v = body[key]
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not 0 <= v <= high:
@@ -202,6 +225,15 @@ def sensors_from_dict(body: dict, where="") -> SensorSpec:
     if "strain_offset" in body:
         kw["strain_offset"] = _pair(w + "strain_offset", body["strain_offset"], low=-0.01, high=0.01,
                                     what="a strain (1; 1e-6 is 1 µε)")
+    if "accelerometer_bias_m_s2" in body:
+        kw["accelerometer_bias_m_s2"] = _pair(w + "accelerometer_bias_m_s2", body["accelerometer_bias_m_s2"],
+                                              low=-100.0, high=100.0, what="m/s²")
+    if "accelerometers" in body:
+        v = body["accelerometers"]
+        if not (isinstance(v, (list, tuple)) and len(v) == 2 and all(isinstance(b, bool) for b in v)):
+            raise SpecError(f"{w}accelerometers = {v!r}: whether each link's tip carries one, [false, true] "
+                            f"(shoulder link, elbow link)")
+        kw["accelerometers"] = tuple(v)
     for key in ("delay_samples", "seed_offset"):
         if key in body:
             v = body[key]

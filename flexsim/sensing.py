@@ -11,6 +11,9 @@ lock-step batch, sample by sample, vectorized over the arms:
   xᵢ = (i − ½)ℓ, and the root value is extrapolated linearly from the first two hinges,
   κ(0) = 1.5 κ₁ − 0.5 κ₂ (exact for the linear moment of a tip load) —, through the
   first-order anti-alias filter integrated over every physics substep, plus offset and noise;
+- tip accelerometers (where ``[sensors] accelerometers`` puts them): MuJoCo's accelerometer at the
+  link's tip site, its lateral (y) axis, through its own first-order anti-alias filter integrated
+  over every physics substep, plus bias and noise;
 - a sensor delay: the controller reads the sensors' values of ``delay_samples`` samples ago (the
   values at rest before the first ones arrive).
 
@@ -53,6 +56,12 @@ class RigSensors:
     filter_alpha : float
         Per physics substep, the filter's step 1 − exp(−h/T) (0: no filter).
     delay_samples : int
+    accel_adr : ndarray (2,) of int
+        The sensordata address of each link's accelerometer's lateral axis (−1: none).
+    accel_bias : ndarray (2,)
+    accel_noise : ndarray (N, 2) or None
+    accel_alpha : float
+        The accelerometers' filter step per substep, as ``filter_alpha``.
     """
 
     quantum_rad: np.ndarray
@@ -62,6 +71,10 @@ class RigSensors:
     strain_noise: np.ndarray | None
     filter_alpha: float
     delay_samples: int
+    accel_adr: np.ndarray = None
+    accel_bias: np.ndarray = None
+    accel_noise: np.ndarray | None = None
+    accel_alpha: float = 0.0
 
     def strain(self, qpos):
         """Root strain of both links for qpos rows (..., nq) → (..., 2)."""
@@ -72,8 +85,8 @@ def rig_sensors(spec, arm, nsamples, seed, timestep_s, channels):
     """The run's :class:`RigSensors`, or None where the engine needs none (an ideal rig read
     through the joints and v_tip only)."""
     sensors = spec.sensors
-    reads_strain = any(c.startswith("strain") for c in channels)
-    if sensors.ideal and not reads_strain:
+    reads_gauges = any(c.startswith(("strain", "accel")) for c in channels)
+    if sensors.ideal and not reads_gauges:
         return None
     m = arm.model
     n = arm.segments
@@ -84,15 +97,31 @@ def rig_sensors(spec, arm, nsamples, seed, timestep_s, channels):
         rng = np.random.default_rng(seed + sensors.seed_offset)
         noise = rng.normal(0.0, sensors.strain_noise, (nsamples, 2))
     tf = sensors.strain_filter_s
+    adr = np.full(2, -1)
+    for k in (1, 2):
+        if f"accel_tip{k}" in channels:
+            if not sensors.accelerometers[k - 1]:
+                from .errors import SpecError
+
+                raise SpecError(f"the controller reads accel_tip{k}, and the arm {spec.name!r} has no accelerometer on "
+                                f"link {k}'s tip: set [sensors] accelerometers")
+            adr[k - 1] = int(m.sensor_adr[m.sensor(f"accel_tip{k}").id]) + 1         # the site frame's y axis
+    accel_noise = None
+    if sensors.accelerometer_noise_m_s2 and (adr >= 0).any():
+        rng = np.random.default_rng(seed + sensors.seed_offset + 2)
+        accel_noise = rng.normal(0.0, sensors.accelerometer_noise_m_s2, (nsamples, 2))
+    ta = sensors.accelerometer_filter_s
     return RigSensors(np.asarray(sensors.quantum_rad(spec.actuators), float), qpos, weights,
                       np.asarray(sensors.strain_offset, float), noise,
-                      0.0 if not tf else -math.expm1(-timestep_s / tf), int(sensors.delay_samples))
+                      0.0 if not tf else -math.expm1(-timestep_s / tf), int(sensors.delay_samples),
+                      adr, np.asarray(sensors.accelerometer_bias_m_s2, float), accel_noise,
+                      0.0 if not ta else -math.expm1(-timestep_s / ta))
 
 
 class SensorStage:
     """The sensors of a lock-step batch (every run has its :class:`RigSensors`)."""
 
-    def __init__(self, rigs, q_off, start_states, substeps=1):
+    def __init__(self, rigs, q_off, start_states, substeps=1, start_sensordata=None):
         self.rigs = rigs
         self.q_off = q_off
         self.quantum = np.array([r.quantum_rad for r in rigs])
@@ -116,14 +145,34 @@ class SensorStage:
         for j, r in enumerate(rigs):
             if r.strain_noise is not None:
                 self.noise[j, :len(r.strain_noise)] = r.strain_noise
+        # the tip accelerometers (one sensordata layout per batch, like the hinges)
+        adr = [r.accel_adr if r.accel_adr is not None else np.full(2, -1) for r in rigs]
+        self.accel_adr = np.asarray(adr[0])
+        self.accel = bool((self.accel_adr >= 0).any())
+        if self.accel:
+            self.accel_cols = np.nonzero(self.accel_adr >= 0)[0]
+            self.accel_bias = np.array([r.accel_bias for r in rigs])
+            a = np.array([r.accel_alpha for r in rigs])[:, None]
+            self.accel_alpha, keep_a = a, 1.0 - a
+            self.accel_carry = keep_a ** substeps
+            self.accel_gain = a * keep_a ** np.arange(substeps - 1, -1, -1)[None, :]
+            self.accel_now = np.zeros((len(rigs), 2))       # the last substep's reading
+            if start_sensordata is not None:
+                self.accel_now[:, self.accel_cols] = start_sensordata[:, self.accel_adr[self.accel_cols]]
+            self.accel_state = self.accel_now.copy()         # the filters' outputs, at rest
+            na = max((len(r.accel_noise) for r in rigs if r.accel_noise is not None), default=0)
+            self.accel_noise = np.zeros((len(rigs), na, 2))
+            for j, r in enumerate(rigs):
+                if r.accel_noise is not None:
+                    self.accel_noise[j, :len(r.accel_noise)] = r.accel_noise
 
     def _strain(self, states, rows=slice(None)):
         """Root strain of both links (rows, 2) from full states (rows, nstate)."""
         return (states[:, self.index] * self.weights[rows]).sum(axis=-1)
 
     def read(self, k, theta, reference, measured_reference, X, v_meas):
-        """What the controllers read at sample k: (encoder angles (nb, 2), channels (nb, 3): v_tip,
-        strain_root1, strain_root2)."""
+        """What the controllers read at sample k: (encoder angles (nb, 2), channels (nb, 3 or 5): v_tip,
+        strain_root1, strain_root2[, accel_tip1, accel_tip2])."""
         angles = theta + (reference - measured_reference)               # the encoder noise
         if self.quantized:
             q = self.quantum
@@ -134,7 +183,13 @@ class SensorStage:
         strain = strain + self.offset
         if k < self.noise.shape[1]:
             strain = strain + self.noise[:, k]
-        values = np.column_stack([angles, v_meas, strain])
+        if self.accel:
+            accel = np.where(self.accel_alpha > 0, self.accel_state, self.accel_now) + self.accel_bias
+            if k < self.accel_noise.shape[1]:
+                accel = accel + self.accel_noise[:, k]
+            values = np.column_stack([angles, v_meas, strain, accel])
+        else:
+            values = np.column_stack([angles, v_meas, strain])
         if not self.dmax:
             return values[:, :2], values[:, 2:]
         if self.history is None:                       # before the first readings arrive: the ones at rest
@@ -144,8 +199,18 @@ class SensorStage:
         out = self.history[self.delay, np.arange(len(self.rigs))]
         return out[:, :2], out[:, 2:]
 
-    def substeps(self, states, rows):
-        """The filters over one sample's substeps: ``states`` (len(rows), substeps, nstate)."""
+    def substeps(self, states, rows, sensordata=None):
+        """The filters over one sample's substeps: ``states`` (len(rows), substeps, nstate), and
+        ``sensordata`` (len(rows), substeps, nsensordata) for the accelerometers."""
+        if self.accel:
+            acc = sensordata[:, :, self.accel_adr[self.accel_cols]]                        # (rows, S, m)
+            now = self.accel_now[rows]
+            now[:, self.accel_cols] = acc[:, -1]
+            self.accel_now[rows] = now
+            full = np.zeros(acc.shape[:2] + (2,))
+            full[:, :, self.accel_cols] = acc
+            self.accel_state[rows] = (self.accel_carry[rows] * self.accel_state[rows]
+                                      + np.einsum("rs,rsk->rk", self.accel_gain[rows], full))
         if not self.filtered:
             return
         strain = (states[:, :, self.index] * self.weights[rows][:, None]).sum(axis=-1)       # (rows, S, 2)

@@ -436,3 +436,82 @@ def test_noise_torque_with_a_delay_and_from_the_gauges_is_what_mujoco_applies(ri
         bad = control.ss([], [], [], -gain * np.eye(2), inputs=["e1", "e2"], outputs=["tau1", "tau2"])
         r = noise_torque_rms(motors, bad, 1000.0, run_noise_rad=1e-4)
         assert r["stable"] is False and r["rms_nm"] == [math.inf, math.inf]
+
+
+class _ReadsAccelerometers(CallableLaw):
+    @property
+    def channels(self):
+        return ("accel_tip1", "accel_tip2")
+
+
+@pytest.mark.parametrize("actuators, sensors", [
+    ({"viscous_nms_rad": [2e-4, 1e-4]}, {"accelerometer_filter_hz": 200.0}),                  # torque drive, filtered
+    ({"drive": "current", "current_loop_hz": [1000.0, 1000.0]}, {}),                          # the lag: no filter needed
+])
+def test_mujoco_tip_accelerometers_follow_the_fem_on_a_small_pulse(rig, actuators, sensors):
+    """Each link's tip accelerometer (MuJoCo's, at the tip site, its lateral axis) read by a law
+    against the FEM plant's accel_tip outputs (q̈ rows of the tips' lateral displacement) under the
+    same sampled torques, with the bias added by the sensor stage."""
+    spec = _with(rig, {"accelerometers": [True, True], "accelerometer_bias_m_s2": [0.05, -0.02], **sensors}, actuators)
+    rate, T = 1000.0, 0.3
+    t = np.arange(int(rate * T)) / rate
+    pulse = np.where(t < 0.1, np.sin(2 * np.pi * t / 0.1), 0.0)[:, None] * np.array([4e-3, 1e-3])
+    seen = []
+    law = _ReadsAccelerometers(lambda ts, m: seen.append(m["accel_m_s2"].copy()) or pulse[int(round(ts * rate))],
+                               name="pulse", reads_v_tip=False)
+    start = spec.initial_angles_rad
+    run = ClosedLoopRun(spec, MujocoArm.from_spec(spec), law, Reference(start, start, "quintic", 0.01),
+                        RunOptions(T, rate_hz=rate))
+    result = run_closed_loops([run], linear_twin=False)[0]
+    P = arm_fem(spec).state_matrices(("theta1", "theta2", "v_tip", "accel_tip1", "accel_tip2"))
+    from flexsim.linear_sim import zoh_discretize
+
+    Phi, Gam = zoh_discretize(P.A, P.B, 1 / rate)
+    x, lin = np.zeros(P.A.shape[0]), []
+    for u in pulse:
+        lin.append(P.C[3:] @ x)
+        x = Phi @ x + Gam @ u
+    mj, lin = np.array(seen) - np.array([0.05, -0.02]), np.array(lin)
+    for k in range(2):
+        err = np.sqrt(np.mean((mj[:, k] - lin[:, k]) ** 2)) / np.sqrt(np.mean(lin[:, k] ** 2))
+        assert err < 0.08, (k, err)
+    assert result.controller_signals["accelerometers/accel_tip2_read"][0] == "m/s²"
+
+
+def test_the_fem_acceleration_is_the_second_derivative_of_the_tip_displacement(rig):
+    """accel_tip{k} (a q̈ row with the torques' feedthrough, here through the current loop's lag
+    states) equals the second time derivative of lateral_tip{k} along a response, to the finite
+    difference's accuracy."""
+    spec = _with(rig, {"accelerometers": [True, True]}, {"drive": "current", "current_loop_hz": [1000.0, 1000.0]})
+    P = arm_fem(spec).state_matrices(("lateral_tip1", "lateral_tip2", "accel_tip1", "accel_tip2"))
+    from flexsim.linear_sim import zoh_discretize
+
+    h = 2e-6
+    Phi, Gam = zoh_discretize(P.A, P.B, h)
+    x, y = np.zeros(P.A.shape[0]), []
+    for k in range(6000):
+        u = np.array([3e-3, -1e-3]) if k * h < 0.006 else np.zeros(2)
+        y.append(P.C @ x)
+        x = Phi @ x + Gam @ u
+    y = np.array(y)
+    second = (y[2:, :2] - 2 * y[1:-1, :2] + y[:-2, :2]) / h ** 2
+    for k in range(2):
+        scale = np.abs(y[1:-1, 2 + k]).max()
+        assert np.abs(second[:, k] - y[1:-1, 2 + k]).max() < 2e-3 * scale, k
+
+
+def test_accelerometers_are_refused_where_they_cannot_be_read(rig):
+    torque_drive = _with(rig, {"accelerometers": [False, True]}, {"drive": "torque"})
+    with pytest.raises(SpecError, match="accelerometer_filter_hz"):
+        arm_fem(torque_drive).state_matrices(("theta1", "theta2", "v_tip", "accel_tip2"))
+    d = arm_spec_as_dict(rig)
+    d["sensors"] = {**d["sensors"], "accelerometers": [1, 0]}
+    with pytest.raises(SpecError, match=r"sensors\.accelerometers = \[1, 0\]"):
+        arm_spec_from_dict(d)
+    no_accel = _with(rig, {"accelerometer_filter_hz": 200.0}, {"drive": "current", "current_loop_hz": [1e3, 1e3]})
+    law = _ReadsAccelerometers(lambda ts, m: (0.0, 0.0), name="reader", reads_v_tip=False)
+    start = no_accel.initial_angles_rad
+    run = ClosedLoopRun(no_accel, MujocoArm.from_spec(no_accel), law, Reference(start, start, "quintic", 0.01),
+                        RunOptions(0.01))
+    with pytest.raises(SpecError, match="no accelerometer on link 1's tip"):
+        run_closed_loops([run], linear_twin=False)
