@@ -41,6 +41,7 @@ _LAZY = {
     # evaluation and recordings
     "evaluate": "evaluation", "load_suite": "evaluation",
     "record_run": "record", "read_signals": "record",
+    "read_log": "logs", "write_log": "logs", "log_from_run": "logs",
 }
 
 

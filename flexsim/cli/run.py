@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from pathlib import Path
 
 from ..errors import SpecError
 from ._common import _add_overwrite, _claim_output, _angles, _bounded, _disturbance, _duration, _move_time, _noise, _path, _positive_int, _print_json, _rate, _report_error, _seed, _segments, _torque
@@ -213,6 +214,10 @@ def _run_command(args, recorder):
     reference, feedforward, planned = _planned_reference(args, spec, K, record, reference, linear)
     out = args.out or f"runs/{controller_id(args.controller)}.rrd"
     _claim_output(out, "--out" if args.out else "the recording", args)
+    if args.log is not None:
+        if Path(args.log).suffix not in (".csv", ".parquet"):
+            raise SpecError(f"--log {args.log!r}: a log file ends in .csv or .parquet")
+        _claim_output(args.log, "--log", args)
     warning = _unfinished_warning(reference, args.duration)
     if warning:
         print(f"flexsim run: {warning}", file=sys.stderr)
@@ -220,6 +225,10 @@ def _run_command(args, recorder):
     if late:
         print(f"flexsim run: {late}", file=sys.stderr)
     result, error = _run_one(spec, arm, K, record, args, reference, out, recorder, feedforward)
+    if args.log is not None:
+        from ..logs import log_from_run, write_log
+
+        write_log(log_from_run(result, spec, args.controller), args.log)
     linear_ok = _linear_loop_stable(spec, K, args, reference) if linear else None
     fc = _friction_compensation(args, spec, K, record)
     # stable: the MuJoCo run stayed the arm's for its whole length AND the sampled linear loop is
@@ -347,6 +356,9 @@ def _register_run(add):
                         "rule, else none)")
     _add_run_options(p)
     p.add_argument("--out", type=_path, metavar="FILE.rrd", help="recording (default runs/CONTROLLER.rrd)")
+    p.add_argument("--log", type=_path, metavar="FILE.csv|FILE.parquet",
+                   help="also write the run as a rig would log it (flexsim.logs: time, commanded torques, encoder "
+                        "angles, gauges and accelerometers where the arm has them, each with its unit)")
     _add_overwrite(p)
     p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
     p.set_defaults(func=_cmd_run)
