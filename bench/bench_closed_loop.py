@@ -23,7 +23,7 @@ from pathlib import Path
 
 import mujoco
 
-from flexsim.arm_synthesis import load_controller
+from flexsim.controller_files import load_controller
 from flexsim.mujoco_arm import MujocoArm
 from flexsim.record import record_run
 from flexsim.mujoco_loop import Reference, RunOptions, run_closed_loop

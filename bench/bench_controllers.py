@@ -21,7 +21,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from flexsim.arm_synthesis import load_controller  # noqa: E402
+from flexsim.controller_files import load_controller  # noqa: E402
 from flexsim.errors import SimulationDiverged  # noqa: E402
 from flexsim.loop_analysis import GridSpec, analyze_loop, robustness_grid  # noqa: E402
 from flexsim.mujoco_arm import MujocoArm  # noqa: E402

@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def main():
-    from flexsim.arm_synthesis import save_controller
+    from flexsim.controller_files import save_controller
     from flexsim.robust_design import DEFAULT_CONDITIONS, SPREAD_CORNERS, RobustTargets, synthesize_robust
     from flexsim.spec import load_arm_spec
     from flexsim.strain_structure import STRAIN_CHANNELS
@@ -69,7 +69,8 @@ def _from_parameters(spec, targets, args):
 
     import numpy as np
 
-    from flexsim.arm_synthesis import ArmController, controller_record, save_controller, system_name
+    from flexsim.arm_synthesis import ArmController, controller_record, system_name
+    from flexsim.controller_files import save_controller
     from flexsim.loop_analysis import GridSpec, controller_gains
     from flexsim.robust_design import DEFAULT_CONDITIONS, SPREAD_CORNERS, check_targets
     from flexsim.strain_structure import StrainStructure

@@ -19,7 +19,7 @@ Data flows one way (docs/architecture.md)::
              └─► MJCF ─► MuJoCo nonlinear arm ◄── closed-loop run ◄──┘ ─► metrics, .rrd, figures
 """
 
-from .errors import FlexsimError, SimulationDiverged, SpecError, SynthesisError
+from .errors import ControllerFileError, FlexsimError, SimulationDiverged, SpecError, SynthesisError
 from .spec import DAMPED_ARM_SPEC_PATH, DEFAULT_ARM_SPEC_PATH, MOTORS_ARM_SPEC_PATH, ArmSpec, LinkSpec, load_arm_spec
 
 __version__ = "0.1.0"
@@ -62,5 +62,5 @@ def __dir__():
 __all__ = [
     "ArmSpec", "LinkSpec", "load_arm_spec", "DEFAULT_ARM_SPEC_PATH", "DAMPED_ARM_SPEC_PATH", "MOTORS_ARM_SPEC_PATH",
     *_LAZY,
-    "FlexsimError", "SpecError", "SynthesisError", "SimulationDiverged",
+    "FlexsimError", "SpecError", "ControllerFileError", "SynthesisError", "SimulationDiverged",
 ]

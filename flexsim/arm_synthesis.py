@@ -12,9 +12,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-# Re-exported: controller files were defined here before they got their own light module.
-from .controller_files import COLLOCATED_METHODS, CONTROLLERS_DIR, load_controller  # noqa: F401
-from .controller_files import portable_source, run_arm_spec_path, save_controller  # noqa: F401
+from .controller_files import COLLOCATED_METHODS, portable_source
 from .controller_record import ControllerRecord, now_utc, versions
 from .design import WeightedPlants, DesignSpec, weighted_plants
 from .errors import SpecError, SynthesisError
@@ -23,12 +21,10 @@ from .spec import ArmSpec
 from .synthesis import h2_norm, h2hinfsyn, h2syn_lmi, hinf_norm, hinfsyn_lmi
 from .synthesis.lmi import LmiOptions
 
-__all__ = ["ArmController", "synthesize", "synthesize_collocated", "paper_workflow", "save_controller",
-           "load_controller", "closed_loop_metrics", "verification_record", "portable_source", "METHODS",
-           "LMI_METHODS", "COLLOCATED_METHODS", "DEFAULT_RATE_HZ"]
+__all__ = ["ArmController", "synthesize", "synthesize_collocated", "paper_workflow", "closed_loop_metrics",
+           "verification_record", "LMI_METHODS", "DEFAULT_RATE_HZ"]
 
 LMI_METHODS = ("h2", "hinf", "mixed")
-METHODS = LMI_METHODS + COLLOCATED_METHODS
 #: LMI settings of the arm's designs (one solve each, see :func:`synthesize`).
 ARM_LMI_OPTIONS = LmiOptions(refine=False)
 #: The sample rate of the MuJoCo runs, at which every controller's sampled loop is verified.

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .atomic import atomic_path, write_text_atomic
-from .errors import SpecError
+from .errors import ControllerFileError
 from .resources import CONTROLLERS_DIR, PROJECT_ROOT
 from .tustin import inverse_tustin
 
@@ -61,7 +61,7 @@ def save_controller(path, controller):
     with ``controller``, a state space, and ``record``, a dict)."""
     path = Path(path)
     if path.suffix != ".npz":
-        raise SpecError(f"controller file {str(path)!r}: controller files end in .npz")
+        raise ControllerFileError(f"controller file {str(path)!r}: controller files end in .npz")
     K = controller.controller
     from .strict_json import dumps
 
@@ -133,7 +133,7 @@ def read_controller(path):
 
     Raises
     ------
-    SpecError
+    ControllerFileError
         If the file is missing or is not a flexsim controller.
     """
     import zipfile
@@ -142,11 +142,11 @@ def read_controller(path):
         return _from_object(str(path))
     path = Path(path)
     if path.is_dir():
-        raise SpecError(f"controller {str(path)!r} is a directory; pass a file such as controllers/recommended.npz")
+        raise ControllerFileError(f"controller {str(path)!r} is a directory; pass a file such as controllers/recommended.npz")
     if not path.is_file():
-        raise SpecError(f"controller file {str(path)!r} not found; make one with flexsim synth")
+        raise ControllerFileError(f"controller file {str(path)!r} not found; make one with flexsim synth")
     if not zipfile.is_zipfile(path):
-        raise SpecError(f"{path}: not a flexsim controller file (not an .npz archive; truncated or another kind "
+        raise ControllerFileError(f"{path}: not a flexsim controller file (not an .npz archive; truncated or another kind "
                         f"of file); make one with flexsim synth")
     try:
         with np.load(path, allow_pickle=False) as z:
@@ -154,11 +154,11 @@ def read_controller(path):
             inputs, outputs = [str(s) for s in z["inputs"]], [str(s) for s in z["outputs"]]
             record = json.loads(str(z["record"]))
     except (KeyError, ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
-        raise SpecError(f"{path}: not a flexsim controller file ({type(exc).__name__}: {exc}); make one with "
+        raise ControllerFileError(f"{path}: not a flexsim controller file ({type(exc).__name__}: {exc}); make one with "
                         f"flexsim synth") from None
     bad = [k for k, M in mats.items() if not np.all(np.isfinite(M))]
     if bad:
-        raise SpecError(f"{path}: controller matrices {', '.join(bad)} hold NaN or infinite entries; synthesize it "
+        raise ControllerFileError(f"{path}: controller matrices {', '.join(bad)} hold NaN or infinite entries; synthesize it "
                         f"again (flexsim synth)")
     A, B, C, D = (mats[k] for k in "ABCD")
     if A.size == 0:                                  # a static gain: no states
@@ -169,7 +169,7 @@ def read_controller(path):
     shapes_fit = (A.shape == (n, n) and B.shape[0] == n and C.shape[1] == n and D.shape == (C.shape[0], B.shape[1])
                   and len(inputs) == B.shape[1] and len(outputs) == C.shape[0])
     if not shapes_fit:
-        raise SpecError(f"{path}: controller matrices do not fit together (A {A.shape}, B {B.shape}, C {C.shape}, "
+        raise ControllerFileError(f"{path}: controller matrices do not fit together (A {A.shape}, B {B.shape}, C {C.shape}, "
                         f"D {D.shape}, {len(inputs)} input and {len(outputs)} output names)")
     return ControllerMatrices(A, B, C, D, tuple(inputs), tuple(outputs), path.stem), record
 
@@ -188,7 +188,7 @@ def _from_object(ref):
         for part in attr.split("."):
             obj = getattr(obj, part)
     except (ImportError, AttributeError) as exc:
-        raise SpecError(f"controller {ref!r}: cannot import it ({type(exc).__name__}: {exc}); give "
+        raise ControllerFileError(f"controller {ref!r}: cannot import it ({type(exc).__name__}: {exc}); give "
                         f"package.module:object on the Python path, or a .npz file") from None
     if isinstance(obj, ControllerMatrices):
         return obj, {"name": controller_id(ref), "method": "user", "source": ref}
@@ -199,7 +199,7 @@ def _from_object(ref):
     mats = [getattr(obj, k, None) for k in ("A", "B", "C", "D")]
     if any(m is None for m in mats):
         if not (isinstance(obj, ControlLaw) or callable(obj)):
-            raise SpecError(f"controller {ref!r}: a {type(obj).__name__}, not a controller: give a python-control "
+            raise ControllerFileError(f"controller {ref!r}: a {type(obj).__name__}, not a controller: give a python-control "
                             f"StateSpace with inputs (e1, e2[, v_tip]) and outputs (tau1, tau2), a flexsim ControlLaw, "
                             f"or a function f(t_s, measured) -> (tau1, tau2)")
         law = as_law(obj, name=controller_id(ref))      # a law: run as it is, no linear form
@@ -211,12 +211,12 @@ def _from_object(ref):
     dt = getattr(obj, "dt", 0)
     if dt not in (0, None, False):
         if dt is True or not dt > 0:
-            raise SpecError(f"controller {ref!r}: a discrete state space needs its sample time (dt = {dt!r})")
+            raise ControllerFileError(f"controller {ref!r}: a discrete state space needs its sample time (dt = {dt!r})")
         A, B, C, D = inverse_tustin(A, B, C, D, float(dt))
         record["rate_hz"] = 1.0 / float(dt)
         record["discrete"] = True
     if not all(np.isfinite(M).all() for M in (A, B, C, D)):
-        raise SpecError(f"controller {ref!r}: its matrices hold NaN or infinite entries")
+        raise ControllerFileError(f"controller {ref!r}: its matrices hold NaN or infinite entries")
     names = (tuple(getattr(obj, "input_labels", [f"u{i}" for i in range(B.shape[1])])),
              tuple(getattr(obj, "output_labels", [f"y{i}" for i in range(C.shape[0])])))
     return ControllerMatrices(A, B, C, D, *names, name=controller_id(ref)), record
@@ -225,7 +225,7 @@ def _from_object(ref):
 def check_rate(record, rate_hz):
     """A discrete controller runs at its own rate only."""
     if record.get("discrete") and abs(record["rate_hz"] - rate_hz) > 1e-9 * rate_hz:
-        raise SpecError(f"controller {record.get('source', record.get('name'))!r} is discrete at "
+        raise ControllerFileError(f"controller {record.get('source', record.get('name'))!r} is discrete at "
                         f"{record['rate_hz']:g} Hz; the run samples at {rate_hz:g} Hz: give a continuous controller, "
                         f"or run at its rate")
 
@@ -235,15 +235,15 @@ def load_controller(path):
 
     Raises
     ------
-    SpecError
+    ControllerFileError
         If the file is missing or is not a flexsim controller.
     """
     K, record = read_controller(path)
     if not hasattr(K, "to_statespace"):
-        raise SpecError(f"controller {str(path)!r} is a {record.get('law', 'control law')} without a linear form; "
+        raise ControllerFileError(f"controller {str(path)!r} is a {record.get('law', 'control law')} without a linear form; "
                         f"this command analyses linear controllers (a .npz file or a python-control StateSpace); "
                         f"flexsim run and flexsim evaluate take any law")
     try:
         return K.to_statespace(), record
     except ValueError as exc:
-        raise SpecError(f"{path}: controller matrices do not fit together ({exc})") from None
+        raise ControllerFileError(f"{path}: controller matrices do not fit together ({exc})") from None

@@ -24,7 +24,7 @@ import datetime
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import SpecError
+from .errors import ControllerFileError
 from .resources import PROJECT_ROOT
 
 __all__ = ["ControllerRecord", "run_spec_path", "versions"]
@@ -84,23 +84,23 @@ class ControllerRecord:
         for key in ("name", "method"):
             value = getattr(self, key)
             if not isinstance(value, str) or not value:
-                raise SpecError(f"controller record: {key} = {value!r}: a non-empty string")
+                raise ControllerFileError(f"controller record: {key} = {value!r}: a non-empty string")
         clash = set(self.details) & _COMMON
         if clash:
-            raise SpecError(f"controller record {self.name!r}: details {sorted(clash)} are common fields; pass them "
+            raise ControllerFileError(f"controller record {self.name!r}: details {sorted(clash)} are common fields; pass them "
                             f"as such")
 
     @classmethod
     def from_dict(cls, data: dict) -> "ControllerRecord":
         """The record of a stored JSON dict: common fields by name, everything else the method's own."""
         if not isinstance(data, dict):
-            raise SpecError(f"controller record: {type(data).__name__}, not a JSON object")
+            raise ControllerFileError(f"controller record: {type(data).__name__}, not a JSON object")
         common = {k: data[k] for k in _COMMON if k in data}
         for key in ("inputs", "outputs", "theta_rad"):
             if key in common:
                 common[key] = tuple(common[key])
         if "name" not in common or "method" not in common:
-            raise SpecError(f"controller record: no {'name' if 'name' not in common else 'method'}; a flexsim "
+            raise ControllerFileError(f"controller record: no {'name' if 'name' not in common else 'method'}; a flexsim "
                             f"controller record names its controller and the method that made it")
         return cls(**common, details={k: v for k, v in data.items() if k not in _COMMON})
 

@@ -1,4 +1,11 @@
-"""The exceptions flexsim raises.
+"""The exceptions flexsim raises, by kind, under one base.
+
+- :class:`SpecError`: bad input — an arm, design or suite spec, a flag, an option, a log file;
+  :class:`ControllerFileError` (a kind of it): a controller file or reference that cannot be read
+  or does not fit;
+- :class:`SynthesisError`: a synthesis that failed or did not verify (with the best found);
+- :class:`SimulationDiverged`: a simulation that ran away (with what was computed);
+- :class:`EvaluationError`: an evaluation's stored rows not the ones it expected.
 
 Every message names the field or stage, the offending value and what would fix it, so the CLI can
 print it as one line. Catch :class:`FlexsimError` to handle all of them.
@@ -11,6 +18,11 @@ class FlexsimError(Exception):
 
 class SpecError(FlexsimError, ValueError):
     """An arm or design specification is missing, malformed or physically impossible."""
+
+
+class ControllerFileError(SpecError):
+    """A controller file (or ``package.module:object`` reference) is missing, malformed, or does
+    not fit the run asked of it (its inputs, its rate, its record)."""
 
 
 class SynthesisError(FlexsimError, RuntimeError):

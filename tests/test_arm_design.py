@@ -5,7 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from flexsim.arm_synthesis import load_controller, paper_workflow, save_controller, synthesize
+from flexsim.arm_synthesis import paper_workflow, synthesize
+from flexsim.controller_files import load_controller, save_controller
 from flexsim.cli import main
 from flexsim.design import DesignSpec, arm_plant, weighted_plants, load_design_spec
 from flexsim.errors import SpecError

@@ -365,3 +365,20 @@ def test_the_rate_check_finds_the_slowest_family_wherever_it_is(tmp_path, capsys
                  "--out", str(tmp_path / "ev")]) == 2
     err = capsys.readouterr().err
     assert "case f2-000 samples at 50 Hz" in err
+
+
+def test_errors_come_by_kind_under_one_base(tmp_path):
+    """A controller file that cannot be read is a ControllerFileError (a kind of bad input); a
+    bad spec a SpecError; both FlexsimErrors, as are synthesis and simulation failures."""
+    import flexsim as fx
+
+    with pytest.raises(fx.ControllerFileError, match="not found"):
+        fx.load_controller(tmp_path / "none.npz")
+    (tmp_path / "junk.npz").write_bytes(b"junk")
+    with pytest.raises(fx.ControllerFileError):
+        fx.load_controller(tmp_path / "junk.npz")
+    with pytest.raises(fx.SpecError) as info:
+        fx.load_arm_spec(tmp_path / "none.toml")
+    assert not isinstance(info.value, fx.ControllerFileError)
+    for kind in (fx.SpecError, fx.ControllerFileError, fx.SynthesisError, fx.SimulationDiverged):
+        assert issubclass(kind, fx.FlexsimError)

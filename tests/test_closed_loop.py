@@ -8,7 +8,7 @@ import control
 import numpy as np
 import pytest
 
-from flexsim.arm_synthesis import load_controller
+from flexsim.controller_files import load_controller
 from flexsim.cli import main
 from flexsim.errors import SimulationDiverged, SpecError
 from flexsim.mujoco_arm import MujocoArm

@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from flexsim.arm_synthesis import load_controller
+from flexsim.controller_files import load_controller
 from flexsim.collocated import pd_controller
 from flexsim.loop_analysis import arm_variant
 from flexsim.lockstep import size_signature

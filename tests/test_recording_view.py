@@ -98,7 +98,7 @@ def _both_arm_views_drawn(img, colour):
 def test_demo_recording_shows_the_arm_in_the_web_viewer(tmp_path):
     from PIL import Image
 
-    from flexsim.arm_synthesis import load_controller
+    from flexsim.controller_files import load_controller
     from flexsim.mujoco_arm import MujocoArm
     from flexsim.record import COLORS, record_run
     from flexsim.mujoco_loop import Reference, RunOptions, run_closed_loop

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexsim.arm_synthesis import load_controller
+from flexsim.controller_files import load_controller
 from flexsim.collocated import CollocatedGains, collocated_controller
 from flexsim.loop_analysis import GridSpec, analyze_loop, robustness_grid
 from flexsim.mujoco_arm import MujocoArm

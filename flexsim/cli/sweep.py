@@ -95,7 +95,8 @@ def _cmd_sweep(args):
     if args.start is not None or args.grid is not None or args.terms != 4:
         raise SpecError("--start, --grid and --terms apply to --robust only")
 
-    from ..arm_synthesis import paper_workflow, save_controller
+    from ..arm_synthesis import paper_workflow
+    from ..controller_files import save_controller
     from ..atomic import write_text_atomic
     from ..design import load_design_spec
     from ..spec import load_arm_spec

@@ -49,7 +49,7 @@ def _check_synth_options(args, method):
 def _cmd_synth_robust(args):
     from pathlib import Path
 
-    from ..arm_synthesis import save_controller
+    from ..controller_files import save_controller
     from ..method_entries import _measure, _robust_start
     from ..methods import synthesize
     from ..robust_design import DEFAULT_CONDITIONS, LoopCondition, RobustTargets
@@ -110,7 +110,7 @@ def _gains_line(g):
 def _cmd_synth_lqg(args):
     from pathlib import Path
 
-    from ..arm_synthesis import save_controller
+    from ..controller_files import save_controller
     from ..methods import synthesize
     from ..spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
@@ -169,7 +169,7 @@ def _cmd_synth_collocated(args):
     """pd, tuned: the collocated designs on the motor preset."""
     from pathlib import Path
 
-    from ..arm_synthesis import save_controller
+    from ..controller_files import save_controller
     from ..methods import synthesize
     from ..spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
@@ -200,7 +200,7 @@ def _print_verification(spec, record, where):
 
 def _cmd_synth_lmi(args):
     """h2, hinf, mixed: the paper's LMI designs."""
-    from ..arm_synthesis import save_controller
+    from ..controller_files import save_controller
     from ..methods import synthesize
     from ..spec import load_arm_spec
 
