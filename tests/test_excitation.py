@@ -66,3 +66,42 @@ def test_excite_writes_the_plan_and_the_log_and_refuses_beyond_the_joint_range(t
                  str(tmp_path / "p2.csv")]) == 2
     err = capsys.readouterr().err
     assert "beyond the joint range ±0.001 rad: lower the amplitude" in err and not (tmp_path / "p2.csv").exists()
+
+
+def test_the_frequency_response_identified_from_a_mujoco_log_is_the_fems():
+    """The rig's arm with ideal sensors and no Coulomb friction (its current loop and gauges'
+    filter kept), a 5 s multisine twice beside the rig controller on MuJoCo, the log's indirect
+    closed-loop estimate of the plant against the FEM plant sampled with the torques held (ZOH):
+    every torque-to-output response within 6 % (median over the excited bins), and the flexible
+    modes read from the strain responses' peaks at the FEM's frequencies within 1 %."""
+    from flexsim.controller_files import load_controller
+    from flexsim.excitation import run_excitation
+    from flexsim.fem import arm_fem
+    from flexsim.identification import closed_loop_frf, modal_peaks
+    from flexsim.linear_sim import zoh_discretize
+    from flexsim.logs import log_from_run
+    from flexsim.mujoco_arm import MujocoArm
+    from flexsim.resources import CONTROLLERS_DIR, MODELS_DIR
+    from flexsim.spec import arm_spec_as_dict, arm_spec_from_dict, load_arm_spec
+
+    rig = load_arm_spec(MODELS_DIR / "two_link_rig.toml")
+    d = arm_spec_as_dict(rig)
+    d["sensors"] = {**d["sensors"], "encoder_counts_per_rev": [0, 0], "strain_noise": 0.0}
+    d["actuators"] = {**d["actuators"], "coulomb_nm": [0.0, 0.0]}
+    spec = arm_spec_from_dict(d, source=rig.source)
+    K, _ = load_controller(CONTROLLERS_DIR / "rig_robust.npz")
+    r = np.tile(excitation("multisine", 5.0, 1000.0, (5.0, 80.0), 0.01), (2, 1))
+    run = run_excitation(spec, MujocoArm.from_spec(spec), K, spec.initial_angles_rad, r, 1000.0, 0.1)
+    outputs = ("strain_root1", "strain_root2", "theta1", "theta2")
+    frf = closed_loop_frf(log_from_run(run.result, spec), r, outputs)
+    fem = arm_fem(spec)
+    A, B, C = fem.state_matrices(outputs)
+    Phi, Gam = zoh_discretize(A, B, 1e-3)
+    z = np.exp(2j * np.pi * frf.frequency_hz * 1e-3)
+    G = np.array([C @ np.linalg.solve(zi * np.eye(A.shape[0]) - Phi, Gam) for zi in z])
+    err = np.median(np.abs(frf.response - G) / np.abs(G), axis=0)
+    assert err.max() < 0.06, err
+    modes = fem.modes.frequencies_hz[:3]
+    seen = [f for f, _ in modal_peaks(frf, 1, 0, 2, min_hz=10)] + [f for f, _ in modal_peaks(frf, 0, 0, 2, min_hz=10)]
+    for f_fem in modes:
+        assert min(abs(f - f_fem) / f_fem for f in seen) < 0.01, (f_fem, seen)
