@@ -161,7 +161,7 @@ def run_excitation(spec, arm, controller, at_rad, torques, rate_hz, joint_range_
         j = int(over[0])
         raise SpecError(f"the excitation moves joint {j + 1} {excursion[j]:.3g} rad from its configuration, beyond the "
                         f"joint range ±{rng[j]:.3g} rad: lower the amplitude (× {rng[j] / excursion[j]:.2g} or less) "
-                        f"or widen --joint-range")
+                        f"or allow a wider joint range")
     budget = torque_limits(torque_budget_nm, spec)
     if budget is not None:
         b = np.broadcast_to(np.asarray(budget, float), (2,))
