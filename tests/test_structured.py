@@ -294,3 +294,16 @@ def test_progress_is_reported_within_rounds():
     hinfstruct(p.system, 0, p.ny, p.nu, options=StructuredOptions(starts=1, progress=lines.append))
     assert any("SQP iteration" in line and "evaluations" in line for line in lines), lines
     assert any(line.startswith("start 1, round 1") for line in lines)
+
+
+def test_parallel_starts_give_the_sequential_search_start_for_start():
+    """workers = 2: every start in its own forked process; the result is the one-after-the-other
+    search's, to the bit: the best γ, each start's outcome and kept controller, the counts."""
+    p = load_compleib("AC15")
+    one = hinfstruct(p.system, 0, p.ny, p.nu, options=StructuredOptions(starts=2))
+    two = hinfstruct(p.system, 0, p.ny, p.nu, options=StructuredOptions(starts=2, workers=2))
+    assert two.gamma == one.gamma and np.array_equal(two.parameters, one.parameters)
+    assert two.starts == one.starts and two.evaluations == one.evaluations and two.iterations == one.iterations
+    assert all(np.array_equal(a, b) for a, b in zip(one.start_parameters, two.start_parameters))
+    with pytest.raises(SynthesisError, match="workers = 0"):
+        StructuredOptions(workers=0)

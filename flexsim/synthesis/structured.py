@@ -162,23 +162,31 @@ def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=
         prob.deadline = t0 + options.time_limit_s
     best, log, counts = None, [], [0, 0]          # counts: SQP iterations, frequency rounds
     stabilizing, ended = [], []                  # per start: (x, objective) meeting the pole constraints, or None
+    args = (mode, gamma_max, nu_max, weights)
+    if options.workers > 1 and len(starts) > 1:
+        outcomes = _parallel_starts(prob, starts, args, options.workers)
+    else:
+        outcomes = None
     for k, x0 in enumerate(starts):
-        if ended:
-            log.append({"start": k, "outcome": f"not run: {ended[0]} was reached"})
-            stabilizing.append(None)
-            continue
-        held = []
-        try:
-            found = _one_start(prob, k, np.asarray(x0, float), mode, gamma_max, nu_max, weights, log, counts, held)
-        except OutOfBudget as exc:
-            ended.append(str(exc))
-            found = held[-1] if held and _bounds_ok(*held[-1][2:], gamma_max, nu_max) else None
-            log.append({"start": k, "outcome": f"stopped: {exc} was reached",
-                        "objective": _finite(held[-1][1]) if held else None})
-        except (np.linalg.LinAlgError, ValueError, ArithmeticError, SynthesisError) as exc:
-            log.append({"start": k, "outcome": f"failed: {type(exc).__name__}: {exc}"})
-            found = None
-        stabilizing.append(held[-1][:2] if held else None)
+        if outcomes is not None:
+            found, entries, (iters, rounds), last, stopped, evaluated = outcomes[k]
+            prob.evaluations += evaluated
+            log.extend(entries)
+            counts[0] += iters
+            counts[1] += rounds
+            stabilizing.append(last)
+        else:
+            if ended:
+                log.append({"start": k, "outcome": f"not run: {ended[0]} was reached"})
+                stabilizing.append(None)
+                continue
+            found, entries, (iters, rounds), last, stopped, _ = _run_start(prob, k, x0, args)
+            log.extend(entries)
+            counts[0] += iters
+            counts[1] += rounds
+            stabilizing.append(last)
+            if stopped:
+                ended.append(stopped)
         if found is not None and (best is None or found[1] < best[1]):
             best = found[:2]
     kept = [s[0] if s is not None else None for s in stabilizing]
@@ -196,6 +204,50 @@ def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=
     except (np.linalg.LinAlgError, ValueError, ArithmeticError) as exc:     # numerics of the final check
         raise SynthesisError(f"hinfstruct: verification failed numerically ({type(exc).__name__}: {exc}); the best "
                              f"controller found is in this error's best", best=_best_found(prob, best, log)) from None
+
+
+def _run_start(prob, k, x0, args):
+    """One start, its outcome kept whatever happens: (found or None, its log entries, (SQP
+    iterations, rounds), the last point meeting the constraints (x, objective) or None, the cap
+    that stopped it or None, the closed-loop evaluations it made)."""
+    mode, gamma_max, nu_max, weights = args
+    log, counts, held, stopped, evaluated = [], [0, 0], [], None, prob.evaluations
+    try:
+        found = _one_start(prob, k, np.asarray(x0, float), mode, gamma_max, nu_max, weights, log, counts, held)
+    except OutOfBudget as exc:
+        stopped = str(exc)
+        found = held[-1] if held and _bounds_ok(*held[-1][2:], gamma_max, nu_max) else None
+        log.append({"start": k, "outcome": f"stopped: {exc} was reached",
+                    "objective": _finite(held[-1][1]) if held else None})
+    except (np.linalg.LinAlgError, ValueError, ArithmeticError, SynthesisError) as exc:
+        log.append({"start": k, "outcome": f"failed: {type(exc).__name__}: {exc}"})
+        found = None
+    return found, log, tuple(counts), (held[-1][:2] if held else None), stopped, prob.evaluations - evaluated
+
+
+#: The problem a forked worker runs its starts on (set in the parent just before the fork).
+_SHARED = {}
+
+
+def _forked_start(k, x0):
+    prob, args = _SHARED["prob"], _SHARED["args"]
+    prob.evaluations = 0
+    return _run_start(prob, k, x0, args)
+
+
+def _parallel_starts(prob, starts, args, workers):
+    """Every start in its own forked process, ``workers`` at a time; the outcomes in start order."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    _SHARED.update(prob=prob, args=args)
+    try:
+        context = multiprocessing.get_context("fork")
+        with ProcessPoolExecutor(max_workers=min(workers, len(starts)), mp_context=context) as pool:
+            futures = [pool.submit(_forked_start, k, np.asarray(x0, float)) for k, x0 in enumerate(starts)]
+            return [f.result() for f in futures]
+    finally:
+        _SHARED.clear()
 
 
 def _best_found(prob, found, log):

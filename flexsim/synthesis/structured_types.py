@@ -84,7 +84,12 @@ class StructuredOptions:
         returned (None: no cap).
     max_evaluations : int or None
         Evaluations of the closed loops (values with their gradients) after which the search
-        stops likewise (None: no cap).
+        stops likewise (None: no cap). With ``workers`` > 1 each start counts its own.
+    workers : int
+        Starts run in this many processes at once (forked: nothing is pickled on the way in; each
+        start's outcome comes back). 1: one after the other in this process. The result is the
+        same either way, start for start (the time cap aside: a capped search stops each
+        parallel start at the deadline, where one after the other leaves the later ones not run).
     """
 
     starts: int = 3
@@ -100,6 +105,7 @@ class StructuredOptions:
     stabilize_iterations: int = 400
     time_limit_s: float | None = None
     max_evaluations: int | None = None
+    workers: int = 1
 
     def __post_init__(self):
         if self.time_limit_s is not None and not (math.isfinite(self.time_limit_s) and self.time_limit_s > 0):
@@ -112,6 +118,8 @@ class StructuredOptions:
                                  f">= 1, or None for no cap")
         if isinstance(self.starts, bool) or not isinstance(self.starts, int) or self.starts < 1:
             raise SynthesisError(f"StructuredOptions.starts = {self.starts!r}: a whole number >= 1")
+        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or not 1 <= self.workers <= 256:
+            raise SynthesisError(f"StructuredOptions.workers = {self.workers!r}: a whole number of processes, 1 … 256")
 
 
 @dataclass(frozen=True)
