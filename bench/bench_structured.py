@@ -3,6 +3,11 @@ at full order (γ over SLICOT's optimum, time beside the LMI's), and static outp
 on those plants and on the ones with published static values.
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/bench_structured.py [--starts N] [--cap S] [NAME ...]
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/bench_structured.py --published-only --static-starts 6 \
+        --start-scale plant --workers 2
+
+``--start-scale plant`` spreads the static searches' random starts at the plant's own gain size
+(``StructuredOptions.start_scale``); ``--workers`` runs their starts in processes.
 
 Full order takes the LMI start (``lmi_start="auto"``) and ``--starts`` starts in all (default 1:
 the LMI start alone; more adds cold random starts); static output feedback ``--static-starts``
@@ -43,10 +48,11 @@ def regular_plants(max_states=40):
     return [name for _, name in sorted(out)]               # the small plants first
 
 
-def _search(p, order, starts, cap):
+def _search(p, order, starts, cap, start_scale=None, workers=1):
     t = time.perf_counter()
     try:
-        r = hinfstruct(p.system, order, p.ny, p.nu, options=StructuredOptions(starts=starts, time_limit_s=cap))
+        r = hinfstruct(p.system, order, p.ny, p.nu, options=StructuredOptions(
+            starts=starts, time_limit_s=cap, start_scale=start_scale, workers=workers))
         return r.gamma, time.perf_counter() - t, sum(s.get("outcome") == "ok" for s in r.starts), ""
     except SynthesisError as exc:
         best = exc.best["objective"] if exc.best else None
@@ -59,8 +65,12 @@ def main(argv=None):
     ap.add_argument("--starts", type=int, default=1)
     ap.add_argument("--static-starts", type=int, default=3)
     ap.add_argument("--cap", type=float, default=120.0)
+    ap.add_argument("--start-scale", default=None, help="static searches: 'plant' or a number (default: unit)")
+    ap.add_argument("--workers", type=int, default=1, help="static searches: starts in this many processes")
+    ap.add_argument("--published-only", action="store_true", help="only the table against the published static values")
     args = ap.parse_args(argv)
-    names = args.names or regular_plants()
+    scale = None if args.start_scale is None else ("plant" if args.start_scale == "plant" else float(args.start_scale))
+    names = [] if args.published_only else (args.names or regular_plants())
     print(f"{'plant':<7} {'n':>3}  {'LMI γ/γopt':>10} {'s':>6}   {'full γ/γopt':>11} {'s':>6} {'×LMI':>6} {'ok':>3}"
           f"   {'static γ':>11} {'s':>6} {'ok':>3}")
     ratios, within, below = [], 0, 0
@@ -74,7 +84,7 @@ def main(argv=None):
         within += bool(g and rel <= 1.01)
         below += bool(g and rel < 1 - 1e-6)
         ratios.append(t_full / t_lmi)
-        gs, t_s, ok_s, why_s = _search(p, 0, args.static_starts, args.cap)
+        gs, t_s, ok_s, why_s = _search(p, 0, args.static_starts, args.cap, scale, args.workers)
         print(f"{name:<7} {p.system.nstates:>3}  {lmi.gamma / p.hinf_opt:>10.5f} {t_lmi:>6.1f}   {rel:>11.5f} "
               f"{t_full:>6.1f} {t_full / t_lmi:>6.1f} {ok:>3}   {gs if gs else float('nan'):>11.5g} {t_s:>6.1f} "
               f"{ok_s:>3}  {why or why_s}", flush=True)
@@ -82,10 +92,11 @@ def main(argv=None):
         print(f"full order: {within}/{len(names)} within 1 % of the optimum, {below} below it; median time "
               f"{statistics.median(ratios):.1f}× the LMI's")
     if not args.names:
-        print(f"\nstatic output feedback against the published values (MATLAB hinfstruct, HIFOO):")
+        print(f"\nstatic output feedback against the published values (MATLAB hinfstruct, HIFOO), "
+              f"{args.static_starts} starts, start scale {args.start_scale or 'unit'}:")
         for name, pub in PUBLISHED_STATIC.items():
             p = load_compleib(name)
-            gs, t_s, ok_s, why = _search(p, 0, args.static_starts, args.cap)
+            gs, t_s, ok_s, why = _search(p, 0, args.static_starts, args.cap, scale, args.workers)
             print(f"{name:<7} {p.system.nstates:>3}  γ {gs if gs else float('nan'):.5g}  published {pub:g}  "
                   f"γ/published {gs / pub if gs else float('nan'):.4f}  {t_s:.1f} s  {why}", flush=True)
 

@@ -307,3 +307,18 @@ def test_parallel_starts_give_the_sequential_search_start_for_start():
     assert all(np.array_equal(a, b) for a, b in zip(one.start_parameters, two.start_parameters))
     with pytest.raises(SynthesisError, match="workers = 0"):
         StructuredOptions(workers=0)
+
+
+def test_plant_scaled_starts_use_the_plants_own_gain_size():
+    """start_scale="plant": the random starts of an integer-order structure are spread at 0.1 ×
+    ‖A‖/(‖B2‖·‖C2‖), computed here from the plant; None leaves today's unit scale."""
+    from flexsim.synthesis.structured import _plant_scale
+
+    p = load_compleib("AC15")
+    A, B, C = (np.asarray(M, float) for M in (p.system.A, p.system.B, p.system.C))
+    expected = 0.1 * np.linalg.norm(A, 2) / (np.linalg.norm(B[:, -p.nu:], 2) * np.linalg.norm(C[-p.ny:], 2))
+    assert _plant_scale(p.system, p.ny, p.nu) == pytest.approx(expected, rel=1e-12)
+    r = hinfstruct(p.system, 0, p.ny, p.nu, options=StructuredOptions(starts=1, start_scale="plant"))
+    assert r.gamma >= 15.17 * (1 - 1e-3)                                    # never below the published optimum
+    with pytest.raises(SynthesisError, match="start_scale"):
+        StructuredOptions(start_scale=-1.0)

@@ -119,6 +119,12 @@ def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=
     plants = [plants] if isinstance(plants, control.StateSpace) else list(plants)
     nz_inf, mode, discrete = _problem_shape(plants, structure, nmeas, ncon, nz2, gamma_max, nu_max)
     weights = tuple(weights) if weights is not None else (1.0, 1.0)
+    if options.start_scale is not None and isinstance(structure, (int, np.integer)) and not isinstance(structure, bool):
+        from .structures import FullOrder
+
+        structure = FullOrder(int(structure), nmeas, ncon, discrete=discrete,
+                              scale=_plant_scale(plants[0], nmeas, ncon) if options.start_scale == "plant"
+                              else float(options.start_scale))
     structure = as_structure(structure, nmeas, ncon, discrete=discrete)
     if isinstance(region, (list, tuple)):
         if len(region) != len(plants):
@@ -204,6 +210,14 @@ def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=
     except (np.linalg.LinAlgError, ValueError, ArithmeticError) as exc:     # numerics of the final check
         raise SynthesisError(f"hinfstruct: verification failed numerically ({type(exc).__name__}: {exc}); the best "
                              f"controller found is in this error's best", best=_best_found(prob, best, log)) from None
+
+
+def _plant_scale(P, nmeas, ncon):
+    """0.1 × ‖A‖ / (‖B2‖·‖C2‖): a controller gain of the plant's own size."""
+    A, B, C = (np.asarray(M, float) for M in (P.A, P.B, P.C))
+    b2, c2 = np.linalg.norm(B[:, -ncon:], 2), np.linalg.norm(C[-nmeas:], 2)
+    a = np.linalg.norm(A, 2)
+    return 0.1 * a / (b2 * c2) if a > 0 and b2 > 0 and c2 > 0 else 1.0
 
 
 def _run_start(prob, k, x0, args):

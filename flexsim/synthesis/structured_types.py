@@ -85,6 +85,12 @@ class StructuredOptions:
     max_evaluations : int or None
         Evaluations of the closed loops (values with their gradients) after which the search
         stops likewise (None: no cap). With ``workers`` > 1 each start counts its own.
+    start_scale : float, "plant" or None
+        The scale of a full-order structure given as an integer order (its random starts are
+        N(0, (0.3·scale)²) about its start, its pole at −scale): None, 1; ``"plant"``, 0.1 ×
+        ‖A‖ / (‖B2‖·‖C2‖) of the first plant — the size of a gain that moves the loop as much as
+        the plant moves itself (COMPleib's DLR2 at order 0: 4,244 from 6 starts, where unit-scale
+        starts stop at 5,916–30,653).
     workers : int
         Starts run in this many processes at once (forked: nothing is pickled on the way in; each
         start's outcome comes back). 1: one after the other in this process. The result is the
@@ -105,6 +111,7 @@ class StructuredOptions:
     stabilize_iterations: int = 400
     time_limit_s: float | None = None
     max_evaluations: int | None = None
+    start_scale: object = None
     workers: int = 1
 
     def __post_init__(self):
@@ -118,6 +125,10 @@ class StructuredOptions:
                                  f">= 1, or None for no cap")
         if isinstance(self.starts, bool) or not isinstance(self.starts, int) or self.starts < 1:
             raise SynthesisError(f"StructuredOptions.starts = {self.starts!r}: a whole number >= 1")
+        if self.start_scale is not None and self.start_scale != "plant" and not (
+                isinstance(self.start_scale, (int, float)) and not isinstance(self.start_scale, bool)
+                and math.isfinite(self.start_scale) and self.start_scale > 0):
+            raise SynthesisError(f"StructuredOptions.start_scale = {self.start_scale!r}: a scale > 0, 'plant', or None")
         if isinstance(self.workers, bool) or not isinstance(self.workers, int) or not 1 <= self.workers <= 256:
             raise SynthesisError(f"StructuredOptions.workers = {self.workers!r}: a whole number of processes, 1 … 256")
 
