@@ -42,7 +42,7 @@ import numpy as np  # noqa: E402
 
 from flexsim.evaluation import evaluate, fast_path_error  # noqa: E402
 from flexsim.evaluation.cases import case_run  # noqa: E402
-from flexsim.evaluation.runner import run_cases  # noqa: E402
+from flexsim.evaluation.runner import case_rows  # noqa: E402
 from flexsim.evaluation.suite import suite_from_dict  # noqa: E402
 from flexsim.resources import PROJECT_ROOT  # noqa: E402
 from flexsim.mujoco_loop import prepare_run, run_closed_loops  # noqa: E402
@@ -105,7 +105,7 @@ def main():
     for _ in range(args.repeat):
         t_bare = min(t_bare, bare_cost(runs))
         t_loop = min(t_loop, timed(lambda: run_closed_loops(runs, linear_twin=False))[0])
-        t_rows = min(t_rows, timed(lambda: run_cases([(args.controller, c) for c in suite.cases],
+        t_rows = min(t_rows, timed(lambda: case_rows([(args.controller, c) for c in suite.cases],
                                                      suite.arm_spec))[0])
     steps = sum(prepare_run(r).nsamples * prepare_run(r).substeps for r in runs)
     print(f"1. lock-step batch of {len(runs)} × 5 s arms ({steps} physics steps, {1e6 * t_bare / steps:.1f} µs each "
@@ -136,7 +136,7 @@ def main():
         t_fast, rows_f = timed(lambda: evaluate([args.fast_controller], suite, tmp / "fast", workers=args.workers,
                                                 batch=args.batch, fast=True))
         per_h_f = 3600 * len(rows_f) / t_fast
-        rows_a = run_cases([(args.fast_controller, c) for c in suite.cases[:8]], suite.arm_spec)
+        rows_a = case_rows([(args.fast_controller, c) for c in suite.cases[:8]], suite.arm_spec)
         same = sum(a["success"] == f["success"] for a, f in zip(rows_a, rows_f[:8]))
         print(f"3. --fast: {len(rows_f)} runs in {t_fast:.1f} s → {per_h_f:,.0f} runs/h; 1,000 runs ≈ "
               f"{1000 / per_h_f * 60:.1f} min (target ≤ 4 min) ({Path(args.fast_controller).stem})")

@@ -230,14 +230,14 @@ def test_a_clipped_torque_budget_is_a_success_when_the_arm_still_settles():
     """A real motor saturates: under a 0.2 N·m budget the tuned design's torque sits at the limit
     during the 60° move, and the case succeeds because the arm settles anyway (it would fail under
     "never touched the limit"); the row says how long the torque was clipped."""
-    from flexsim.evaluation.runner import run_case
+    from flexsim.evaluation.runner import case_row
 
     suite = suite_from_dict({"suite": {"name": "clipped", "arm_spec": "models/two_link_motors.toml", "duration_s": 2.5},
                              "family": [{"name": "limits", "kind": "move", "profile": "quintic", "move_time_s": 0.5,
                                          "moves_deg": [[[0, 120], [-60, 60]]], "torque_limit_nm": 0.2}]},
                             source=str(ROOT / "s.toml"))
     case = suite.cases[0]
-    row = run_case(TUNED, case, suite.arm_spec)
+    row = case_row(TUNED, case, suite.arm_spec)
     assert row["stable"] and row["settled"] and row["success"]
     assert row["peak_torque_nm"] == pytest.approx(0.2, rel=1e-9)
     assert row["within_limits"] and 0 < row["time_at_limit_s"] < case.move_time_s + 1e-9

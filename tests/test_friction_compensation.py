@@ -191,7 +191,7 @@ def test_the_committed_rig_controller_with_compensation_settles_where_the_feedba
     rig suite's 2.5×-friction move and its frictionless one (MuJoCo, the suite's own rows) it
     settles in the 0.01° band, where rig_robust_2dof — the same feedback, shaping and feedforward
     without it — sticks out of the band at 2.5× friction."""
-    from flexsim.evaluation.runner import run_cases
+    from flexsim.evaluation.runner import case_rows
     from flexsim.evaluation.suite import load_suite
 
     K_fc, record = load_controller(CONTROLLERS_DIR / "rig_robust_fc.npz")
@@ -201,7 +201,7 @@ def test_the_committed_rig_controller_with_compensation_settles_where_the_feedba
     suite = load_suite(MODELS_DIR / "scenarios" / "rig.toml")
     cases = [c for c in suite.cases if c.case_id in ("rig-friction-004", "rig-friction-007")]
     items = [(str(CONTROLLERS_DIR / f), c) for f in ("rig_robust_fc.npz", "rig_robust_2dof.npz") for c in cases]
-    rows = run_cases(items, suite.arm_spec)
+    rows = case_rows(items, suite.arm_spec)
     fc, plain = rows[:2], rows[2:]
     assert all(r["success"] for r in fc), [(r["case_id"], r["final_error_rad"]) for r in fc]
     assert not plain[1]["settled"] and plain[1]["final_error_rad"] > 5 * BAND

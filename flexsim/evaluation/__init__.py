@@ -5,8 +5,8 @@ plots and the worst cases' recordings."""
 
 from .report import report_markdown
 from .fast_path import check_fast_path, fast_path_error
-from .runner import evaluate, run_case, run_cases
+from .runner import evaluate, case_row, case_rows
 from .suite import Case, Suite, load_suite
 
-__all__ = ["Case", "Suite", "load_suite", "run_case", "run_cases", "evaluate", "fast_path_error", "check_fast_path",
+__all__ = ["Case", "Suite", "load_suite", "case_row", "case_rows", "evaluate", "fast_path_error", "check_fast_path",
            "report_markdown"]

@@ -1,4 +1,4 @@
-"""Run a scenario suite: cases in, result rows out (:func:`run_cases`, nothing shared between
+"""Run a scenario suite: cases in, result rows out (:func:`case_rows`, nothing shared between
 calls), rows stored as they finish so an interrupted evaluation resumes where it stopped
 (:func:`evaluate`).
 
@@ -32,7 +32,7 @@ from ..strict_json import dumps
 from .output_lock import output_lock
 from .suite import Case, Suite
 
-__all__ = ["run_case", "run_cases", "evaluate",
+__all__ = ["case_row", "case_rows", "evaluate",
            "SETTLE_TOL_RAD", "DEFAULT_BATCH"]
 
 #: Version of what a row means; part of every row's key, so a resumed evaluation never mixes rows
@@ -50,7 +50,7 @@ from .rows import SETTLE_TOL_RAD, CaseRow, _row_values  # noqa: E402
 DEFAULT_BATCH = 16
 
 
-def run_cases(items, arm_spec_path, fast=False, nthread=1) -> list:
+def case_rows(items, arm_spec_path, fast=False, nthread=1) -> list:
     """Cases ``items`` = [(controller path, :class:`Case`), …] in one lock-step batch on the
     nonlinear MuJoCo arm (and its linear twin): a result row (strict JSON) for each, in order."""
     from ..mujoco_loop import run_closed_loops
@@ -72,9 +72,9 @@ def run_cases(items, arm_spec_path, fast=False, nthread=1) -> list:
     return [CaseRow(**row, wall_s=wall).to_dict() for row in rows]
 
 
-def run_case(controller_path, case: Case, arm_spec_path, fast=False) -> dict:
+def case_row(controller_path, case: Case, arm_spec_path, fast=False) -> dict:
     """One case alone (a batch of one): its result row."""
-    return run_cases([(controller_path, case)], arm_spec_path, fast)[0]
+    return case_rows([(controller_path, case)], arm_spec_path, fast)[0]
 
 
 def _row_path(out, controller_stem, case_id, key):
@@ -292,13 +292,13 @@ def _run_all(todo, suite, finished, workers, scheduler, fast, batch):
         _on_dask(scheduler, todo, suite.arm_spec, finished, fast, batch)
     elif workers <= 1:
         for items in _chunks(todo, max(1, batch)):
-            finished(items, run_cases(items, suite.arm_spec, fast))
+            finished(items, case_rows(items, suite.arm_spec, fast))
     else:
         size = _batch_size(len(todo), batch, workers)
         # Processes fork from this one and share its BLAS setting (one thread, set by the CLI).
         pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init)
         try:
-            futures = {pool.submit(run_cases, items, suite.arm_spec, fast): items for items in _chunks(todo, size)}
+            futures = {pool.submit(case_rows, items, suite.arm_spec, fast): items for items in _chunks(todo, size)}
             for fut in as_completed(futures):
                 finished(futures[fut], fut.result())
         except BaseException:
@@ -342,7 +342,7 @@ def _check_scheduler_address(address):
 
 
 def _on_dask(scheduler, todo, arm_spec, finished, fast, batch):
-    """The same batches through Dask distributed: a thin adapter over :func:`run_cases`."""
+    """The same batches through Dask distributed: a thin adapter over :func:`case_rows`."""
     try:
         from distributed import Client, as_completed as dask_completed
     except ImportError:
@@ -358,7 +358,7 @@ def _on_dask(scheduler, todo, arm_spec, finished, fast, batch):
         size = _batch_size(len(todo), batch, max(1, sum(client.nthreads().values())))
         # Controller and spec files must be readable by the workers (a shared filesystem or the
         # same checkout); pure=False: every batch runs, even two that look alike.
-        futures = {client.submit(run_cases, items, str(arm_spec), fast, pure=False, retries=2): items
+        futures = {client.submit(case_rows, items, str(arm_spec), fast, pure=False, retries=2): items
                    for items in _chunks(todo, size)}
         for fut in dask_completed(futures):
             finished(futures[fut], fut.result())
