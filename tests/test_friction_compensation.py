@@ -205,3 +205,10 @@ def test_the_committed_rig_controller_with_compensation_settles_where_the_feedba
     fc, plain = rows[:2], rows[2:]
     assert all(r["success"] for r in fc), [(r["case_id"], r["final_error_rad"]) for r in fc]
     assert not plain[1]["settled"] and plain[1]["final_error_rad"] > 5 * BAND
+
+
+def test_the_evaluation_names_the_controllers_that_compensate():
+    from flexsim.cli.evaluate import _compensated
+
+    files = [str(CONTROLLERS_DIR / f) for f in ("rig_robust_fc.npz", "rig_robust_2dof.npz")]
+    assert _compensated(files) == {"rig_robust_fc": (2e-3, 1e-3)}

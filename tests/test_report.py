@@ -104,6 +104,13 @@ def test_fast_path_lines_and_files_in_the_report():
     assert "Fast path" not in report_markdown(ROWS, types.SimpleNamespace(name="s", cases=[1]))
 
 
+def test_the_report_says_which_controllers_compensate_friction():
+    md = report_markdown(ROWS, types.SimpleNamespace(name="s", cases=[1]), friction_compensation={"a": (2e-3, 1e-3)})
+    assert ("Coulomb friction compensation at rest (flexsim.friction_compensation; in the MuJoCo runs only, the linear "
+            "twin has neither it nor the friction): a from 2 / 1 mN·m.") in md
+    assert "friction compensation" not in report_markdown(ROWS, types.SimpleNamespace(name="s", cases=[1]))
+
+
 def test_the_worst_case_order():
     assert worst_case(ROWS, "nobody") is None
     assert worst_case(ROWS, "a")["case_id"] == "n-2"              # diverged first

@@ -99,7 +99,7 @@ def _outputs(controllers, rows, suite, out, fast, args):
 
     text = report_markdown(rows, suite, fast=fast, files=[f.relative_to(out) for f in files],
                            sensor_torque=sensor_torques(controllers, suite), not_recorded=not_recorded,
-                           not_written=failed)
+                           not_written=failed, friction_compensation=_compensated(controllers))
     write_text_atomic(out / "report.md", text)
     return text, files, worst
 
@@ -169,3 +169,17 @@ def register(add):
     p.add_argument("--out", type=_path, default="runs/evaluate", metavar="DIR", help="rows, results.parquet, report.md")
     p.add_argument("--json", action="store_true", help="print the rows as JSON on stdout")
     p.set_defaults(func=_cmd_evaluate)
+
+
+def _compensated(controllers):
+    """{controller: its friction compensation's starting estimate} for the files that carry one."""
+    from ..controller_files import controller_id, read_controller
+    from ..friction_compensation import FrictionCompensation
+
+    out = {}
+    for c in controllers:
+        _, record = read_controller(c)
+        rule = FrictionCompensation.from_record(record)
+        if rule is not None:
+            out[controller_id(c)] = rule.coulomb_nm
+    return out

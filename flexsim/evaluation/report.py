@@ -57,14 +57,16 @@ def summary_rows(rows):
 
 
 def report_markdown(rows, suite: Suite, fast=None, files=(), sensor_torque=(), not_recorded=None,
-                    not_written=None) -> str:
+                    not_written=None, friction_compensation=None) -> str:
     """Per controller and scenario family: success rate, settling (median, worst), final error,
     residual tip vibration, tip deflection during the move, the time reference shaping added, peak
     torque, control energy; ``fast``: the list of
     :func:`~flexsim.evaluation.runner.fast_path_error` results, if measured; ``sensor_torque``: the
     :func:`~flexsim.evaluation.sensor_torque.sensor_torques` of the controllers; ``not_recorded``:
     {controller: (case id, why)} for worst cases whose recording could not be made;
-    ``not_written``: {figure file: why} for figures that could not be written."""
+    ``not_written``: {figure file: why} for figures that could not be written;
+    ``friction_compensation``: {controller: its starting friction estimate (N·m per joint)} for the
+    controllers whose runs add Coulomb friction compensation at rest."""
     lines = [f"# Evaluation of suite {suite.name!r} ({len(suite.cases)} cases per controller)", ""]
     for e in fast or ():
         lines += [f"Fast path for {e['controller']} (MuJoCo `discrete`, {e['timestep_s']:g} s steps) against the "
@@ -97,6 +99,11 @@ def report_markdown(rows, suite: Suite, fast=None, files=(), sensor_torque=(), n
         for s in sensor_torque:
             rms = s["rms_nm"] or (None, None)
             lines.append(f"| {s['controller']} | {fmt(rms[0], '.3g')} | {fmt(rms[1], '.3g')} |")
+    if friction_compensation:
+        lines += ["", "Coulomb friction compensation at rest (flexsim.friction_compensation; in the MuJoCo runs only, the "
+                      "linear twin has neither it nor the friction): " + "; ".join(
+                          f"{name} from {1e3 * f[0]:.3g} / {1e3 * f[1]:.3g} mN·m"
+                          for name, f in sorted(friction_compensation.items())) + "."]
     if files:
         lines += ["", "Files: " + ", ".join(f"[{Path(f).name}]({Path(f).as_posix()})" for f in files)]
     for name, (case_id, why) in sorted((not_recorded or {}).items()):
