@@ -22,7 +22,7 @@ from .loop_data import LoopTrace, _law_signals, measurements
 from .mujoco_arm import diverged
 from .sensing import SensorStage
 
-#: Where each channel sits in the sensor stage's readings (v_tip, strain_root1, strain_root2).
+#: Where each channel sits in the sensor stage's readings (v_tip, strain_root1, strain_root2[, accel_tip1, accel_tip2]).
 _CHANNEL_COLUMN = {"v_tip": 0, "strain_root1": 1, "strain_root2": 2, "accel_tip1": 3, "accel_tip2": 4}
 
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
