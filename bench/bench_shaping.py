@@ -20,7 +20,6 @@ import math  # noqa: E402
 import numpy as np  # noqa: E402
 
 from flexsim.controller_files import load_controller  # noqa: E402
-from flexsim.loop_analysis import arm_variant  # noqa: E402
 from flexsim.mujoco_arm import MujocoArm  # noqa: E402
 from flexsim.shaping import ShapedReference, closed_loop_modes, design_shaper  # noqa: E402
 from flexsim.feedforward import RigidFeedforward  # noqa: E402
@@ -49,8 +48,8 @@ def main():
     if args.workspace:
         return workspace(args)
     nominal = load_arm_spec(MOTORS_ARM_SPEC_PATH)
-    design_spec = nominal if args.payload is None else arm_variant(nominal, args.payload, 1.0)
-    run_spec = arm_variant(design_spec, design_spec.payload_mass_kg, args.e_factor)
+    design_spec = nominal if args.payload is None else nominal.variant(args.payload, 1.0)
+    run_spec = design_spec.variant(design_spec.payload_mass_kg, args.e_factor)
     arm = MujocoArm.from_spec(run_spec)
     K, _ = load_controller(args.controller)
     print(f"| move | shaper | residual tip peak (mm) | added (s) | final joint error (rad) |  (E × {args.e_factor:g}"

@@ -19,7 +19,7 @@ from .collocated import (DEFAULT_START, CollocatedGains, _gains_from_x, _terms, 
 from .errors import SpecError, SynthesisError
 from .fem import arm_fem
 from .linear_sim import zoh_discretize
-from .loop_analysis import FLEX_MODES_REPORTED, analyze_loop_matrix, arm_variant, sampled_loop_matrix
+from .loop_analysis import FLEX_MODES_REPORTED, analyze_loop_matrix, sampled_loop_matrix
 from .spec import ArmSpec
 
 __all__ = ["PlantSet", "TuningTargets", "tune_collocated", "tune_over_grid", "tune_pd"]
@@ -44,7 +44,7 @@ class PlantSet:
         self.points = [tuple(p) for p in points]
         self.plants = []
         for th2, m, e in self.points:
-            fem = arm_fem(arm_variant(spec, m, e), (theta1_rad, th2))
+            fem = arm_fem(spec.variant(m, e), (theta1_rad, th2))
             ss = fem.state_space()
             A, B, C = (np.asarray(x, float) for x in (ss.A, ss.B, ss.C))
             Phi, Gam = zoh_discretize(A, B, 1.0 / rate_hz)

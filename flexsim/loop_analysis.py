@@ -29,7 +29,7 @@ from .linear_loop import (continuous_loop_matrix, controller_layout, delayed_mea
 from .linear_sim import zoh_discretize
 from .spec import ArmSpec
 
-__all__ = ["LoopAnalysis", "analyze_loop", "loop_matrices", "sampled_loop_matrix", "analyze_loop_matrix", "controller_gains", "GridSpec", "robustness_grid", "arm_variant",
+__all__ = ["LoopAnalysis", "analyze_loop", "loop_matrices", "sampled_loop_matrix", "analyze_loop_matrix", "controller_gains", "GridSpec", "robustness_grid",
            "RobustnessReport", "nominal_report", "FLEX_MODES_REPORTED"]
 
 #: Flexible modes whose nearest closed-loop pole is reported.
@@ -279,26 +279,6 @@ class GridSpec:
                     yield float(th2), float(m), float(e)
 
 
-def arm_variant(spec: ArmSpec, payload_kg, e_factor, hub_inertia_kg_m2=None, armature_factor=1.0,
-                stiffness_damping_s=None):
-    """The spec with its payload mass replaced and both links' Young's modulus scaled (a grid
-    point); optionally its hub inertia and stiffness damping replaced and both motors' armature
-    scaled (the suite's parameter spread). The one definition of an arm variant."""
-    links = {}
-    for name in ("link1", "link2"):
-        link = getattr(spec, name)
-        links[name] = type(link)(**{**link.__dict__, "youngs_modulus_pa": link.youngs_modulus_pa * e_factor})
-    changes = dict(payload_mass_kg=payload_kg, **links)
-    if hub_inertia_kg_m2 is not None:
-        changes["hub_inertia_kg_m2"] = hub_inertia_kg_m2
-    if stiffness_damping_s is not None:
-        changes["stiffness_damping_s"] = stiffness_damping_s
-    if armature_factor != 1.0:
-        changes["shoulder_armature_kg_m2"] = spec.shoulder_armature_kg_m2 * armature_factor
-        changes["elbow_armature_kg_m2"] = spec.elbow_armature_kg_m2 * armature_factor
-    return spec.replace(**changes)
-
-
 @dataclass(frozen=True)
 class RobustnessReport:
     """A controller over a grid: per point, continuous and sampled analysis."""
@@ -387,7 +367,7 @@ def robustness_grid(spec: ArmSpec, K, grid: GridSpec = GridSpec(), rate_hz=1000.
     for i, (th2, m, e) in enumerate(grid.points()):
         key = (round(math.cos(th2), 12), m, e)
         if key not in done:
-            fem = arm_fem(arm_variant(spec, m, e), (grid.theta1_rad, th2))
+            fem = arm_fem(spec.variant(m, e), (grid.theta1_rad, th2))
             plant = fem.state_matrices(outputs)
             omega = fem.modes.omega_rad_s[:FLEX_MODES_REPORTED]
             sampled = (analyze_loop_matrix(loop_matrices(plant, K, rate_hz, delay_samples, spec.sensors.delay_samples),

@@ -37,7 +37,7 @@ from .errors import SynthesisError
 from .fem import arm_fem
 from .linear_loop import delayed_measurements, plant_outputs
 from .linear_sim import delay_chain, zoh_discretize
-from .loop_analysis import GridSpec, arm_variant, controller_gains
+from .loop_analysis import GridSpec, controller_gains
 from .robust_targets import (DEFAULT_CONDITIONS, SPREAD_CONDITIONS, SPREAD_CORNERS, LoopCondition, RobustTargets, _key,
                              check_targets, hardest_conditions, with_margin)
 from .spec import ArmSpec
@@ -165,7 +165,7 @@ class _ModelSet:
         if k not in self._fem:
             th2, m, e, *extra = point
             hub, arm = extra if extra else (None, 1.0)
-            self._fem[k] = arm_fem(arm_variant(self.spec, m, e, hub, arm), (self.theta1_rad, th2))
+            self._fem[k] = arm_fem(self.spec.variant(m, e, hub, arm), (self.theta1_rad, th2))
         return self._fem[k]
 
     def add(self, point):

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 from .errors import SpecError
 from .fem import arm_fem
-from .loop_analysis import GridSpec, arm_variant, controller_gains, robustness_grid
+from .loop_analysis import GridSpec, controller_gains, robustness_grid
 from .spec import ArmSpec
 
 __all__ = ["LoopCondition", "DEFAULT_CONDITIONS", "RobustTargets", "SPREAD_CORNERS", "SPREAD_CONDITIONS",
@@ -163,7 +163,7 @@ def _check_spread(spec, K, conditions, grid, targets, spread):
     for hub, arm in spread:
         for m in (min(grid.payload_kg), max(grid.payload_kg)):
             for e in (min(grid.e_factor), max(grid.e_factor)):
-                variant = arm_variant(spec, m, e, hub, arm)
+                variant = spec.variant(m, e, hub, arm)
                 for a in th:
                     fem = arm_fem(variant, (grid.theta1_rad, a))
                     for c in conditions:

@@ -139,6 +139,39 @@ class ArmSpec:
         """A copy with some fields changed, validated like a freshly loaded spec."""
         return arm_spec_from_dict(arm_spec_as_dict(dataclasses.replace(self, **changes)), source=self.source)
 
+    def variant(self, payload_kg, e_factor=1.0, hub_inertia_kg_m2=None, armature_factor=1.0,
+                stiffness_damping_s=None) -> "ArmSpec":
+        """The arm with its payload mass replaced and both links' Young's modulus scaled (a point
+        of the robustness grid); optionally its hub inertia and stiffness damping replaced and both
+        motors' armature scaled (the suite's parameter spread). The one definition of an arm variant.
+
+        Parameters
+        ----------
+        payload_kg : float
+            The payload mass at link 2's tip (kg).
+        e_factor : float
+            Both links' Young's modulus × this.
+        hub_inertia_kg_m2 : float, optional
+            The hub inertia (kg·m²), else the spec's.
+        armature_factor : float
+            Both motors' armature × this.
+        stiffness_damping_s : float, optional
+            The stiffness-proportional damping β (s), else the spec's.
+        """
+        links = {}
+        for name in ("link1", "link2"):
+            link = getattr(self, name)
+            links[name] = type(link)(**{**link.__dict__, "youngs_modulus_pa": link.youngs_modulus_pa * e_factor})
+        changes = dict(payload_mass_kg=payload_kg, **links)
+        if hub_inertia_kg_m2 is not None:
+            changes["hub_inertia_kg_m2"] = hub_inertia_kg_m2
+        if stiffness_damping_s is not None:
+            changes["stiffness_damping_s"] = stiffness_damping_s
+        if armature_factor != 1.0:
+            changes["shoulder_armature_kg_m2"] = self.shoulder_armature_kg_m2 * armature_factor
+            changes["elbow_armature_kg_m2"] = self.elbow_armature_kg_m2 * armature_factor
+        return self.replace(**changes)
+
 
 # --- loading and validation -------------------------------------------------------------------
 

@@ -16,7 +16,6 @@ from flexsim.controller_files import load_controller, read_controller
 from flexsim.errors import SpecError
 from flexsim.evaluation.suite import suite_from_dict
 from flexsim.feedforward import RigidArmModel
-from flexsim.loop_analysis import arm_variant
 from flexsim.mujoco_arm import MujocoArm
 from flexsim.planning import plan_move
 from flexsim.shaping import ShapedReference, zv
@@ -54,7 +53,7 @@ def _inverse_dynamics(spec, count):
 
 
 def test_rigid_feedforward_is_mujocos_inverse_dynamics_with_the_links_straight(motors):
-    spec = arm_variant(motors, 0.2, 1.0, 3e-4, 1.1)            # payload, hub and rotors all in it
+    spec = motors.variant(0.2, 1.0, 3e-4, 1.1)            # payload, hub and rotors all in it
     model = RigidArmModel.from_spec(spec)
     for th, qd, qdd, tau in _inverse_dynamics(spec, 6):
         np.testing.assert_allclose(model.torque(th, qd, qdd)[0], tau, rtol=1e-9, atol=1e-12)
@@ -70,7 +69,7 @@ def test_the_feedforward_cancels_the_rigs_joint_friction_as_mujocos_inverse_dyna
 
     d0 = arm_spec_as_dict(load_arm_spec(MODELS_DIR / "two_link_rig.toml"))
     d0["actuators"]["drive"] = "torque"
-    spec = arm_variant(arm_spec_from_dict(d0), 0.2, 1.0)
+    spec = arm_spec_from_dict(d0).variant(0.2, 1.0)
 
     class Motion:                   # one instant of a reference: (θ, θ̇, θ̈)
         def __init__(self, *v):

@@ -11,7 +11,6 @@ import pytest
 
 from flexsim.controller_files import load_controller
 from flexsim.collocated import pd_controller
-from flexsim.loop_analysis import arm_variant
 from flexsim.lockstep import size_signature
 from flexsim.mujoco_arm import MujocoArm
 from flexsim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, TorqueDisturbance, prepare_run, run_closed_loops
@@ -23,7 +22,7 @@ ROOT = Path(__file__).resolve().parent.parent
 @pytest.fixture(scope="module")
 def setup():
     spec = load_arm_spec(ROOT / "models" / "two_link_motors.toml")
-    heavy = arm_variant(spec, 0.1, 1.0)                         # a payload body the bare arm does not have
+    heavy = spec.variant(0.1, 1.0)                         # a payload body the bare arm does not have
     arms = {"bare": (spec, MujocoArm.from_spec(spec)), "heavy": (heavy, MujocoArm.from_spec(heavy))}
     rec, _ = load_controller(ROOT / "controllers" / "tuned.npz")
     h2, _ = load_controller(ROOT / "controllers" / "h2.npz")   # measures v_tip too

@@ -221,9 +221,8 @@ def test_a_grid_reports_its_progress_and_its_rate(motors):
 
 
 def test_an_arm_variant_changes_exactly_what_it_names(motors):
-    from flexsim.loop_analysis import arm_variant
 
-    v = arm_variant(motors, 0.15, 1.1, hub_inertia_kg_m2=3e-4, armature_factor=1.3, stiffness_damping_s=4e-5)
+    v = motors.variant(0.15, 1.1, hub_inertia_kg_m2=3e-4, armature_factor=1.3, stiffness_damping_s=4e-5)
     assert v.payload_mass_kg == 0.15 and v.hub_inertia_kg_m2 == 3e-4 and v.stiffness_damping_s == 4e-5
     for n in ("link1", "link2"):
         assert getattr(v, n).youngs_modulus_pa == pytest.approx(1.1 * getattr(motors, n).youngs_modulus_pa)
@@ -231,9 +230,9 @@ def test_an_arm_variant_changes_exactly_what_it_names(motors):
     assert v.shoulder_armature_kg_m2 == pytest.approx(1.3 * motors.shoulder_armature_kg_m2)
     assert v.elbow_armature_kg_m2 == pytest.approx(1.3 * motors.elbow_armature_kg_m2)
     for factor in (0.7, 2.0):
-        assert arm_variant(motors, 0.0, 1.0, armature_factor=factor).elbow_armature_kg_m2 == pytest.approx(
+        assert motors.variant(0.0, 1.0, armature_factor=factor).elbow_armature_kg_m2 == pytest.approx(
             factor * motors.elbow_armature_kg_m2)
-    same = arm_variant(motors, motors.payload_mass_kg, 1.0)
+    same = motors.variant(motors.payload_mass_kg, 1.0)
     assert same.hub_inertia_kg_m2 == motors.hub_inertia_kg_m2 and same.shoulder_armature_kg_m2 == \
         motors.shoulder_armature_kg_m2 and same.stiffness_damping_s == motors.stiffness_damping_s
 

@@ -16,7 +16,7 @@ from flexsim.controller_files import load_controller
 from flexsim.fem import arm_fem
 from flexsim.linear_loop import discretize_controller, measurement_matrices
 from flexsim.linear_sim import zoh_discretize
-from flexsim.loop_analysis import GridSpec, analyze_loop, arm_variant, robustness_grid, sampled_loop_matrix
+from flexsim.loop_analysis import GridSpec, analyze_loop, robustness_grid, sampled_loop_matrix
 from flexsim.margins import _mu_diag2, frequency_grid, loop_margins, sampled_loop, sensitivities
 from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
@@ -115,7 +115,7 @@ def test_grid_margins_equal_direct_analysis_of_each_variant(motors, robust):
     rep = robustness_grid(motors, robust, grid, rate_hz=RATE, continuous=False, delay_samples=1, margins=True)
     data = rep.to_dict()["sampled"]
     for p in data["points"]:
-        spec = arm_variant(motors, p["payload_kg"], p["e_factor"])
+        spec = motors.variant(p["payload_kg"], p["e_factor"])
         fem = arm_fem(spec, (grid.theta1_rad, p["theta2_rad"]))
         an = analyze_loop(spec, robust, RATE, fem=fem, delay_samples=1)
         direct = loop_margins(sampled_loop(fem, robust, RATE, 1), np.log(an.poles.astype(complex)) * RATE)

@@ -223,13 +223,12 @@ def test_the_timestep_rules_chain_is_mujocos_own_linearization(paper_spec, varia
     import dataclasses
 
     from flexsim.chain import chain_matrices, chain_max_omega_rad_s
-    from flexsim.loop_analysis import arm_variant
     from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
     motors = load_arm_spec(MOTORS_ARM_SPEC_PATH)
     spec, n = {"motors": (motors, 6),
                "gravity, payload, hub, odd angles": (dataclasses.replace(
-                   arm_variant(motors, 0.15, 0.8, 2e-4, 0.7, 3e-5), gravity=True, initial_angles_rad=(-2.0, 2.5)), 5),
+                   motors.variant(0.15, 0.8, 2e-4, 0.7, 3e-5), gravity=True, initial_angles_rad=(-2.0, 2.5)), 5),
                "paper, 3 segments": (paper_spec, 3)}[variant]
     lin = MujocoArm.from_xml(build_mjcf(spec, n, timestep_s=1e-5)).linearize()
     M, K = chain_matrices(spec, n)

@@ -137,7 +137,6 @@ def test_the_recommended_feedback_holds_every_spread_draw_of_the_suite(spec):
     import math
 
     from flexsim.evaluation import load_suite
-    from flexsim.loop_analysis import arm_variant
 
     spread = [c for c in load_suite().cases if c.family == "spread"]
     assert len(spread) == 8 and max(c.hub_inertia_kg_m2 for c in spread) > 1e-3
@@ -145,7 +144,7 @@ def test_the_recommended_feedback_holds_every_spread_draw_of_the_suite(spec):
         K, _ = load_controller(CONTROLLERS_DIR / f"{name}.npz")
         stable = []
         for c in spread:
-            v = arm_variant(spec, c.payload_kg, c.e_factor, c.hub_inertia_kg_m2, c.armature_factor,
+            v = spec.variant(c.payload_kg, c.e_factor, c.hub_inertia_kg_m2, c.armature_factor,
                             c.stiffness_damping_s)
             stable += [analyze_loop(v, K, c.rate_hz, theta_rad=th, delay_samples=c.delay_samples).stable
                        for th in (c.start_rad, c.target_rad)]

@@ -17,14 +17,13 @@ FAST_TIMESTEP_S = 1e-3
 
 @functools.lru_cache(maxsize=32)
 def _arm(spec_path, payload_kg, e_factor, beta, hub, armature_factor, fast, rig=None):
-    from ..loop_analysis import arm_variant
     from ..mujoco_arm import MujocoArm
     from ..spec import load_arm_spec
 
     spec = load_arm_spec(spec_path)
     if rig is not None:
         spec = with_rig(spec, rig)
-    spec = arm_variant(spec, spec.payload_mass_kg if payload_kg is None else payload_kg, e_factor, hub,
+    spec = spec.variant(spec.payload_mass_kg if payload_kg is None else payload_kg, e_factor, hub,
                        armature_factor, beta)
     options = {"integrator": "discrete", "timestep_s": FAST_TIMESTEP_S} if fast else {}
     return spec, MujocoArm.from_spec(spec, **options)
@@ -76,11 +75,10 @@ def case_run(controller_path, case: Case, arm_spec_path, fast=False):
 @functools.lru_cache(maxsize=32)
 def _known_arm(spec_path, payload_kg):
     """What a two-degree-of-freedom controller knows of a case's arm: the nominal spec, the payload."""
-    from ..loop_analysis import arm_variant
     from ..spec import load_arm_spec
 
     spec = load_arm_spec(spec_path)
-    return spec if payload_kg is None else arm_variant(spec, payload_kg, 1.0)
+    return spec if payload_kg is None else spec.variant(payload_kg, 1.0)
 
 
 def case_setting(case: Case, arm_spec_path, fast=False):
