@@ -15,11 +15,63 @@ synthesis modules they call, and each imports its stack inside the function for 
 from __future__ import annotations
 
 import importlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from .errors import SpecError
 
-__all__ = ["ControllerMethod", "METHODS", "register", "get_method", "synthesize"]
+__all__ = ["ControllerMethod", "MethodOption", "METHODS", "OPTIONS", "register", "get_method", "synthesize"]
+
+#: How a method option is read from the command line: a whole or real number (in ``[low, high]``,
+#: ``low_open``: above low), a pair "A,B" of numbers > 0, a file path, one of ``choices``, or a flag.
+OPTION_KINDS = ("int", "float", "pair", "path", "choice", "flag")
+
+
+@dataclass(frozen=True)
+class MethodOption:
+    """One option a method takes, as :func:`synthesize` receives it and ``flexsim synth`` offers it
+    (``--name`` with dashes for underscores, built from this registration).
+
+    Attributes
+    ----------
+    name : str
+        The keyword (and, dashed, the flag).
+    kind : {"int", "float", "pair", "path", "choice", "flag"}
+    help : str
+        One line for ``--help``: what it is, its unit and its default.
+    metavar : str, optional
+    choices : tuple, optional
+        ``choice``: the values allowed.
+    low, high : float, optional
+        ``int`` / ``float``: the bounds; ``low_open``: the value must exceed ``low``.
+    low_open : bool
+    unit : str
+        Named in the bounds' messages (``" 1/s"``).
+    """
+
+    name: str
+    kind: str
+    help: str
+    metavar: str | None = None
+    choices: tuple = ()
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    unit: str = ""
+
+    def __post_init__(self):
+        if self.kind not in OPTION_KINDS:
+            raise SpecError(f"method option {self.name}: kind = {self.kind!r}: one of {', '.join(OPTION_KINDS)}")
+        if self.kind == "choice" and not self.choices:
+            raise SpecError(f"method option {self.name}: a choice needs its choices")
+
+    @property
+    def flag(self):
+        return "--" + self.name.replace("_", "-")
+
+
+#: Every option a registered method defines, by name (one definition per name, shared by the
+#: methods that take it).
+OPTIONS: dict = {}
 
 
 @dataclass(frozen=True)
@@ -38,9 +90,10 @@ class ControllerMethod:
         ``"own"``: the arm spec the controller's record names (it was made for that arm);
         ``"damped"``: the paper's damped preset (the LMI designs are made on the undamped paper
         arm with design damping, and run where the damping is real).
-    options : tuple of str
+    options : tuple of str or MethodOption
         The keyword options its entry takes beyond the spec, ``rate_hz``, ``name`` and
-        ``progress`` (``flexsim synth`` flags of the same names, dashes for underscores).
+        ``progress``: a :class:`MethodOption` defines one (``flexsim synth`` builds its flag from
+        it), a name takes one another registration defines.
     """
 
     name: str
@@ -48,8 +101,13 @@ class ControllerMethod:
     entry: str
     runs_on: str = "own"
     options: tuple = ()
+    #: the options this registration defines (set from ``options``)
+    option_specs: tuple = field(default=(), init=False, repr=False, compare=False)
 
     def __post_init__(self):
+        defined = tuple(o for o in self.options if isinstance(o, MethodOption))
+        object.__setattr__(self, "option_specs", defined)
+        object.__setattr__(self, "options", tuple(o.name if isinstance(o, MethodOption) else o for o in self.options))
         if self.runs_on not in ("own", "damped"):
             raise SpecError(f"method {self.name}: runs_on = {self.runs_on!r}: 'own' or 'damped'")
         if ":" not in self.entry:
@@ -65,9 +123,20 @@ METHODS: dict = {}
 
 
 def register(method: ControllerMethod) -> ControllerMethod:
-    """Add ``method`` to the registry (a name registered twice is an error)."""
+    """Add ``method`` to the registry (a name registered twice is an error, as is an option
+    defined twice differently or taken without a definition)."""
     if method.name in METHODS:
         raise SpecError(f"controller method {method.name!r} is registered twice")
+    for o in method.option_specs:
+        if o.name in OPTIONS and OPTIONS[o.name] != o:
+            raise SpecError(f"method {method.name}: option {o.name!r} is defined differently by another method; "
+                            f"take it by name")
+    missing = [n for n in method.options if n not in OPTIONS and n not in {o.name for o in method.option_specs}]
+    if missing:
+        raise SpecError(f"method {method.name}: option {missing[0]!r} is defined by no registration; give a "
+                        f"MethodOption for it")
+    for o in method.option_specs:
+        OPTIONS.setdefault(o.name, o)
     METHODS[method.name] = method
     return method
 
@@ -121,18 +190,41 @@ def synthesize(spec, method, *, rate_hz=1000.0, name=None, progress=None, **opti
     return entry.load()(spec, rate_hz=rate_hz, name=name or method, progress=progress, **given)
 
 
-_LMI = ("n", "order", "design")
+_READS = MethodOption("reads", "choice", "what the controller measures (default theta+tip: joint angles and v_tip; "
+                      "theta+strain: the encoders and each link's root strain gauge, what a lab rig measures)",
+                      choices=("theta", "theta+tip", "theta+strain"))
+_DELAY = MethodOption("delay_samples", "choice", "robust: design for one loop (the rate, this delay) instead of the "
+                      "default three (1 kHz with a one-sample delay, 500 Hz, 1 kHz); lqg: the delay of the loop it is "
+                      "designed for (default 1)", metavar="0|1", choices=(0, 1))
+_LMI = (MethodOption("n", "float", "the mixed design's trade-off ‖T2‖₂ ≤ n·ν0 (default 5)", metavar="N", low=0,
+                     high=1e4, low_open=True),
+        MethodOption("order", "int", "design order (even, 12-60; default from the design spec: 24)", metavar="R",
+                     low=12, high=60, unit=" (the LMI cost grows like order^4: 40 takes ~30 s)"),
+        MethodOption("design", "path", "design spec TOML (default models/design.toml)", metavar="F"))
 register(ControllerMethod("h2", "H2 by LMI on the paper's weighted plant", "flexsim.method_entries:h2", "damped", _LMI))
 register(ControllerMethod("hinf", "H∞ mixed sensitivity by LMI (the paper's Eq. 19)", "flexsim.method_entries:hinf",
-                          "damped", _LMI))
+                          "damped", ("n", "order", "design")))
 register(ControllerMethod("mixed", "mixed H2/H∞ by LMI, the paper's trade-off n", "flexsim.method_entries:mixed",
-                          "damped", _LMI))
+                          "damped", ("n", "order", "design")))
 register(ControllerMethod("pd", "collocated PD baseline (kd tuned for first-mode damping)", "flexsim.method_entries:pd",
-                          "own", ("kp", "kd", "derivative_pole")))
+                          "own", (MethodOption("kp", "pair", "proportional gains, N·m/rad (default 1,1)", "K1,K2"),
+                                  MethodOption("kd", "pair", "derivative gains, N·m·s/rad (default: tuned for the "
+                                               "largest first-mode damping)", "D1,D2"),
+                                  MethodOption("derivative_pole", "float", "derivative filter pole, rad/s (default "
+                                               "2000)", "RAD_S", low=0, high=1e7, low_open=True, unit=" rad/s"))))
 register(ControllerMethod("tuned", "collocated multi-term controller tuned on pole targets over θ2 × payload × E",
                           "flexsim.method_entries:tuned", "own"))
 register(ControllerMethod("robust", "structured H∞ over the model set, sampled, with the computation delay",
                           "flexsim.method_entries:robust", "own",
-                          ("reads", "terms", "delay_samples", "spread", "nominal_decay", "start")))
+                          (_READS, MethodOption("terms", "int", "derivative/lead terms per joint (default 4)", "N",
+                                                low=1, high=6), _DELAY,
+                           MethodOption("spread", "flag", "also hold the suite's parameter spread (hub inertia to "
+                                        "2e-3 kg·m², rotors × 0.7–1.3) stable at 1 kHz, as constraints; what it still "
+                                        "misses is recorded"),
+                           MethodOption("nominal_decay", "float", "slowest-pole decay asked at the spec's "
+                                        "configuration, 1/s (default 3.2; with the spread held 2.8 is the most reached)",
+                                        "RATE", low=0, high=100, low_open=True, unit=" 1/s"),
+                           MethodOption("start", "path", "warm-start from this robust controller file (same reads and "
+                                        "terms)", "F.npz"))))
 register(ControllerMethod("lqg", "LQR on a Kalman filter, discrete at the run's rate (the field's yardstick)",
                           "flexsim.method_entries:lqg", "own", ("reads", "delay_samples")))

@@ -74,6 +74,47 @@ def test_synthesize_dispatches_to_every_registered_method_with_one_signature(toy
     assert pd.record["gains"] == fx.synthesize(spec, "pd", kp=(1.0, 1.0), kd=(0.05, 0.02)).record["gains"]
 
 
+def synthesize_gained(spec, *, rate_hz, name, progress=None, gain=None):
+    import time
+
+    from flexsim.arm_synthesis import ArmController, controller_record
+
+    t0 = time.perf_counter()
+    g = 1.0 if gain is None else gain
+    K, _ = pd_controller((g, g), (0.05, 0.01), 2000.0)
+    return ArmController("gained", K, controller_record(spec, K, "gained", name, rate_hz, t0, gain_nm_rad=g))
+
+
+def test_a_method_with_an_option_of_its_own_is_one_registration_and_synth_offers_its_flag(tmp_path, capsys):
+    """One registration with a MethodOption: `flexsim synth` gets the flag (built from it, bounds
+    and help included), passes its value, and refuses it for the other methods."""
+    option = methods.MethodOption("gain", "float", "the toy's proportional gain, N·m/rad (default 1)", "K", low=0,
+                                  high=10, low_open=True, unit=" N·m/rad")
+    methods.register(methods.ControllerMethod("gained", "a toy with its own option", "test_methods:synthesize_gained",
+                                              "own", (option,)))
+    try:
+        assert "--gain K" in build_parser()._subparsers._group_actions[0].choices["synth"].format_help()
+        out = tmp_path / "g.npz"
+        assert main(["synth", "--method", "gained", "--gain", "2.5", "--out", str(out)]) == 0
+        record = json.loads(out.with_suffix(".json").read_text())
+        assert record["method"] == "gained" and record["gain_nm_rad"] == 2.5
+        capsys.readouterr()
+        with pytest.raises(SystemExit) as info:                       # the parser's own refusal
+            main(["synth", "--method", "gained", "--gain", "20", "--out", str(tmp_path / "h.npz")])
+        assert info.value.code == 2 and "--gain: '20': at most 10 N·m/rad" in capsys.readouterr().err
+        assert main(["synth", "--method", "pd", "--gain", "2", "--out", str(tmp_path / "i.npz")]) == 2
+        assert "--gain does not apply to --method pd" in capsys.readouterr().err
+        with pytest.raises(Exception, match="defined differently"):
+            methods.register(methods.ControllerMethod("again", "x", "test_methods:synthesize_gained", "own",
+                                                      (methods.MethodOption("gain", "int", "other"),)))
+        with pytest.raises(Exception, match="defined by no registration"):
+            methods.register(methods.ControllerMethod("nobody", "x", "test_methods:synthesize_gained", "own",
+                                                      ("volume",)))
+    finally:
+        methods.METHODS.pop("gained", None)
+        methods.OPTIONS.pop("gain", None)
+
+
 @pytest.mark.parametrize("name", sorted(methods.METHODS))
 def test_every_built_in_entry_has_the_one_signature(name):
     import inspect

@@ -31,18 +31,43 @@ def _synth_out(args, name):
     return str(out)
 
 
-#: Method-specific ``synth`` options, as argparse destinations and the flags a user typed.
-_SYNTH_OPTIONS = {"n": "--n", "order": "--order", "design": "--design", "kp": "--kp", "kd": "--kd",
-                  "derivative_pole": "--derivative-pole", "reads": "--reads", "terms": "--terms",
-                  "delay_samples": "--delay-samples", "spread": "--spread", "nominal_decay": "--nominal-decay",
-                  "start": "--start"}
+def _option_flags():
+    """Every registered method option: its argparse destination → the flag a user types."""
+    from ..methods import OPTIONS
+
+    return {name: o.flag for name, o in OPTIONS.items()}
+
+
+def _add_method_options(p):
+    """One flag per option the registered methods define, built from its registration
+    (:class:`flexsim.methods.MethodOption`), with the methods that take it."""
+    from ..methods import METHODS, OPTIONS
+
+    for name, o in OPTIONS.items():
+        takers = ", ".join(m.name for m in METHODS.values() if name in m.options)
+        kw = {"default": None, "help": f"{o.help} [{takers}]"}
+        if o.kind in ("int", "float"):
+            kw.update(type=_bounded(int if o.kind == "int" else float, o.low, o.high, low_open=o.low_open,
+                                    unit=o.unit if o.kind == "float" else "", hint=o.unit if o.kind == "int" else ""))
+        elif o.kind == "pair":
+            kw.update(type=_pair)
+        elif o.kind == "path":
+            kw.update(type=_path)
+        elif o.kind == "choice":
+            kw.update(choices=list(o.choices), type=int if all(isinstance(c, int) for c in o.choices) else str)
+        else:
+            kw.update(action="store_const", const=True)
+        if o.metavar and o.kind != "flag":
+            kw["metavar"] = o.metavar
+        p.add_argument(o.flag, **kw)
 
 
 def _check_synth_options(args, method):
     """Every method-specific option given must be one the method takes (its registry entry)."""
-    for dest, flag in _SYNTH_OPTIONS.items():
+    flags = _option_flags()
+    for dest, flag in flags.items():
         if getattr(args, dest) is not None and dest not in method.options:
-            takes = ", ".join(_SYNTH_OPTIONS[o] for o in method.options) or "none beyond --rate and --config"
+            takes = ", ".join(flags[o] for o in method.options) or "none beyond --rate and --config"
             raise SpecError(f"{flag} does not apply to --method {method.name} (its options: {takes})")
 
 
@@ -250,38 +275,11 @@ def register(add):
                      "the spec's own full-order FEM.")
     p.add_argument("--method", required=True, choices=list(METHODS), metavar="METHOD",
                    help="; ".join(f"{m.name}: {m.summary}" for m in METHODS.values()))
-    p.add_argument("--reads", choices=["theta", "theta+tip", "theta+strain"], default=None,
-                   help="robust, lqg: what the controller measures (default theta+tip: joint angles and v_tip; "
-                        "theta+strain: the encoders and each link's root strain gauge, what a lab rig "
-                        "measures)")
-    p.add_argument("--terms", type=_bounded(int, 1, 6), default=None, metavar="N",
-                   help="robust: derivative/lead terms per joint (default 4)")
-    p.add_argument("--delay-samples", type=int, choices=(0, 1), default=None, metavar="0|1",
-                   help="robust: design for one loop (--rate, this delay) instead of the default three "
-                        "(1 kHz with a one-sample delay, 500 Hz, 1 kHz); lqg: the delay of the loop it is "
-                        "designed for (default 1)")
-    p.add_argument("--spread", action="store_const", const=True, default=None,
-                   help="robust: also hold the suite's parameter spread (hub inertia to 2e-3 kg·m², rotors × 0.7–1.3) "
-                        "stable at 1 kHz, as constraints; what it still misses is recorded")
-    p.add_argument("--nominal-decay", type=_bounded(float, 0, 100, low_open=True, unit=" 1/s"), default=None,
-                   metavar="RATE", help="robust: slowest-pole decay asked at the spec's configuration, 1/s (default 3.2; "
-                                        "with --spread 2.8 is the most reached)")
-    p.add_argument("--start", type=_path, default=None, metavar="F.npz",
-                   help="robust: warm-start from this robust controller file (same --reads and --terms)")
     p.add_argument("--rate", type=_rate, default=1000.0, metavar="HZ",
                    help="sample rate of the sampled-data verification (and of the pd/tuned design); default 1000")
-    p.add_argument("--kp", type=_pair, metavar="K1,K2", help="pd: proportional gains, N·m/rad (default 1,1)")
-    p.add_argument("--kd", type=_pair, metavar="D1,D2",
-                   help="pd: derivative gains, N·m·s/rad (default: tuned for the largest first-mode damping)")
-    p.add_argument("--derivative-pole", type=_bounded(float, 0, 1e7, low_open=True, unit=" rad/s"), default=None,
-                   metavar="RAD_S",
-                   help="pd: derivative filter pole, rad/s (default 2000)")
-    p.add_argument("--n", type=_bounded(float, 0, 1e4, low_open=True), metavar="N", help="mixed: ‖T2‖₂ ≤ n·ν0 (default 5)")
-    p.add_argument("--order", type=_bounded(int, 12, 60, hint=" (the LMI cost grows like order^4: 40 takes ~30 s)"),
-                   metavar="R", help="design order (even, 12-60; default from the design spec: 24)")
+    _add_method_options(p)
     p.add_argument("--config", metavar="F", help="arm spec TOML (default models/two_link.toml for the LMI methods, "
                                                  "models/two_link_motors.toml for the others)")
-    p.add_argument("--design", metavar="F", help="design spec TOML (default models/design.toml)")
     p.add_argument("--out", type=_path, metavar="FILE.npz", help="default runs/controllers/METHOD.npz (mixed: mixed_nN.npz); "
                                                    "--out controllers/NAME.npz --overwrite replaces a committed one")
     _add_overwrite(p)
