@@ -94,6 +94,8 @@ class ControllerMethod:
         The keyword options its entry takes beyond the spec, ``rate_hz``, ``name`` and
         ``progress``: a :class:`MethodOption` defines one (``flexsim synth`` builds its flag from
         it), a name takes one another registration defines.
+    option_specs : tuple of MethodOption
+        The options this registration defines (from ``options``).
     """
 
     name: str
