@@ -327,9 +327,17 @@ def _worker_init():
 
 
 def _kill_pool(pool):
+    """Kill the workers and drop the pool without waiting. Its manager thread, seeing the workers
+    die, may close the pool's wake-up pipe before ``shutdown`` writes to it (``OSError: [Errno 9]
+    Bad file descriptor``, seen once in a Ctrl-C test): that, or a worker already gone, must not
+    replace the interrupt being handled."""
+    import contextlib
+
     for p in list(getattr(pool, "_processes", {}).values()):
-        p.kill()
-    pool.shutdown(wait=False, cancel_futures=True)
+        with contextlib.suppress(OSError):
+            p.kill()
+    with contextlib.suppress(OSError):
+        pool.shutdown(wait=False, cancel_futures=True)
 
 
 def _check_scheduler_address(address):
