@@ -65,20 +65,33 @@ def _measure(reads, what):
     return {"theta": (), "theta+tip": ("v_tip",), "theta+strain": STRAIN_CHANNELS}[reads]
 
 
+def robust_measure(reads):
+    """What the robust structure's ``measure_v_tip`` is for ``reads``: False, True, or the strain channels."""
+    channels = _measure(reads, "robust")
+    return {(): False, ("v_tip",): True}.get(channels, channels)
+
+
+def robust_conditions(rate_hz, delay_samples):
+    """The loops a robust design holds: the three default ones at 1 kHz without a delay asked,
+    else the one loop at ``rate_hz`` with ``delay_samples``."""
+    from .robust_design import DEFAULT_CONDITIONS, LoopCondition
+
+    return (DEFAULT_CONDITIONS if rate_hz == 1000.0 and delay_samples is None
+            else (LoopCondition(rate_hz, delay_samples or 0),))
+
+
 def robust(spec, *, rate_hz, name, progress=None, reads=None, terms=None, delay_samples=None, spread=None,
             nominal_decay=None, start=None):
     """robust: the structured design over the model set (:func:`flexsim.robust_design.synthesize_robust`);
     the three default loops at 1 kHz without ``delay_samples``, else the one loop asked; the gauges'
     structure (``reads='theta+strain'``) with every loop in its design set and ζ ≥ 0.10 nominal."""
-    from .robust_design import DEFAULT_CONDITIONS, SPREAD_CORNERS, LoopCondition, RobustTargets, synthesize_robust
+    from .robust_design import SPREAD_CORNERS, RobustTargets, synthesize_robust
 
     reads, terms = reads or "theta+tip", terms or 4
-    channels = _measure(reads, "robust")
-    measure = {(): False, ("v_tip",): True}.get(channels, channels)
+    measure = robust_measure(reads)
     if isinstance(start, (str, os.PathLike)):                 # a robust controller file: its parameters
         start = _robust_start(start, measure, terms, reads)
-    conditions = (DEFAULT_CONDITIONS if rate_hz == 1000.0 and delay_samples is None
-                  else (LoopCondition(rate_hz, delay_samples or 0),))
+    conditions = robust_conditions(rate_hz, delay_samples)
     strain = reads == "theta+strain"
     targets = RobustTargets(nominal_decay_rate_1_s=nominal_decay or RobustTargets().nominal_decay_rate_1_s,
                             nominal_zeta=0.10 if strain else 0.0)

@@ -203,14 +203,12 @@ class SensorStage:
         """The filters over one sample's substeps: ``states`` (len(rows), substeps, nstate), and
         ``sensordata`` (len(rows), substeps, nsensordata) for the accelerometers."""
         if self.accel:
-            acc = sensordata[:, :, self.accel_adr[self.accel_cols]]                        # (rows, S, m)
-            now = self.accel_now[rows]
-            now[:, self.accel_cols] = acc[:, -1]
-            self.accel_now[rows] = now
-            full = np.zeros(acc.shape[:2] + (2,))
-            full[:, :, self.accel_cols] = acc
-            self.accel_state[rows] = (self.accel_carry[rows] * self.accel_state[rows]
-                                      + np.einsum("rs,rsk->rk", self.accel_gain[rows], full))
+            cols = self.accel_cols                     # only the links that carry one
+            acc = sensordata[:, :, self.accel_adr[cols]]                                   # (rows, S, m)
+            now, state = self.accel_now[rows], self.accel_state[rows]
+            now[:, cols] = acc[:, -1]
+            state[:, cols] = self.accel_carry[rows] * state[:, cols] + np.einsum("rs,rsk->rk", self.accel_gain[rows], acc)
+            self.accel_now[rows], self.accel_state[rows] = now, state
         if not self.filtered:
             return
         strain = (states[:, :, self.index] * self.weights[rows][:, None]).sum(axis=-1)       # (rows, S, 2)

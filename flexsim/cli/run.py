@@ -85,7 +85,7 @@ def _friction_compensation(args, spec, K, record):
     return FrictionCompensation.for_spec(spec) if choice == "spec" else FrictionCompensation.from_record(record)
 
 
-def _run_one(spec, arm, K, record, args, reference, out, recorder=None, feedforward=None):
+def _run_one(spec, arm, K, record, args, reference, out, recorder=None, feedforward=None, friction_compensation=None):
     from ..errors import SimulationDiverged
     from ..mujoco_loop import RunOptions, run_closed_loop
 
@@ -100,7 +100,7 @@ def _run_one(spec, arm, K, record, args, reference, out, recorder=None, feedforw
     twin_there = recorder is not None and bool(out) and hasattr(K, "A")    # a general law has no twin
     try:
         result = run_closed_loop(spec, arm, K, reference, options, linear_twin=not twin_there, feedforward=feedforward,
-                                 friction_compensation=_friction_compensation(args, spec, K, record))
+                                 friction_compensation=friction_compensation)
         error = None
     except SimulationDiverged as exc:
         result, error = exc.trace, exc
@@ -224,13 +224,13 @@ def _run_command(args, recorder):
     late = _late_disturbance_warning(args)
     if late:
         print(f"flexsim run: {late}", file=sys.stderr)
-    result, error = _run_one(spec, arm, K, record, args, reference, out, recorder, feedforward)
+    fc = _friction_compensation(args, spec, K, record)
+    result, error = _run_one(spec, arm, K, record, args, reference, out, recorder, feedforward, fc)
     if args.log is not None:
         from ..logs import log_from_run, write_log
 
         write_log(log_from_run(result, spec, args.controller), args.log)
     linear_ok = _linear_loop_stable(spec, K, args, reference) if linear else None
-    fc = _friction_compensation(args, spec, K, record)
     # stable: the MuJoCo run stayed the arm's for its whole length AND the sampled linear loop is
     # stable at the start and the target; both said apart
     summary = {"controller": args.controller, "arm_spec": spec.name, "profile": reference.profile,
@@ -407,10 +407,11 @@ def _cmd_demo(args):
 
     plan = TwoDof.from_record(record) if hasattr(K, "A") else TwoDof()
     reference, feedforward = plan.apply(spec, K, reference, args.rate, getattr(args, "delay_samples", 0))
-    result, error = _run_one(spec, arm, K, record, args, reference, args.out, feedforward=feedforward)
+    fc = _friction_compensation(args, spec, K, record)
+    result, error = _run_one(spec, arm, K, record, args, reference, args.out, feedforward=feedforward,
+                             friction_compensation=fc)
     head = f"demo: {record['name']} controller ({record.get('method')}) on the nonlinear MuJoCo arm {spec.name}"
-    return _report_run("demo", head, result, reference, args.out, error,
-                       friction_compensation=_friction_compensation(args, spec, K, record))
+    return _report_run("demo", head, result, reference, args.out, error, friction_compensation=fc)
 
 
 def _register_demo(add):

@@ -75,21 +75,19 @@ def _cmd_synth_robust(args):
     from pathlib import Path
 
     from ..controller_files import save_controller
-    from ..method_entries import _measure, _robust_start
+    from ..method_entries import _robust_start, robust_conditions, robust_measure
     from ..methods import synthesize
-    from ..robust_design import DEFAULT_CONDITIONS, LoopCondition, RobustTargets
+    from ..robust_design import RobustTargets
     from ..spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
     spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
     out = _synth_out(args, "robust")
     reads, terms = args.reads or "theta+tip", args.terms or 4
-    conditions = (DEFAULT_CONDITIONS if args.rate == 1000.0 and args.delay_samples is None
-                  else (LoopCondition(args.rate, args.delay_samples or 0),))
-    channels = _measure(reads, "robust")
+    conditions = robust_conditions(args.rate, args.delay_samples)
     start = None
     if args.start:
         try:
-            start = _robust_start(args.start, {(): False, ("v_tip",): True}.get(channels, channels), terms, reads)
+            start = _robust_start(args.start, robust_measure(reads), terms, reads)
         except SpecError as exc:
             raise SpecError(f"--{exc}".replace("the same reads and terms", "the same --reads and --terms")) from None
     nominal = args.nominal_decay or RobustTargets().nominal_decay_rate_1_s

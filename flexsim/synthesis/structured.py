@@ -174,25 +174,21 @@ def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=
     else:
         outcomes = None
     for k, x0 in enumerate(starts):
-        if outcomes is not None:
+        if outcomes is None and ended:        # one after the other: a cap reached stops the rest
+            log.append({"start": k, "outcome": f"not run: {ended[0]} was reached"})
+            stabilizing.append(None)
+            continue
+        if outcomes is None:
+            found, entries, (iters, rounds), last, stopped, _ = _run_start(prob, k, x0, args)
+        else:                                 # a forked start: its evaluations were counted there
             found, entries, (iters, rounds), last, stopped, evaluated = outcomes[k]
             prob.evaluations += evaluated
-            log.extend(entries)
-            counts[0] += iters
-            counts[1] += rounds
-            stabilizing.append(last)
-        else:
-            if ended:
-                log.append({"start": k, "outcome": f"not run: {ended[0]} was reached"})
-                stabilizing.append(None)
-                continue
-            found, entries, (iters, rounds), last, stopped, _ = _run_start(prob, k, x0, args)
-            log.extend(entries)
-            counts[0] += iters
-            counts[1] += rounds
-            stabilizing.append(last)
-            if stopped:
-                ended.append(stopped)
+        log.extend(entries)
+        counts[0] += iters
+        counts[1] += rounds
+        stabilizing.append(last)
+        if stopped and outcomes is None:
+            ended.append(stopped)
         if found is not None and (best is None or found[1] < best[1]):
             best = found[:2]
     kept = [s[0] if s is not None else None for s in stabilizing]
