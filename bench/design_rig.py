@@ -39,11 +39,19 @@ def main():
                          "spread held stable (SPREAD_CORNERS), five rounds, the round that misses least kept")
     ap.add_argument("--search-s", type=float, metavar="S",
                     help="with --parameters: the wall time the search took, for the record's time_s")
+    ap.add_argument("--also", action="append", default=[], metavar="SPEC.toml",
+                    help="another arm the grid's targets must hold on (repeatable), e.g. models/two_link_motors.toml: "
+                         "the rig without its motor lag and gauge filter")
+    ap.add_argument("--strain-filter-hz", type=float, metavar="HZ",
+                    help="the controller's own first-order filter on each strain (its roll-off, not the gauges')")
+    ap.add_argument("--start", metavar="FILE.npz",
+                    help="start from this strain-structure controller's parameters (skips stage 1)")
     ap.add_argument("--parameters", metavar="FILE.npy",
                     help="skip the search: the structure's parameters (numpy .npy); the record's grid checks are "
                          "computed from them")
     args = ap.parse_args()
     spec = load_arm_spec(ROOT / "models" / "two_link_rig.toml")
+    also = tuple(load_arm_spec(a) for a in args.also)
     targets = RobustTargets(nominal_zeta=0.10)
     if args.parameters:
         return _from_parameters(spec, targets, args)
@@ -51,13 +59,23 @@ def main():
     def say(m):
         print(m, file=sys.stderr, flush=True)
 
-    d = synthesize_robust(spec, measure_v_tip=STRAIN_CHANNELS, terms=4, targets=targets, name=Path(args.out).stem,
-                          design_conditions=DEFAULT_CONDITIONS, rounds=5, allow_misses=True, progress=say)
+    common = dict(measure_v_tip=STRAIN_CHANNELS, terms=4, targets=targets, name=Path(args.out).stem,
+                  design_conditions=DEFAULT_CONDITIONS, rounds=5, allow_misses=True, progress=say, also_arms=also,
+                  strain_filter_hz=args.strain_filter_hz)
+    if args.start:
+        from flexsim.controller_files import read_controller
+
+        start = read_controller(args.start)[1]["robust"]["rounds"][-1]["parameters"]
+        say(f"from {args.start}: margin 1.10, the suite's spread held stable"
+            + (f", also on {', '.join(a.name for a in also)}" if also else ""))
+        d = synthesize_robust(spec, start_x=start, spread=SPREAD_CORNERS, margin=1.10, **common)
+        save_controller(args.out, d)
+        return _report(d.record, args.out)
+    d = synthesize_robust(spec, **common)
     if args.refine:
         say("stage 2: from stage 1, margin 1.10, the suite's spread held stable")
-        d = synthesize_robust(spec, measure_v_tip=STRAIN_CHANNELS, terms=4, targets=targets, name=Path(args.out).stem,
-                              start_x=d.record["robust"]["parameters"], design_conditions=DEFAULT_CONDITIONS,
-                              spread=SPREAD_CORNERS, margin=1.10, rounds=5, allow_misses=True, progress=say)
+        d = synthesize_robust(spec, start_x=d.record["robust"]["parameters"], spread=SPREAD_CORNERS, margin=1.10,
+                              **common)
     save_controller(args.out, d)
     _report(d.record, args.out)
 
@@ -105,7 +123,7 @@ def _from_parameters(spec, targets, args):
 
 def _report(record, out):
     r = record["robust"]
-    for c in r["grid_check"]:
+    for c in r["grid_check"] + [c for o in r.get("also_check", []) for c in o["conditions"]]:
         print(f"  {c['rate_hz']:g} Hz, {c['delay_samples']}-sample delay: {c['stable']}/{c['total']} stable, least "
               f"ζ(1,2) {c['min_zeta_flex12']:.4f}, slowest {c['max_pole_real']:.3f} 1/s, nominal decay "
               f"{c['nominal_decay_rate_1_s']:.3f} 1/s, {c['misses']} points miss a target")

@@ -105,10 +105,14 @@ def _link_xml(spec: ArmSpec, k: int, n: int, inner: str, indent: str, root_x: fl
         head = f'{pad}<body name="link{k}_p{i}" pos="{_vec(pos, 0, 0)}">'
         if i == 0:
             joint = "shoulder" if k == 1 else "elbow"
-            armature = (spec.hub_inertia_kg_m2 + spec.shoulder_armature_kg_m2 if k == 1
-                        else spec.elbow_armature_kg_m2)
+            if spec.actuators.backlash_rad[k - 1] > 0:     # the rotor, its friction on a body of its own
+                armature, friction = (spec.hub_inertia_kg_m2 if k == 1 else 0.0), ""
+            else:
+                armature = (spec.hub_inertia_kg_m2 + spec.shoulder_armature_kg_m2 if k == 1
+                            else spec.elbow_armature_kg_m2)
+                friction = _friction(spec, k - 1, timestep_s)
             lines.insert(0, f'{pad}  <joint name="{joint}" class="motor_joint" armature="{_f(armature)}"'
-                            f'{_friction(spec, k - 1, timestep_s)}/>')
+                            f'{friction}/>')
         body = "\n".join([head] + lines + [f"{pad}</body>"])
     return body
 
@@ -131,11 +135,52 @@ def _friction(spec, j, timestep_s):
     return out
 
 
+#: The joints' motor-side names where a gear has play (:func:`_rotor_body`).
+ROTOR_JOINTS = ("shoulder_rotor", "elbow_rotor")
+
+
+def _rotor_body(spec, j, pos_x, pad, timestep_s):
+    """Joint j's motor rotor where its gear has play: a body on the joint axis whose hinge carries
+    the rotor's reflected inertia (``armature``) and the friction; the actuator drives it and the
+    encoder reads it; :func:`_backlash_tendons` couples it to the link. Its own mass is nothing
+    physically (MuJoCo needs one)."""
+    if not spec.actuators.backlash_rad[j] > 0:
+        return ""
+    armature = spec.shoulder_armature_kg_m2 if j == 0 else spec.elbow_armature_kg_m2
+    if not armature > 0:
+        raise SpecError(f"actuators.backlash_rad = {list(spec.actuators.backlash_rad)!r}: the "
+                        f"{('shoulder', 'elbow')[j]}'s play needs its rotor inertia, "
+                        f"inertia.{('shoulder', 'elbow')[j]}_armature_kg_m2 > 0")
+    name = ("shoulder", "elbow")[j]
+    return (f'{pad}<body name="{name}_rotor" pos="{_vec(pos_x, 0, 0)}">\n'
+            f'{pad}  <joint name="{ROTOR_JOINTS[j]}" class="motor_joint" armature="{_f(armature)}"'
+            f'{_friction(spec, j, timestep_s)}/>\n'
+            f'{pad}  <inertial pos="0 0 0" mass="1e-09" diaginertia="1e-12 1e-12 1e-12"/>\n'
+            f'{pad}</body>')
+
+
+def _backlash_tendons(spec, timestep_s):
+    """The play of each gear with some: a fixed tendon q_link − q_rotor limited to ±play/2, its
+    limit as stiff as MuJoCo integrates (a time constant of two timesteps, the friction's)."""
+    lines = []
+    for j, joint in enumerate(("shoulder", "elbow")):
+        b = spec.actuators.backlash_rad[j]
+        if b > 0:
+            lines += [f'    <fixed name="backlash{j + 1}" limited="true" range="{_vec(-b / 2, b / 2)}" '
+                      f'solreflimit="{_f(2 * timestep_s)} 1" solimplimit="0.999 0.9999 0.001">',
+                      f'      <joint joint="{joint}" coef="1"/>',
+                      f'      <joint joint="{ROTOR_JOINTS[j]}" coef="-1"/>',
+                      '    </fixed>']
+    return "\n".join(["  <tendon>", *lines, "  </tendon>\n"]) if lines else ""
+
+
 def _actuators(spec):
     """The motors: torque sources, or with a current loop a first-order lag of its time constant
     (``filterexact``: the activation τ̇ = (ctrl − τ)/T, integrated exactly each step)."""
     lines = []
     for j, (name, joint) in enumerate((("tau1", "shoulder"), ("tau2", "elbow"))):
+        if spec.actuators.backlash_rad[j] > 0:
+            joint = ROTOR_JOINTS[j]
         lag = spec.actuators.lag_s[j]
         if lag > 0:
             lines.append(f'    <general name="{name}" joint="{joint}" dyntype="filterexact" dynprm="{_f(lag)}" '
@@ -222,8 +267,12 @@ def _document(spec, n, timestep_s, integrator):
     link2 = _link_xml(spec, 2, n, tip2, "  " * (n + 4), root_x=le1 / 2, timestep_s=timestep_s)
     motor = _point_body("elbow_motor", le1 / 2, spec.elbow_motor_mass_kg, spec.elbow_motor_inertia_kg_m2,
                         "  " * (n + 4))
-    inner1 = "\n".join(x for x in (motor, link2) if x)
+    rotor2 = _rotor_body(spec, 1, le1 / 2, "  " * (n + 4), timestep_s)
+    inner1 = "\n".join(x for x in (motor, link2, rotor2) if x)
     link1 = _link_xml(spec, 1, n, inner1, "    ", timestep_s=timestep_s)
+    rotor1 = _rotor_body(spec, 0, 0.0, "    ", timestep_s)
+    if rotor1:
+        link1 = link1 + "\n" + rotor1
     gravity = "0 -9.81 0" if spec.gravity else "0 0 0"
     accelerometers = "".join(f'\n    <accelerometer name="accel_tip{k}" site="link{k}_s{n + 1}"/>'
                              for k, on in enumerate(spec.sensors.accelerometers, start=1) if on)
@@ -233,6 +282,8 @@ def _document(spec, n, timestep_s, integrator):
     nq = 2 * (n + 1)
     qpos = [0.0] * nq
     qpos[0], qpos[n + 1] = spec.initial_angles_rad
+    # the rotors follow in body order (the elbow's inside link 1, the shoulder's last), at their joints' angles
+    qpos += [spec.initial_angles_rad[j] for j in (1, 0) if spec.actuators.backlash_rad[j] > 0]
     reach = L1 + L2
     return f"""<!-- Generated by flexsim.mjcf.build_mjcf from {quoteattr(Path(spec.source).name if spec.source else spec.name)}: do not edit by hand.
      {n} segments per link, rigid-finite-element layout (half pieces at both ends, k = EI/l),
@@ -266,7 +317,7 @@ def _document(spec, n, timestep_s, integrator):
     <geom name="hub" type="cylinder" size="{_vec(0.012, 0.015)}" pos="0 0 0" rgba="0.3 0.3 0.3 1"/>
 {link1}
   </worldbody>
-  <actuator>
+{_backlash_tendons(spec, timestep_s)}  <actuator>
 {_actuators(spec)}
   </actuator>
   <sensor>

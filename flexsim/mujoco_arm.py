@@ -138,6 +138,10 @@ class MujocoArm:
         except KeyError as exc:
             raise SpecError(f"not a flexsim arm model: {exc}; build one with flexsim model build") from None
         self.segments = self.elbow - 1
+        # where a gear has play the encoder sits on its rotor (flexsim.mjcf.ROTOR_JOINTS), else on the joint
+        rotors = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, r) for r in ("shoulder_rotor", "elbow_rotor")]
+        self.rotor_qpos = tuple(int(m.jnt_qposadr[i]) if i >= 0 else None for i in rotors)
+        self.encoder_qpos = tuple(int(j) if r is None else r for j, r in zip((self.shoulder, self.elbow), self.rotor_qpos))
         n = self.segments
         self._shape = np.array([[m.sensor(f"shape_{k}_{i}").adr[0] for i in range(n + 2)] for k in (1, 2)])
         self.link2_length_m = float(np.linalg.norm(
@@ -177,6 +181,9 @@ class MujocoArm:
             key = self.model.key("initial").qpos
             theta_rad = (key[self.shoulder], key[self.elbow])
         q[self.shoulder], q[self.elbow] = theta_rad
+        for r, a in zip(self.rotor_qpos, theta_rad):
+            if r is not None:                  # a rotor in its gear's play starts at its joint's angle
+                q[r] = a
         return q
 
     # --- stepping: one arm, one step at a time ------------------------------------------------
@@ -238,6 +245,10 @@ class MujocoArm:
         """Mass matrix from ``mj_fullM``; stiffness and damping from central differences of the
         passive and bias forces at zero velocity."""
         m, d = self.model, mujoco.MjData(self.model)
+        if any(r is not None for r in self.rotor_qpos):
+            raise SpecError("linearize: this arm has gear backlash (actuators.backlash_rad > 0); inside the play the "
+                            "rotor and the link are not coupled, so the chain has no linearization at rest — "
+                            "linearize the spec without backlash (the linear plant is that arm)")
         q0 = self.rest_qpos(theta_rad)
         nv = m.nv
 

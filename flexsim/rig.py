@@ -18,7 +18,12 @@ Where each effect lives (linear plant / MuJoCo):
 - the sensor delay — whole samples in both (the loop analysis adds it to the computation delay);
 - viscous friction and the back-EMF of voltage drive — joint damping in both;
 - Coulomb friction — MuJoCo only (the joints' ``frictionloss``: a true stiction constraint that
-  holds the joint at rest up to the breakaway torque, where a smooth tanh law would creep).
+  holds the joint at rest up to the breakaway torque, where a smooth tanh law would creep);
+- gear backlash — MuJoCo only: the motor's rotor becomes a body of its own on the joint axis
+  (its reflected inertia, the friction, the actuator and the encoder move to it) coupled to the
+  link by a fixed tendon q_link − q_rotor limited to ±backlash/2 — a stiff one-sided constraint,
+  no spring: inside the play the link turns freely, at its ends the gear drives it. The linear
+  plant is the arm without play (the rotor rigidly on the joint).
 """
 
 from __future__ import annotations
@@ -156,6 +161,11 @@ class ActuatorSpec:
         Viscous joint friction (N·m·s/rad).
     coulomb_nm : (float, float)
         Coulomb joint friction (N·m): MuJoCo only (the linear plant cannot carry it).
+    backlash_rad : (float, float)
+        The gear train's total play at the joint (rad; 0: none): with the motor held, the link
+        turns this far between the flanks. MuJoCo only; the encoder then reads the motor side,
+        ``shoulder_armature_kg_m2`` / ``elbow_armature_kg_m2`` is the rotor's inertia and must be
+        > 0 (module notes).
     """
 
     drive: str = "torque"
@@ -166,10 +176,15 @@ class ActuatorSpec:
     resistance_ohm: tuple = (0.0, 0.0)
     viscous_nms_rad: tuple = (0.0, 0.0)
     coulomb_nm: tuple = (0.0, 0.0)
+    backlash_rad: tuple = (0.0, 0.0)
 
     @property
     def ideal(self) -> bool:
         return self == ActuatorSpec()
+
+    @property
+    def has_backlash(self) -> bool:
+        return any(b > 0 for b in self.backlash_rad)
 
     @property
     def lag_s(self) -> tuple:
@@ -258,7 +273,8 @@ def actuators_from_dict(body: dict, where="") -> ActuatorSpec:
               "current_loop_hz": (1.0, math.inf, "hertz (inf: no lag)"),
               "resistance_ohm": (0.0, 1e4, "ohms"),
               "viscous_nms_rad": (0.0, 10.0, "N·m·s/rad"),
-              "coulomb_nm": (0.0, 100.0, "N·m")}
+              "coulomb_nm": (0.0, 100.0, "N·m"),
+              "backlash_rad": (0.0, 0.1, "radians of play at the joint (0.0052 is 0.3°)")}
     for key, (low, high, what) in ranges.items():
         if key in body:
             kw[key] = _pair(w + key, body[key], low=low, high=high, what=what)

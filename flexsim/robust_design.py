@@ -151,6 +151,8 @@ class _ModelSet:
     nominal: tuple
     h2: bool = False
     spread_conditions: tuple = SPREAD_CONDITIONS
+    #: other arms the grid targets hold on: points (θ2, payload, E, k) are on also_arms[k − 1]
+    also_arms: tuple = ()
     points: list = field(default_factory=list)
     plants: list = field(default_factory=list)
     regions: list = field(default_factory=list)
@@ -164,8 +166,12 @@ class _ModelSet:
         k = _key(point)
         if k not in self._fem:
             th2, m, e, *extra = point
-            hub, arm = extra if extra else (None, 1.0)
-            self._fem[k] = arm_fem(self.spec.variant(m, e, hub, arm), (self.theta1_rad, th2))
+            if len(extra) == 1:
+                spec = self.also_arms[int(extra[0]) - 1].variant(m, e)
+            else:
+                hub, arm = extra if extra else (None, 1.0)
+                spec = self.spec.variant(m, e, hub, arm)
+            self._fem[k] = arm_fem(spec, (self.theta1_rad, th2))
         return self._fem[k]
 
     def add(self, point):
@@ -173,31 +179,36 @@ class _ModelSet:
             return False
         self.points.append(point)
         fem = self.fem(point)
-        nominal = _key(point) == _key(self.nominal)
+        spread = len(point) == 5
+        other = len(point) == 4          # on also_arms[k − 1]: the grid's targets, as constraints
+        nominal = _key(point[:3]) == _key(self.nominal)
         t = self.targets
-        if len(point) > 3:
+        if spread:
             band = DampingBand(t.spread_decay_rate_1_s, t.spread_zeta, (0.0, _flex_band(fem)))
         else:
             band = DampingBand(t.nominal_decay_rate_1_s if nominal else t.decay_rate_1_s,
                                max(t.zeta, t.nominal_zeta) if nominal else t.zeta, (0.0, _flex_band(fem)))
-        for c in (self.spread_conditions if len(point) > 3 else self.conditions):
+        for c in (self.spread_conditions if spread else self.conditions):
             self.plants.append(arm_generalized_plant(fem, c, self.weights, self.measure_v_tip, self.h2))
             self.regions.append(band)
-            self.constraint_only.append(len(point) > 3)
+            self.constraint_only.append(spread or other)
             self.labels.append({"theta2_rad": point[0], "payload_kg": point[1], "e_factor": point[2],
                                 **({"hub_inertia_kg_m2": point[3], "armature_factor": point[4],
-                                    "in_objective": False} if len(point) > 3 else {}), **c.to_dict()})
+                                    "in_objective": False} if spread else {}),
+                                **({"arm": self.also_arms[int(point[3]) - 1].name, "in_objective": False}
+                                   if other else {}), **c.to_dict()})
         return True
 
 
 def initial_model_set(spec, conditions, grid, targets, weights, measure_v_tip, spread=None, h2=False,
-                      spread_conditions=SPREAD_CONDITIONS):
+                      spread_conditions=SPREAD_CONDITIONS, also_arms=()):
     """The design set a robust design starts from: the grid's corners (payload × E × θ2 in
-    {0, the largest |θ2|}), the spec's own configuration, and the spread points at the payload
-    corners; each under every loop condition, with its pole region."""
+    {0, the largest |θ2|}), the spec's own configuration, the spread points at the payload
+    corners, and the same corners and configuration on each of ``also_arms``; each under every
+    loop condition, with its pole region."""
     nominal = (float(spec.initial_angles_rad[1]), spec.payload_mass_kg, 1.0)
     ms = _ModelSet(spec, tuple(conditions), weights, targets, measure_v_tip, grid.theta1_rad, nominal, h2,
-                   tuple(spread_conditions))
+                   tuple(spread_conditions), tuple(also_arms))
     pay = sorted({min(grid.payload_kg), max(grid.payload_kg)})
     ef = sorted({min(grid.e_factor), max(grid.e_factor)})
     th = [0.0, max(abs(a) for a in grid.theta2_rad)]
@@ -210,6 +221,12 @@ def initial_model_set(spec, conditions, grid, targets, weights, measure_v_tip, s
         for m in pay:
             for a in th:
                 ms.add((a, m, 1.0, hub, arm))
+    for k in range(1, len(also_arms) + 1):
+        for m in pay:
+            for e in ef:
+                for a in th:
+                    ms.add((a, m, e, float(k)))
+        ms.add((*nominal, float(k)))
     return ms
 
 
@@ -235,6 +252,7 @@ def _round_record(ms, result, x, check):
             "parameters": [float(v) for v in x], "grid_misses": [list(p) for p in check["misses"]],
             "spread_misses": [list(p) for p in (spread or {}).get("misses", [])],
             **({"spread": {k: v for k, v in spread.items() if k != "misses"}} if spread else {}),
+            **({"also": check["also"]} if "also" in check else {}),
             "conditions": check["conditions"]}
 
 
@@ -242,7 +260,8 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
                   targets: RobustTargets = RobustTargets(), weights: RobustWeights = RobustWeights(),
                   measure_v_tip=False, terms=3, start: CollocatedGains = None, rounds=4, add_per_round=6,
                   options: StructuredOptions | None = None, design_conditions=None, start_x=None, margin=1.03,
-                  spread=None, tip_rolloff_rad_s=None, progress=None, lowpass_min_nm_rad=None):
+                  spread=None, tip_rolloff_rad_s=None, progress=None, lowpass_min_nm_rad=None, also_arms=(),
+                  strain_filter_hz=None):
     """Robust collocated design (with tip-rate feedback if ``measure_v_tip``) over the grid.
 
     Returns
@@ -263,18 +282,20 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
                                       rounds=1, add_per_round=add_per_round, options=options,
                                       design_conditions=design_conditions, margin=margin, spread=spread,
                                       tip_rolloff_rad_s=tip_rolloff_rad_s, progress=progress,
-                                      lowpass_min_nm_rad=lowpass_min_nm_rad)
+                                      lowpass_min_nm_rad=lowpass_min_nm_rad, also_arms=also_arms,
+                                      strain_filter_hz=strain_filter_hz)
         _say(progress, f"continuation: then {targets.nominal_decay_rate_1_s:g} 1/s from there")
     if _channels(measure_v_tip) == STRAIN_CHANNELS:
         structure = StrainStructure(terms, targets.dc_stiffness_nm_rad * margin, targets.max_pole_rad_s, start=start,
-                                    lowpass_min_nm_rad=lowpass_min_nm_rad)
+                                    lowpass_min_nm_rad=lowpass_min_nm_rad, strain_filter_hz=strain_filter_hz)
     else:
         structure = CollocatedStructure(terms, targets.dc_stiffness_nm_rad * margin, targets.max_pole_rad_s,
                                         tip_feedback=bool(measure_v_tip), start=start,
                                         tip_rolloff_rad_s=tip_rolloff_rad_s)
     design_targets = with_margin(targets, margin)
     design_conditions = hardest_conditions(conditions, design_conditions)
-    ms = initial_model_set(spec, design_conditions, grid, design_targets, weights, measure_v_tip, spread)
+    ms = initial_model_set(spec, design_conditions, grid, design_targets, weights, measure_v_tip, spread,
+                           also_arms=also_arms)
     options = options or StructuredOptions(starts=1, rounds=3, max_iterations=60, grid_points=160)
     x = None if start_x is None else np.asarray(start_x, float)
     history, kept = [], []
@@ -295,7 +316,8 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
             _say(progress, f"  round {r + 1} failed; the design of round {r} is kept ({exc})")
             break
         x = result.parameters
-        check = check_targets(spec, structure.controller(x), conditions, grid, targets, spread=spread)
+        check = check_targets(spec, structure.controller(x), conditions, grid, targets, spread=spread,
+                              also_arms=also_arms)
         history.append(_round_record(ms, result, x, check))
         kept.append((np.array(x, copy=True), result.to_dict(), list(ms.labels)))
         _say(progress, f"  worst-case gamma {result.gamma:.4g}; grid misses: " +
@@ -343,7 +365,7 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
                       targets: RobustTargets = RobustTargets(), weights: RobustWeights = RobustWeights(),
                       grid: GridSpec = GridSpec(), name="robust", start_x=None, spread=None, progress=None,
                       design_conditions=None, margin=1.03, options=None, rounds=4, allow_misses=False,
-                      lowpass_min_nm_rad=None):
+                      lowpass_min_nm_rad=None, also_arms=(), strain_filter_hz=None):
     """:func:`design_robust`, refused unless every grid point meets every target under every
     loop condition, as an :class:`~flexsim.arm_synthesis.ArmController` with its record.
 
@@ -381,6 +403,14 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
         The strain structure only: a low-pass stiffness term per joint of at least this gain
         (N·m/rad), for joints with Coulomb friction
         (:func:`flexsim.strain_structure.friction_stiffness`).
+    also_arms : sequence of ArmSpec
+        Other arms the controller must meet the grid's targets on, held as constraints (their
+        grid points in the design set, their misses added by the rounds like the spec's): e.g. a
+        rig's spec without its motor lag and gauge filter, for a controller that rests on neither.
+        Their misses count in ``grid_met``.
+    strain_filter_hz : float, optional
+        The strain structure only: the controller's own first-order filter on each strain
+        (:class:`~flexsim.strain_structure.StrainStructure`).
 
     Returns
     -------
@@ -399,7 +429,8 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
     structure, x, info = design_robust(spec, conditions, grid, targets, weights, measure_v_tip, terms,
                                        start_x=start_x, spread=spread, progress=progress,
                                        design_conditions=design_conditions, margin=margin, options=options,
-                                       rounds=rounds, lowpass_min_nm_rad=lowpass_min_nm_rad)
+                                       rounds=rounds, lowpass_min_nm_rad=lowpass_min_nm_rad, also_arms=also_arms,
+                                       strain_filter_hz=strain_filter_hz)
     if not info["grid_met"] and not allow_misses:
         misses = info["final_check"]["grid_misses"]
         raise SynthesisError(f"robust: {len(misses)} grid points still miss a target after {len(info['rounds'])} "
@@ -412,6 +443,9 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
               "rounds": info["rounds"], "targets": info["targets"], "weights": info["weights"],
               "conditions": info["conditions"], "design_conditions": info["design_conditions"],
               "grid_check": info["final_check"]["conditions"], "time_s": info["time_s"],
+              **({"also_arms": [{"arm": o.name, "source": o.source}
+                                for o in also_arms],
+                  "also_check": info["final_check"]["also"]} if also_arms else {}),
               "grid_met": info["grid_met"], "grid_misses": info["final_check"]["grid_misses"],
               "kept_round": info["kept_round"], "parameters": [float(v) for v in x],
               **({"spread_points": [list(p) for p in spread], "spread_conditions": [c.to_dict() for c in SPREAD_CONDITIONS],

@@ -93,7 +93,7 @@ SPREAD_CONDITIONS = (LoopCondition(1000.0, 0),)
 
 def check_targets(spec: ArmSpec, K, conditions=DEFAULT_CONDITIONS, grid: GridSpec = GridSpec(),
                   targets: RobustTargets = RobustTargets(), margin=1.0, spread=None,
-                  spread_conditions=SPREAD_CONDITIONS):
+                  spread_conditions=SPREAD_CONDITIONS, also_arms=()):
     """Every grid point under every loop condition against the targets (divided by ``margin``
     for the hard floor, so margin > 1 checks the issue's own figures).
 
@@ -115,6 +115,11 @@ def check_targets(spec: ArmSpec, K, conditions=DEFAULT_CONDITIONS, grid: GridSpe
         targets, in ``spread_conditions``.
     spread_conditions : tuple of LoopCondition
         The loops the spread points are held in (default: the suite's spread family, 1 kHz).
+    also_arms : sequence of ArmSpec
+        Other arms the same grid and targets are checked on (e.g. a rig's spec without its motor
+        lag and gauge filter: a controller that rests on neither). Their misses are
+        (θ2, payload, E, k), k = 1, 2, … the arm's place in ``also_arms``; their loops are under
+        ``also``.
 
     Returns
     -------
@@ -124,6 +129,22 @@ def check_targets(spec: ArmSpec, K, conditions=DEFAULT_CONDITIONS, grid: GridSpe
         controller's high-frequency gain and DC stiffness per joint; with ``spread``, ``spread``:
         its loops, least ζ and decay, and its own ``misses`` (θ2, payload, E, hub, armature).
     """
+    out = _check_grid(spec, K, conditions, grid, targets, margin)
+    if also_arms:
+        out["also"] = []
+        for k, other in enumerate(also_arms, 1):
+            o = _check_grid(other, K, conditions, grid, targets, margin)
+            out["also"].append({"arm": other.name, "conditions": o["conditions"]})
+            out["misses"] += [(*m, float(k)) for m in o["misses"]]
+    if spread:
+        # apart from the grid's: the issue's targets are the grid's, the spread's are the suite's
+        out["spread"] = _check_spread(spec, K, spread_conditions, grid, targets, spread)
+    out["gains"] = controller_gains(K, max(c.rate_hz for c in conditions))
+    return out
+
+
+def _check_grid(spec, K, conditions, grid, targets, margin):
+    """One arm's grid under every loop condition: per condition its counts, and the misses."""
     nominal = (float(spec.initial_angles_rad[1]), spec.payload_mass_kg, 1.0)
     out = {"conditions": [], "misses": []}
     for c in conditions:
@@ -146,10 +167,6 @@ def check_targets(spec: ArmSpec, K, conditions=DEFAULT_CONDITIONS, grid: GridSpe
                                   "max_pole_real": summ["max_pole_real"], "nominal_decay_rate_1_s": nominal_decay,
                                   "misses": len(misses)})
         out["misses"] += [m for m in misses if all(_key(m) != _key(q) for q in out["misses"])]
-    if spread:
-        # apart from the grid's: the issue's targets are the grid's, the spread's are the suite's
-        out["spread"] = _check_spread(spec, K, spread_conditions, grid, targets, spread)
-    out["gains"] = controller_gains(K, max(c.rate_hz for c in conditions))
     return out
 
 

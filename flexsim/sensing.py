@@ -62,6 +62,8 @@ class RigSensors:
     accel_noise : ndarray (N, 2) or None
     accel_alpha : float
         The accelerometers' filter step per substep, as ``filter_alpha``.
+    encoder_qpos : ndarray (2,) of int or None
+        Where a gear has play, the qpos addresses the encoders read (the rotors'); None: the joints.
     """
 
     quantum_rad: np.ndarray
@@ -75,6 +77,7 @@ class RigSensors:
     accel_bias: np.ndarray = None
     accel_noise: np.ndarray | None = None
     accel_alpha: float = 0.0
+    encoder_qpos: np.ndarray | None = None
 
     def strain(self, qpos):
         """Root strain of both links for qpos rows (..., nq) → (..., 2)."""
@@ -86,7 +89,8 @@ def rig_sensors(spec, arm, nsamples, seed, timestep_s, channels):
     through the joints and v_tip only)."""
     sensors = spec.sensors
     reads_gauges = any(c.startswith(("strain", "accel")) for c in channels)
-    if sensors.ideal and not reads_gauges:
+    backlash = any(r is not None for r in arm.rotor_qpos)
+    if sensors.ideal and not reads_gauges and not backlash:
         return None
     m = arm.model
     n = arm.segments
@@ -115,7 +119,8 @@ def rig_sensors(spec, arm, nsamples, seed, timestep_s, channels):
                       np.asarray(sensors.strain_offset, float), noise,
                       0.0 if not tf else -math.expm1(-timestep_s / tf), int(sensors.delay_samples),
                       adr, np.asarray(sensors.accelerometer_bias_m_s2, float), accel_noise,
-                      0.0 if not ta else -math.expm1(-timestep_s / ta))
+                      0.0 if not ta else -math.expm1(-timestep_s / ta),
+                      np.asarray(arm.encoder_qpos, int) if backlash else None)
 
 
 class SensorStage:
@@ -137,6 +142,7 @@ class SensorStage:
         self.dmax = int(self.delay.max())
         # one batch, one chain layout: the hinges' addresses are shared, the weights per arm
         self.index = q_off + rigs[0].strain_qpos
+        self.encoder_index = None if rigs[0].encoder_qpos is None else q_off + rigs[0].encoder_qpos
         self.weights = np.array([r.strain_weights for r in rigs])
         self.state = self._strain(start_states)          # the filters' outputs, at rest
         self.history = None
@@ -173,6 +179,8 @@ class SensorStage:
     def read(self, k, theta, reference, measured_reference, X, v_meas):
         """What the controllers read at sample k: (encoder angles (nb, 2), channels (nb, 3 or 5): v_tip,
         strain_root1, strain_root2[, accel_tip1, accel_tip2])."""
+        if self.encoder_index is not None:             # a gear with play: the encoders are on the rotors
+            theta = X[:, self.encoder_index]
         angles = theta + (reference - measured_reference)               # the encoder noise
         if self.quantized:
             q = self.quantum

@@ -293,6 +293,11 @@ def arm_spec_from_dict(data: dict, source: str | None = None) -> ArmSpec:
         kwargs["sensors"] = sensors_from_dict(data["sensors"], where)
     if "actuators" in data:
         kwargs["actuators"] = actuators_from_dict(data["actuators"], where)
+        for j, joint in enumerate(("shoulder", "elbow")):
+            if kwargs["actuators"].backlash_rad[j] > 0 and not kwargs.get(f"{joint}_armature_kg_m2", 0.0) > 0:
+                raise SpecError(f"{where}actuators.backlash_rad = {list(kwargs['actuators'].backlash_rad)!r}: the "
+                                f"{joint}'s play needs its motor's rotor inertia, inertia.{joint}_armature_kg_m2 > 0 "
+                                f"(a massless rotor in the play has no dynamics)")
     return ArmSpec(link1=links[0], link2=links[1], source=source, **kwargs)
 
 

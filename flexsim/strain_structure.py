@@ -12,6 +12,10 @@ link's flexure exerts on its joint — so its rate fed back to the joint torque 
 modes of each link directly, with little dependence on their shapes (which payload, E and the
 configuration change); the high-pass leaves the static strain (a payload's, a gauge offset) alone.
 
+With ``strain_filter_hz`` the controller low-passes each strain first, 1/(s/ω_f + 1) at that
+corner (ω_f = 2π·f): its own roll-off, so the rate term's high-frequency gain g·p does not rest on
+the gauges' analog anti-alias filter (a rig's, absent from an ideal arm's strain).
+
 With ``lowpass_min_nm_rad`` each joint also has a low-pass stiffness term k/(s/b + 1) on its error
 of at least that k: static stiffness beyond kp, for joints with Coulomb friction f, which stop
 anywhere within f / (DC stiffness) of their target (:func:`friction_stiffness`).
@@ -48,12 +52,16 @@ class StrainStructure(CollocatedStructure):
     gⱼₖ (signed, in units of 10 N·m·s) and the logarithms of the two poles pₖ (rad/s)."""
 
     def __init__(self, terms=4, dc_stiffness_nm_rad=0.33, max_pole_rad_s=2000.0, start=None, lowpass_terms=0,
-                 lowpass_min_nm_rad=None):
+                 lowpass_min_nm_rad=None, strain_filter_hz=None):
         if lowpass_min_nm_rad is not None:
             lowpass_terms = max(1, lowpass_terms)
         super().__init__(terms, dc_stiffness_nm_rad, max_pole_rad_s, tip_feedback=False, start=start,
                          lowpass_terms=lowpass_terms)
         self.lowpass_min = None if lowpass_min_nm_rad is None else tuple(float(k) for k in lowpass_min_nm_rad)
+        if strain_filter_hz is not None and not (math.isfinite(strain_filter_hz) and strain_filter_hz > 0):
+            raise ValueError(f"strain_filter_hz = {strain_filter_hz!r}: a corner frequency in Hz, finite and > 0 "
+                             f"(or None for no filter in the controller)")
+        self.strain_filter_hz = None if strain_filter_hz is None else float(strain_filter_hz)
         self.nmeas = 4
         self.nparams = 2 * self.per + 6
         self.name = self.name[:-1] + ", root-strain-rate feedback)"
@@ -74,7 +82,18 @@ class StrainStructure(CollocatedStructure):
         B2[n:, 2:] = np.eye(2)
         C2 = np.hstack([C, -g * p[None, :] ** 2])
         D2 = np.hstack([D, g * p[None, :]])
-        return A2, B2, C2, D2
+        if self.strain_filter_hz is None:
+            return A2, B2, C2, D2
+        # ε first through x_f' = ω_f (ε − x_f); the rate term reads x_f: its D becomes C's on x_f
+        wf = 2 * math.pi * self.strain_filter_hz
+        A3 = scipy.linalg.block_diag(A2, -wf * np.eye(2))
+        A3[n:n + 2, n + 2:] = np.eye(2)
+        B3 = np.zeros((n + 4, 4))
+        B3[:n, :2] = B
+        B3[n + 2:, 2:] = wf * np.eye(2)
+        C3 = np.hstack([C2, D2[:, 2:]])
+        D3 = np.hstack([D, np.zeros((2, 2))])
+        return A3, B3, C3, D3
 
     def initial(self, rng=None):
         x = super().initial(None)
@@ -98,6 +117,8 @@ class StrainStructure(CollocatedStructure):
         return {"structure": self.name, "gains": self.gains(x).to_dict(),
                 "strain_feedback": {"gain_nms": [[float(v) for v in row] for row in g],
                                     "pole_rad_s": [float(v) for v in p],
+                                    **({} if self.strain_filter_hz is None else
+                                       {"filter_hz": self.strain_filter_hz}),
                                     "reads": list(STRAIN_CHANNELS)}}
 
     def controller(self, x, name="K_robust"):

@@ -344,3 +344,55 @@ def test_the_strain_structure_is_its_collocated_part_plus_strain_rate_terms_by_h
     spread = (draws - x0)[:, -6:-2]                      # the strain gains, far from their bounds
     assert 0.25 < spread.std() < 0.35 and abs(spread.mean()) < 0.06
     assert S.name.endswith(", root-strain-rate feedback)") and S.name[:-len(", root-strain-rate feedback)")] == C.name[:-1]
+
+
+def test_strain_structure_own_filter_in_closed_form():
+    """With ``strain_filter_hz`` f each gauge column is g·jω/(jω/p + 1) · 1/(jω/ω_f + 1), ω_f = 2πf,
+    at every frequency (a filter at the wrong place, the wrong corner or none differs); the joint
+    columns and the parameter count are the unfiltered structure's; the record names the corner;
+    a corner that is not a finite positive frequency is refused, naming it."""
+    from flexsim.strain_structure import StrainStructure
+
+    S0, S = StrainStructure(terms=2), StrainStructure(terms=2, strain_filter_hz=150.0)
+    assert S.nparams == S0.nparams
+    x = np.concatenate([S0.initial(np.random.default_rng(5))[:-6],
+                        [0.3, -0.2, 0.05, 0.7, math.log(40.0), math.log(900.0)]])
+    g, p = 10.0 * x[-6:-2].reshape(2, 2), np.exp(x[-2:])
+    wf = 2 * math.pi * 150.0
+    for w in (3.0, 37.0, 900.0, 5000.0):
+        K0, K = S0.controller(x)(1j * w), S.controller(x)(1j * w)
+        np.testing.assert_allclose(K[:, :2], K0[:, :2], rtol=1e-12)
+        np.testing.assert_allclose(K[:, 2:], g * (1j * w) / (1j * w / p[None, :] + 1.0) / (1j * w / wf + 1.0),
+                                   rtol=1e-10)
+    assert S.describe(x)["strain_feedback"]["filter_hz"] == 150.0
+    assert "filter_hz" not in S0.describe(x)["strain_feedback"]
+    for bad in (0.0, -5.0, math.inf, math.nan):
+        with pytest.raises(ValueError, match="strain_filter_hz"):
+            StrainStructure(terms=2, strain_filter_hz=bad)
+
+
+def test_check_targets_on_other_arms():
+    """``also_arms``: the same grid and targets on each other arm, its misses tagged with its place
+    (θ2, payload, E, k). rig_robust, made on the rig (its motor lag and gauge filter in its loop),
+    is unstable at θ2 = ±150° without them (the ideal motor preset, 1 kHz): the check finds those
+    points on that arm, and only where its own loop (computed here) is unstable or under target."""
+    from flexsim.controller_files import read_controller
+    from flexsim.resources import MODELS_DIR
+
+    K, _ = read_controller(CONTROLLERS_DIR / "rig_robust.npz")
+    rig, ideal = load_arm_spec(MODELS_DIR / "two_link_rig.toml"), load_arm_spec(MOTORS_ARM_SPEC_PATH)
+    grid = GridSpec(theta2_rad=(math.radians(-150), math.radians(60)), payload_kg=(0.0,), e_factor=(0.8,))
+    cond = (LoopCondition(1000.0, 0),)
+    targets = RobustTargets(nominal_zeta=0.10)
+    alone = check_targets(rig, K, cond, grid, targets)
+    both = check_targets(rig, K, cond, grid, targets, also_arms=(ideal,))
+    assert alone["misses"] == [] and "also" not in alone
+    expected = []
+    for th2 in grid.theta2_rad:
+        a = analyze_loop(ideal.variant(0.0, 0.8), K, 1000.0, theta_rad=(grid.theta1_rad, th2))
+        if not (a.stable and min(a.zeta_flex[:2]) >= targets.zeta and -a.max_pole_real >= targets.decay_rate_1_s):
+            expected.append((th2, 0.0, 0.8, 1.0))
+    assert expected and both["misses"] == expected
+    assert [o["arm"] for o in both["also"]] == [ideal.name]
+    assert both["also"][0]["conditions"][0]["misses"] == len(expected)
+    assert both["conditions"] == alone["conditions"]
