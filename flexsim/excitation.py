@@ -29,7 +29,7 @@ import numpy as np
 
 from .errors import SpecError
 
-__all__ = ["SIGNALS", "excitation", "run_excitation", "write_plan", "ExcitationRun"]
+__all__ = ["SIGNALS", "excitation", "run_excitation", "write_plan", "read_plan", "ExcitationRun"]
 
 SIGNALS = ("multisine", "chirp", "prbs")
 
@@ -192,3 +192,41 @@ def write_plan(path, torques, rate_hz, provenance):
     with atomic_path(path) as tmp:
         Path(tmp).write_text(buf.getvalue(), encoding="utf-8")
     return path
+
+
+def read_plan(path):
+    """A plan :func:`write_plan` wrote (or a rig's own in its format): (torques (N, 2) in N·m, the
+    sample rate in Hz, the provenance dict). Refused in one line naming the row or column at fault."""
+    import json
+
+    path = Path(path)
+    if not path.is_file():
+        raise SpecError(f"excitation plan {str(path)!r} not found; write one with flexsim.excitation.write_plan (the CLI's excite)")
+    text = path.read_text(encoding="utf-8")
+    lines = text.splitlines()
+    provenance = {}
+    if lines and lines[0].startswith("# flexsim excitation plan: "):
+        try:
+            provenance = json.loads(lines[0][len("# flexsim excitation plan: "):])
+        except ValueError:
+            provenance = {}
+    rows = list(csv.reader(ln for ln in lines if not ln.startswith("#")))
+    header = ["time [s]", "excitation1 [N·m]", "excitation2 [N·m]"]
+    if not rows or [h.strip() for h in rows[0]] != header:
+        raise SpecError(f"excitation plan {str(path)!r}: the header must be {', '.join(header)}")
+    values = []
+    for i, row in enumerate(rows[1:], start=2):
+        try:
+            v = [float(x) for x in row]
+        except ValueError:
+            raise SpecError(f"excitation plan {str(path)!r} row {i}: {row!r} is not three numbers") from None
+        if len(v) != 3 or not all(math.isfinite(x) for x in v):
+            raise SpecError(f"excitation plan {str(path)!r} row {i}: {row!r} is not three finite numbers")
+        values.append(v)
+    if len(values) < 2:
+        raise SpecError(f"excitation plan {str(path)!r}: fewer than two samples")
+    a = np.array(values)
+    dt = np.diff(a[:, 0])
+    if not np.all(dt > 0) or np.ptp(dt) > 1e-6 * dt.mean():
+        raise SpecError(f"excitation plan {str(path)!r}: the times do not step at one rate")
+    return a[:, 1:], 1.0 / float(dt.mean()), provenance

@@ -11,12 +11,12 @@ import sys
 
 from ..errors import FlexsimError
 
-from . import evaluate, excite, model, robust, run, shape, sweep, synth
+from . import evaluate, excite, identify, model, robust, run, shape, sweep, synth
 
 __all__ = ["main", "build_parser"]
 
 #: The command groups, in --help order: each module's ``register(add)`` adds its subcommands.
-COMMAND_GROUPS = (model, synth, sweep, robust, run, shape, evaluate, excite)
+COMMAND_GROUPS = (model, synth, sweep, robust, run, shape, evaluate, excite, identify)
 
 
 class _Parser(argparse.ArgumentParser):
