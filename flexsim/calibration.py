@@ -228,8 +228,12 @@ class Calibration:
     time_s : float
     history : list
         Per iteration, the cost and the values.
-    prediction, measured : dict
-        Channel → array, at the fitted values and from the log (for the report's plots).
+    prediction, prediction_before, measured : dict
+        Channel → array, at the fitted and the nominal values, and from the log (for the report's
+        plots).
+    provenance : dict
+        The log's provenance, the controller, the configuration, the runs made, the timestep, the
+        channels, the window.
     """
 
     names: tuple
@@ -504,7 +508,20 @@ def _toml_value(v):
 
 def write_overlay(calibration: Calibration, path, base_path):
     """The calibrated spec as an overlay of ``base_path``: what the fit changed, and where it came
-    from (comment lines: the log, the intervals, the fit's figures), written atomically."""
+    from (comment lines: the log, the intervals, the fit's figures), written atomically.
+
+    Parameters
+    ----------
+    calibration : Calibration
+    path : str or Path
+        The overlay (.toml) to write.
+    base_path : str or Path
+        The spec the fit started from; the overlay names it relative to its own folder.
+
+    Returns
+    -------
+    Path
+    """
     import json
 
     from .atomic import atomic_path

@@ -195,8 +195,24 @@ def write_plan(path, torques, rate_hz, provenance):
 
 
 def read_plan(path):
-    """A plan :func:`write_plan` wrote (or a rig's own in its format): (torques (N, 2) in N·m, the
-    sample rate in Hz, the provenance dict). Refused in one line naming the row or column at fault."""
+    """A plan :func:`write_plan` wrote (or a rig's own in its format).
+
+    Parameters
+    ----------
+    path : str or Path
+        The plan's CSV: a header ``time [s], excitation1 [N·m], excitation2 [N·m]``, one row per
+        sample at one rate.
+
+    Returns
+    -------
+    (ndarray (N, 2), float, dict)
+        The torques (N·m), the sample rate (Hz), the provenance of its first comment line.
+
+    Raises
+    ------
+    SpecError
+        In one line naming the row or the header at fault.
+    """
     import json
 
     path = Path(path)
