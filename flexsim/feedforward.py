@@ -18,13 +18,10 @@ import numpy as np
 
 from .errors import SpecError
 
-__all__ = ["RigidArmModel", "RigidFeedforward", "FEEDFORWARDS"]
+__all__ = ["RigidArmModel", "RigidFeedforward", "rigid_feedforward"]
 
 #: Below this joint rate (rad/s) the Coulomb friction the feedforward cancels fades out (tanh).
 FRICTION_SMOOTHING_RAD_S = 1e-3
-
-#: The feedforward kinds a run takes (``--feedforward``).
-FEEDFORWARDS = ("none", "rigid")
 
 
 @dataclass(frozen=True)
@@ -100,3 +97,10 @@ class RigidFeedforward:
     def to_dict(self):
         return {"kind": self.kind, "model": "rigid inverse dynamics (links straight)",
                 "arm": getattr(self.spec, "name", None), "payload_kg": float(self.spec.payload_mass_kg)}
+
+
+def rigid_feedforward(spec, reference):
+    """The ``rigid`` feedforward (:mod:`flexsim.motion_kinds`): :class:`RigidFeedforward` of
+    ``reference`` on ``spec``'s rigid arm, or None for a step (it has no θ̈ to feed)."""
+    base = getattr(reference, "base", reference)              # a shaped reference's own profile
+    return None if base.profile == "step" else RigidFeedforward(spec, reference)

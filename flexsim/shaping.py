@@ -28,7 +28,7 @@ import numpy as np
 
 from .errors import SpecError
 
-__all__ = ["Shaper", "zv", "zvd", "zvdd", "ei", "SHAPERS", "closed_loop_modes", "design_shaper", "ShapedReference"]
+__all__ = ["Shaper", "zv", "zvd", "zvdd", "ei", "closed_loop_modes", "design_shaper", "ShapedReference"]
 
 
 @dataclass(frozen=True)
@@ -141,9 +141,6 @@ def ei(omega_rad_s, zeta, v_tol=0.05) -> Shaper:
     return shaper(a0)
 
 
-SHAPERS = {"zv": zv, "zvd": zvd, "zvdd": zvdd, "ei": ei}
-
-
 def closed_loop_modes(spec, K, rate_hz=1000.0, theta_rad=None, delay_samples=0, max_zeta=0.7):
     """(ω, ζ) of the oscillatory poles of the sampled loop on the spec's full-order FEM at
     ``theta_rad`` (default the spec's angles) below its first open-loop flexible mode, by
@@ -166,15 +163,19 @@ def closed_loop_modes(spec, K, rate_hz=1000.0, theta_rad=None, delay_samples=0, 
     return sorted((m for m in modes if m[1] < max_zeta), key=lambda m: m[0])
 
 
-def design_shaper(kind, modes, v_tol=0.05) -> Shaper:
-    """The ``kind`` shaper (zv, zvd, zvdd, ei) for every mode, convolved."""
+def design_shaper(kind, modes) -> Shaper:
+    """The ``kind`` shaper (a :data:`flexsim.motion_kinds.SHAPERS` name: zv, zvd, zvdd, ei, or one
+    registered) for every mode (ω rad/s, ζ), convolved."""
+    from .motion_kinds import SHAPERS
+
     if kind not in SHAPERS:
         raise SpecError(f"shaper {kind!r}: one of {', '.join(SHAPERS)} (or none)")
     if not modes:
         raise SpecError("no oscillatory closed-loop mode to shape for")
+    design = SHAPERS[kind].load()
     out = None
     for w, z in modes:
-        s = SHAPERS[kind](w, z, v_tol) if kind == "ei" else SHAPERS[kind](w, z)
+        s = design(w, z)
         out = s if out is None else out.convolve(s)
     return out
 

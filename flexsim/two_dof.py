@@ -17,9 +17,7 @@ import numpy as np
 
 from .errors import SpecError
 
-__all__ = ["TwoDof", "SHAPER_KINDS"]
-
-SHAPER_KINDS = ("none", "zv", "zvd", "zvdd", "ei")
+__all__ = ["TwoDof"]
 
 
 @dataclass(frozen=True)
@@ -28,15 +26,17 @@ class TwoDof:
 
     Attributes
     ----------
-    shaper : {"none", "zv", "zvd", "zvdd", "ei"}
+    shaper : str
+        ``"none"`` or a registered shaper (:data:`flexsim.motion_kinds.SHAPERS`: zv, zvd, zvdd, ei).
     shaper_modes : int
         Shape for this many of the slowest closed-loop modes (convolved).
     shaper_at : {"start", "target", "path"}
         The configuration whose closed-loop modes the shaper cancels; ``path``: those at the start,
         halfway and at the target (each distinct mode once), their shapers convolved — robust to
         the loop changing along the move.
-    feedforward : {"none", "rigid"}
-        ``rigid``: the rigid arm's inverse-dynamics torque of the (shaped) reference.
+    feedforward : str
+        ``"none"`` or a registered feedforward (:data:`flexsim.motion_kinds.FEEDFORWARDS`):
+        ``rigid``, the rigid arm's inverse-dynamics torque of the (shaped) reference.
     """
 
     shaper: str = "none"
@@ -45,16 +45,16 @@ class TwoDof:
     feedforward: str = "none"
 
     def __post_init__(self):
-        from .feedforward import FEEDFORWARDS
+        from .motion_kinds import feedforward_choices, shaper_choices
 
-        if self.shaper not in SHAPER_KINDS:
-            raise SpecError(f"two_dof shaper {self.shaper!r}: one of {', '.join(SHAPER_KINDS)}")
+        if self.shaper not in shaper_choices():
+            raise SpecError(f"two_dof shaper {self.shaper!r}: one of {', '.join(shaper_choices())}")
         if isinstance(self.shaper_modes, bool) or not isinstance(self.shaper_modes, int) or self.shaper_modes < 1:
             raise SpecError(f"two_dof shaper_modes {self.shaper_modes!r}: a whole number >= 1")
         if self.shaper_at not in ("start", "target", "path"):
             raise SpecError(f"two_dof shaper_at {self.shaper_at!r}: 'start', 'target' or 'path'")
-        if self.feedforward not in FEEDFORWARDS:
-            raise SpecError(f"two_dof feedforward {self.feedforward!r}: one of {', '.join(FEEDFORWARDS)}")
+        if self.feedforward not in feedforward_choices():
+            raise SpecError(f"two_dof feedforward {self.feedforward!r}: one of {', '.join(feedforward_choices())}")
 
     @property
     def active(self):
@@ -94,9 +94,8 @@ class TwoDof:
                         modes.append((w, z))
             reference = ShapedReference(reference, design_shaper(self.shaper, modes))
         ff = None
-        base = getattr(reference, "base", reference)              # a shaped reference's own profile
-        if self.feedforward == "rigid" and base.profile != "step":   # a step has no θ̈ to feed
-            from .feedforward import RigidFeedforward
+        if self.feedforward != "none":
+            from .motion_kinds import FEEDFORWARDS
 
-            ff = RigidFeedforward(spec, reference)
+            ff = FEEDFORWARDS[self.feedforward].load()(spec, reference)
         return reference, ff

@@ -8,6 +8,8 @@ import pytest
 
 from flexsim.cli import main
 from flexsim.controller_files import load_controller
+from flexsim.errors import SpecError
+from flexsim.resources import CONTROLLERS_DIR
 from flexsim.shaping import ShapedReference, closed_loop_modes, design_shaper, ei, zv, zvd, zvdd
 from flexsim.mujoco_loop import Reference
 from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
@@ -118,3 +120,55 @@ def test_the_recommended_file_shapes_and_feeds_forward_by_its_own_rule(tmp_path,
     assert own["reference"]["added_s"] <= 0.2 and own["tip"]["residual_peak_m"] < 5e-5
     assert off["tip"]["residual_peak_m"] > 10 * own["tip"]["residual_peak_m"]
     assert max(abs(m["steady_state_error_rad"]) for m in (own["theta1"], own["theta2"])) < 1.7e-4
+
+
+def toy_shaper(omega_rad_s, zeta):
+    """A toy shaper for the registry's test: two equal impulses a full undamped period apart."""
+    from flexsim.shaping import Shaper
+
+    return Shaper((0.0, 2 * math.pi / omega_rad_s), (0.5, 0.5), "toy", ((float(omega_rad_s), float(zeta)),))
+
+
+def toy_feedforward(spec, reference):
+    """A toy feedforward: 1 mN·m on the shoulder, always."""
+    return lambda t: np.tile([1e-3, 0.0], (len(np.atleast_1d(t)), 1))
+
+
+@pytest.fixture
+def toys():
+    from flexsim import motion_kinds as mk
+
+    mk.register_shaper(mk.ShaperKind("toy", "a toy", "test_shaping:toy_shaper"))
+    mk.register_feedforward(mk.FeedforwardKind("toy", "a toy", "test_shaping:toy_feedforward"))
+    yield mk
+    del mk.SHAPERS["toy"], mk.FEEDFORWARDS["toy"]
+
+
+def test_a_registered_toy_shaper_and_feedforward_are_one_registration_each(toys):
+    """Registered, a shaper and a feedforward are offered by ``flexsim run`` and ``flexsim shape``,
+    accepted by a controller's two_dof rule, and designed per move by it: the shaped reference is
+    the toy's impulses at the loop's slowest mode, the feedforward the toy's torque; a taken name and
+    'none' are refused; unregistered, they are refused again."""
+    from flexsim.cli import build_parser
+    from flexsim.mujoco_loop import Reference
+    from flexsim.two_dof import TwoDof
+
+    parser = build_parser()
+    for cmd in (["run", "--controller", "x.npz"], ["shape", "--controller", "x.npz", "--out", "y.npz"]):
+        args = parser.parse_args(cmd + ["--shaper", "toy", "--feedforward", "toy"])
+        assert (args.shaper, args.feedforward) == ("toy", "toy")
+    spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
+    K, _ = load_controller(CONTROLLERS_DIR / "robust.npz")
+    plan = TwoDof(shaper="toy", feedforward="toy")
+    ref, ff = plan.apply(spec, K, Reference((0.0, 0.0), (0.5, 0.5), "quintic", 1.0), 1000.0)
+    (w, z), = closed_loop_modes(spec, K, 1000.0, (0.0, 0.0))[:1]
+    assert ref.shaper.kind == "toy" and ref.shaper.times_s == pytest.approx((0.0, 2 * math.pi / w))
+    assert np.array_equal(ff(np.array([0.0, 0.3])), [[1e-3, 0.0], [1e-3, 0.0]])
+    with pytest.raises(SpecError, match="registered already"):
+        toys.register_shaper(toys.ShaperKind("toy", "again", "test_shaping:toy_shaper"))
+    with pytest.raises(SpecError, match="not 'none'"):
+        toys.register_feedforward(toys.FeedforwardKind("none", "no", "test_shaping:toy_feedforward"))
+    del toys.SHAPERS["toy"]
+    with pytest.raises(SpecError, match="two_dof shaper 'toy'"):
+        TwoDof(shaper="toy")
+    toys.register_shaper(toys.ShaperKind("toy", "a toy", "test_shaping:toy_shaper"))

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from ..errors import SpecError
+from ..motion_kinds import feedforward_choices, shaper_choices
 from ._common import _add_overwrite, _claim_output, _angles, _bounded, _disturbance, _duration, _move_time, _noise, _path, _positive_int, _print_json, _rate, _report_error, _seed, _segments, _torque
 
 
@@ -338,7 +339,7 @@ def _register_run(add):
                    help="--profile optimal or time-optimal: each joint's speed budget, rad/s (or e.g. 90deg)")
     p.add_argument("--acceleration-limit", type=_rate_per_s("rad/s²"), default=None, metavar="A",
                    help="--profile optimal or time-optimal: each joint's acceleration budget, rad/s² (or e.g. 500deg)")
-    p.add_argument("--shaper", choices=["none", "zv", "zvd", "zvdd", "ei"], default=None,
+    p.add_argument("--shaper", choices=shaper_choices(), default=None,
                    help="shape the reference for the closed loop's rigid modes (the controller on the spec's FEM, "
                         "with its payload; default: the controller file's own two_dof rule, else none)")
     p.add_argument("--shaper-at", choices=["start", "target", "path"], default=None,
@@ -347,7 +348,7 @@ def _register_run(add):
     p.add_argument("--shaper-modes", type=_positive_int, default=None, metavar="N",
                    help="shape for the N slowest closed-loop modes (default 1: the slowest carries the ringing; "
                         "each more adds half its period)")
-    p.add_argument("--feedforward", choices=["none", "rigid"], default=None,
+    p.add_argument("--feedforward", choices=feedforward_choices(), default=None,
                    help="rigid: add the rigid arm's inverse-dynamics torque of the (shaped) reference (default: the "
                         "controller file's own rule, else none)")
     p.add_argument("--friction-compensation", choices=["none", "spec"], default=None,

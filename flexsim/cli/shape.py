@@ -5,6 +5,7 @@ Coulomb friction compensation at rest (:mod:`flexsim.friction_compensation`)."""
 from __future__ import annotations
 
 from ..errors import SpecError
+from ..motion_kinds import feedforward_choices, shaper_choices
 from ._common import _add_overwrite, _claim_output, _path, _positive_int
 
 
@@ -14,14 +15,14 @@ def register(add):
                      "reference and feeds forward (run, evaluate and the linear twin apply it).")
     p.add_argument("--controller", type=_path, required=True, metavar="FILE.npz",
                    help="the feedback controller file")
-    p.add_argument("--shaper", choices=["none", "zv", "zvd", "zvdd", "ei"], default="zv",
+    p.add_argument("--shaper", choices=shaper_choices(), default="zv",
                    help="the input shaper on the reference, designed on the closed loop's slowest modes "
                         "(default zv; zvd, zvdd and ei are more robust to a mode's shift and slower)")
     p.add_argument("--shaper-modes", type=_positive_int, default=1, metavar="N",
                    help="the N slowest closed-loop modes (default 1)")
     p.add_argument("--shaper-at", choices=["start", "target", "path"], default="start",
                    help="whose closed-loop modes: the move's start, its target, or both (path)")
-    p.add_argument("--feedforward", choices=["none", "rigid"], default="rigid",
+    p.add_argument("--feedforward", choices=feedforward_choices(), default="rigid",
                    help="rigid: the rigid arm's inverse dynamics (and its joints' own friction) along the shaped "
                         "reference, added to the feedback's torque (default)")
     p.add_argument("--friction-compensation", choices=["none", "spec"], default="none",
