@@ -22,7 +22,7 @@ Data flows one way (docs/architecture.md)::
 from .errors import ControllerFileError, FlexsimError, SimulationDiverged, SpecError, SynthesisError
 from .spec import DAMPED_ARM_SPEC_PATH, DEFAULT_ARM_SPEC_PATH, MOTORS_ARM_SPEC_PATH, ArmSpec, LinkSpec, load_arm_spec
 
-__version__ = "0.1.0"
+from ._version import __version__
 
 #: The front door's names and the module each lives in, imported on first use: the FEM pulls in
 #: python-control and scipy.signal, MuJoCo and the synthesis stack (cvxpy) are heavier still, and

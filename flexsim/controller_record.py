@@ -156,7 +156,7 @@ def versions() -> dict:
     import numpy as np
     import scipy
 
-    from . import __version__
+    from ._version import __version__
 
     return {"flexsim": __version__, "numpy": np.__version__, "scipy": scipy.__version__,
             "control": control.__version__, "cvxpy": cvxpy.__version__,

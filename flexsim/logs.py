@@ -310,7 +310,7 @@ def log_from_run(result, spec=None, controller=None) -> RigLog:
             cols[f"accel_tip{k}"] = np.asarray(sig[f"accelerometers/accel_tip{k}_read"][1], float)
     cols["v_tip"] = np.asarray(result.v_tip, float)
     cols["reference1"], cols["reference2"] = result.reference[:, 0], result.reference[:, 1]
-    from . import __version__
+    from ._version import __version__
 
     options = result.options
     provenance = {"made_by": f"flexsim {__version__} (a simulated run on MuJoCo)",

@@ -3,6 +3,7 @@ function, as the issue that asked for it counts them): no module reaches itself 
 others."""
 
 import ast
+import re
 from pathlib import Path
 
 import flexsim
@@ -97,3 +98,70 @@ def test_the_graph_reads_relative_imports_and_function_level_ones():
 
 def test_no_import_circle():
     assert circles(import_graph()) == []
+
+
+#: The package's wings, bottom to top (docs/architecture.md): a module imports only from its own
+#: wing and the wings below it. A module is in the wing of the longest prefix that names it.
+WINGS = (
+    ("base", ("flexsim.errors", "flexsim.atomic", "flexsim.strict_json", "flexsim.formatting", "flexsim.resources",
+              "flexsim.tustin", "flexsim._version")),
+    ("registries", ("flexsim.methods", "flexsim.motion_kinds")),
+    ("synthesis", ("flexsim.synthesis",)),
+    ("model", ("flexsim.spec", "flexsim.rig", "flexsim.fem", "flexsim.chain", "flexsim.mjcf", "flexsim.mujoco_arm",
+               "flexsim.sensing")),
+    ("linear", ("flexsim.linear_sim", "flexsim.linear_loop", "flexsim.loop_analysis", "flexsim.margins",
+                "flexsim.noise_torque", "flexsim.compare", "flexsim.control_laws")),
+    ("sim", ("flexsim.loop_data", "flexsim.lockstep", "flexsim._lockstep_batch", "flexsim.mujoco_loop",
+             "flexsim.friction_compensation", "flexsim.metrics")),
+    ("io", ("flexsim.controller_record", "flexsim.controller_files", "flexsim.logs", "flexsim.record",
+            "flexsim.recorder_process", "flexsim.plots")),
+    ("design", ("flexsim.design", "flexsim.arm_synthesis", "flexsim.collocated", "flexsim.collocated_tuning",
+                "flexsim.strain_structure", "flexsim.robust_targets", "flexsim.robust_design", "flexsim.robust_sweep",
+                "flexsim.lqg", "flexsim.method_entries")),
+    ("motion", ("flexsim.shaping", "flexsim.feedforward", "flexsim.two_dof", "flexsim.planning")),
+    ("identify", ("flexsim.excitation", "flexsim.identification", "flexsim.calibration", "flexsim.calibration_report")),
+    ("apps", ("flexsim.evaluation", "flexsim.paper")),
+    ("envs", ("flexsim.envs",)),
+    ("front", ("flexsim.cli", "flexsim")),
+)
+
+
+def wing_of(module):
+    """The index of the module's wing in :data:`WINGS` (None: in none)."""
+    best = None
+    for i, (_, prefixes) in enumerate(WINGS):
+        for p in prefixes:
+            if (module == p or module.startswith(p + ".")) and (best is None or len(p) > best[1]):
+                best = (i, len(p))
+    return None if best is None else best[0]
+
+
+def upward_imports(graph):
+    """(module, its wing, imported module, its wing) for every import that runs back up."""
+    return sorted((m, WINGS[wing_of(m)][0], t, WINGS[wing_of(t)][0]) for m, ts in graph.items() for t in ts
+                  if wing_of(m) is not None and wing_of(t) is not None and wing_of(t) > wing_of(m))
+
+
+def test_every_module_has_a_wing_and_no_import_runs_back_up():
+    """Every module of the package is in one wing, and none imports from a wing above its own (at
+    module level or inside a function)."""
+    graph = import_graph()
+    assert [m for m in graph if wing_of(m) is None] == []
+    assert upward_imports(graph) == []
+
+
+def test_the_layering_check_sees_an_upward_import():
+    """The check itself: a wing below importing one above is named (e.g. the spec importing the
+    engine), and a wing importing its own or one below is not."""
+    graph = {"flexsim.spec": {"flexsim.mujoco_loop", "flexsim.errors"}, "flexsim.mujoco_loop": {"flexsim.spec"},
+             "flexsim.errors": set()}
+    assert upward_imports(graph) == [("flexsim.spec", "model", "flexsim.mujoco_loop", "sim")]
+    assert wing_of("flexsim.synthesis.structured") == 2 and wing_of("flexsim.cli.run") == len(WINGS) - 1
+    assert wing_of("flexsim") == len(WINGS) - 1 and wing_of("somewhere.else") is None
+
+
+def test_the_docs_list_the_wings_in_order():
+    """docs/architecture.md's wing list is the test's, in the same order."""
+    text = (PACKAGE.parent / "docs" / "architecture.md").read_text(encoding="utf-8")
+    listed = [line.split("**")[1] for line in text.splitlines() if re.match(r"\d+\. \*\*", line)]
+    assert listed == [name for name, _ in WINGS]

@@ -42,10 +42,14 @@ def test_wheel_installed_outside_the_checkout_runs_demo_and_modes(tmp_path):
     file, models = where.stdout.split()
     assert file.startswith(site) and models.startswith(site)        # not the checkout
     exe = env_dir / "bin" / "flexsim"
-    # the version has one source (flexsim/__init__.py): the wheel's metadata and --version say it
+    # the version has one source (flexsim/_version.py): the package, the wheel's metadata and --version say it
     import re
 
-    source = re.search(r'__version__ = "([^"]+)"', (ROOT / "flexsim" / "__init__.py").read_text()).group(1)
+    source = re.search(r'__version__ = "([^"]+)"', (ROOT / "flexsim" / "_version.py").read_text()).group(1)
+    assert not re.search(r'__version__ = "', (ROOT / "flexsim" / "__init__.py").read_text())
+    pkg = subprocess.run([str(py), "-c", "import flexsim; print(flexsim.__version__)"], capture_output=True, text=True,
+                         cwd=empty, env=env)
+    assert pkg.stdout.strip() == source, pkg
     said = subprocess.run([str(exe), "--version"], capture_output=True, text=True, cwd=empty, env=env)
     meta = subprocess.run([str(py), "-c", "import importlib.metadata as m; print(m.version('flexsim'))"],
                           capture_output=True, text=True, cwd=empty, env=env)

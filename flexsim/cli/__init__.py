@@ -31,7 +31,7 @@ def build_parser():
     parser = _Parser(
         prog="flexsim",
         description="Robust control testbed for flexible-link robot arms.")
-    from .. import __version__
+    from .._version import __version__
 
     parser.add_argument("--version", action="version", version=f"flexsim {__version__}",
                         help="print the version and exit")
