@@ -42,7 +42,6 @@ MAX_DELAY = 3
 #: The finite-difference step on the parameters scaled to their nominal values: a step of 1e-4 met
 #: the friction constraint's solver tolerance (the line search then rejected most steps).
 _FD_STEP = 1e-2
-_TRACE = None
 
 
 @dataclass(frozen=True)
@@ -368,8 +367,6 @@ def calibrate(experiment: Experiment, base_spec, names, max_iter=15, final_iter=
             xv = np.asarray(xv, float)
             cols = xv[:, None] if xv.ndim == 1 else xv
             r = residual_columns([(cols[:, k], delay) for k in range(cols.shape[1])], exp)
-            if _TRACE is not None:
-                _TRACE.append(cols.shape[1])
             return [r[:, 0] if xv.ndim == 1 else r], None, None
 
         def on_iter(trace):

@@ -12,6 +12,7 @@ from flexsim.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
 REC = str(ROOT / "controllers" / "recommended.npz")
+RIG_SPEC = str(ROOT / "models" / "two_link_rig.toml")
 
 
 @pytest.fixture(scope="module")
@@ -45,6 +46,10 @@ def files(tmp_path_factory):
     (d / "suite_nospec.toml").write_text("[suite]\narm_spec='nope.toml'\n" + fam)
     (d / "suite_strings.toml").write_text("family = ['a', 'b']\n")
     (d / "a_file").write_text("x")
+    (d / "plan.csv").write_text("time [s],excitation1 [N·m],excitation2 [N·m]\n0.0,0,0\n0.002,0,0\n0.004,0,0\n")
+    (d / "badplan.csv").write_text("t,a,b\n0,0,0\n")
+    (d / "log.csv").write_text("time [s],tau1 [N·m],tau2 [N·m],theta1 [rad],theta2 [rad]\n"
+                               "0.0,0,0,0,0\n0.001,0,0,0,0\n0.002,0,0,0,0\n")
     (d / "a_dir.rrd").mkdir()
     os.symlink(d / "elsewhere.rrd", d / "link.rrd")
     return d
@@ -110,6 +115,12 @@ CASES = [
     (["run", "--controller", "own_controllers:strings", "--duration", "1.5"], "returned ('a', 'b')"),
     (["run", "--controller", "os:system", "--duration", "1.5"], "raised TypeError"),
     (["compare", "--segments", "60", "--duration", "0.01"], "at most 55 segments per link"),
+    (["identify", "--log", "{d}/log.csv", "--plan", "{d}/plan.csv", "--spec", RIG_SPEC, "--params", "E1",
+      "--out", "{d}/cal.toml"], "sampled at 500 Hz and --log"),
+    (["identify", "--log", "{d}/log.csv", "--plan", "{d}/badplan.csv", "--spec", RIG_SPEC, "--params", "E1",
+      "--out", "{d}/cal.toml"], "the header must be"),
+    (["identify", "--log", "{d}/log.csv", "--plan", "{d}/plan.csv", "--spec", RIG_SPEC, "--params", "E1",
+      "--out", "{d}/cal.txt"], "the calibrated spec is a .toml file"),
 ]
 
 
