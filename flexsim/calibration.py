@@ -265,15 +265,17 @@ def _check_names(names):
         raise SpecError(f"calibrate: a parameter is named twice in {', '.join(names)}")
 
 
-def calibrate(experiment: Experiment, base_spec, names, max_iter=15, final_iter=3, window_s=5.0, nthread=1,
+def calibrate(experiment: Experiment, base_spec, names, max_iter=15, final_iter=2, window_s=5.0, nthread=1,
               progress=None) -> Calibration:
     """Fit the spec's parameters ``names`` to the experiment's log (module notes).
 
     Three stages, each on MuJoCo in closed loop: (1) where a Young's modulus is fitted, a coarse
-    scan of one factor on every fitted modulus (0.8 … 1.2) over the first ``window_s`` of the log
-    — the output error is not convex in a mode's frequency, and a start beyond the basin of the
-    closed loop's damping can end in a false minimum; (2) Levenberg–Marquardt over that window;
-    (3) ``final_iter`` iterations over the whole log, whose Jacobian gives the intervals.
+    scan of one factor on every fitted modulus (0.8 … 1.2), with every delay whose loop holds the
+    nominal arm, over the first ``window_s`` of the log — the output error is not convex in a
+    mode's frequency, and a start beyond the basin of the closed loop's damping can end in a false
+    minimum; (2) Levenberg–Marquardt over that window (again at a neighbouring delay if the fit
+    prefers it); (3) ``final_iter`` iterations over the whole log, whose Jacobian gives the
+    intervals.
 
     Parameters
     ----------
@@ -390,22 +392,31 @@ def calibrate(experiment: Experiment, base_spec, names, max_iter=15, final_iter=
     x = x0
     if len(delays) > 1:
         c = cost([(x0, d) for d in delays], win)
-        delay = delays[int(np.argmin(c))]
         say("calibrate: the sensor delay at the nominal values, cost per delay " +
             ", ".join(f"{d}: {v:.4g}" for d, v in zip(delays, c)))
+        delay = delays[int(np.argmin(c))]
+        # the delays whose loop holds the nominal arm (a diverging one costs far more): scanned below
+        delays = [d for d, v in zip(delays, c) if v <= 10 * min(c)]
+    else:
+        delays = [delay]
     moduli = [i for i, p in enumerate(free) if p.key == "youngs_modulus_pa"]
     if moduli:
+        # the moduli's start and the delay together: a wrong delay shifts the best modulus, and the
+        # nominal values are too far off for the delay to show alone (seen: 0 chosen for 1)
         factors = np.linspace(0.8, 1.2, 9)
         pts = []
-        for f in factors:
-            xp = x.copy()
-            xp[moduli] = np.clip(x0[moduli] * f, lo[moduli], hi[moduli])
-            pts.append((xp, delay))
+        for d in delays:
+            for f in factors:
+                xp = x.copy()
+                xp[moduli] = np.clip(x0[moduli] * f, lo[moduli], hi[moduli])
+                pts.append((xp, d))
         c = cost(pts, win)
         best = int(np.argmin(c))
-        x = pts[best][0]
-        say(f"calibrate: scan of the moduli × 0.8 … 1.2: best × {factors[best]:.2f} (cost {c[best]:.4g}, "
-            f"nominal {c[4]:.4g})")
+        x, delay = pts[best]
+        f_best = factors[best % len(factors)]
+        say(f"calibrate: scan of the moduli × 0.8 … 1.2" + (f" and the delays {delays}" if len(delays) > 1 else "")
+            + f": best × {f_best:.2f}" + (f" at {delay} samples" if len(delays) > 1 else "") + f" (cost {c[best]:.4g})"
+            + ("; at the scan's edge" if f_best in (factors[0], factors[-1]) else ""))
     x, J = fit(x, delay, win, max_iter, f"the first {n_win / experiment.rate_hz:g} s")
     costs = {}
     if "delay" in names:

@@ -33,7 +33,7 @@ def register(add):
     p.add_argument("--window", type=_bounded(float, 0, 3600, low_open=True, unit=" s"), default=5.0, metavar="S",
                    help="the first stages fit this much of the log, the last the whole (default 5)")
     p.add_argument("--iterations", type=_positive_int, default=15, metavar="N",
-                   help="Levenberg–Marquardt iterations at most over the window (default 15; 3 over the whole log)")
+                   help="Levenberg–Marquardt iterations at most over the window (default 15; 2 over the whole log)")
     p.add_argument("--threads", type=_positive_int, default=None, metavar="N",
                    help="threads for the Jacobian's runs (default: one per core)")
     p.add_argument("--report", type=_path, default=None, metavar="DIR",
