@@ -99,7 +99,7 @@ class CalibrationParameter:
 
 
 _DEFAULT = {("actuators", "viscous_nms_rad"): (0.0, 0.0), ("actuators", "coulomb_nm"): (0.0, 0.0),
-            ("sensors", "strain_offset"): (0.0, 0.0)}
+            ("sensors", "strain_offset"): (0.0, 0.0), ("sensors", "strain_gain"): (1.0, 1.0)}
 
 
 def _registry():
@@ -124,7 +124,9 @@ def _registry():
                 P(f"coulomb{j + 1}", "actuators", "coulomb_nm", j, "N·m", 0.0, 5.0, floor=1e-2,
                   what=f"{joint} Coulomb friction"),
                 P(f"strain_offset{j + 1}", "sensors", "strain_offset", j, "1", -1e-4, 1e-4, relative=False,
-                  what=f"link {j + 1}'s gauge offset")]
+                  what=f"link {j + 1}'s gauge offset"),
+                P(f"strain_gain{j + 1}", "sensors", "strain_gain", j, "1", 0.8, 1.2,
+                  what=f"link {j + 1}'s gauge gain (gauge factor and amplifier over nominal)")]
     return {p.name: p for p in out}
 
 

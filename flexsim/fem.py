@@ -482,7 +482,8 @@ def _output_rows(spec, theta, n, ndof, i_th1, i_th2, d1, d2, a, unit):
         _, _, d2N = hermite(0.0, le)
         r = np.zeros(ndof)
         r[dofs[:2]] = 0.5 * link.thickness_m * d2N[0, 2:]
-        rows[f"strain_root{k}"] = r
+        gain = spec.sensors.strain_gain[k - 1]
+        rows[f"strain_root{k}"] = r if gain == 1.0 else gain * r          # what the gauge reads
     return rows
 
 

@@ -80,6 +80,9 @@ class SensorSpec:
         Standard deviation of each strain-gauge reading (strain, 1; 1e-6 is 1 µε).
     strain_offset : (float, float)
         Offset of each link's gauge bridge (strain, 1).
+    strain_gain : (float, float)
+        Each gauge's gain over its nominal one (1): its gauge factor and amplifier as they are, not
+        as the data sheet says — a reading is gain × strain + offset.
     strain_filter_hz : float
         Corner of the gauges' first-order anti-alias filter (Hz), 0: none.
     accelerometers : (bool, bool)
@@ -104,6 +107,7 @@ class SensorSpec:
     encoder_noise_rad: float = 0.0
     strain_noise: float = 0.0
     strain_offset: tuple = (0.0, 0.0)
+    strain_gain: tuple = (1.0, 1.0)
     strain_filter_hz: float = 0.0
     delay_samples: int = 0
     seed_offset: int = 7919
@@ -237,6 +241,9 @@ def sensors_from_dict(body: dict, where="") -> SensorSpec:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not 0 <= v <= high:
                 raise SpecError(f"{w}{key} = {v!r}: one number in [0, {high:g}], {what}")
             kw[key] = float(v)
+    if "strain_gain" in body:
+        kw["strain_gain"] = _pair(w + "strain_gain", body["strain_gain"], low=0.5, high=2.0,
+                                  what="a gain over the gauge's nominal one (1)")
     if "strain_offset" in body:
         kw["strain_offset"] = _pair(w + "strain_offset", body["strain_offset"], low=-0.01, high=0.01,
                                     what="a strain (1; 1e-6 is 1 µε)")

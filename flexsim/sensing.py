@@ -51,6 +51,8 @@ class RigSensors:
     strain_weights : ndarray (2, 2)
         Their weights (:func:`root_strain_weights`).
     strain_offset : ndarray (2,)
+    strain_gain : ndarray (2,) or None
+        Each gauge's gain (None: 1, the nominal).
     strain_noise : ndarray (N, 2) or None
         The gauges' noise at every sample.
     filter_alpha : float
@@ -78,6 +80,7 @@ class RigSensors:
     accel_noise: np.ndarray | None = None
     accel_alpha: float = 0.0
     encoder_qpos: np.ndarray | None = None
+    strain_gain: np.ndarray | None = None
 
     def strain(self, qpos):
         """Root strain of both links for qpos rows (..., nq) → (..., 2)."""
@@ -120,7 +123,8 @@ def rig_sensors(spec, arm, nsamples, seed, timestep_s, channels):
                       0.0 if not tf else -math.expm1(-timestep_s / tf), int(sensors.delay_samples),
                       adr, np.asarray(sensors.accelerometer_bias_m_s2, float), accel_noise,
                       0.0 if not ta else -math.expm1(-timestep_s / ta),
-                      np.asarray(arm.encoder_qpos, int) if backlash else None)
+                      np.asarray(arm.encoder_qpos, int) if backlash else None,
+                      None if sensors.strain_gain == (1.0, 1.0) else np.asarray(sensors.strain_gain, float))
 
 
 class SensorStage:
@@ -132,6 +136,9 @@ class SensorStage:
         self.quantum = np.array([r.quantum_rad for r in rigs])
         self.quantized = bool((self.quantum > 0).any())
         self.offset = np.array([r.strain_offset for r in rigs])
+        gains = [r.strain_gain for r in rigs]
+        self.gain_strain = (None if all(g is None for g in gains) else
+                            np.array([np.ones(2) if g is None else g for g in gains]))
         self.alpha = np.array([r.filter_alpha for r in rigs])[:, None]
         self.filtered = bool((self.alpha > 0).any())
         # the filter over one sample in closed form: y ← (1 − a)^S y + Σᵢ a (1 − a)^(S−1−i) sᵢ
@@ -188,6 +195,8 @@ class SensorStage:
         strain = self._strain(X)
         if self.filtered:                              # arms with a filter read its output, the others the strain
             strain = np.where(self.alpha > 0, self.state, strain)
+        if self.gain_strain is not None:
+            strain = self.gain_strain * strain
         strain = strain + self.offset
         if k < self.noise.shape[1]:
             strain = strain + self.noise[:, k]

@@ -63,12 +63,13 @@ def test_the_ideal_rig_is_todays_arm_bit_for_bit(motors):
     ({"sensors": {"strain_noise": 0.5}}, "sensors.strain_noise"),
     ({"sensors": {"encoder_counts_per_rev": [2000.5, 1]}}, "whole numbers"),
     ({"sensors": {"delay_samples": -1}}, "sensors.delay_samples"),
+    ({"sensors": {"strain_gain": [0.1, 1.0]}}, "sensors.strain_gain"),
     ({"actuators": {"drive": "pwm"}}, "actuators.drive"),
     ({"actuators": {"gear_ratio": [0.5, 1]}}, "actuators.gear_ratio"),
     ({"actuators": {"current_limit_a": 2.0}}, "needs torque_constant_nm_a"),
     ({"actuators": {"drive": "voltage"}}, "needs resistance_ohm"),
     ({"actuators": {"coulomb_nm": [1e-3, 1e-3, 1e-3]}}, "one value per joint"),
-    ({"sensors": {"strain_gain": 1.0}}, "unknown key sensors.strain_gain"),
+    ({"sensors": {"strain_gian": 1.0}}, "unknown key sensors.strain_gian"),
 ])
 def test_bad_rig_values_name_the_key(motors, body, needle):
     d = arm_spec_as_dict(motors)
@@ -154,6 +155,9 @@ def test_root_strain_of_a_bent_link_is_beam_theory():
     load = np.zeros(fem.ndof)
     load[fem.coordinate_names.index(f"l2_v{fem.elements_per_link}")] = F
     assert fem.output_rows["strain_root2"] @ fem.static_deflection(load) == pytest.approx(beam, rel=1e-9)
+    gained = arm_fem(_with(spec, {"strain_gain": [1.0, 1.1]}))          # a gauge 10 % hot reads 1.1 × that
+    assert gained.output_rows["strain_root2"] @ gained.static_deflection(load) == pytest.approx(1.1 * beam, rel=1e-9)
+    assert np.array_equal(gained.output_rows["strain_root1"], fem.output_rows["strain_root1"])
 
 
 def test_mujoco_strain_follows_the_fem_strain_on_a_small_pulse(rig):
@@ -346,9 +350,9 @@ def test_a_delayed_sensor_reads_the_arm_at_rest_until_its_first_reading_arrives(
 
 
 def test_the_sensor_stage_reads_what_each_sensor_makes_by_hand():
-    """A batch of two arms, one a full rig (a count, offset, noise, filter), one ideal but read
+    """A batch of two arms, one a full rig (a count, gain, offset, noise, filter), one ideal but read
     through the stage: each reading against its hand computation — the count of the noisy angle,
-    the filtered strain plus offset plus its sample's noise, the filter over a sample's substeps as
+    the gain times the filtered strain plus offset plus its sample's noise, the filter over a sample's substeps as
     a loop over them; the ideal arm reads its angle and its raw strain untouched by the other's
     count, offset or noise."""
     from flexsim.sensing import RigSensors, SensorStage
@@ -357,7 +361,7 @@ def test_the_sensor_stage_reads_what_each_sensor_makes_by_hand():
     noise = np.array([[2e-6, -1e-6], [5e-7, 3e-6], [-4e-6, 1e-6]])
     full = RigSensors(quantum_rad=np.array([q, 2 * q]), strain_qpos=np.array([[0, 1], [2, 3]]),
                       strain_weights=np.array([[1.5, -0.5], [3.0, -1.0]]), strain_offset=np.array([1e-5, -2e-5]),
-                      strain_noise=noise, filter_alpha=a, delay_samples=0)
+                      strain_noise=noise, filter_alpha=a, delay_samples=0, strain_gain=np.array([1.1, 0.95]))
     ideal = RigSensors(quantum_rad=np.zeros(2), strain_qpos=full.strain_qpos,
                        strain_weights=np.array([[1.5, -0.5], [3.0, -1.0]]), strain_offset=np.zeros(2),
                        strain_noise=None, filter_alpha=0.0, delay_samples=0)
@@ -379,7 +383,8 @@ def test_the_sensor_stage_reads_what_each_sensor_makes_by_hand():
         seen = theta + (ref - mref)                         # the run's encoder noise: r − r_measured
         np.testing.assert_allclose(angles[0], np.round(seen[0] / [q, 2 * q]) * [q, 2 * q], rtol=0, atol=1e-15)
         np.testing.assert_array_equal(angles[1], seen[1])
-        np.testing.assert_allclose(channels[0, 1:], y + full.strain_offset + noise[k], rtol=1e-12, atol=1e-18)
+        np.testing.assert_allclose(channels[0, 1:], full.strain_gain * y + full.strain_offset + noise[k], rtol=1e-12,
+                                   atol=1e-18)
         np.testing.assert_allclose(channels[1, 1:], raw(X[1], ideal.strain_weights), rtol=1e-12, atol=1e-18)
         assert channels[:, 0].tolist() == [7e-3, 8e-3]      # v_tip passes through
 
