@@ -6,7 +6,7 @@ The truth is the rig (models/two_link_rig.toml) at 40 segments per link with E1 
 25 g of payload, β × 1.3, Coulomb friction × 1.2 and a one-sample sensor delay; its log is a 20 s
 multisine (1–80 Hz, ±0.01 N·m) beside rig_robust, with the rig's encoder counts, gauge noise and
 offsets, and 1e-5 rad of encoder noise. The identifier starts from the rig spec at 10 segments,
-nominal values, no delay, and fits E1, E2, beta, payload, coulomb1, coulomb2 and the delay
+nominal values, no delay, and fits E1, E2, beta, payload, coulomb1, coulomb2, the gauges' gains and the delay
 (``flexsim identify``'s own path). Then a held-out move the fit never saw — (30°, 60°) → (35°,
 65°) in 1 s, 3 s in all, on the truth and on the calibrated 10-segment arm — gives the prediction's
 NRMSE on the joint angles and the strains.
@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 TRUTH = {("link1", "youngs_modulus_pa"): 1.04, ("link2", "youngs_modulus_pa"): 0.97,
          ("damping", "stiffness_damping_s"): 1.3, ("actuators", "coulomb_nm"): 1.2}
 PAYLOAD_KG, DELAY = 0.025, 1
-PARAMS = ["E1", "E2", "beta", "payload", "coulomb1", "coulomb2", "delay"]
+PARAMS = ["E1", "E2", "beta", "payload", "coulomb1", "coulomb2", "strain_gain1", "strain_gain2", "delay"]
 
 
 def truth_spec(segments):
@@ -78,6 +78,7 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--segments", type=int, default=40, help="the truth's segments per link (default 40)")
     ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--params", default=",".join(PARAMS), help=f"what to fit (default {','.join(PARAMS)})")
     args = ap.parse_args()
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
@@ -105,24 +106,27 @@ def main():
     exc, _, prov = read_plan(plan_path)
     base = load_arm_spec(ROOT / "models" / "two_link_rig.toml")
     t0 = time.perf_counter()
-    cal = calibrate(Experiment(log, exc, controller, tuple(at)), base, PARAMS, nthread=args.threads,
+    params = args.params.split(",")
+    cal = calibrate(Experiment(log, exc, controller, tuple(at)), base, params, nthread=args.threads,
                     progress=lambda m: print(m, file=sys.stderr, flush=True))
     elapsed = time.perf_counter() - t0
     true_values = {"E1": truth.link1.youngs_modulus_pa, "E2": truth.link2.youngs_modulus_pa,
                    "beta": truth.stiffness_damping_s, "payload": truth.payload_mass_kg,
                    "coulomb1": truth.actuators.coulomb_nm[0], "coulomb2": truth.actuators.coulomb_nm[1],
-                   "delay": DELAY}
+                   "delay": DELAY, "strain_gain1": 1.0, "strain_gain2": 1.0}
     targets = {"E1": ("rel", 0.01), "E2": ("rel", 0.01), "beta": ("rel", 0.10), "payload": ("abs", 0.002),
-               "coulomb1": ("rel", 0.10), "coulomb2": ("rel", 0.10), "delay": ("abs", 0.0)}
+               "coulomb1": ("rel", 0.10), "coulomb2": ("rel", 0.10), "delay": ("abs", 0.0),
+               "strain_gain1": ("rel", math.inf), "strain_gain2": ("rel", math.inf)}
     print(f"identify: {len(log) / 1000:g} s log of the {args.segments}-segment truth, the 10-segment model, "
           f"{cal.provenance['evaluations']} runs, {elapsed:.0f} s on {args.threads} threads (one BLAS thread)")
     print("| parameter | truth | nominal | fitted | ± 95 % | error | target | met | truth within ± |")
     print("|---|---|---|---|---|---|---|---|---|")
-    for n in PARAMS:
+    for n in params:
         tv, v, h = true_values[n], cal.values[n], cal.intervals[n]
         err = (v / tv - 1) if targets[n][0] == "rel" else (v - tv)
         met = abs(err) <= targets[n][1] + 1e-12
-        target = f"{targets[n][1] * 100:g} %" if targets[n][0] == "rel" else f"{targets[n][1]:g}"
+        target = ("— (the 10-segment chain's own strain against the 40-segment one's)" if math.isinf(targets[n][1])
+                  else f"{targets[n][1] * 100:g} %" if targets[n][0] == "rel" else f"{targets[n][1]:g}")
         shown = f"{err * 100:+.2f} %" if targets[n][0] == "rel" else f"{err:+.4g}"
         print(f"| {n} | {tv:.6g} | {cal.nominal[n]:.6g} | {v:.6g} | {h:.3g} | {shown} | {target} | "
               f"{'yes' if met else 'no'} | {'yes' if abs(v - tv) <= h else 'no'} |")
