@@ -42,6 +42,8 @@ MAX_DELAY = 3
 #: The finite-difference step on the parameters scaled to their nominal values: a step of 1e-4 met
 #: the friction constraint's solver tolerance (the line search then rejected most steps).
 _FD_STEP = 1e-2
+#: The short fits that choose the delay: this many seconds of the log, this many iterations.
+_PROBE_S, _PROBE_ITER = 2.0, 4
 
 
 @dataclass(frozen=True)
@@ -271,11 +273,11 @@ def calibrate(experiment: Experiment, base_spec, names, max_iter=15, final_iter=
               progress=None) -> Calibration:
     """Fit the spec's parameters ``names`` to the experiment's log (module notes).
 
-    Three stages, each on MuJoCo in closed loop: (1) where a Young's modulus is fitted, a coarse
-    scan of one factor on every fitted modulus (0.8 … 1.2), with every delay whose loop holds the
-    nominal arm, over the first ``window_s`` of the log — the output error is not convex in a
-    mode's frequency, and a start beyond the basin of the closed loop's damping can end in a false
-    minimum; (2) Levenberg–Marquardt over that window (again at a neighbouring delay if the fit
+    Three stages, each on MuJoCo in closed loop: (1) with the delay profiled, a short fit (a few
+    iterations over the log's first seconds) at every delay whose loop holds the nominal arm, the
+    best kept — at the nominal values a wrong delay can look better than the right one, and a fit
+    at the wrong delay ends in a false minimum (seen: E 12 % off on a 2 s log); (2)
+    Levenberg–Marquardt over the first ``window_s`` (again at a neighbouring delay if the fit
     prefers it); (3) ``final_iter`` iterations over the whole log, whose Jacobian gives the
     intervals.
 
@@ -397,28 +399,22 @@ def calibrate(experiment: Experiment, base_spec, names, max_iter=15, final_iter=
         say("calibrate: the sensor delay at the nominal values, cost per delay " +
             ", ".join(f"{d}: {v:.4g}" for d, v in zip(delays, c)))
         delay = delays[int(np.argmin(c))]
-        # the delays whose loop holds the nominal arm (a diverging one costs far more): scanned below
+        # the delays whose loop holds the nominal arm (a diverging one costs far more)
         delays = [d for d, v in zip(delays, c) if v <= 10 * min(c)]
-    else:
-        delays = [delay]
-    moduli = [i for i, p in enumerate(free) if p.key == "youngs_modulus_pa"]
-    if moduli:
-        # the moduli's start and the delay together: a wrong delay shifts the best modulus, and the
-        # nominal values are too far off for the delay to show alone (seen: 0 chosen for 1)
-        factors = np.linspace(0.8, 1.2, 9)
-        pts = []
+    if len(delays) > 1 and free:
+        # at the nominal values the delay does not show (seen: 0 preferred for 1, the payload and the
+        # moduli far off): a short fit at each, over a short window, and the best kept
+        n_probe = min(n_win, max(2, int(round(_PROBE_S * experiment.rate_hz))))
+        probe = part(n_probe) if n_probe < n_log else experiment
+        tried = {}
         for d in delays:
-            for f in factors:
-                xp = x.copy()
-                xp[moduli] = np.clip(x0[moduli] * f, lo[moduli], hi[moduli])
-                pts.append((xp, d))
-        c = cost(pts, win)
-        best = int(np.argmin(c))
-        x, delay = pts[best]
-        f_best = factors[best % len(factors)]
-        say(f"calibrate: scan of the moduli × 0.8 … 1.2" + (f" and the delays {delays}" if len(delays) > 1 else "")
-            + f": best × {f_best:.2f}" + (f" at {delay} samples" if len(delays) > 1 else "") + f" (cost {c[best]:.4g})"
-            + ("; at the scan's edge" if f_best in (factors[0], factors[-1]) else ""))
+            xd, _ = fit(x0, d, probe, _PROBE_ITER, f"a short fit at {d} samples of delay, the first "
+                                                  f"{n_probe / experiment.rate_hz:g} s")
+            tried[d] = (float(cost([(xd, d)], probe)[0]), xd)
+        delay = min(tried, key=lambda d: tried[d][0])
+        x = tried[delay][1]
+        say("calibrate: the delay after the short fits, cost per delay " +
+            ", ".join(f"{d}: {v[0]:.4g}" for d, v in tried.items()) + f": {delay} samples")
     x, J = fit(x, delay, win, max_iter, f"the first {n_win / experiment.rate_hz:g} s")
     costs = {}
     if "delay" in names:
