@@ -9,7 +9,11 @@ refuses such a design; this script is how the committed one, which misses one po
 
     OPENBLAS_NUM_THREADS=1 .venv/bin/python bench/design_rig.py [--out controllers/rig_robust.npz]
 
-About 5 minutes on 2 cores with one BLAS thread (``--refine``: a second stage, about an hour). Then `flexsim shape --controller
+About 5 minutes on 2 cores with one BLAS thread (``--refine``: a second stage, about an hour).
+``--also models/two_link_motors.toml --strain-filter-hz 200 --start controllers/rig_robust.npz``
+designs a controller that holds the rig and the arm without its lag and filter (74 plants: its first
+round had not ended after 63 minutes); ``--checkpoint FILE.npy`` keeps each round's parameters as
+it ends, ``--start-x FILE.npy`` resumes from them. Then `flexsim shape --controller
 controllers/rig_robust.npz --shaper zv --shaper-at target --feedforward rigid --out
 controllers/rig_robust_2dof.npz` makes its two-degree-of-freedom form. ``--parameters FILE.npy``
 writes the file of given parameters (its checks computed from them) without the search.
@@ -44,6 +48,9 @@ def main():
                          "the rig without its motor lag and gauge filter")
     ap.add_argument("--strain-filter-hz", type=float, metavar="HZ",
                     help="the controller's own first-order filter on each strain (its roll-off, not the gauges')")
+    ap.add_argument("--checkpoint", metavar="FILE.npy",
+                    help="write each round's parameters here as it ends (resume with --parameters or --start-x)")
+    ap.add_argument("--start-x", metavar="FILE.npy", help="start from these parameters (a --checkpoint)")
     ap.add_argument("--start", metavar="FILE.npz",
                     help="start from this strain-structure controller's parameters (skips stage 1)")
     ap.add_argument("--parameters", metavar="FILE.npy",
@@ -54,19 +61,29 @@ def main():
     also = tuple(load_arm_spec(a) for a in args.also)
     targets = RobustTargets(nominal_zeta=0.10)
     if args.parameters:
-        return _from_parameters(spec, targets, args)
+        return _from_parameters(spec, targets, args, also)
 
     def say(m):
         print(m, file=sys.stderr, flush=True)
 
+    def keep(r, x, record):
+        if args.checkpoint:
+            import numpy as np
+
+            np.save(args.checkpoint, x)
+            say(f"  round {r}: parameters kept in {args.checkpoint} ({len(record['grid_misses'])} grid misses)")
+
     common = dict(measure_v_tip=STRAIN_CHANNELS, terms=4, targets=targets, name=Path(args.out).stem,
                   design_conditions=DEFAULT_CONDITIONS, rounds=5, allow_misses=True, progress=say, also_arms=also,
-                  strain_filter_hz=args.strain_filter_hz)
-    if args.start:
+                  strain_filter_hz=args.strain_filter_hz, on_round=keep)
+    if args.start or args.start_x:
+        import numpy as np
+
         from flexsim.controller_files import read_controller
 
-        start = read_controller(args.start)[1]["robust"]["rounds"][-1]["parameters"]
-        say(f"from {args.start}: margin 1.10, the suite's spread held stable"
+        start = (np.load(args.start_x) if args.start_x else
+                 read_controller(args.start)[1]["robust"]["rounds"][-1]["parameters"])
+        say(f"from {args.start or args.start_x}: margin 1.10, the suite's spread held stable"
             + (f", also on {', '.join(a.name for a in also)}" if also else ""))
         d = synthesize_robust(spec, start_x=start, spread=SPREAD_CORNERS, margin=1.10, **common)
         save_controller(args.out, d)
@@ -80,7 +97,7 @@ def main():
     _report(d.record, args.out)
 
 
-def _from_parameters(spec, targets, args):
+def _from_parameters(spec, targets, args, also=()):
     """The controller file of given parameters: its record's checks computed here (the search's
     own history is not: the record says so)."""
     import time
@@ -95,12 +112,13 @@ def _from_parameters(spec, targets, args):
 
     t0 = time.perf_counter()
     x = np.load(args.parameters)
-    margin = 1.10 if args.refine else 1.03
-    structure = StrainStructure(4, targets.dc_stiffness_nm_rad * margin, targets.max_pole_rad_s)
+    margin = 1.10 if (args.refine or args.start or args.start_x) else 1.03
+    structure = StrainStructure(4, targets.dc_stiffness_nm_rad * margin, targets.max_pole_rad_s,
+                                strain_filter_hz=args.strain_filter_hz)
     name = Path(args.out).stem
     K = structure.controller(x, name=system_name(name))
-    spread = SPREAD_CORNERS if args.refine else None
-    check = check_targets(spec, K, DEFAULT_CONDITIONS, GridSpec(), targets, spread=spread)
+    spread = SPREAD_CORNERS if (args.refine or args.start or args.start_x) else None
+    check = check_targets(spec, K, DEFAULT_CONDITIONS, GridSpec(), targets, spread=spread, also_arms=also)
     robust = {"made_by": f"bench/design_rig.py{' --refine' if args.refine else ''} --parameters "
                          f"{Path(args.parameters).name}: the parameters its search reached, the checks computed "
                          f"from them, the search's history not kept",
@@ -111,6 +129,8 @@ def _from_parameters(spec, targets, args):
               "targets": targets.to_dict(), "conditions": [c.to_dict() for c in DEFAULT_CONDITIONS],
               "design_conditions": [c.to_dict() for c in DEFAULT_CONDITIONS], "grid_check": check["conditions"],
               "grid_met": not check["misses"], "grid_misses": [list(p) for p in check["misses"]],
+              **({"also_arms": [{"arm": o.name, "source": o.source} for o in also],
+                  "also_check": check["also"]} if also else {}),
               "rounds": [{"parameters": [float(v) for v in x]}]}
     record = controller_record(spec, K, "robust", name, 1000.0, t0, **structure.describe(x), robust=robust,
                                controller_gains=controller_gains(K, 1000.0))

@@ -261,7 +261,7 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
                   measure_v_tip=False, terms=3, start: CollocatedGains = None, rounds=4, add_per_round=6,
                   options: StructuredOptions | None = None, design_conditions=None, start_x=None, margin=1.03,
                   spread=None, tip_rolloff_rad_s=None, progress=None, lowpass_min_nm_rad=None, also_arms=(),
-                  strain_filter_hz=None):
+                  strain_filter_hz=None, on_round=None):
     """Robust collocated design (with tip-rate feedback if ``measure_v_tip``) over the grid.
 
     Returns
@@ -320,6 +320,8 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
                               also_arms=also_arms)
         history.append(_round_record(ms, result, x, check))
         kept.append((np.array(x, copy=True), result.to_dict(), list(ms.labels)))
+        if on_round is not None:           # a long design's rounds, kept as they end (to resume from)
+            on_round(r + 1, np.array(x, copy=True), history[-1])
         _say(progress, f"  worst-case gamma {result.gamma:.4g}; grid misses: " +
              ", ".join(f"{c['misses']} at {LoopCondition(c['rate_hz'], c['delay_samples']).label()}"
                        for c in check["conditions"]) + (f"; spread misses: {len(history[-1]['spread_misses'])}"
@@ -365,7 +367,7 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
                       targets: RobustTargets = RobustTargets(), weights: RobustWeights = RobustWeights(),
                       grid: GridSpec = GridSpec(), name="robust", start_x=None, spread=None, progress=None,
                       design_conditions=None, margin=1.03, options=None, rounds=4, allow_misses=False,
-                      lowpass_min_nm_rad=None, also_arms=(), strain_filter_hz=None):
+                      lowpass_min_nm_rad=None, also_arms=(), strain_filter_hz=None, on_round=None):
     """:func:`design_robust`, refused unless every grid point meets every target under every
     loop condition, as an :class:`~flexsim.arm_synthesis.ArmController` with its record.
 
@@ -411,6 +413,9 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
     strain_filter_hz : float, optional
         The strain structure only: the controller's own first-order filter on each strain
         (:class:`~flexsim.strain_structure.StrainStructure`).
+    on_round : callable, optional
+        Called as each active-set round ends with (round number, its parameters, its record):
+        where a long design keeps its rounds to resume from (``start_x``).
 
     Returns
     -------
@@ -430,7 +435,7 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
                                        start_x=start_x, spread=spread, progress=progress,
                                        design_conditions=design_conditions, margin=margin, options=options,
                                        rounds=rounds, lowpass_min_nm_rad=lowpass_min_nm_rad, also_arms=also_arms,
-                                       strain_filter_hz=strain_filter_hz)
+                                       strain_filter_hz=strain_filter_hz, on_round=on_round)
     if not info["grid_met"] and not allow_misses:
         misses = info["final_check"]["grid_misses"]
         raise SynthesisError(f"robust: {len(misses)} grid points still miss a target after {len(info['rounds'])} "
