@@ -42,8 +42,6 @@ MAX_DELAY = 3
 #: The finite-difference step on the parameters scaled to their nominal values: a step of 1e-4 met
 #: the friction constraint's solver tolerance (the line search then rejected most steps).
 _FD_STEP = 1e-2
-#: The short fits that choose the delay: this many seconds of the log, this many iterations.
-_PROBE_S, _PROBE_ITER = 2.0, 4
 
 
 @dataclass(frozen=True)
@@ -273,13 +271,12 @@ def calibrate(experiment: Experiment, base_spec, names, max_iter=15, final_iter=
               progress=None) -> Calibration:
     """Fit the spec's parameters ``names`` to the experiment's log (module notes).
 
-    Three stages, each on MuJoCo in closed loop: (1) with the delay profiled, a short fit (a few
-    iterations over the log's first seconds) at every delay whose loop holds the nominal arm, the
-    best kept — at the nominal values a wrong delay can look better than the right one, and a fit
-    at the wrong delay ends in a false minimum (seen: E 12 % off on a 2 s log); (2)
-    Levenberg–Marquardt over the first ``window_s`` (again at a neighbouring delay if the fit
-    prefers it); (3) ``final_iter`` iterations over the whole log, whose Jacobian gives the
-    intervals.
+    On MuJoCo in closed loop: Levenberg–Marquardt over the first ``window_s`` of the log — with the
+    delay profiled, at the delay the nominal values prefer and then, from that fit, at every other
+    delay whose loop holds the nominal arm, the best fit kept (at the nominal values a wrong delay
+    can look better than the right one, and a fit at a wrong delay ends in a false minimum: seen, E
+    12 % off on a 2 s log) —; then ``final_iter`` iterations over the whole log, whose Jacobian
+    gives the intervals.
 
     Parameters
     ----------
@@ -366,6 +363,7 @@ def calibrate(experiment: Experiment, base_spec, names, max_iter=15, final_iter=
             return x, None
         say(f"calibrate: {label}: {', '.join(p.name for p in free)}, the delay at {delay} samples ...")
         params = sysid.ParameterDict()
+        x = np.clip(x, lo + 1e-3 * (hi - lo), hi - 1e-3 * (hi - lo))     # a start off the bounds
         for p, v, a, b in zip(free, x, lo, hi):
             params.add(sysid.Parameter(p.name, float(v), float(a), float(b)))
 
@@ -401,30 +399,24 @@ def calibrate(experiment: Experiment, base_spec, names, max_iter=15, final_iter=
         delay = delays[int(np.argmin(c))]
         # the delays whose loop holds the nominal arm (a diverging one costs far more)
         delays = [d for d, v in zip(delays, c) if v <= 10 * min(c)]
-    if len(delays) > 1 and free:
-        # at the nominal values the delay does not show (seen: 0 preferred for 1, the payload and the
-        # moduli far off): a short fit at each, over a short window, and the best kept
-        n_probe = min(n_win, max(2, int(round(_PROBE_S * experiment.rate_hz))))
-        probe = part(n_probe) if n_probe < n_log else experiment
-        tried = {}
-        for d in delays:
-            xd, _ = fit(x0, d, probe, _PROBE_ITER, f"a short fit at {d} samples of delay, the first "
-                                                  f"{n_probe / experiment.rate_hz:g} s")
-            tried[d] = (float(cost([(xd, d)], probe)[0]), xd)
-        delay = min(tried, key=lambda d: tried[d][0])
-        x = tried[delay][1]
-        say("calibrate: the delay after the short fits, cost per delay " +
-            ", ".join(f"{d}: {v[0]:.4g}" for d, v in tried.items()) + f": {delay} samples")
-    x, J = fit(x, delay, win, max_iter, f"the first {n_win / experiment.rate_hz:g} s")
+    # the window's fit at the delay the nominal values prefer, then from there at every other delay
+    # whose loop holds the nominal arm (at the nominal values the right delay need not look best —
+    # seen: 0 preferred for 1 with the payload and the moduli far off — and a fit at a wrong delay
+    # ends in a false minimum: E 12 % off on a 2 s log); the best fit is kept
+    label = f"the first {n_win / experiment.rate_hz:g} s"
+    x, J = fit(x, delay, win, max_iter, label)
     costs = {}
-    if "delay" in names:
-        around = [d for d in (delay - 1, delay, delay + 1) if 0 <= d <= MAX_DELAY]
-        c = cost([(x, d) for d in around], win)
-        costs = dict(zip(around, (float(v) for v in c)))
-        say("  cost per delay at the fit: " + ", ".join(f"{d}: {v:.4g}" for d, v in costs.items()))
-        if min(costs, key=costs.get) != delay:
-            delay = min(costs, key=costs.get)
-            x, J = fit(x, delay, win, max_iter, f"the first {n_win / experiment.rate_hz:g} s again")
+    if len(delays) > 1:
+        fits = {delay: (float(cost([(x, delay)], win)[0]), x, J)}
+        for d in delays:
+            if d not in fits:
+                xd, Jd = fit(fits[delay][1], d, win, max_iter, label + f", from the fit at {delay} samples")
+                fits[d] = (float(cost([(xd, d)], win)[0]), xd, Jd)
+        costs = {d: v[0] for d, v in sorted(fits.items())}
+        delay = min(costs, key=costs.get)
+        _, x, J = fits[delay]
+        say("calibrate: cost per delay at each one's fit, " + ", ".join(f"{d}: {v:.4g}" for d, v in costs.items())
+            + f": {delay} samples")
     if win is not full and final_iter > 0:
         x, J = fit(x, delay, full, final_iter, "the whole log")
     r_star = residual_columns([(x, delay)], full)[:, 0]
