@@ -132,6 +132,8 @@ def main():
               f"{'yes' if met else 'no'} | {'yes' if abs(v - tv) <= h else 'no'} |")
     print("fit NRMSE per channel, nominal → fitted: " + ", ".join(
         f"{c} {cal.nrmse_before[c]:.4f} → {cal.nrmse_after[c]:.4f}" for c in cal.nrmse_after))
+    print("NRMSE on the log after the search's window (not fitted): " + ", ".join(
+        f"{c} {v:.4f}" for c, v in cal.nrmse_unseen.items()))
     calibrated = arm_spec_from_dict(cal.spec_dict)
     nominal_pred = held_out(base, controller)
     pred = held_out(calibrated, controller)

@@ -42,6 +42,8 @@ MAX_DELAY = 3
 #: The finite-difference step on the parameters scaled to their nominal values: a step of 1e-4 met
 #: the friction constraint's solver tolerance (the line search then rejected most steps).
 _FD_STEP = 1e-2
+#: The search ends when two iterations lowered the cost by less than this fraction of it.
+_FTOL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -223,6 +225,9 @@ class Calibration:
         The calibrated spec (TOML layout).
     nrmse_before, nrmse_after : dict
         Channel → ‖prediction − log‖ / ‖log − its mean‖, at the nominal and the fitted values.
+    nrmse_unseen : dict
+        The same at the fitted values over the part of the log the search did not see (after its
+        window; empty if it saw the whole log).
     delay_costs : dict
         Delay (samples) → the fit's cost there.
     iterations : int
@@ -245,6 +250,7 @@ class Calibration:
     spec_dict: dict
     nrmse_before: dict
     nrmse_after: dict
+    nrmse_unseen: dict = field(default_factory=dict)
     delay_costs: dict = field(default_factory=dict)
     iterations: int = 0
     time_s: float = 0.0
@@ -267,7 +273,7 @@ def _check_names(names):
         raise SpecError(f"calibrate: a parameter is named twice in {', '.join(names)}")
 
 
-def calibrate(experiment: Experiment, base_spec, names, max_iter=15, final_iter=2, window_s=5.0, nthread=1,
+def calibrate(experiment: Experiment, base_spec, names, max_iter=15, final_iter=0, window_s=5.0, nthread=1,
               progress=None) -> Calibration:
     """Fit the spec's parameters ``names`` to the experiment's log (module notes).
 
@@ -275,8 +281,9 @@ def calibrate(experiment: Experiment, base_spec, names, max_iter=15, final_iter=
     delay profiled, at the delay the nominal values prefer and then, from that fit, at every other
     delay whose loop holds the nominal arm, the best fit kept (at the nominal values a wrong delay
     can look better than the right one, and a fit at a wrong delay ends in a false minimum: seen, E
-    12 % off on a 2 s log) —; then ``final_iter`` iterations over the whole log, whose Jacobian
-    gives the intervals.
+    12 % off on a 2 s log) —; then the whole log's Jacobian at that estimate gives the intervals
+    (with ``final_iter`` > 0, that many iterations over the whole log first). The rest of the log,
+    which the search did not see, validates the estimate: ``nrmse_unseen``.
 
     Parameters
     ----------
@@ -286,7 +293,8 @@ def calibrate(experiment: Experiment, base_spec, names, max_iter=15, final_iter=
     names : sequence of str
         :data:`PARAMETERS` names, and ``"delay"`` for the sensor delay.
     max_iter, final_iter : int
-        Levenberg–Marquardt iterations at most over the window, and over the whole log.
+        Levenberg–Marquardt iterations at most over the window, and then over the whole log (0:
+        none, the estimate is the window's).
     window_s : float
         The first stages' part of the log (s); the whole log if it is shorter.
     nthread : int
@@ -380,10 +388,16 @@ def calibrate(experiment: Experiment, base_spec, names, max_iter=15, final_iter=
                             "values": {p.name: float(v) for p, v in zip(free, vals)}})
             say(f"  iteration {len(trace)}: cost {float(it.objective):.5g}; " +
                 ", ".join(f"{p.name} {v:.5g}" for p, v in zip(free, vals)))
+            if len(trace) >= 3 and trace[-3].objective - it.objective <= _FTOL * it.objective:
+                raise _Converged(it)            # MuJoCo's LM has no cost tolerance: two idle iterations end it
 
-        fitted, result = sysid.optimize(params, fn, optimizer="mujoco", verbose=False, max_iters=iters,
-                                        eps=_FD_STEP, mu_factor=10.0, xtol=1e-6, iter_callback=on_iter,
-                                        output=io.StringIO())
+        try:
+            fitted, result = sysid.optimize(params, fn, optimizer="mujoco", verbose=False, max_iters=iters,
+                                            eps=_FD_STEP, mu_factor=10.0, xtol=1e-6, iter_callback=on_iter,
+                                            output=io.StringIO())
+        except _Converged as done:
+            return (np.clip(np.asarray(done.iteration.candidate, float).ravel(), lo, hi),
+                    np.asarray(done.iteration.jacobian, float))
         return np.asarray(fitted.as_vector(), float), np.asarray(result.jac, float)
 
     n_win = min(n_log, max(2, int(round(window_s * experiment.rate_hz))))
@@ -419,7 +433,11 @@ def calibrate(experiment: Experiment, base_spec, names, max_iter=15, final_iter=
             + f": {delay} samples")
     if win is not full and final_iter > 0:
         x, J = fit(x, delay, full, final_iter, "the whole log")
-    r_star = residual_columns([(x, delay)], full)[:, 0]
+    if free and (win is not full) and final_iter == 0:
+        say(f"calibrate: the whole log's Jacobian at the estimate ({len(free) + 1} runs) ...")
+        J, r_star = _jacobian(x, delay, full, residual_columns, lo, hi)
+    else:
+        r_star = residual_columns([(x, delay)], full)[:, 0]
     if free and J is not None and J.shape[0] == r_star.size:
         _, half = sysid.calculate_intervals([r_star], J)
         half = np.asarray(half, float) * scale * math.sqrt(_correlation_time(r_star, len(chans)))
@@ -434,13 +452,35 @@ def calibrate(experiment: Experiment, base_spec, names, max_iter=15, final_iter=
         values["delay"], intervals["delay"], units["delay"], nom["delay"] = delay, 0.0, "samples", delay0
     return Calibration(names=names, nominal=nom, values=values, intervals=intervals, units=units,
                        spec_dict=spec_of(x, delay), nrmse_before=_nrmse(before, meas_all),
-                       nrmse_after=_nrmse(after, meas_all), delay_costs=costs, iterations=len(history),
+                       nrmse_after=_nrmse(after, meas_all),
+                       nrmse_unseen=(_nrmse({c: v[n_win:] for c, v in after.items()},
+                                            {c: v[n_win:] for c, v in meas_all.items()})
+                                     if after is not None and n_win < n_log else {}),
+                       delay_costs=costs, iterations=len(history),
                        time_s=time.perf_counter() - t0, history=history, prediction=after or {},
                        prediction_before=before or {}, measured=meas_all,
                        provenance={"log": experiment.log.provenance, "controller": experiment.controller,
                                    "at_rad": list(experiment.at_rad), "evaluations": evaluations[0],
                                    "timestep_s": timestep, "channels": list(chans), "window_s": n_win /
                                    experiment.rate_hz})
+
+
+class _Converged(Exception):
+    """Raised from the optimizer's iteration callback once the cost stops falling."""
+
+    def __init__(self, iteration):
+        super().__init__("converged")
+        self.iteration = iteration
+
+
+def _jacobian(x, delay, exp, residual_columns, lo, hi):
+    """The residual's finite-difference Jacobian at x over ``exp`` (one batch of len(x) + 1 runs),
+    and the residual there; each step :data:`_FD_STEP` · max(1, |x|), away from the nearer bound."""
+    h = _FD_STEP * np.maximum(1.0, np.abs(x))
+    h = np.where(x + h > hi, -h, h)
+    pts = [(x, delay)] + [(x + h[i] * np.eye(len(x))[i], delay) for i in range(len(x))]
+    R = residual_columns(pts, exp)
+    return (R[:, 1:] - R[:, :1]) / h[None, :], R[:, 0]
 
 
 def _head(log, n):

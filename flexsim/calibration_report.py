@@ -25,7 +25,8 @@ def write_report(cal, out_dir, log, excitation_nm):
     lines = ["# Calibration", "",
              f"Closed-loop output error on MuJoCo (`mujoco.sysid`'s Levenberg–Marquardt), {cal.iterations} "
              f"iterations, {cal.provenance['evaluations']} runs, {cal.time_s:.0f} s; the first "
-             f"{cal.provenance['window_s']:g} s of the log, then all {len(log) * log.sample_period_s:g} s. "
+             f"{cal.provenance['window_s']:g} s of the log searched, all {len(log) * log.sample_period_s:g} s "
+             f"for the intervals. "
              f"Channels: {', '.join(cal.provenance['channels'])}. Intervals: 95 %, widened by the residual's "
              f"correlation.", "",
              "| parameter | nominal | fitted | ± 95 % | unit | change |", "|---|---|---|---|---|---|"]
@@ -36,6 +37,9 @@ def write_report(cal, out_dir, log, excitation_nm):
     lines += ["", "| channel | NRMSE at the nominal values | fitted |", "|---|---|---|"]
     for c in cal.nrmse_after:
         lines.append(f"| {c} ({_UNITS.get(c, '')}) | {cal.nrmse_before[c]:.4f} | {cal.nrmse_after[c]:.4f} |")
+    if cal.nrmse_unseen:
+        lines += ["", "Over the log after the search's window (the part it did not see): NRMSE " +
+                  ", ".join(f"{c} {v:.4f}" for c, v in cal.nrmse_unseen.items()) + "."]
     if cal.delay_costs:
         lines += ["", "The sensor delay, profiled (cost at the fitted values): " +
                   ", ".join(f"{d} samples: {c:.4g}" for d, c in sorted(cal.delay_costs.items())) + "."]

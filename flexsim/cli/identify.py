@@ -33,7 +33,7 @@ def register(add):
     p.add_argument("--window", type=_bounded(float, 0, 3600, low_open=True, unit=" s"), default=5.0, metavar="S",
                    help="the first stages fit this much of the log, the last the whole (default 5)")
     p.add_argument("--iterations", type=_positive_int, default=15, metavar="N",
-                   help="Levenberg–Marquardt iterations at most over the window (default 15; 2 over the whole log)")
+                   help="Levenberg–Marquardt iterations at most over the window (default 15)")
     p.add_argument("--threads", type=_positive_int, default=None, metavar="N",
                    help="threads for the Jacobian's runs (default: one per core)")
     p.add_argument("--report", type=_path, default=None, metavar="DIR",
@@ -92,6 +92,9 @@ def _cmd_identify(args):
         print(f"  {n}: {cal.values[n]:.6g} ± {cal.intervals[n]:.3g} {cal.units[n]} (nominal {cal.nominal[n]:.6g})")
     print("  NRMSE per channel, nominal → fitted: " + ", ".join(
         f"{c} {cal.nrmse_before[c]:.4f} → {cal.nrmse_after[c]:.4f}" for c in cal.nrmse_after))
+    if cal.nrmse_unseen:
+        print("  NRMSE on the log after the window (not fitted): " + ", ".join(
+            f"{c} {v:.4f}" for c, v in cal.nrmse_unseen.items()))
     if args.report is not None:
         from ..calibration_report import write_report
 
