@@ -381,15 +381,19 @@ def calibrate(experiment: Experiment, base_spec, names, max_iter=15, final_iter=
             r = residual_columns([(cols[:, k], delay) for k in range(cols.shape[1])], exp)
             return [r[:, 0] if xv.ndim == 1 else r], None, None
 
+        best = []
+
         def on_iter(trace):
             it = trace[-1]
+            if not best or it.objective < best[0].objective:
+                best[:] = [it]
             vals = np.asarray(it.candidate).ravel() * scale
             history.append({"stage": label, "delay": delay, "cost": float(it.objective),
                             "values": {p.name: float(v) for p, v in zip(free, vals)}})
             say(f"  iteration {len(trace)}: cost {float(it.objective):.5g}; " +
                 ", ".join(f"{p.name} {v:.5g}" for p, v in zip(free, vals)))
             if len(trace) >= 3 and trace[-3].objective - it.objective <= _FTOL * it.objective:
-                raise _Converged(it)            # MuJoCo's LM has no cost tolerance: two idle iterations end it
+                raise _Converged(best[0])       # MuJoCo's LM has no cost tolerance: two idle iterations end it
 
         try:
             fitted, result = sysid.optimize(params, fn, optimizer="mujoco", verbose=False, max_iters=iters,
@@ -424,7 +428,11 @@ def calibrate(experiment: Experiment, base_spec, names, max_iter=15, final_iter=
         fits = {delay: (float(cost([(x, delay)], win)[0]), x, J)}
         for d in delays:
             if d not in fits:
-                xd, Jd = fit(fits[delay][1], d, win, max_iter, label + f", from the fit at {delay} samples")
+                # from the first fit, unless that point's loop does not hold at this delay (then from
+                # the nominal values): whichever costs less
+                warm, cold = cost([(fits[delay][1], d), (x0, d)], win)
+                start, where = (fits[delay][1], f"the fit at {delay} samples") if warm <= cold else (x0, "nominal")
+                xd, Jd = fit(start, d, win, max_iter, label + f", from {where}")
                 fits[d] = (float(cost([(xd, d)], win)[0]), xd, Jd)
         costs = {d: v[0] for d, v in sorted(fits.items())}
         delay = min(costs, key=costs.get)
