@@ -96,7 +96,7 @@ def main():
         print(json.dumps(rows, indent=2))
         return
     f = lambda x, spec=".3g": "—" if x is None else format(x, spec)  # noqa: E731
-    print("| design | suite (of 60) | rig suite (of 18) | stable of 132: 1 kHz + delay / 500 Hz / 1 kHz | on the rig | "
+    print("| design | suite | rig suite | stable of 132: 1 kHz + delay / 500 Hz / 1 kHz | on the rig | "
           "least disk margin, 1 kHz + delay (gain ±dB; 0: a point unstable) "
           "| least delay margin (ms) | sensor noise torque on the rig (mN·m RMS) | HF gain (N·m/rad) | "
           "DC stiffness (N·m/rad) | order | synthesis (s) |")
