@@ -64,30 +64,44 @@ def test_the_fit_recovers_what_it_was_not_told(experiment):
 
 
 def test_the_intervals_hold_the_truth_when_the_model_is_the_arm(experiment):
-    """With the model the arm's own (6 segments), what is left is the log's noise fed through the
-    loop: the truth lies within the 95 % intervals (widened by the residual's correlation), which
-    are under 1 % of E2 and 1 g."""
+    """With the model the arm's own (6 segments, its delay known), what is left is the log's noise
+    fed through the loop: the truth lies within the 95 % intervals (widened by the residual's
+    correlation), which are under 1 % of E2 and 1 g."""
     exp, truth, _ = experiment
-    cal = calibrate(exp, _rig(6), ["E2", "payload", "delay"], max_iter=12, nthread=1)
+    cal = calibrate(exp, _rig(6, {("sensors", "delay_samples"): 1}), ["E2", "payload"], max_iter=12, nthread=1)
     assert abs(cal.values["E2"] - truth.link2.youngs_modulus_pa) <= cal.intervals["E2"] < 0.01 * cal.values["E2"]
     assert abs(cal.values["payload"] - 0.015) <= cal.intervals["payload"] < 1e-3
 
 
-def test_the_overlay_loads_as_the_calibrated_spec(experiment, tmp_path):
-    """The overlay names its base and changes only what was fitted: loading it gives the fitted
-    values and the base's others, bit for bit; it says where it came from."""
-    exp, _, _ = experiment
+def test_the_overlay_loads_as_the_calibrated_spec(tmp_path):
+    """The overlay names its base relative to itself and changes only what was fitted: loading it
+    gives the fitted values (a pair's other joint kept) and the base's others, bit for bit; it
+    says where it came from and what each value's interval is."""
+    from flexsim.calibration import Calibration
+
     base_path = MODELS_DIR / "two_link_rig.toml"
     base = load_arm_spec(base_path)
-    cal = calibrate(exp, base, ["payload"], max_iter=2, final_iter=0, nthread=1)
+    d = arm_spec_as_dict(base)
+    d["inertia"]["payload_mass_kg"] = 0.0123
+    d["actuators"]["coulomb_nm"] = [2.5e-3, d["actuators"]["coulomb_nm"][1]]
+    d["sensors"]["delay_samples"] = 1
+    names = ("payload", "coulomb1", "delay")
+    cal = Calibration(names=names, nominal={"payload": 0.0, "coulomb1": 2e-3, "delay": 0},
+                      values={"payload": 0.0123, "coulomb1": 2.5e-3, "delay": 1},
+                      intervals={"payload": 4e-4, "coulomb1": 6e-5, "delay": 0.0},
+                      units={"payload": "kg", "coulomb1": "N·m", "delay": "samples"}, spec_dict=d,
+                      nrmse_before={"theta1": 0.5}, nrmse_after={"theta1": 0.05},
+                      provenance={"log": {"made_by": "a test"}, "controller": "rig_robust.npz"})
     (tmp_path / "sub").mkdir()
-    out = write_overlay(cal, tmp_path / "sub" / "calibrated.toml", base_path)     # base named relative to it
+    out = write_overlay(cal, tmp_path / "sub" / "calibrated.toml", base_path)
     loaded = load_arm_spec(out)
-    assert loaded.payload_mass_kg == cal.values["payload"]
-    assert loaded.replace(payload_mass_kg=base.payload_mass_kg, name=base.name, source=None) == \
-        base.replace(source=None)
+    assert loaded.payload_mass_kg == 0.0123 and loaded.sensors.delay_samples == 1
+    assert loaded.actuators.coulomb_nm == (2.5e-3, base.actuators.coulomb_nm[1])
+    assert loaded.replace(payload_mass_kg=base.payload_mass_kg, name=base.name, source=None,
+                          actuators=base.actuators, sensors=base.sensors) == base.replace(source=None)
     text = out.read_text(encoding="utf-8")
-    assert "# payload:" in text and "provenance" in text and 'base = "' in text
+    assert "# payload: 0.0123 ± 0.0004 kg (nominal 0)" in text and '"made_by": "a test"' in text
+    assert 'base = "../' in text
 
 
 def test_bad_parameter_names_and_plans_are_refused(experiment):
