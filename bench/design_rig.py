@@ -48,6 +48,9 @@ def main():
                          "the rig without its motor lag and gauge filter")
     ap.add_argument("--strain-filter-hz", type=float, metavar="HZ",
                     help="the controller's own first-order filter on each strain (its roll-off, not the gauges')")
+    ap.add_argument("--max-mode-hz", type=float, metavar="HZ",
+                    help="the design plants keep their modes up to HZ only (a modal cut: several times faster); "
+                         "every grid check stays on the full-order FEM")
     ap.add_argument("--checkpoint", metavar="FILE.npy",
                     help="write each round's parameters here as it ends (resume with --parameters or --start-x)")
     ap.add_argument("--start-x", metavar="FILE.npy", help="start from these parameters (a --checkpoint)")
@@ -75,7 +78,7 @@ def main():
 
     common = dict(measure_v_tip=STRAIN_CHANNELS, terms=4, targets=targets, name=Path(args.out).stem,
                   design_conditions=DEFAULT_CONDITIONS, rounds=5, allow_misses=True, progress=say, also_arms=also,
-                  strain_filter_hz=args.strain_filter_hz, on_round=keep)
+                  strain_filter_hz=args.strain_filter_hz, on_round=keep, max_mode_hz=args.max_mode_hz)
     if args.start or args.start_x:
         import numpy as np
 

@@ -38,6 +38,7 @@ from .fem import arm_fem
 from .linear_loop import delayed_measurements, plant_outputs
 from .linear_sim import delay_chain, zoh_discretize
 from .loop_analysis import GridSpec, controller_gains
+from .modal_truncation import cut_error, modal_truncation
 from .robust_targets import (DEFAULT_CONDITIONS, SPREAD_CONDITIONS, SPREAD_CORNERS, LoopCondition, RobustTargets, _key,
                              check_targets, hardest_conditions, with_margin)
 from .spec import ArmSpec
@@ -76,8 +77,28 @@ def _channels(measure):
     return tuple(measure) if measure else ()
 
 
+#: The most a design plant's modal cut may change its response below the first flexible mode
+#: (relative, per output; :func:`~flexsim.modal_truncation.cut_error`).
+CUT_TOLERANCE = 1e-3
+
+
+def _cut_plant(fem, full, outputs, max_mode_hz):
+    """The FEM's state space cut at ``max_mode_hz``, refused where the cut changes its response
+    at a tenth and a half of its first flexible mode by more than :data:`CUT_TOLERANCE`."""
+    cut = modal_truncation(*full, 2.0 * math.pi * max_mode_hz)
+    w1 = float(fem.modes.omega_rad_s[fem.modes.omega_rad_s > 1e-6][0])
+    err = cut_error(full, cut, (0.1 * w1, 0.5 * w1))
+    if err > CUT_TOLERANCE:
+        raise SynthesisError(
+            f"max_mode_hz = {max_mode_hz:g}: the modal cut changes {fem.spec.name if fem.spec else 'the arm'}'s "
+            f"response of {', '.join(outputs)} below its first mode by {err:.2g} (more than {CUT_TOLERANCE:g}): "
+            f"the modes it drops carry a quasi-static part (a joint torque reaching the link root without "
+            f"inertia between them); raise max_mode_hz or design on the full order (None)")
+    return cut
+
+
 def arm_generalized_plant(fem, condition: LoopCondition, weights: RobustWeights = RobustWeights(),
-                          measure_v_tip=False, h2=False) -> control.StateSpace:
+                          measure_v_tip=False, h2=False, max_mode_hz=None) -> control.StateSpace:
     """The discrete generalized plant of one arm variant under one loop condition (module notes).
 
     ``measure_v_tip``: what the structure reads after e — False (nothing), True (v_tip), or a
@@ -87,10 +108,16 @@ def arm_generalized_plant(fem, condition: LoopCondition, weights: RobustWeights 
     measurement by whole samples.
 
     With ``h2``, three H2 outputs follow z∞: z2 = [tip·v_tip; effort·τ] (the paper's H2 channel:
-    the tip vibration and the torque the inputs w cause, as energies), for the γ/ν trade-off."""
+    the tip vibration and the torque the inputs w cause, as energies), for the γ/ν trade-off.
+
+    With ``max_mode_hz`` the continuous plant keeps only its modes up to that frequency (Hz,
+    :func:`~flexsim.modal_truncation.modal_truncation`) before it is sampled: a cheaper *design*
+    plant; every check of the design stays on the full order."""
     channels = _channels(measure_v_tip)
     outputs = plant_outputs(channels)
     A, B, C = fem.state_matrices(outputs)
+    if max_mode_hz is not None:
+        A, B, C = _cut_plant(fem, (A, B, C), outputs, max_mode_hz)
     dt = 1.0 / condition.rate_hz
     Phi, Gam = zoh_discretize(np.asarray(A, float), np.asarray(B, float), dt)
     n = Phi.shape[0]
@@ -153,6 +180,8 @@ class _ModelSet:
     spread_conditions: tuple = SPREAD_CONDITIONS
     #: other arms the grid targets hold on: points (θ2, payload, E, k) are on also_arms[k − 1]
     also_arms: tuple = ()
+    #: the design plants' modal cut (Hz; None: full order)
+    max_mode_hz: float | None = None
     points: list = field(default_factory=list)
     plants: list = field(default_factory=list)
     regions: list = field(default_factory=list)
@@ -189,7 +218,8 @@ class _ModelSet:
             band = DampingBand(t.nominal_decay_rate_1_s if nominal else t.decay_rate_1_s,
                                max(t.zeta, t.nominal_zeta) if nominal else t.zeta, (0.0, _flex_band(fem)))
         for c in (self.spread_conditions if spread else self.conditions):
-            self.plants.append(arm_generalized_plant(fem, c, self.weights, self.measure_v_tip, self.h2))
+            self.plants.append(arm_generalized_plant(fem, c, self.weights, self.measure_v_tip, self.h2,
+                                                     self.max_mode_hz))
             self.regions.append(band)
             self.constraint_only.append(spread or other)
             self.labels.append({"theta2_rad": point[0], "payload_kg": point[1], "e_factor": point[2],
@@ -201,14 +231,14 @@ class _ModelSet:
 
 
 def initial_model_set(spec, conditions, grid, targets, weights, measure_v_tip, spread=None, h2=False,
-                      spread_conditions=SPREAD_CONDITIONS, also_arms=()):
+                      spread_conditions=SPREAD_CONDITIONS, also_arms=(), max_mode_hz=None):
     """The design set a robust design starts from: the grid's corners (payload × E × θ2 in
     {0, the largest |θ2|}), the spec's own configuration, the spread points at the payload
     corners, and the same corners and configuration on each of ``also_arms``; each under every
     loop condition, with its pole region."""
     nominal = (float(spec.initial_angles_rad[1]), spec.payload_mass_kg, 1.0)
     ms = _ModelSet(spec, tuple(conditions), weights, targets, measure_v_tip, grid.theta1_rad, nominal, h2,
-                   tuple(spread_conditions), tuple(also_arms))
+                   tuple(spread_conditions), tuple(also_arms), max_mode_hz)
     pay = sorted({min(grid.payload_kg), max(grid.payload_kg)})
     ef = sorted({min(grid.e_factor), max(grid.e_factor)})
     th = [0.0, max(abs(a) for a in grid.theta2_rad)]
@@ -261,8 +291,11 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
                   measure_v_tip=False, terms=3, start: CollocatedGains = None, rounds=4, add_per_round=6,
                   options: StructuredOptions | None = None, design_conditions=None, start_x=None, margin=1.03,
                   spread=None, tip_rolloff_rad_s=None, progress=None, lowpass_min_nm_rad=None, also_arms=(),
-                  strain_filter_hz=None, on_round=None):
+                  strain_filter_hz=None, on_round=None, max_mode_hz=None):
     """Robust collocated design (with tip-rate feedback if ``measure_v_tip``) over the grid.
+
+    ``max_mode_hz``: the design plants keep their modes up to this frequency only (Hz; None: full
+    order), several times cheaper to search over; the grid checks stay on the full-order plants.
 
     Returns
     -------
@@ -283,7 +316,7 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
                                       design_conditions=design_conditions, margin=margin, spread=spread,
                                       tip_rolloff_rad_s=tip_rolloff_rad_s, progress=progress,
                                       lowpass_min_nm_rad=lowpass_min_nm_rad, also_arms=also_arms,
-                                      strain_filter_hz=strain_filter_hz)
+                                      strain_filter_hz=strain_filter_hz, max_mode_hz=max_mode_hz)
         _say(progress, f"continuation: then {targets.nominal_decay_rate_1_s:g} 1/s from there")
     if _channels(measure_v_tip) == STRAIN_CHANNELS:
         structure = StrainStructure(terms, targets.dc_stiffness_nm_rad * margin, targets.max_pole_rad_s, start=start,
@@ -295,7 +328,7 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
     design_targets = with_margin(targets, margin)
     design_conditions = hardest_conditions(conditions, design_conditions)
     ms = initial_model_set(spec, design_conditions, grid, design_targets, weights, measure_v_tip, spread,
-                           also_arms=also_arms)
+                           also_arms=also_arms, max_mode_hz=max_mode_hz)
     options = options or StructuredOptions(starts=1, rounds=3, max_iterations=60, grid_points=160)
     x = None if start_x is None else np.asarray(start_x, float)
     history, kept = [], []
@@ -367,7 +400,7 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
                       targets: RobustTargets = RobustTargets(), weights: RobustWeights = RobustWeights(),
                       grid: GridSpec = GridSpec(), name="robust", start_x=None, spread=None, progress=None,
                       design_conditions=None, margin=1.03, options=None, rounds=4, allow_misses=False,
-                      lowpass_min_nm_rad=None, also_arms=(), strain_filter_hz=None, on_round=None):
+                      lowpass_min_nm_rad=None, also_arms=(), strain_filter_hz=None, on_round=None, max_mode_hz=None):
     """:func:`design_robust`, refused unless every grid point meets every target under every
     loop condition, as an :class:`~flexsim.arm_synthesis.ArmController` with its record.
 
@@ -416,6 +449,8 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
     on_round : callable, optional
         Called as each active-set round ends with (round number, its parameters, its record):
         where a long design keeps its rounds to resume from (``start_x``).
+    max_mode_hz : float, optional
+        The design plants' modal cut (Hz, :func:`design_robust`); the checks stay full order.
 
     Returns
     -------
@@ -435,7 +470,8 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
                                        start_x=start_x, spread=spread, progress=progress,
                                        design_conditions=design_conditions, margin=margin, options=options,
                                        rounds=rounds, lowpass_min_nm_rad=lowpass_min_nm_rad, also_arms=also_arms,
-                                       strain_filter_hz=strain_filter_hz, on_round=on_round)
+                                       strain_filter_hz=strain_filter_hz, on_round=on_round,
+                                       max_mode_hz=max_mode_hz)
     if not info["grid_met"] and not allow_misses:
         misses = info["final_check"]["grid_misses"]
         raise SynthesisError(f"robust: {len(misses)} grid points still miss a target after {len(info['rounds'])} "
@@ -453,6 +489,7 @@ def synthesize_robust(spec: ArmSpec, measure_v_tip=True, terms=4, conditions=DEF
                   "also_check": info["final_check"]["also"]} if also_arms else {}),
               "grid_met": info["grid_met"], "grid_misses": info["final_check"]["grid_misses"],
               "kept_round": info["kept_round"], "parameters": [float(v) for v in x],
+              **({"design_max_mode_hz": max_mode_hz} if max_mode_hz is not None else {}),
               **({"spread_points": [list(p) for p in spread], "spread_conditions": [c.to_dict() for c in SPREAD_CONDITIONS],
                   "spread_check": {**info["final_check"].get("spread", {}),
                                    "misses": info["final_check"]["spread_misses"]}} if spread else {})}

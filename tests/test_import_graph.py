@@ -109,7 +109,7 @@ WINGS = (
     ("synthesis", ("flexsim.synthesis",)),
     ("model", ("flexsim.spec", "flexsim.rig", "flexsim.fem", "flexsim.chain", "flexsim.mjcf", "flexsim.mujoco_arm",
                "flexsim.sensing")),
-    ("linear", ("flexsim.linear_sim", "flexsim.linear_loop", "flexsim.loop_analysis", "flexsim.margins",
+    ("linear", ("flexsim.linear_sim", "flexsim.modal_truncation", "flexsim.linear_loop", "flexsim.loop_analysis", "flexsim.margins",
                 "flexsim.noise_torque", "flexsim.compare", "flexsim.control_laws")),
     ("sim", ("flexsim.loop_data", "flexsim.lockstep", "flexsim._lockstep_batch", "flexsim.mujoco_loop",
              "flexsim.friction_compensation", "flexsim.metrics")),
