@@ -250,6 +250,23 @@ def test_static_feedback_on_hard_plants_returns_a_stabilizing_controller(name):
     assert len(r.start_parameters) == 2 and any(x is not None for x in r.start_parameters)
 
 
+def test_static_dlr2_reaches_the_published_optimum_by_the_polish_on_the_exact_norm():
+    """COMPleib's DLR2 at order 0 (40 states, 4 gains): MATLAB's hinfstruct and HIFOO publish
+    γ ≈ 4,010. The SQP on sampled frequencies stops at 8,178 from the default start (several peaks
+    tie there); its Nelder–Mead polish on SLICOT's exact norm reaches the published value. The
+    γ is recomputed here on the loop assembled here; a bad polish setting is refused by name."""
+    p = load_compleib("DLR2")
+    said = []
+    r = hinfstruct(p.system, 0, p.ny, p.nu, options=StructuredOptions(starts=1, progress=said.append))
+    sqp = [float(m.split("->")[0].split()[-1]) for m in said if "polished" in m]
+    assert len(sqp) == 1 and sqp[0] > 1.5 * 4010                 # where the SQP alone ends
+    assert r.gamma <= 4010
+    assert _norm_on(p.system, r.controller, p.ny, p.nu) == pytest.approx(r.gamma, rel=1e-6)
+    for bad in (-1, 1.5, True):
+        with pytest.raises(SynthesisError, match="polish_max_params"):
+            StructuredOptions(polish_max_params=bad)
+
+
 def test_caps_stop_the_search_and_keep_what_it_found():
     """An evaluation cap or a time cap ends the search: the best controller so far is verified and
     returned (or a SynthesisError carries it); the starts say which cap stopped them; bad caps are

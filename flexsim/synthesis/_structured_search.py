@@ -42,6 +42,7 @@ class _Problem:
         self.gain_grid = self.plants[0].grid
         self.evaluations = 0
         self.deadline = math.inf                    # time.perf_counter() by which the search stops
+        self.polish = False                         # end each start with Nelder–Mead on the exact norm
         self._cache = (None, None)
 
     def charge(self):
@@ -462,6 +463,53 @@ def _worst(prob: _Problem, x, mode, weights):
     else:
         obj = weights[0] * g * g + weights[1] * nu * nu
     return obj, g, nu, exact
+
+
+#: Nelder–Mead evaluations per parameter of the polish (:func:`_polish`).
+POLISH_EVALUATIONS_PER_PARAM = 500
+
+#: What the polish's Nelder–Mead sees at a point that breaks a constraint (finite: its simplex
+#: tests subtract values).
+_REFUSED = 1e300
+
+
+def _polish(prob: _Problem, x, obj, g, nu, mode, gamma_max, nu_max, weights):
+    """Nelder–Mead from x on the exact worst-case objective (SLICOT's norms), every plant's
+    closed loop stable within the stability margin and the bounds held (a point that breaks them
+    counts as +inf; the polish runs only where no pole region is asked for). Returns the best point
+    (x, objective, γ, ν), never worse than x; the time and evaluation caps stop it early (each
+    exact evaluation is charged), with the best point so far kept."""
+    best = [np.array(x, float), obj, g, nu]
+    margin = prob.options.stability_margin
+
+    def stable(z):
+        for p in prob.plants:
+            ev = np.linalg.eigvals(p.loop(prob.controller(z, p.dt))[0])
+            if ev.size:
+                s = ev.real if p.dt is None else np.log(np.maximum(np.abs(ev), 1e-300)) / p.dt
+                if s.max() > -margin:
+                    return False
+        return True
+
+    def f(z):
+        prob.charge()
+        if not stable(z):
+            return _REFUSED
+        o, gz, nz, _ = _worst(prob, z, mode, weights)
+        if not (math.isfinite(o) and _bounds_ok(gz, nz, gamma_max, nu_max)):
+            return _REFUSED
+        if o < best[1]:
+            best[:] = [np.array(z, float), o, gz, nz]
+        return o
+
+    n = len(x)
+    try:
+        scipy.optimize.minimize(f, np.asarray(x, float), method="Nelder-Mead",
+                                options={"maxfev": POLISH_EVALUATIONS_PER_PARAM * n, "xatol": 1e-10, "fatol": 0.0,
+                                         "adaptive": n > 2})
+    except OutOfBudget:
+        pass
+    return tuple(best)
 
 
 def _backtrack(prob, x, obj, x_new, mode, weights, halvings=6):

@@ -45,7 +45,7 @@ __all__ = ["hinfstruct", "StructuredOptions", "StructuredResult", "DampingBand",
 
 
 from ._structured_plant import _Plant, _finite
-from ._structured_search import (OutOfBudget, _Problem, _backtrack, _bounds_ok, _solve_round,  # noqa: F401
+from ._structured_search import (OutOfBudget, _Problem, _backtrack, _bounds_ok, _polish, _solve_round,  # noqa: F401
                                  _stabilize, _worst)
 
 
@@ -140,6 +140,8 @@ def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=
                                  f"plants and must leave at least one plant in the objective")
     prob = _Problem(plants, structure, nmeas, ncon, nz_inf, nz2, band, controller_gain_max, options,
                     controller_gain_inputs, constraint_only)
+    prob.polish = (0 < structure.nparams <= options.polish_max_params and region is None
+                   and controller_gain_max is None)
 
     firsts = []
     if start is not None:
@@ -357,6 +359,14 @@ def _one_start(prob, k, x0, mode, gamma_max, nu_max, weights, log, counts, held)
         held.append((x, obj, g, nu))
         if gain < prob.options.tol:
             break
+    if prob.polish and math.isfinite(obj):
+        sqp = obj
+        x, obj, g, nu = _polish(prob, x, obj, g, nu, mode, gamma_max, nu_max, weights)
+        if obj < sqp:
+            held.append((x, obj, g, nu))
+            if prob.options.progress:
+                prob.options.progress(f"start {k + 1}, polished (Nelder–Mead on the exact norms): {mode} objective "
+                                      f"{sqp:.6g} -> {obj:.6g}")
     log.append({"start": k, "outcome": "ok", "objective": _finite(obj), "gamma": _finite(g), "nu": _finite(nu)})
     return (x, obj, g, nu) if _bounds_ok(g, nu, gamma_max, nu_max) else None
 

@@ -91,6 +91,14 @@ class StructuredOptions:
         ‖A‖ / (‖B2‖·‖C2‖) of the first plant — the size of a gain that moves the loop as much as
         the plant moves itself (COMPleib's DLR2 at order 0: 4,244 from 6 starts, where unit-scale
         starts stop at 5,916–30,653).
+    polish_max_params : int
+        After its SQP rounds, each start of a structure with at most this many parameters is
+        polished by Nelder–Mead on the exact worst case (SLICOT's norm of every closed loop, the
+        pole constraints held): the SQP on sampled frequencies stalls where several peaks tie, a
+        derivative-free search on the exact norm does not (COMPleib's DLR2 at order 0, 4
+        parameters: the SQP ends at 8,178 from the default start, polished 4,008, against MATLAB's
+        and HIFOO's published 4,010). Only where no pole region and no controller gain bound is given
+        (the plain H∞/H2 problem); 0 never.
     workers : int
         Starts run in this many processes at once (forked: nothing is pickled on the way in; each
         start's outcome comes back). 1: one after the other in this process. The result is the
@@ -113,6 +121,7 @@ class StructuredOptions:
     max_evaluations: int | None = None
     start_scale: object = None
     workers: int = 1
+    polish_max_params: int = 12
 
     def __post_init__(self):
         if self.time_limit_s is not None and not (math.isfinite(self.time_limit_s) and self.time_limit_s > 0):
@@ -123,6 +132,10 @@ class StructuredOptions:
                                                  self.max_evaluations < 1):
             raise SynthesisError(f"StructuredOptions.max_evaluations = {self.max_evaluations!r}: a whole number "
                                  f">= 1, or None for no cap")
+        if (isinstance(self.polish_max_params, bool) or not isinstance(self.polish_max_params, int)
+                or self.polish_max_params < 0):
+            raise SynthesisError(f"StructuredOptions.polish_max_params = {self.polish_max_params!r}: a whole number "
+                                 f">= 0 (0: no polish)")
         if isinstance(self.starts, bool) or not isinstance(self.starts, int) or self.starts < 1:
             raise SynthesisError(f"StructuredOptions.starts = {self.starts!r}: a whole number >= 1")
         if self.start_scale is not None and self.start_scale != "plant" and not (
