@@ -43,6 +43,7 @@ class _Problem:
         self.evaluations = 0
         self.deadline = math.inf                    # time.perf_counter() by which the search stops
         self.polish = False                         # end each start with Nelder–Mead on the exact norm
+        self.certified = {}                         # start index → a lower bound on the optimum (Riccati)
         self._cache = (None, None)
 
     def charge(self):

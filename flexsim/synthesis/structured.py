@@ -80,11 +80,15 @@ def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=
     start : array_like or control.StateSpace, optional
         The first start: parameters, or a controller the structure can represent.
     lmi_start : bool or "auto"
-        Full-order structures on one continuous plant: start from the LMI optimum
-        (:func:`~flexsim.synthesis.hinfsyn_lmi` / ``h2syn_lmi``), a start scaled to the plant and
-        within 0.15 % of the optimum on COMPleib. ``"auto"`` (default): where it applies (a
-        full-order structure, one continuous plant, H∞ or H2 alone, no pole region or gain bound)
-        and the LMI solves; True: always, refused where it does not apply.
+        Full-order structures on one continuous plant: start from the optimum. ``"auto"``
+        (default), where it applies (a full-order structure, one continuous plant, H∞ or H2 alone,
+        no pole region or gain bound): for H∞ the γ-iteration on the Riccati equations
+        (:func:`~flexsim.synthesis.riccati.hinfsyn_riccati`: within 3e-5 of the optimum in under
+        0.4 s on COMPleib's regular plants up to 40 states), with its lower bound on the optimum —
+        a start within ``options.tol`` of it is returned without a search, as no search can gain
+        more —, else (H2, or where it does not verify) the LMI optimum
+        (:func:`~flexsim.synthesis.hinfsyn_lmi` / ``h2syn_lmi``, within 0.15 %); True: always the
+        LMI, refused where it does not apply.
     constraint_only : sequence of bool, optional
         One per plant: True holds that plant's closed loop to its pole region (and stability) but
         leaves it out of the worst case minimized and reported (``gamma``, ``nu``); its own norms
@@ -144,6 +148,7 @@ def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=
                    and controller_gain_max is None)
 
     firsts = []
+    certified = {}            # start index → the optimum's lower bound that came with it (Riccati)
     if start is not None:
         x = structure.from_controller(start) if isinstance(start, control.StateSpace) else np.asarray(start, float)
         if x is None:
@@ -155,13 +160,19 @@ def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=
         if (isinstance(structure, FullOrder) and len(plants) == 1 and plants[0].isctime()
                 and structure.order == plants[0].nstates and mode in ("hinf", "h2") and region is None
                 and controller_gain_max is None and gamma_max is None and nu_max is None):
-            try:
-                firsts.append(_lmi_start(plants, structure, nmeas, ncon, nz2, mode))
-            except (SynthesisError, ValueError, np.linalg.LinAlgError) as exc:     # the search starts as it would
-                if options.progress:
-                    options.progress(f"no LMI start ({exc})")
+            riccati = _riccati_start(plants, structure, nmeas, ncon, mode, options)
+            if riccati is not None:
+                firsts.append(riccati[0])
+                certified[len(firsts) - 1] = riccati[1]
+            else:
+                try:
+                    firsts.append(_lmi_start(plants, structure, nmeas, ncon, nz2, mode))
+                except (SynthesisError, ValueError, np.linalg.LinAlgError) as exc:     # the search starts as it would
+                    if options.progress:
+                        options.progress(f"no LMI start ({exc})")
     elif lmi_start:
         firsts.append(_lmi_start(plants, structure, nmeas, ncon, nz2, mode))
+    prob.certified = certified
     rng = np.random.default_rng(options.seed)
     starts = firsts + [structure.initial(None)] + [structure.initial(rng) for _ in range(max(options.starts - 1, 0))]
     starts = starts[:max(options.starts, len(firsts))]
@@ -319,6 +330,14 @@ def _one_start(prob, k, x0, mode, gamma_max, nu_max, weights, log, counts, held)
         prob.deadline = deadline
     if start_ok and math.isfinite(start_worst[0]):
         held.append((x0, *start_worst[:3]))
+        lower = prob.certified.get(k)
+        if lower is not None and start_worst[0] <= lower * (1 + prob.options.tol):
+            # the start is within tol of the optimum's lower bound: no search can gain more
+            log.append({"start": k, "outcome": "ok", "objective": _finite(start_worst[0]),
+                        "gamma": _finite(start_worst[1]), "nu": _finite(start_worst[2]),
+                        "note": f"the Riccati start is within tol = {prob.options.tol:g} of the optimum's "
+                                f"lower bound {lower:.8g}: not searched further"})
+            return (x0, *start_worst[:3])
     x, it = (x0, 0) if start_ok else _stabilize(prob, x0)
     counts[0] += it
     if prob.constraint_values(x).min() < -1e-6:
@@ -369,6 +388,27 @@ def _one_start(prob, k, x0, mode, gamma_max, nu_max, weights, log, counts, held)
                                       f"{sqp:.6g} -> {obj:.6g}")
     log.append({"start": k, "outcome": "ok", "objective": _finite(obj), "gamma": _finite(g), "nu": _finite(nu)})
     return (x, obj, g, nu) if _bounds_ok(g, nu, gamma_max, nu_max) else None
+
+
+def _riccati_start(plants, structure, nmeas, ncon, mode, options):
+    """(parameters, lower bound on the optimum) of the full-order H∞ controller by γ-iteration
+    (:func:`~flexsim.synthesis.riccati.hinfsyn_riccati`), or None where it does not apply (not H∞
+    alone, D22 ≠ 0) or does not verify."""
+    from .riccati import hinfsyn_riccati
+
+    if mode != "hinf":
+        return None
+    try:
+        r = hinfsyn_riccati(plants[0], nmeas, ncon)
+    except (SynthesisError, ValueError, np.linalg.LinAlgError, ArithmeticError) as exc:
+        if options.progress:
+            options.progress(f"no Riccati start ({exc}); the LMI's instead")
+        return None
+    if options.progress:
+        options.progress(f"Riccati start: γ {r.gamma:.8g} (the optimum ≥ {r.gamma_lower:.8g}), {r.solves} solves, "
+                         f"{r.time_s:.2g} s")
+    K = r.controller
+    return structure.pack(K.A, K.B, K.C, K.D), r.gamma_lower
 
 
 def _lmi_start(plants, structure, nmeas, ncon, nz2, mode):
