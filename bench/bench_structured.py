@@ -73,7 +73,7 @@ def main(argv=None):
     names = [] if args.published_only else (args.names or regular_plants())
     print(f"{'plant':<7} {'n':>3}  {'LMI γ/γopt':>10} {'s':>6}   {'full γ/γopt':>11} {'s':>6} {'×LMI':>6} {'ok':>3}"
           f"   {'static γ':>11} {'s':>6} {'ok':>3}")
-    ratios, within, below = [], 0, 0
+    ratios, times, within, below = [], [], 0, 0
     for name in names:
         p = load_compleib(name)
         t = time.perf_counter()
@@ -84,13 +84,14 @@ def main(argv=None):
         within += bool(g and rel <= 1.01)
         below += bool(g and rel < 1 - 1e-6)
         ratios.append(t_full / t_lmi)
+        times.append(t_full)
         gs, t_s, ok_s, why_s = _search(p, 0, args.static_starts, args.cap, scale, args.workers)
         print(f"{name:<7} {p.system.nstates:>3}  {lmi.gamma / p.hinf_opt:>10.5f} {t_lmi:>6.1f}   {rel:>11.5f} "
               f"{t_full:>6.1f} {t_full / t_lmi:>6.1f} {ok:>3}   {gs if gs else float('nan'):>11.5g} {t_s:>6.1f} "
               f"{ok_s:>3}  {why or why_s}", flush=True)
     if names:
         print(f"full order: {within}/{len(names)} within 1 % of the optimum, {below} below it; median time "
-              f"{statistics.median(ratios):.1f}× the LMI's")
+              f"{statistics.median(ratios):.2g}× the LMI's; the longest {max(times):.3g} s")
     if not args.names:
         print(f"\nstatic output feedback against the published values (MATLAB hinfstruct, HIFOO), "
               f"{args.static_starts} starts, start scale {args.start_scale or 'unit'}:")

@@ -1,14 +1,16 @@
 """Generic controller synthesis for any generalized plant, verified: full-order LMIs (cvxpy +
-Clarabel, :mod:`.lmi`) and fixed-structure designs over plant sets (:mod:`.structured`).
+Clarabel, :mod:`.lmi`), the full-order H∞ controller by γ-iteration on the Riccati equations
+(:mod:`.riccati`), and fixed-structure designs over plant sets (:mod:`.structured`).
 
 See :mod:`.verify` for the independent checks.
 """
 
 from .lmi import LmiOptions, PoleRegion, SynthesisResult, h2hinfsyn, h2syn_lmi, hinfsyn_lmi
+from .riccati import RiccatiResult, hinfsyn_riccati
 from .structured import DampingBand, StructuredOptions, StructuredResult, hinfstruct
 from .structures import FullOrder, Pid, Structure, UserStructure, tustin
 from .verify import closed_loop, h2_norm, hinf_norm, verify
 
 __all__ = ["hinfsyn_lmi", "h2syn_lmi", "h2hinfsyn", "PoleRegion", "LmiOptions", "SynthesisResult",
-           "verify", "closed_loop", "hinf_norm", "h2_norm", "hinfstruct", "StructuredOptions",
+           "hinfsyn_riccati", "RiccatiResult", "verify", "closed_loop", "hinf_norm", "h2_norm", "hinfstruct", "StructuredOptions",
            "StructuredResult", "DampingBand", "Structure", "FullOrder", "Pid", "UserStructure", "tustin"]
