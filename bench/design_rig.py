@@ -51,6 +51,9 @@ def main():
     ap.add_argument("--max-mode-hz", type=float, metavar="HZ",
                     help="the design plants keep their modes up to HZ only (a modal cut: several times faster); "
                          "every grid check stays on the full-order FEM")
+    ap.add_argument("--decay", type=float, metavar="1/S",
+                    help="the slowest pole's decay rate every grid point must reach (default the targets' 1 1/s): "
+                         "a faster rigid loop settles the suite's heavy-payload spread sooner")
     ap.add_argument("--checkpoint", metavar="FILE.npy",
                     help="write each round's parameters here as it ends (resume with --parameters or --start-x)")
     ap.add_argument("--start-x", metavar="FILE.npy", help="start from these parameters (a --checkpoint)")
@@ -62,7 +65,7 @@ def main():
     args = ap.parse_args()
     spec = load_arm_spec(ROOT / "models" / "two_link_rig.toml")
     also = tuple(load_arm_spec(a) for a in args.also)
-    targets = RobustTargets(nominal_zeta=0.10)
+    targets = RobustTargets(nominal_zeta=0.10, **({"decay_rate_1_s": args.decay} if args.decay else {}))
     if args.parameters:
         return _from_parameters(spec, targets, args, also)
 

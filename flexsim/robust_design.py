@@ -207,6 +207,24 @@ class _ModelSet:
         if any(_key(p) == _key(point) for p in self.points):
             return False
         self.points.append(point)
+        spread = len(point) == 5
+        for c in (self.spread_conditions if spread else self.conditions):
+            self._append(point, c)
+        return True
+
+    def add_conditions(self, conditions):
+        """Hold every grid point of the set (the spread points keep their own loop) under these
+        loop conditions too, from now on."""
+        new = [c for c in conditions if c not in self.conditions]
+        self.conditions = self.conditions + tuple(new)
+        for point in self.points:
+            if len(point) != 5:
+                for c in new:
+                    self._append(point, c)
+        return new
+
+    def _append(self, point, c):
+        """The point's plant under loop condition c, its pole region and its label."""
         fem = self.fem(point)
         spread = len(point) == 5
         other = len(point) == 4          # on also_arms[k − 1]: the grid's targets, as constraints
@@ -217,17 +235,15 @@ class _ModelSet:
         else:
             band = DampingBand(t.nominal_decay_rate_1_s if nominal else t.decay_rate_1_s,
                                max(t.zeta, t.nominal_zeta) if nominal else t.zeta, (0.0, _flex_band(fem)))
-        for c in (self.spread_conditions if spread else self.conditions):
-            self.plants.append(arm_generalized_plant(fem, c, self.weights, self.measure_v_tip, self.h2,
-                                                     self.max_mode_hz))
-            self.regions.append(band)
-            self.constraint_only.append(spread or other)
-            self.labels.append({"theta2_rad": point[0], "payload_kg": point[1], "e_factor": point[2],
-                                **({"hub_inertia_kg_m2": point[3], "armature_factor": point[4],
-                                    "in_objective": False} if spread else {}),
-                                **({"arm": self.also_arms[int(point[3]) - 1].name, "in_objective": False}
-                                   if other else {}), **c.to_dict()})
-        return True
+        self.plants.append(arm_generalized_plant(fem, c, self.weights, self.measure_v_tip, self.h2,
+                                                 self.max_mode_hz))
+        self.regions.append(band)
+        self.constraint_only.append(spread or other)
+        self.labels.append({"theta2_rad": point[0], "payload_kg": point[1], "e_factor": point[2],
+                            **({"hub_inertia_kg_m2": point[3], "armature_factor": point[4],
+                                "in_objective": False} if spread else {}),
+                            **({"arm": self.also_arms[int(point[3]) - 1].name, "in_objective": False}
+                               if other else {}), **c.to_dict()})
 
 
 def initial_model_set(spec, conditions, grid, targets, weights, measure_v_tip, spread=None, h2=False,
@@ -360,7 +376,17 @@ def design_robust(spec: ArmSpec, conditions=DEFAULT_CONDITIONS, grid: GridSpec =
                        for c in check["conditions"]) + (f"; spread misses: {len(history[-1]['spread_misses'])}"
                                                         if spread else ""))
         misses = check["misses"] + check.get("spread", {}).get("misses", [])
-        if not misses or not _add_misses(ms, misses, add_per_round):
+        # a loop the design set does not hold, missed on the grid: adding points under the loops it
+        # holds cannot help there, so the set holds that loop too from now on
+        unheld = [LoopCondition(c["rate_hz"], c["delay_samples"])
+                  for c in check["conditions"] + [c for o in check.get("also", []) for c in o["conditions"]]
+                  if c["misses"] and LoopCondition(c["rate_hz"], c["delay_samples"]) not in ms.conditions]
+        held = ms.add_conditions([c for i, c in enumerate(unheld) if c not in unheld[:i]]) if unheld else []
+        if held:
+            design_conditions = ms.conditions
+            _say(progress, "  the grid misses in " + ", ".join(c.label() for c in held) + ", a loop the design set "
+                           "did not hold: it holds it from now on")
+        if not misses or (not _add_misses(ms, misses, add_per_round) and not held):
             break
     best = least_missing_round(history)
     x, result_dict, labels = kept[best]

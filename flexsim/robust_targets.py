@@ -209,6 +209,7 @@ def with_margin(targets: RobustTargets, margin):
 
 def hardest_conditions(conditions, chosen=None):
     """The loops a design set holds: ``chosen``, else all but those at the top rate without delay
-    (a controller holding 1 kHz with a delay holds 1 kHz too; every round's grid check says so)."""
+    (a controller holding 1 kHz with a delay usually holds 1 kHz too; where a round's grid check
+    finds it does not, :func:`~flexsim.robust_design.design_robust` adds that loop to the set)."""
     top = max(d.rate_hz for d in conditions)
     return tuple(chosen or [c for c in conditions if c.delay_samples or c.rate_hz < top] or conditions)

@@ -396,3 +396,31 @@ def test_check_targets_on_other_arms():
     assert [o["arm"] for o in both["also"]] == [ideal.name]
     assert both["also"][0]["conditions"][0]["misses"] == len(expected)
     assert both["conditions"] == alone["conditions"]
+
+
+def test_a_loop_the_design_set_did_not_hold_joins_it_for_every_point():
+    """A grid miss in a loop the design set does not hold (1 kHz without delay, left out as
+    "held by the delayed loop") cannot be fixed by adding points under the loops it holds: the
+    set then holds that loop for every grid point it has, and for each point added later; the
+    spread points keep their own loop."""
+    from flexsim.robust_design import RobustWeights, initial_model_set
+    from flexsim.robust_targets import SPREAD_CORNERS, hardest_conditions
+
+    spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
+    held = hardest_conditions(DEFAULT_CONDITIONS)
+    assert LoopCondition(1000.0, 0) not in held
+    ms = initial_model_set(spec, held, GridSpec(), RobustTargets(), RobustWeights(), True, spread=SPREAD_CORNERS[:1])
+    grid_points = [p for p in ms.points if len(p) == 3]
+    before = len(ms.plants)
+    assert ms.add_conditions([LoopCondition(1000.0, 0), held[0]]) == [LoopCondition(1000.0, 0)]
+    new = ms.labels[before:]
+    assert len(ms.plants) == before + len(grid_points) and len(new) == len(grid_points)
+    assert all(lab["rate_hz"] == 1000.0 and lab["delay_samples"] == 0 for lab in new)
+    assert [(lab["theta2_rad"], lab["payload_kg"], lab["e_factor"]) for lab in new] == grid_points
+    assert not any(ms.constraint_only[before:])
+    # a point added later comes under all three loops
+    n = len(ms.plants)
+    assert ms.add((0.5, 0.05, 1.0))
+    assert [(lab["rate_hz"], lab["delay_samples"]) for lab in ms.labels[n:]] == [(c.rate_hz, c.delay_samples)
+                                                                               for c in ms.conditions]
+    assert len(ms.conditions) == 3
