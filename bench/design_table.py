@@ -31,7 +31,7 @@ from flexsim.noise_torque import noise_torque_rms  # noqa: E402
 from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-CONTROLLERS = ["recommended", "rig_robust", "rig_robust_2dof", "robust_spread", "robust", "robust_2dof", "tuned", "lqg",
+CONTROLLERS = ["recommended", "rig_recommended", "rig_both", "rig_robust", "rig_robust_2dof", "rig_robust_fc", "rig_lqg", "robust_spread", "robust", "robust_2dof", "tuned", "lqg",
                "pd", "h2", "hinf", "mixed_n5"]
 RIG = ROOT / "models" / "two_link_rig.toml"
 LOOPS = ((1000.0, 1), (500.0, 0), (1000.0, 0))

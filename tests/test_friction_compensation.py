@@ -212,3 +212,23 @@ def test_the_evaluation_names_the_controllers_that_compensate():
 
     files = [str(CONTROLLERS_DIR / f) for f in ("rig_robust_fc.npz", "rig_robust_2dof.npz")]
     assert _compensated(files) == {"rig_robust_fc": (2e-3, 1e-3)}
+
+
+def test_the_rig_recommended_controller_settles_the_noise_case_the_rig_robust_one_misses():
+    """controllers/rig_recommended.npz is rig_both's feedback (held stable on the rig and on the
+    arm without lag and filter) with ZV, rigid feedforward and the rig's compensation rule. On
+    the standard suite's arm (MuJoCo, the suite's own row) its noise-001 run ends in the band, where
+    rig_robust_fc — the rig-only feedback with the same two-DOF parts — ends 0.25 mrad off."""
+    from flexsim.evaluation.runner import case_rows
+    from flexsim.evaluation.suite import load_suite
+
+    K_rec, record = load_controller(CONTROLLERS_DIR / "rig_recommended.npz")
+    K, _ = load_controller(CONTROLLERS_DIR / "rig_both.npz")
+    assert np.array_equal(K_rec.A, K.A) and np.array_equal(K_rec.D, K.D)
+    assert FrictionCompensation.from_record(record) == FrictionCompensation.for_spec(_rig())
+    suite = load_suite(MODELS_DIR / "scenarios" / "standard.toml")
+    case = next(c for c in suite.cases if c.case_id == "noise-001")
+    rec, fc = case_rows([(str(CONTROLLERS_DIR / f), case) for f in ("rig_recommended.npz", "rig_robust_fc.npz")],
+                        suite.arm_spec)
+    assert rec["success"] and rec["final_error_rad"] < BAND
+    assert not fc["success"] and fc["final_error_rad"] > BAND

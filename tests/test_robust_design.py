@@ -424,3 +424,48 @@ def test_a_loop_the_design_set_did_not_hold_joins_it_for_every_point():
     assert [(lab["rate_hz"], lab["delay_samples"]) for lab in ms.labels[n:]] == [(c.rate_hz, c.delay_samples)
                                                                                for c in ms.conditions]
     assert len(ms.conditions) == 3
+
+
+@pytest.fixture(scope="module")
+def both_check():
+    """controllers/rig_both.npz on the rig's full-order FEM and on the motor preset's (the
+    standard suite's arm: no motor lag, no gauge filter), 132 points, three loops each."""
+    from flexsim.resources import MODELS_DIR
+
+    K, record = load_controller(CONTROLLERS_DIR / "rig_both.npz")
+    rig, ideal = load_arm_spec(MODELS_DIR / "two_link_rig.toml"), load_arm_spec(MOTORS_ARM_SPEC_PATH)
+    targets = RobustTargets(nominal_decay_rate_1_s=2.0, nominal_zeta=0.10)
+    return K, record, rig, ideal, check_targets(rig, K, DEFAULT_CONDITIONS, GridSpec(), targets, also_arms=(ideal,))
+
+
+def test_the_rig_controller_for_both_arms_holds_every_point_of_both(both_check):
+    """Stable at all 132 points of the three loops on both arms, slowest pole ≤ −1 1/s, nominal
+    decay ≥ 2 1/s and nominal ζ(1, 2) ≥ 0.10 (recomputed here by the loop analysis at the spec's
+    configuration), HF gain ≤ 50 N·m/rad, DC stiffness ≥ 0.3 N·m/rad; on the arm without lag and
+    filter no point misses any target (rig_robust, phase-tuned to the rig's filter, was unstable at
+    43 of them at 1 kHz)."""
+    from flexsim.linear_loop import controller_channels
+    from flexsim.strain_structure import STRAIN_CHANNELS
+
+    K, record, rig, ideal, check = both_check
+    assert controller_channels(K) == STRAIN_CHANNELS
+    for conds in (check["conditions"], check["also"][0]["conditions"]):
+        for c in conds:
+            assert c["stable"] == c["total"] == 132, c
+            assert c["max_pole_real"] <= -1.0 and c["nominal_decay_rate_1_s"] >= 2.0, c
+    assert all(c["misses"] == 0 and c["min_zeta_flex12"] >= 0.05 for c in check["also"][0]["conditions"])
+    g = check["gains"]
+    assert max(g["hf_gain_nm_rad"]) <= 50.0 and min(g["dc_stiffness_nm_rad"]) >= 0.3
+    for arm in (rig, ideal):
+        for c in DEFAULT_CONDITIONS:
+            a = analyze_loop(arm, K, c.rate_hz, delay_samples=c.delay_samples)
+            assert a.stable and min(a.zeta_flex[:2]) >= 0.10 and -a.max_pole_real >= 2.0, (arm.name, c)
+    assert record["robust"]["grid_misses"] == [list(p) for p in check["misses"]]
+
+
+@pytest.mark.xfail(strict=True, reason="issue 27's ζ ≥ 0.05 everywhere is not met by rig_both on the rig at 1 kHz with "
+                                       "the delay: 0.0484 at θ2 = ±120°, no payload, E × 0.8 (its design's first "
+                                       "round; the next rounds did not end in this stop)")
+def test_the_rig_controller_for_both_arms_damps_modes_1_2_everywhere(both_check):
+    *_, check = both_check
+    assert not check["misses"] and all(c["min_zeta_flex12"] >= 0.05 for c in check["conditions"])
