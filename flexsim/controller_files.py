@@ -57,8 +57,32 @@ def portable_source(path):
 
 def save_controller(path, controller):
     """Write ``path`` (.npz: A, B, C, D, signal names, the record as JSON) and ``path``.json,
-    both atomically. ``controller``: an :class:`~flexsim.arm_synthesis.ArmController` (or anything
-    with ``controller``, a state space, and ``record``, a dict)."""
+    both atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to write; it must end in ``.npz`` (its record goes beside it as ``.json``).
+    controller : ArmController
+        An :class:`~flexsim.arm_synthesis.ArmController` (or anything with ``controller``, a
+        state space, and ``record``, a dict).
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> import numpy as np
+    >>> import flexsim as fx
+    >>> design = fx.synthesize(fx.load_arm_spec(fx.MOTORS_ARM_SPEC_PATH), "pd")
+    >>> path = fx.save_controller(pathlib.Path(tempfile.mkdtemp()) / "pd.npz", design)
+    >>> K, record = fx.load_controller(path)
+    >>> np.array_equal(K.D, design.controller.D), record["method"], path.with_suffix(".json").exists()
+    (True, 'pd', True)
+    """
     path = Path(path)
     if path.suffix != ".npz":
         raise ControllerFileError(f"controller file {str(path)!r}: controller files end in .npz")
@@ -233,10 +257,31 @@ def check_rate(record, rate_hz):
 def load_controller(path):
     """Read a controller file: (control.StateSpace, record dict).
 
+    Parameters
+    ----------
+    path : str or Path
+        A controller file (``.npz``), or ``package.module:object`` naming a python-control
+        StateSpace.
+
+    Returns
+    -------
+    K : control.StateSpace
+        u = K y, its inputs and outputs named (e1, e2, then what it reads; tau1, tau2).
+    record : dict
+        How it was made and verified (``method``, ``runs_on``, ``verification``, …).
+
     Raises
     ------
     ControllerFileError
         If the file is missing or is not a flexsim controller.
+
+    Examples
+    --------
+    >>> import flexsim as fx
+    >>> from flexsim.resources import CONTROLLERS_DIR
+    >>> K, record = fx.load_controller(CONTROLLERS_DIR / "rig_recommended.npz")
+    >>> K.input_labels, K.output_labels, record["runs_on"]
+    (['e1', 'e2', 'strain_root1', 'strain_root2'], ['tau1', 'tau2'], 'models/two_link_rig.toml')
     """
     K, record = read_controller(path)
     if not hasattr(K, "to_statespace"):

@@ -327,6 +327,36 @@ def link_fem(link: LinkSpec, elements: int = 10, hub_inertia_kg_m2: float = 0.0,
 
     With ``clamped=True`` the root rotation is removed (a cantilever). Used to check the element
     against beam theory and as a building block users can study on its own.
+
+    Parameters
+    ----------
+    link : LinkSpec
+    elements : int
+        Cubic beam elements along the link.
+    hub_inertia_kg_m2 : float
+        A hub's inertia at the root (kg·m²).
+    tip_mass_kg : float
+        A point mass at the tip (kg).
+    clamped : bool
+        Remove the root rotation θ (a cantilever).
+
+    Returns
+    -------
+    FemModel
+        Input: the root torque (N·m).
+
+    Examples
+    --------
+    A cantilever's first natural frequency against Euler–Bernoulli beam theory,
+    1.8751² √(EI / (ρA L⁴)):
+
+    >>> import math
+    >>> from flexsim import link_fem, load_arm_spec
+    >>> link = load_arm_spec().link1
+    >>> w1 = link_fem(link, clamped=True).modes.omega_rad_s[0]
+    >>> beam = 1.875104 ** 2 * math.sqrt(link.flexural_rigidity_n_m2 / (link.mass_per_length_kg_m * link.length_m ** 4))
+    >>> abs(w1 / beam - 1) < 1e-5
+    True
     """
     if elements < 1:
         raise SpecError(f"elements = {elements!r}: must be a whole number >= 1")
@@ -373,6 +403,14 @@ def arm_fem(spec: ArmSpec, theta_rad=None, elements: int | None = None) -> FemMo
     -------
     FemModel
         With coordinates ordered as the paper's Eq. 1, inputs (tau1, tau2).
+
+    Examples
+    --------
+    >>> import math
+    >>> import flexsim as fx
+    >>> fem = fx.arm_fem(fx.load_arm_spec())            # at the spec's (θ1, θ2) = (30°, 60°)
+    >>> fem.ndof, [round(float(w) / (2 * math.pi), 2) for w in fem.modes.omega_rad_s[:2]]   # modes 1, 2 (Hz)
+    (42, [39.72, 45.36])
     """
     n, theta = _fem_arguments(spec, theta_rad, elements)
     nd = 2 * n

@@ -348,11 +348,28 @@ def robustness_grid(spec: ArmSpec, K, grid: GridSpec = GridSpec(), rate_hz=1000.
     progress : callable, optional
         Called with (points done, points).
     delay_samples : int
+        Whole samples of computation delay in the sampled loop.
     margins : bool
+        Also the sampled loop's disk and delay margins (about 0.1 s per point).
 
     Returns
     -------
     RobustnessReport
+
+    Examples
+    --------
+    The recommended controller at 1 kHz with a one-sample delay, on four points of the grid:
+
+    >>> import flexsim as fx
+    >>> from flexsim.loop_analysis import GridSpec
+    >>> from flexsim.resources import CONTROLLERS_DIR
+    >>> K, _ = fx.load_controller(CONTROLLERS_DIR / "recommended.npz")
+    >>> grid = GridSpec(theta2_rad=(0.0, 1.0), payload_kg=(0.0, 0.2), e_factor=(1.0,))
+    >>> report = fx.robustness_grid(fx.load_arm_spec(fx.MOTORS_ARM_SPEC_PATH), K, grid, 1000.0,
+    ...                             continuous=False, delay_samples=1)
+    >>> s = report.summary("sampled")
+    >>> s["stable"], s["total"], s["min_zeta_flex12"] >= 0.05, s["max_pole_real"] <= -1.0
+    (4, 4, True, True)
     """
     if rate_hz is not None and not (math.isfinite(rate_hz) and rate_hz > 0):
         raise SpecError(f"rate {rate_hz!r} Hz: must be a finite number > 0")

@@ -231,6 +231,14 @@ def build_mjcf(spec: ArmSpec, segments: int | None = None, timestep_s: float | N
     -------
     str
         The MJCF document.
+
+    Examples
+    --------
+    >>> import mujoco
+    >>> import flexsim as fx
+    >>> model = mujoco.MjModel.from_xml_string(fx.build_mjcf(fx.load_arm_spec(), segments=4))
+    >>> model.nv                     # per link its joint and 4 spring hinges
+    10
     """
     n = spec.segments_per_link if segments is None else segments
     _check_options(n, timestep_s, integrator)

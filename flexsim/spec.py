@@ -423,6 +423,15 @@ def load_arm_spec(path: str | Path | None = None) -> ArmSpec:
     SpecError
         If the file is missing, is not valid TOML, or holds a bad value (see
         :func:`arm_spec_from_dict`).
+
+    Examples
+    --------
+    >>> import flexsim as fx
+    >>> spec = fx.load_arm_spec()                                   # the paper's Table I
+    >>> spec.name, spec.link1.length_m, spec.link2.length_m
+    ('two_link', 0.3, 0.3)
+    >>> fx.load_arm_spec(fx.MOTORS_ARM_SPEC_PATH).name             # an overlay of it, with motors
+    'two_link_motors'
     """
     path = Path(path) if path is not None else DEFAULT_ARM_SPEC_PATH
     return arm_spec_from_dict(_with_base(path), source=str(path))
