@@ -23,11 +23,11 @@ from pathlib import Path
 
 import mujoco
 
-from flexsim.controller_files import load_controller
-from flexsim.mujoco_arm import MujocoArm
-from flexsim.record import record_run
-from flexsim.mujoco_loop import Reference, RunOptions, run_closed_loop
-from flexsim.spec import DAMPED_ARM_SPEC_PATH, load_arm_spec
+from flexsim.io.controller_files import load_controller
+from flexsim.model.mujoco_arm import MujocoArm
+from flexsim.io.record import record_run
+from flexsim.sim.mujoco_loop import Reference, RunOptions, run_closed_loop
+from flexsim.model.spec import DAMPED_ARM_SPEC_PATH, load_arm_spec
 
 
 def best(fn, repeat):

@@ -21,12 +21,12 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from flexsim.controller_files import load_controller  # noqa: E402
+from flexsim.io.controller_files import load_controller  # noqa: E402
 from flexsim.errors import SimulationDiverged  # noqa: E402
-from flexsim.loop_analysis import GridSpec, analyze_loop, robustness_grid  # noqa: E402
-from flexsim.mujoco_arm import MujocoArm  # noqa: E402
-from flexsim.mujoco_loop import Reference, RunOptions, run_closed_loop  # noqa: E402
-from flexsim.spec import DAMPED_ARM_SPEC_PATH, DEFAULT_ARM_SPEC_PATH, MOTORS_ARM_SPEC_PATH, load_arm_spec  # noqa: E402
+from flexsim.linear.loop_analysis import GridSpec, analyze_loop, robustness_grid  # noqa: E402
+from flexsim.model.mujoco_arm import MujocoArm  # noqa: E402
+from flexsim.sim.mujoco_loop import Reference, RunOptions, run_closed_loop  # noqa: E402
+from flexsim.model.spec import DAMPED_ARM_SPEC_PATH, DEFAULT_ARM_SPEC_PATH, MOTORS_ARM_SPEC_PATH, load_arm_spec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 CONTROLLERS = ["recommended", "pd", "h2", "hinf", "mixed_n5"]

@@ -26,12 +26,12 @@ import gymnasium as gym
 import numpy as np
 
 import flexsim.envs  # noqa: F401  (registers the environment)
-from flexsim.control_laws import ControlLaw, LinearLaw
-from flexsim.controller_files import read_controller
+from flexsim.linear.control_laws import ControlLaw, LinearLaw
+from flexsim.io.controller_files import read_controller
 from flexsim.envs.policy import ControllerPolicy
 from flexsim.evaluation.cases import case_run
-from flexsim.lockstep import run_lockstep
-from flexsim.mujoco_loop import ClosedLoopRun, prepare_run
+from flexsim.sim.lockstep import run_lockstep
+from flexsim.sim.mujoco_loop import ClosedLoopRun, prepare_run
 
 CONTROLLER = "controllers/robust.npz"          # a feedback file (the recommended one shapes its reference)
 CASE = "moves-005"

@@ -45,7 +45,7 @@ from flexsim.evaluation.cases import case_run  # noqa: E402
 from flexsim.evaluation.runner import case_rows  # noqa: E402
 from flexsim.evaluation.suite import suite_from_dict  # noqa: E402
 from flexsim.resources import PROJECT_ROOT  # noqa: E402
-from flexsim.mujoco_loop import prepare_run, run_closed_loops  # noqa: E402
+from flexsim.sim.mujoco_loop import prepare_run, run_closed_loops  # noqa: E402
 
 ROOT = PROJECT_ROOT
 EXE = Path(sys.executable).with_name("flexsim")
@@ -159,10 +159,10 @@ def main():
     # process, first call, as `flexsim run` makes it — everything but start-up, imports and recording.
     probe = f"""
 import time, math
-from flexsim.controller_files import read_controller, run_arm_spec_path
-from flexsim.mujoco_arm import MujocoArm
-from flexsim.mujoco_loop import Reference, RunOptions, run_closed_loop
-from flexsim.spec import load_arm_spec
+from flexsim.io.controller_files import read_controller, run_arm_spec_path
+from flexsim.model.mujoco_arm import MujocoArm
+from flexsim.sim.mujoco_loop import Reference, RunOptions, run_closed_loop
+from flexsim.model.spec import load_arm_spec
 from flexsim.cli import build_parser
 from flexsim.cli.run import _reference_from_args
 args = build_parser().parse_args(["run", "--controller", {str(args.controller)!r}, "--duration", "3"])
@@ -180,7 +180,7 @@ print(time.perf_counter() - t0)
     print(f"4. flexsim run, 3 s manoeuvre: end to end {t_cli:.2f} s = {t_cli / t_loop:.2f}× its in-process loop "
           f"({t_loop:.2f} s: run_closed_loop's first call in a fresh process; target ≤ 2×)")
     print(f"   flexsim --help {t_help:.2f} s (target ≤ 0.5 s)")
-    probe = ("import sys, flexsim.cli, flexsim.controller_files, flexsim.mujoco_loop, flexsim.record; "
+    probe = ("import sys, flexsim.cli, flexsim.io.controller_files, flexsim.sim.mujoco_loop, flexsim.io.record; "
              "print(' '.join(m for m in ('control', 'cvxpy', 'clarabel', 'matplotlib') if m in sys.modules))")
     loaded = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env).stdout.strip()
     print(f"   modules a run imports among control, cvxpy, clarabel, matplotlib: {loaded or 'none'}")

@@ -35,7 +35,7 @@ PARAMS = ["E1", "E2", "beta", "payload", "coulomb1", "coulomb2", "strain_gain1",
 
 
 def truth_spec(segments):
-    from flexsim.spec import arm_spec_as_dict, arm_spec_from_dict, load_arm_spec
+    from flexsim.model.spec import arm_spec_as_dict, arm_spec_from_dict, load_arm_spec
 
     d = arm_spec_as_dict(load_arm_spec(ROOT / "models" / "two_link_rig.toml"))
     for (sec, key), f in TRUTH.items():
@@ -50,10 +50,10 @@ def truth_spec(segments):
 
 def held_out(spec, controller, segments=None):
     """The held-out move's readings on ``spec``: theta1/2 and strain_root1/2 (N,)."""
-    from flexsim.controller_files import read_controller
-    from flexsim.logs import log_from_run
-    from flexsim.mujoco_arm import MujocoArm
-    from flexsim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, run_closed_loops
+    from flexsim.io.controller_files import read_controller
+    from flexsim.io.logs import log_from_run
+    from flexsim.model.mujoco_arm import MujocoArm
+    from flexsim.sim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, run_closed_loops
 
     K, _ = read_controller(controller)
     ref = Reference((math.radians(30), math.radians(60)), (math.radians(35), math.radians(65)), "quintic", 1.0)
@@ -66,12 +66,12 @@ def held_out(spec, controller, segments=None):
 def main():
     import numpy as np
 
-    from flexsim.calibration import Experiment, calibrate
-    from flexsim.controller_files import read_controller
-    from flexsim.excitation import excitation, read_plan, run_excitation, write_plan
-    from flexsim.logs import log_from_run, read_log, write_log
-    from flexsim.mujoco_arm import MujocoArm
-    from flexsim.spec import arm_spec_from_dict, load_arm_spec
+    from flexsim.identify.calibration import Experiment, calibrate
+    from flexsim.io.controller_files import read_controller
+    from flexsim.identify.excitation import excitation, read_plan, run_excitation, write_plan
+    from flexsim.io.logs import log_from_run, read_log, write_log
+    from flexsim.model.mujoco_arm import MujocoArm
+    from flexsim.model.spec import arm_spec_from_dict, load_arm_spec
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--work", default="/tmp/flexsim-identify")

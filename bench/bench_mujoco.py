@@ -20,8 +20,8 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
-from flexsim.mujoco_arm import MujocoArm
-from flexsim.spec import load_arm_spec
+from flexsim.model.mujoco_arm import MujocoArm
+from flexsim.model.spec import load_arm_spec
 
 
 def main():

@@ -19,12 +19,12 @@ import math  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from flexsim.controller_files import load_controller  # noqa: E402
-from flexsim.mujoco_arm import MujocoArm  # noqa: E402
-from flexsim.shaping import ShapedReference, closed_loop_modes, design_shaper  # noqa: E402
-from flexsim.feedforward import RigidFeedforward  # noqa: E402
-from flexsim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, run_closed_loops  # noqa: E402
-from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec  # noqa: E402
+from flexsim.io.controller_files import load_controller  # noqa: E402
+from flexsim.model.mujoco_arm import MujocoArm  # noqa: E402
+from flexsim.motion.shaping import ShapedReference, closed_loop_modes, design_shaper  # noqa: E402
+from flexsim.motion.feedforward import RigidFeedforward  # noqa: E402
+from flexsim.sim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, run_closed_loops  # noqa: E402
+from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec  # noqa: E402
 
 MOVES = {"0 → (30°, 30°)": ((0.0, 0.0), (30.0, 30.0)), "(30°, 60°) → (90°, −60°)": ((30.0, 60.0), (90.0, -60.0))}
 

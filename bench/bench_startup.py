@@ -28,7 +28,7 @@ def best(cmd, n=5):
 def main():
     for args in (["--help"], ["run", "--help"]):
         print(f"flexsim {' '.join(args):<12} {best([str(EXE), *args]):.3f} s (target <= 0.15 s for --help)")
-    probe = ("import sys, flexsim.cli, flexsim.controller_files, flexsim.mujoco_loop; "
+    probe = ("import sys, flexsim.cli, flexsim.io.controller_files, flexsim.sim.mujoco_loop; "
              "print(' '.join(m for m in ('cvxpy', 'clarabel', 'matplotlib') if m in sys.modules))")
     loaded = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=ENV).stdout.strip()
     print(f"modules a run imports among cvxpy, clarabel, matplotlib: {loaded or 'none'}")

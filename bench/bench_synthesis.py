@@ -20,10 +20,10 @@ import warnings
 
 import control
 
-from flexsim.arm_synthesis import paper_workflow
-from flexsim.design import weighted_plants, load_design_spec
-from flexsim.fem import arm_fem
-from flexsim.spec import load_arm_spec
+from flexsim.design.arm_synthesis import paper_workflow
+from flexsim.design.weighted import weighted_plants, load_design_spec
+from flexsim.model.fem import arm_fem
+from flexsim.model.spec import load_arm_spec
 from flexsim.synthesis import hinf_norm, hinfsyn_lmi
 
 

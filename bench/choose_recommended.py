@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from flexsim.atomic import atomic_path, write_text_atomic  # noqa: E402
-from flexsim.controller_files import controller_id  # noqa: E402
+from flexsim.io.controller_files import controller_id  # noqa: E402
 from flexsim.evaluation import evaluate, load_suite  # noqa: E402
 from flexsim.strict_json import dumps  # noqa: E402
 

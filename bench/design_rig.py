@@ -31,10 +31,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def main():
-    from flexsim.controller_files import save_controller
-    from flexsim.robust_design import DEFAULT_CONDITIONS, SPREAD_CORNERS, RobustTargets, synthesize_robust
-    from flexsim.spec import load_arm_spec
-    from flexsim.strain_structure import STRAIN_CHANNELS
+    from flexsim.io.controller_files import save_controller
+    from flexsim.design.robust_design import DEFAULT_CONDITIONS, SPREAD_CORNERS, RobustTargets, synthesize_robust
+    from flexsim.model.spec import load_arm_spec
+    from flexsim.design.strain_structure import STRAIN_CHANNELS
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default=str(ROOT / "controllers" / "rig_robust.npz"))
@@ -85,7 +85,7 @@ def main():
     if args.start or args.start_x:
         import numpy as np
 
-        from flexsim.controller_files import read_controller
+        from flexsim.io.controller_files import read_controller
 
         start = (np.load(args.start_x) if args.start_x else
                  read_controller(args.start)[1]["robust"]["rounds"][-1]["parameters"])
@@ -110,11 +110,11 @@ def _from_parameters(spec, targets, args, also=()):
 
     import numpy as np
 
-    from flexsim.arm_synthesis import ArmController, controller_record, system_name
-    from flexsim.controller_files import save_controller
-    from flexsim.loop_analysis import GridSpec, controller_gains
-    from flexsim.robust_design import DEFAULT_CONDITIONS, SPREAD_CORNERS, check_targets
-    from flexsim.strain_structure import StrainStructure
+    from flexsim.design.arm_synthesis import ArmController, controller_record, system_name
+    from flexsim.io.controller_files import save_controller
+    from flexsim.linear.loop_analysis import GridSpec, controller_gains
+    from flexsim.design.robust_design import DEFAULT_CONDITIONS, SPREAD_CORNERS, check_targets
+    from flexsim.design.strain_structure import StrainStructure
 
     t0 = time.perf_counter()
     x = np.load(args.parameters)

@@ -25,10 +25,10 @@ import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-from flexsim.controller_files import load_controller  # noqa: E402
-from flexsim.loop_analysis import GridSpec, controller_gains, robustness_grid  # noqa: E402
-from flexsim.noise_torque import noise_torque_rms  # noqa: E402
-from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec  # noqa: E402
+from flexsim.io.controller_files import load_controller  # noqa: E402
+from flexsim.linear.loop_analysis import GridSpec, controller_gains, robustness_grid  # noqa: E402
+from flexsim.linear.noise_torque import noise_torque_rms  # noqa: E402
+from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 CONTROLLERS = ["recommended", "rig_recommended", "rig_both", "rig_robust", "rig_robust_2dof", "rig_robust_fc", "rig_lqg", "robust_spread", "robust", "robust_2dof", "tuned", "lqg",

@@ -17,11 +17,11 @@ import math  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from flexsim.controller_files import load_controller  # noqa: E402
-from flexsim.mujoco_arm import MujocoArm  # noqa: E402
-from flexsim.mujoco_loop import Reference, RunOptions, run_closed_loop  # noqa: E402
-from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec  # noqa: E402
-from flexsim.two_dof import TwoDof  # noqa: E402
+from flexsim.io.controller_files import load_controller  # noqa: E402
+from flexsim.model.mujoco_arm import MujocoArm  # noqa: E402
+from flexsim.sim.mujoco_loop import Reference, RunOptions, run_closed_loop  # noqa: E402
+from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec  # noqa: E402
+from flexsim.motion.two_dof import TwoDof  # noqa: E402
 
 
 def main():

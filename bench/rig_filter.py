@@ -21,11 +21,11 @@ ROOT = Path(__file__).resolve().parents[1]
 def main():
     import numpy as np
 
-    from flexsim.controller_files import read_controller
-    from flexsim.loop_analysis import GridSpec
-    from flexsim.robust_design import DEFAULT_CONDITIONS, RobustTargets, check_targets
-    from flexsim.spec import load_arm_spec
-    from flexsim.strain_structure import StrainStructure
+    from flexsim.io.controller_files import read_controller
+    from flexsim.linear.loop_analysis import GridSpec
+    from flexsim.design.robust_design import DEFAULT_CONDITIONS, RobustTargets, check_targets
+    from flexsim.model.spec import load_arm_spec
+    from flexsim.design.strain_structure import StrainStructure
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--filters", default="none,200,400", help="the controller's own strain filter, Hz (none: no filter)")

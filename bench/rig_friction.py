@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def main():
     from flexsim.evaluation.cases import case_run
     from flexsim.evaluation.suite import load_suite
-    from flexsim.mujoco_loop import run_closed_loops
+    from flexsim.sim.mujoco_loop import run_closed_loops
 
     args = sys.argv[1:]
     family = "rig-friction"

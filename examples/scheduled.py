@@ -17,13 +17,13 @@ import dataclasses
 import math
 import time
 
-from flexsim.arm_synthesis import synthesize
-from flexsim.control_laws import GainScheduledLaw
-from flexsim.design import load_design_spec
-from flexsim.mujoco_arm import MujocoArm
-from flexsim.record import record_run
-from flexsim.mujoco_loop import Reference, RunOptions, run_closed_loop
-from flexsim.spec import DAMPED_ARM_SPEC_PATH, load_arm_spec
+from flexsim.design.arm_synthesis import synthesize
+from flexsim.linear.control_laws import GainScheduledLaw
+from flexsim.design.weighted import load_design_spec
+from flexsim.model.mujoco_arm import MujocoArm
+from flexsim.io.record import record_run
+from flexsim.sim.mujoco_loop import Reference, RunOptions, run_closed_loop
+from flexsim.model.spec import DAMPED_ARM_SPEC_PATH, load_arm_spec
 
 POINTS_DEG = (-60.0, 60.0)
 

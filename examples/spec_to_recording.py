@@ -16,12 +16,12 @@ import argparse
 import dataclasses
 import math
 
-from flexsim.arm_synthesis import synthesize_collocated
-from flexsim.fem import arm_fem
-from flexsim.mujoco_arm import MujocoArm
-from flexsim.record import record_run
-from flexsim.mujoco_loop import Reference, RunOptions, run_closed_loop
-from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+from flexsim.design.arm_synthesis import synthesize_collocated
+from flexsim.model.fem import arm_fem
+from flexsim.model.mujoco_arm import MujocoArm
+from flexsim.io.record import record_run
+from flexsim.sim.mujoco_loop import Reference, RunOptions, run_closed_loop
+from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
 
 def main():

@@ -19,29 +19,29 @@ Data flows one way (docs/architecture.md)::
              └─► MJCF ─► MuJoCo nonlinear arm ◄── closed-loop run ◄──┘ ─► metrics, .rrd, figures
 """
 
-from .errors import ControllerFileError, FlexsimError, SimulationDiverged, SpecError, SynthesisError
-from .spec import DAMPED_ARM_SPEC_PATH, DEFAULT_ARM_SPEC_PATH, MOTORS_ARM_SPEC_PATH, ArmSpec, LinkSpec, load_arm_spec
+from flexsim.errors import ControllerFileError, FlexsimError, SimulationDiverged, SpecError, SynthesisError
+from flexsim.model.spec import DAMPED_ARM_SPEC_PATH, DEFAULT_ARM_SPEC_PATH, MOTORS_ARM_SPEC_PATH, ArmSpec, LinkSpec, load_arm_spec
 
-from ._version import __version__
+from flexsim._version import __version__
 
 #: The front door's names and the module each lives in, imported on first use: the FEM pulls in
 #: python-control and scipy.signal, MuJoCo and the synthesis stack (cvxpy) are heavier still, and
 #: `flexsim --help` and `import flexsim` must start fast (bench/bench_startup.py).
 _LAZY = {
     # the model
-    "FemModel": "fem", "arm_fem": "fem", "link_fem": "fem",
-    "build_mjcf": "mjcf", "MujocoArm": "mujoco_arm",
+    "FemModel": "model.fem", "arm_fem": "model.fem", "link_fem": "model.fem",
+    "build_mjcf": "model.mjcf", "MujocoArm": "model.mujoco_arm",
     # design
     "synthesize": "methods",
-    "save_controller": "controller_files", "load_controller": "controller_files",
-    "analyze_loop": "loop_analysis", "robustness_grid": "loop_analysis",
+    "save_controller": "io.controller_files", "load_controller": "io.controller_files",
+    "analyze_loop": "linear.loop_analysis", "robustness_grid": "linear.loop_analysis",
     # motion and simulation
-    "Reference": "mujoco_loop", "RunOptions": "mujoco_loop", "run_closed_loop": "mujoco_loop",
-    "plan_move": "planning", "FrictionCompensation": "friction_compensation",
+    "Reference": "sim.mujoco_loop", "RunOptions": "sim.mujoco_loop", "run_closed_loop": "sim.mujoco_loop",
+    "plan_move": "motion.planning", "FrictionCompensation": "sim.friction_compensation",
     # evaluation and recordings
     "evaluate": "evaluation", "load_suite": "evaluation",
-    "record_run": "record", "read_signals": "record",
-    "read_log": "logs", "write_log": "logs", "log_from_run": "logs",
+    "record_run": "io.record", "read_signals": "io.record",
+    "read_log": "io.logs", "write_log": "io.logs", "log_from_run": "io.logs",
 }
 
 

@@ -10,7 +10,7 @@ import stat
 import tempfile
 from pathlib import Path
 
-from .errors import SpecError
+from flexsim.errors import SpecError
 
 #: Temporary files being written, removed if the process is terminated (SIGTERM) mid-write.
 _PENDING = set()

@@ -3,12 +3,12 @@ controllers run on, and which options it takes — and :func:`synthesize`, the o
 controller by any of them.
 
 Every method's entry has one signature, ``f(spec, *, rate_hz, name, progress=None, **options)``
-returning an :class:`~flexsim.arm_synthesis.ArmController` (the controller and its record), the
+returning an :class:`~flexsim.design.arm_synthesis.ArmController` (the controller and its record), the
 options being those its registration lists. A new method is one module with such a function
 plus one :func:`register` call; ``flexsim synth --method`` and :func:`synthesize` offer it, check
 the options given against it, and controller files it made run on the arm it names. Entry points
 are ``"module:function"`` strings, imported only when a controller is synthesized (``flexsim
---help`` loads none of them; the built-in ones live in :mod:`flexsim.method_entries`, above the
+--help`` loads none of them; the built-in ones live in :mod:`flexsim.design.method_entries`, above the
 synthesis modules they call, and each imports its stack inside the function for that reason).
 """
 
@@ -17,7 +17,7 @@ from __future__ import annotations
 import importlib
 from dataclasses import dataclass, field
 
-from .errors import SpecError
+from flexsim.errors import SpecError
 
 __all__ = ["ControllerMethod", "MethodOption", "METHODS", "OPTIONS", "register", "get_method", "synthesize"]
 
@@ -203,21 +203,21 @@ _LMI = (MethodOption("n", "float", "the mixed design's trade-off ‖T2‖₂ ≤
         MethodOption("order", "int", "design order (even, 12-60; default from the design spec: 24)", metavar="R",
                      low=12, high=60, unit=" (the LMI cost grows like order^4: 40 takes ~30 s)"),
         MethodOption("design", "path", "design spec TOML (default models/design.toml)", metavar="F"))
-register(ControllerMethod("h2", "H2 by LMI on the paper's weighted plant", "flexsim.method_entries:h2", "damped", _LMI))
-register(ControllerMethod("hinf", "H∞ mixed sensitivity by LMI (the paper's Eq. 19)", "flexsim.method_entries:hinf",
+register(ControllerMethod("h2", "H2 by LMI on the paper's weighted plant", "flexsim.design.method_entries:h2", "damped", _LMI))
+register(ControllerMethod("hinf", "H∞ mixed sensitivity by LMI (the paper's Eq. 19)", "flexsim.design.method_entries:hinf",
                           "damped", ("n", "order", "design")))
-register(ControllerMethod("mixed", "mixed H2/H∞ by LMI, the paper's trade-off n", "flexsim.method_entries:mixed",
+register(ControllerMethod("mixed", "mixed H2/H∞ by LMI, the paper's trade-off n", "flexsim.design.method_entries:mixed",
                           "damped", ("n", "order", "design")))
-register(ControllerMethod("pd", "collocated PD baseline (kd tuned for first-mode damping)", "flexsim.method_entries:pd",
+register(ControllerMethod("pd", "collocated PD baseline (kd tuned for first-mode damping)", "flexsim.design.method_entries:pd",
                           "own", (MethodOption("kp", "pair", "proportional gains, N·m/rad (default 1,1)", "K1,K2"),
                                   MethodOption("kd", "pair", "derivative gains, N·m·s/rad (default: tuned for the "
                                                "largest first-mode damping)", "D1,D2"),
                                   MethodOption("derivative_pole", "float", "derivative filter pole, rad/s (default "
                                                "2000)", "RAD_S", low=0, high=1e7, low_open=True, unit=" rad/s"))))
 register(ControllerMethod("tuned", "collocated multi-term controller tuned on pole targets over θ2 × payload × E",
-                          "flexsim.method_entries:tuned", "own"))
+                          "flexsim.design.method_entries:tuned", "own"))
 register(ControllerMethod("robust", "structured H∞ over the model set, sampled, with the computation delay",
-                          "flexsim.method_entries:robust", "own",
+                          "flexsim.design.method_entries:robust", "own",
                           (_READS, MethodOption("terms", "int", "derivative/lead terms per joint (default 4)", "N",
                                                 low=1, high=6), _DELAY,
                            MethodOption("spread", "flag", "also hold the suite's parameter spread (hub inertia to "
@@ -229,4 +229,4 @@ register(ControllerMethod("robust", "structured H∞ over the model set, sampled
                            MethodOption("start", "path", "warm-start from this robust controller file (same reads and "
                                         "terms)", "F.npz"))))
 register(ControllerMethod("lqg", "LQR on a Kalman filter, discrete at the run's rate (the field's yardstick)",
-                          "flexsim.method_entries:lqg", "own", ("reads", "delay_samples")))
+                          "flexsim.design.method_entries:lqg", "own", ("reads", "delay_samples")))

@@ -1,11 +1,11 @@
 """The registries of reference shapers and feedforwards: what each is, and where its design lives.
 
-A two-degree-of-freedom controller (:class:`flexsim.two_dof.TwoDof`) names one of each;
+A two-degree-of-freedom controller (:class:`flexsim.motion.two_dof.TwoDof`) names one of each;
 ``flexsim shape`` and ``flexsim run`` offer every registered kind (``--shaper``,
-``--feedforward``), and :meth:`~flexsim.two_dof.TwoDof.apply` designs them per move. A new kind is
+``--feedforward``), and :meth:`~flexsim.motion.two_dof.TwoDof.apply` designs them per move. A new kind is
 one function and one registration:
 
-- a shaper's design is ``f(omega_rad_s, zeta) -> flexsim.shaping.Shaper``: the impulses that
+- a shaper's design is ``f(omega_rad_s, zeta) -> flexsim.motion.shaping.Shaper``: the impulses that
   cancel one closed-loop mode (ω in rad/s, ζ); several modes are convolved;
 - a feedforward's build is ``f(spec, reference) -> feedforward or None``: ``feedforward(t_s)``
   gives the torques (len(t), 2) in N·m to add to the feedback's along ``reference`` (shaped or
@@ -20,7 +20,7 @@ from __future__ import annotations
 import importlib
 from dataclasses import dataclass
 
-from .errors import SpecError
+from flexsim.errors import SpecError
 
 __all__ = ["ShaperKind", "FeedforwardKind", "SHAPERS", "FEEDFORWARDS", "register_shaper", "register_feedforward",
            "shaper_choices", "feedforward_choices"]
@@ -114,12 +114,12 @@ def feedforward_choices() -> tuple:
 
 
 register_shaper(ShaperKind("zv", "zero vibration: two impulses half a damped period apart (the shortest)",
-                           "flexsim.shaping:zv"))
+                           "flexsim.motion.shaping:zv"))
 register_shaper(ShaperKind("zvd", "zero vibration and derivative: three impulses over a damped period (robust "
-                                  "to the mode's frequency)", "flexsim.shaping:zvd"))
+                                  "to the mode's frequency)", "flexsim.motion.shaping:zvd"))
 register_shaper(ShaperKind("zvdd", "ZVD with the second derivative: four impulses over 1.5 damped periods",
-                           "flexsim.shaping:zvdd"))
+                           "flexsim.motion.shaping:zvdd"))
 register_shaper(ShaperKind("ei", "extra-insensitive: 5 % vibration at the mode, a flat maximum there (the widest "
-                                 "band for its length)", "flexsim.shaping:ei"))
+                                 "band for its length)", "flexsim.motion.shaping:ei"))
 register_feedforward(FeedforwardKind("rigid", "the rigid arm's inverse dynamics of the (shaped) reference, with "
-                                              "the spec's friction", "flexsim.feedforward:rigid_feedforward"))
+                                              "the spec's friction", "flexsim.motion.feedforward:rigid_feedforward"))

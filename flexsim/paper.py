@@ -14,19 +14,19 @@ from pathlib import Path
 
 import numpy as np
 
-from .controller_files import load_controller
-from .atomic import write_text_atomic
-from .design import weighted_plants, load_design_spec
-from .errors import SimulationDiverged, SpecError
-from .fem import arm_fem
-from .formatting import fmt
-from .linear_loop import step_responses
-from .loop_analysis import analyze_loop
-from .metrics import joint_metrics
-from .mujoco_arm import MujocoArm
-from .plots import plot_step_responses
-from .mujoco_loop import Reference, RunOptions, run_closed_loop
-from .spec import load_arm_spec
+from flexsim.io.controller_files import load_controller
+from flexsim.atomic import write_text_atomic
+from flexsim.design.weighted import weighted_plants, load_design_spec
+from flexsim.errors import SimulationDiverged, SpecError
+from flexsim.model.fem import arm_fem
+from flexsim.formatting import fmt
+from flexsim.linear.linear_loop import step_responses
+from flexsim.linear.loop_analysis import analyze_loop
+from flexsim.sim.metrics import joint_metrics
+from flexsim.model.mujoco_arm import MujocoArm
+from flexsim.io.plots import plot_step_responses
+from flexsim.sim.mujoco_loop import Reference, RunOptions, run_closed_loop
+from flexsim.model.spec import load_arm_spec
 
 __all__ = ["reproduce_paper"]
 
@@ -101,7 +101,7 @@ def reproduce_paper(config=None, out="runs/paper", progress=None, controllers=Pa
         plot_step_responses(t_lin, responses, out / f"{fname}.png",
                             f"{title}: {step_rad:g} rad steps — linear FEM (solid) and MuJoCo (dashed)")
     table = "\n".join(rows)
-    note = ("MuJoCo bounded: the run stayed the arm's for its whole length (flexsim.mujoco_arm.diverged: no reset, "
+    note = ("MuJoCo bounded: the run stayed the arm's for its whole length (flexsim.model.mujoco_arm.diverged: no reset, "
             "NaN, runaway tip or joint). Linear loop: the sampled loop on the spec's full-order FEM at the step's start "
             "and target configurations; a loop unstable at the target grows on MuJoCo too, bounded only for a while.")
     write_text_atomic(out / "metrics.md", f"# Step responses ({step_rad:g} rad per joint, {duration_s:g} s)\n\n"

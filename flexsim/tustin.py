@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import SynthesisError
+from flexsim.errors import SynthesisError
 
 __all__ = ["tustin", "inverse_tustin"]
 

@@ -13,7 +13,7 @@ from pathlib import Path  # noqa: E402
 
 import pytest  # noqa: E402
 
-from flexsim.spec import load_arm_spec  # noqa: E402
+from flexsim.model.spec import load_arm_spec  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 

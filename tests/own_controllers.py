@@ -2,7 +2,7 @@
 
 import control
 
-from flexsim.controller_files import CONTROLLERS_DIR, load_controller
+from flexsim.io.controller_files import CONTROLLERS_DIR, load_controller
 
 _pd, _ = load_controller(CONTROLLERS_DIR / "pd.npz")
 #: controllers/pd.npz as a continuous python-control StateSpace
@@ -41,7 +41,7 @@ def p_law(t_s, measured):
     return 0.5 * (measured["reference_rad"] - measured["theta_rad"])
 
 
-from flexsim.control_laws import BatchedControlLaw  # noqa: E402
+from flexsim.linear.control_laws import BatchedControlLaw  # noqa: E402
 
 
 class FilteredP(BatchedControlLaw):

@@ -5,14 +5,14 @@ import json
 import numpy as np
 import pytest
 
-from flexsim.arm_synthesis import paper_workflow, synthesize
-from flexsim.controller_files import load_controller, save_controller
+from flexsim.design.arm_synthesis import paper_workflow, synthesize
+from flexsim.io.controller_files import load_controller, save_controller
 from flexsim.cli import main
-from flexsim.design import DesignSpec, arm_plant, weighted_plants, load_design_spec
+from flexsim.design.weighted import DesignSpec, arm_plant, weighted_plants, load_design_spec
 from flexsim.errors import SpecError
-from flexsim.fem import arm_fem
-from flexsim.linear_loop import closed_loop, step_responses
-from flexsim.metrics import joint_metrics
+from flexsim.model.fem import arm_fem
+from flexsim.linear.linear_loop import closed_loop, step_responses
+from flexsim.sim.metrics import joint_metrics
 from flexsim.synthesis import h2_norm
 
 from pathlib import Path
@@ -124,7 +124,7 @@ def test_design_plant_can_measure_the_tip(paper_spec):
 
 
 def test_design_spec_errors(tmp_path):
-    from flexsim.design import design_spec_from_dict
+    from flexsim.design.weighted import design_spec_from_dict
 
     with pytest.raises(SpecError, match="did you mean 'w1_peak'"):
         design_spec_from_dict({"w1_peek": 2.0})

@@ -7,14 +7,14 @@ import mujoco
 import numpy as np
 import pytest
 
-from flexsim.control_laws import CallableLaw
+from flexsim.linear.control_laws import CallableLaw
 from flexsim.errors import SpecError
-from flexsim.mjcf import build_mjcf
-from flexsim.mujoco_arm import MujocoArm
-from flexsim.lockstep import run_lockstep
-from flexsim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, prepare_run
+from flexsim.model.mjcf import build_mjcf
+from flexsim.model.mujoco_arm import MujocoArm
+from flexsim.sim.lockstep import run_lockstep
+from flexsim.sim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, prepare_run
 from flexsim.resources import MODELS_DIR
-from flexsim.spec import MOTORS_ARM_SPEC_PATH, arm_spec_as_dict, arm_spec_from_dict, load_arm_spec
+from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, arm_spec_as_dict, arm_spec_from_dict, load_arm_spec
 
 
 def _spec(actuators, base=MOTORS_ARM_SPEC_PATH):

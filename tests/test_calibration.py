@@ -6,14 +6,14 @@ import math
 import numpy as np
 import pytest
 
-from flexsim.calibration import PARAMETERS, Experiment, _correlation_time, calibrate, write_overlay
-from flexsim.controller_files import read_controller
+from flexsim.identify.calibration import PARAMETERS, Experiment, _correlation_time, calibrate, write_overlay
+from flexsim.io.controller_files import read_controller
 from flexsim.errors import SpecError
-from flexsim.excitation import excitation, read_plan, run_excitation, write_plan
-from flexsim.logs import log_from_run, read_log, write_log
-from flexsim.mujoco_arm import MujocoArm
+from flexsim.identify.excitation import excitation, read_plan, run_excitation, write_plan
+from flexsim.io.logs import log_from_run, read_log, write_log
+from flexsim.model.mujoco_arm import MujocoArm
 from flexsim.resources import CONTROLLERS_DIR, MODELS_DIR
-from flexsim.spec import arm_spec_as_dict, arm_spec_from_dict, load_arm_spec
+from flexsim.model.spec import arm_spec_as_dict, arm_spec_from_dict, load_arm_spec
 
 
 CONTROLLER = str(CONTROLLERS_DIR / "rig_robust.npz")
@@ -70,7 +70,7 @@ def test_the_overlay_loads_as_the_calibrated_spec(tmp_path):
     """The overlay names its base relative to itself and changes only what was fitted: loading it
     gives the fitted values (a pair's other joint kept) and the base's others, bit for bit; it
     says where it came from and what each value's interval is."""
-    from flexsim.calibration import Calibration
+    from flexsim.identify.calibration import Calibration
 
     base_path = MODELS_DIR / "two_link_rig.toml"
     base = load_arm_spec(base_path)

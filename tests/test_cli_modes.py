@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from flexsim.cli import main
-from flexsim.fem import link_fem
+from flexsim.model.fem import link_fem
 
 
 def test_modes_json(capsys, paper_spec):

@@ -8,13 +8,13 @@ import control
 import numpy as np
 import pytest
 
-from flexsim.controller_files import load_controller
+from flexsim.io.controller_files import load_controller
 from flexsim.cli import main
 from flexsim.errors import SimulationDiverged, SpecError
-from flexsim.mujoco_arm import MujocoArm
-from flexsim.record import read_recording, record_run
-from flexsim.mujoco_loop import Reference, RunOptions, run_closed_loop
-from flexsim.spec import DAMPED_ARM_SPEC_PATH, load_arm_spec
+from flexsim.model.mujoco_arm import MujocoArm
+from flexsim.io.record import read_recording, record_run
+from flexsim.sim.mujoco_loop import Reference, RunOptions, run_closed_loop
+from flexsim.model.spec import DAMPED_ARM_SPEC_PATH, load_arm_spec
 
 ROOT = Path(__file__).resolve().parent.parent
 NAMES = ("h2", "hinf", "mixed_n5")
@@ -94,11 +94,11 @@ def test_recording_holds_every_signal(spec, arm, controllers, tmp_path):
 
 
 def test_read_signals_gives_back_the_runs_arrays_in_their_units(spec, arm, controllers, tmp_path):
-    """What a user reads back from a .rrd (:func:`flexsim.record.read_signals`) is the run in
+    """What a user reads back from a .rrd (:func:`flexsim.io.record.read_signals`) is the run in
     memory: times, angles in rad, v_tip in mm, both torques, the linear twin; a missing file and
     a file that is not a recording are refused by name."""
     from flexsim.errors import SpecError
-    from flexsim.record import read_signals
+    from flexsim.io.record import read_signals
 
     th0 = spec.initial_angles_rad
     r = run_closed_loop(spec, arm, controllers["mixed_n5"], Reference(th0, (th0[0] + 0.2, th0[1] - 0.1), "quintic", 0.3),
@@ -151,7 +151,7 @@ def test_run_records_through_the_forked_writer_or_in_process(tmp_path, capsys, m
     recording and the same twin either way, and the writer is reaped, also on an error."""
     import os
 
-    from flexsim import recorder_process
+    from flexsim.io import recorder_process
 
     real_start = recorder_process.start
     summaries, started = {}, []

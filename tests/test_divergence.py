@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from flexsim.cli import main
-from flexsim.controller_files import read_controller
+from flexsim.io.controller_files import read_controller
 from flexsim.evaluation import evaluate
 from flexsim.evaluation.report import report_markdown, summary_rows
 from flexsim.evaluation.suite import suite_from_dict
-from flexsim.mujoco_arm import JOINT_BOUND_RAD, MujocoArm, diverged
-from flexsim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, prepare_run, run_closed_loops
-from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+from flexsim.model.mujoco_arm import JOINT_BOUND_RAD, MujocoArm, diverged
+from flexsim.sim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, prepare_run, run_closed_loops
+from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
 REC = "controllers/robust.npz"          # a feedback controller: what runs is what diverges
 REC_2DOF = "controllers/recommended.npz"   # shapes its reference from the loop it runs in
@@ -123,7 +123,7 @@ def test_run_stable_says_bounded_and_linear_loop_apart(tmp_path, capsys):
 def test_a_non_finite_torque_ends_the_run_as_a_failure(alone):
     """A law that returns NaN (then inf) at 20 ms is not a stable run (MuJoCo would zero the torque
     with a warning and go on): it stops there, alone (the lean path) or in a batch, and says why."""
-    from flexsim.control_laws import CallableLaw
+    from flexsim.linear.control_laws import CallableLaw
 
     spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
     arm = MujocoArm.from_spec(spec)

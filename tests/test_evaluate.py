@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from flexsim.cli import main
-from flexsim.collocated import pd_controller
-from flexsim.controller_files import save_controller
+from flexsim.design.collocated import pd_controller
+from flexsim.io.controller_files import save_controller
 from flexsim.errors import SpecError
 from flexsim.evaluation import evaluate, load_suite
 from flexsim.evaluation.suite import suite_from_dict
@@ -122,7 +122,7 @@ def test_resume_repeats_nothing_finished(suite_file, tmp_path):
 
 def test_a_diverging_case_is_a_failure_not_a_crash(suite_file, tmp_path):
     K, _ = pd_controller((500.0, 500.0), (5.0, 5.0), 1e5)       # far beyond what 1 kHz can hold
-    from flexsim.arm_synthesis import ArmController
+    from flexsim.design.arm_synthesis import ArmController
 
     bad = tmp_path / "wild.npz"
     save_controller(bad, ArmController("pd", K, {"name": "wild", "method": "pd"}))

@@ -1,4 +1,4 @@
-"""Excitation (flexsim.excitation, flexsim excite): each signal within its band and amplitude, the
+"""Excitation (flexsim.identify.excitation, flexsim excite): each signal within its band and amplitude, the
 multisine's joints on disjoint frequencies, the experiment checked on MuJoCo against the joint
 range and the budget, and the plan and the log written."""
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from flexsim.errors import SpecError
-from flexsim.excitation import excitation
-from flexsim.logs import read_log
+from flexsim.identify.excitation import excitation
+from flexsim.io.logs import read_log
 
 
 def _spectrum(x, rate):
@@ -74,15 +74,15 @@ def test_the_frequency_response_identified_from_a_mujoco_log_is_the_fems():
     closed-loop estimate of the plant against the FEM plant sampled with the torques held (ZOH):
     every torque-to-output response within 6 % (median over the excited bins), and the flexible
     modes read from the strain responses' peaks at the FEM's frequencies within 1 %."""
-    from flexsim.controller_files import load_controller
-    from flexsim.excitation import run_excitation
-    from flexsim.fem import arm_fem
-    from flexsim.identification import closed_loop_frf, modal_peaks
-    from flexsim.linear_sim import zoh_discretize
-    from flexsim.logs import log_from_run
-    from flexsim.mujoco_arm import MujocoArm
+    from flexsim.io.controller_files import load_controller
+    from flexsim.identify.excitation import run_excitation
+    from flexsim.model.fem import arm_fem
+    from flexsim.identify.identification import closed_loop_frf, modal_peaks
+    from flexsim.linear.linear_sim import zoh_discretize
+    from flexsim.io.logs import log_from_run
+    from flexsim.model.mujoco_arm import MujocoArm
     from flexsim.resources import CONTROLLERS_DIR, MODELS_DIR
-    from flexsim.spec import arm_spec_as_dict, arm_spec_from_dict, load_arm_spec
+    from flexsim.model.spec import arm_spec_as_dict, arm_spec_from_dict, load_arm_spec
 
     rig = load_arm_spec(MODELS_DIR / "two_link_rig.toml")
     d = arm_spec_as_dict(rig)

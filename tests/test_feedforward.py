@@ -12,16 +12,16 @@ import numpy as np
 import pytest
 
 from flexsim.cli import main
-from flexsim.controller_files import load_controller, read_controller
+from flexsim.io.controller_files import load_controller, read_controller
 from flexsim.errors import SpecError
 from flexsim.evaluation.suite import suite_from_dict
-from flexsim.feedforward import RigidArmModel
-from flexsim.mujoco_arm import MujocoArm
-from flexsim.planning import plan_move
-from flexsim.shaping import ShapedReference, zv
-from flexsim.mujoco_loop import Reference, RunOptions, run_closed_loop
-from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
-from flexsim.two_dof import TwoDof
+from flexsim.motion.feedforward import RigidArmModel
+from flexsim.model.mujoco_arm import MujocoArm
+from flexsim.motion.planning import plan_move
+from flexsim.motion.shaping import ShapedReference, zv
+from flexsim.sim.mujoco_loop import Reference, RunOptions, run_closed_loop
+from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+from flexsim.motion.two_dof import TwoDof
 
 ROOT = Path(__file__).resolve().parent.parent
 RECOMMENDED = ROOT / "controllers" / "robust.npz"   # a feedback file (the recommended one already shapes and feeds forward)
@@ -63,9 +63,9 @@ def test_the_feedforward_cancels_the_rigs_joint_friction_as_mujocos_inverse_dyna
     """On the rig (viscous and Coulomb joint friction: MuJoCo's damping and frictionloss; torque
     drive, since inverse dynamics has no actuator lag) the feedforward along a reference moving at
     these rates is MuJoCo's inverse dynamics, friction included."""
-    from flexsim.feedforward import RigidFeedforward
+    from flexsim.motion.feedforward import RigidFeedforward
     from flexsim.resources import MODELS_DIR
-    from flexsim.spec import arm_spec_as_dict, arm_spec_from_dict
+    from flexsim.model.spec import arm_spec_as_dict, arm_spec_from_dict
 
     d0 = arm_spec_as_dict(load_arm_spec(MODELS_DIR / "two_link_rig.toml"))
     d0["actuators"]["drive"] = "torque"
@@ -161,7 +161,7 @@ def test_planned_suite_cases_succeed_within_their_budget_and_say_when_the_move_e
 
 
 def test_a_path_shaper_cancels_the_modes_at_both_ends(motors):
-    from flexsim.shaping import closed_loop_modes
+    from flexsim.motion.shaping import closed_loop_modes
 
     K, _ = load_controller(RECOMMENDED)
     base = Reference((math.radians(30), math.radians(60)), (math.radians(90), math.radians(-60)), "quintic", 1.0)
@@ -177,7 +177,7 @@ def test_a_path_shaper_cancels_the_modes_at_both_ends(motors):
 
 
 def test_velocity_and_acceleration_budgets_bound_the_planned_move_in_closed_form(motors, tmp_path, capsys):
-    from flexsim.planning import PROFILE_PEAKS, kinematic_move_time
+    from flexsim.motion.planning import PROFILE_PEAKS, kinematic_move_time
 
     # the unit profiles' peaks, against a dense grid of the references' own derivatives
     for profile in ("quintic", "septic"):
@@ -202,7 +202,7 @@ def test_velocity_and_acceleration_budgets_bound_the_planned_move_in_closed_form
 
 
 def test_the_time_optimal_move_is_bang_coast_bang_at_its_limits(tmp_path, capsys):
-    from flexsim.planning import time_optimal_reference
+    from flexsim.motion.planning import time_optimal_reference
 
     # Δ = 1 rad at v = 2 rad/s, a = 5 rad/s²: T = Δ/v + v/a = 0.9 s, accelerating for 0.4 s
     r = time_optimal_reference((0.0, 0.0), (1.0, -0.5), 2.0, 5.0)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from flexsim.errors import SpecError
-from flexsim.fem import arm_fem, link_fem
+from flexsim.model.fem import arm_fem, link_fem
 
 CLAMPED_FREE_BL = [1.87510407, 4.69409113, 7.85475744]
 PINNED_FREE_BL = [3.92660231, 7.06858275, 10.21017612]
@@ -69,7 +69,7 @@ def test_joint_block_equals_rigid_two_link_inertia(paper_spec, theta2):
 
 def test_total_mass(paper_spec):
     """Masses seen through two motions whose kinetic energy is known in closed form."""
-    from flexsim.fem import hermite
+    from flexsim.model.fem import hermite
 
     model = arm_fem(paper_spec, (0.0, 0.0))
     m1, m2 = paper_spec.link1.mass_kg, paper_spec.link2.mass_kg

@@ -1,4 +1,4 @@
-"""Coulomb friction compensation at rest (flexsim.friction_compensation): the rule sample by
+"""Coulomb friction compensation at rest (flexsim.sim.friction_compensation): the rule sample by
 sample against hand computations, its breakaway on MuJoCo against the joint's stated friction, the
 rig's stuck joints brought into the band and at rest, the frictionless arm left alone, and the
 file rule, CLI and errors."""
@@ -10,13 +10,13 @@ import control
 import numpy as np
 import pytest
 
-from flexsim.controller_files import load_controller
+from flexsim.io.controller_files import load_controller
 from flexsim.errors import SpecError
-from flexsim.friction_compensation import FrictionCompensation, FrictionStage
-from flexsim.mujoco_arm import MujocoArm
-from flexsim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, run_closed_loops
+from flexsim.sim.friction_compensation import FrictionCompensation, FrictionStage
+from flexsim.model.mujoco_arm import MujocoArm
+from flexsim.sim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, run_closed_loops
 from flexsim.resources import CONTROLLERS_DIR, MODELS_DIR
-from flexsim.spec import arm_spec_as_dict, arm_spec_from_dict, load_arm_spec
+from flexsim.model.spec import arm_spec_as_dict, arm_spec_from_dict, load_arm_spec
 
 RIG = MODELS_DIR / "two_link_rig.toml"
 BAND = math.radians(0.01)

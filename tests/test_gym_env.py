@@ -17,7 +17,7 @@ import flexsim.envs  # noqa: F401
 from flexsim.envs.policy import ControllerPolicy
 from flexsim.errors import SpecError
 from flexsim.evaluation.cases import case_run
-from flexsim.mujoco_loop import run_closed_loops
+from flexsim.sim.mujoco_loop import run_closed_loops
 
 ROOT = Path(__file__).resolve().parent.parent
 RECOMMENDED = str(ROOT / "controllers" / "robust.npz")      # the recommended feedback before the spread design: a pure feedback file
@@ -244,7 +244,7 @@ def test_render_draws_the_arm_without_opengl_and_with_egl(tmp_path):
 
 
 def test_flexsim_never_imports_gymnasium():
-    code = "import sys, flexsim.cli, flexsim.mujoco_loop, flexsim.evaluation; print('gymnasium' in sys.modules)"
+    code = "import sys, flexsim.cli, flexsim.sim.mujoco_loop, flexsim.evaluation; print('gymnasium' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert out.stdout.strip() == "False"
 
@@ -258,7 +258,7 @@ def test_example_gym_policies_prints_returns_and_the_baseline_beats_random():
 
 
 def test_example_spec_to_recording_runs(tmp_path):
-    from flexsim.record import read_recording
+    from flexsim.io.record import read_recording
 
     out = tmp_path / "s.rrd"
     r = subprocess.run([sys.executable, "examples/spec_to_recording.py", "--out", str(out), "--duration", "1.5"],

@@ -90,10 +90,10 @@ def test_the_graph_reader_finds_a_circle_where_there_is_one():
 
 def test_the_graph_reads_relative_imports_and_function_level_ones():
     graph = import_graph()
-    assert "flexsim.errors" in graph["flexsim.spec"]                       # from .errors import …
-    assert "flexsim._lockstep_batch" in graph["flexsim.lockstep"]
+    assert "flexsim.errors" in graph["flexsim.model.spec"]                       # from .errors import …
+    assert "flexsim.sim._lockstep_batch" in graph["flexsim.sim.lockstep"]
     assert "flexsim.synthesis.lmi" in graph["flexsim.synthesis"]           # a package's own __init__
-    assert "flexsim.spec" in graph["flexsim.evaluation.cases"]              # an import inside a function
+    assert "flexsim.model.spec" in graph["flexsim.evaluation.cases"]              # an import inside a function
 
 
 def test_no_import_circle():
@@ -107,19 +107,13 @@ WINGS = (
               "flexsim.tustin", "flexsim._version")),
     ("registries", ("flexsim.methods", "flexsim.motion_kinds")),
     ("synthesis", ("flexsim.synthesis",)),
-    ("model", ("flexsim.spec", "flexsim.rig", "flexsim.fem", "flexsim.chain", "flexsim.mjcf", "flexsim.mujoco_arm",
-               "flexsim.sensing")),
-    ("linear", ("flexsim.linear_sim", "flexsim.modal_truncation", "flexsim.linear_loop", "flexsim.loop_analysis", "flexsim.margins",
-                "flexsim.noise_torque", "flexsim.compare", "flexsim.control_laws")),
-    ("sim", ("flexsim.loop_data", "flexsim.lockstep", "flexsim._lockstep_batch", "flexsim.mujoco_loop",
-             "flexsim.friction_compensation", "flexsim.metrics")),
-    ("io", ("flexsim.controller_record", "flexsim.controller_files", "flexsim.logs", "flexsim.record",
-            "flexsim.recorder_process", "flexsim.plots")),
-    ("design", ("flexsim.design", "flexsim.arm_synthesis", "flexsim.collocated", "flexsim.collocated_tuning",
-                "flexsim.strain_structure", "flexsim.robust_targets", "flexsim.robust_design", "flexsim.robust_sweep",
-                "flexsim.lqg", "flexsim.method_entries")),
-    ("motion", ("flexsim.shaping", "flexsim.feedforward", "flexsim.two_dof", "flexsim.planning")),
-    ("identify", ("flexsim.excitation", "flexsim.identification", "flexsim.calibration", "flexsim.calibration_report")),
+    ("model", ("flexsim.model",)),
+    ("linear", ("flexsim.linear",)),
+    ("sim", ("flexsim.sim",)),
+    ("io", ("flexsim.io",)),
+    ("design", ("flexsim.design",)),
+    ("motion", ("flexsim.motion",)),
+    ("identify", ("flexsim.identify",)),
     ("apps", ("flexsim.evaluation", "flexsim.paper")),
     ("envs", ("flexsim.envs",)),
     ("front", ("flexsim.cli", "flexsim")),
@@ -153,9 +147,9 @@ def test_every_module_has_a_wing_and_no_import_runs_back_up():
 def test_the_layering_check_sees_an_upward_import():
     """The check itself: a wing below importing one above is named (e.g. the spec importing the
     engine), and a wing importing its own or one below is not."""
-    graph = {"flexsim.spec": {"flexsim.mujoco_loop", "flexsim.errors"}, "flexsim.mujoco_loop": {"flexsim.spec"},
+    graph = {"flexsim.model.spec": {"flexsim.sim.mujoco_loop", "flexsim.errors"}, "flexsim.sim.mujoco_loop": {"flexsim.model.spec"},
              "flexsim.errors": set()}
-    assert upward_imports(graph) == [("flexsim.spec", "model", "flexsim.mujoco_loop", "sim")]
+    assert upward_imports(graph) == [("flexsim.model.spec", "model", "flexsim.sim.mujoco_loop", "sim")]
     assert wing_of("flexsim.synthesis.structured") == 2 and wing_of("flexsim.cli.run") == len(WINGS) - 1
     assert wing_of("flexsim") == len(WINGS) - 1 and wing_of("somewhere.else") is None
 

@@ -9,12 +9,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from flexsim.controller_files import load_controller
-from flexsim.collocated import pd_controller
-from flexsim.lockstep import size_signature
-from flexsim.mujoco_arm import MujocoArm
-from flexsim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, TorqueDisturbance, prepare_run, run_closed_loops
-from flexsim.spec import load_arm_spec
+from flexsim.io.controller_files import load_controller
+from flexsim.design.collocated import pd_controller
+from flexsim.sim.lockstep import size_signature
+from flexsim.model.mujoco_arm import MujocoArm
+from flexsim.sim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, TorqueDisturbance, prepare_run, run_closed_loops
+from flexsim.model.spec import load_arm_spec
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -1,4 +1,4 @@
-"""Rig logs (flexsim.logs): a run logged as a rig would log it, read back to the bit from CSV and
+"""Rig logs (flexsim.io.logs): a run logged as a rig would log it, read back to the bit from CSV and
 Parquet, and every malformed file refused in one line naming the column and row."""
 
 import json
@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from flexsim.controller_files import load_controller
+from flexsim.io.controller_files import load_controller
 from flexsim.errors import SpecError
-from flexsim.logs import COLUMNS, RigLog, log_from_run, read_log, write_log
-from flexsim.mujoco_arm import MujocoArm
-from flexsim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, run_closed_loops
+from flexsim.io.logs import COLUMNS, RigLog, log_from_run, read_log, write_log
+from flexsim.model.mujoco_arm import MujocoArm
+from flexsim.sim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, run_closed_loops
 from flexsim.resources import CONTROLLERS_DIR, MODELS_DIR
-from flexsim.spec import load_arm_spec
+from flexsim.model.spec import load_arm_spec
 
 
 @pytest.fixture(scope="module")

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from flexsim.cli import main
-from flexsim.collocated import CollocatedGains, JointGains, collocated_controller, pd_controller
-from flexsim.fem import arm_fem
-from flexsim.loop_analysis import GridSpec, analyze_loop, loop_matrices, robustness_grid
-from flexsim.spec import DAMPED_ARM_SPEC_PATH, MOTORS_ARM_SPEC_PATH, load_arm_spec
+from flexsim.design.collocated import CollocatedGains, JointGains, collocated_controller, pd_controller
+from flexsim.model.fem import arm_fem
+from flexsim.linear.loop_analysis import GridSpec, analyze_loop, loop_matrices, robustness_grid
+from flexsim.model.spec import DAMPED_ARM_SPEC_PATH, MOTORS_ARM_SPEC_PATH, load_arm_spec
 
 RATE = 1000.0
 
@@ -165,7 +165,7 @@ def test_each_mode_takes_its_own_nearest_pole():
     """Modes 1 and 2 at 200 and 230 rad/s; closed-loop poles at 205 and 300 rad/s: mode 1 takes
     205, mode 2 may not take it too and takes 300. And on modes far apart (10, 1000 rad/s) each
     takes the pole near it, whatever order the eigenvalues come in."""
-    from flexsim.loop_analysis import analyze_loop_matrix
+    from flexsim.linear.loop_analysis import analyze_loop_matrix
 
     def loop(*poles):
         blocks = [np.array([[p.real, p.imag], [-p.imag, p.real]]) for p in poles]
@@ -240,7 +240,7 @@ def test_an_arm_variant_changes_exactly_what_it_names(motors):
 def test_whole_samples_of_delay_against_the_characteristic_polynomial():
     """A scalar ZOH plant x⁺ = a x + b u, y = x, under the static law u = −k y applied d samples
     late: z^d (z − a) + b k = 0."""
-    from flexsim.loop_analysis import sampled_loop_matrix
+    from flexsim.linear.loop_analysis import sampled_loop_matrix
 
     a, b, k = 0.95, 0.2, 1.5
     Kd = (np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[-k]]))
@@ -266,7 +266,7 @@ def test_whole_samples_of_delay_against_the_characteristic_polynomial():
 
 
 def test_loop_analysis_edge_cases():
-    from flexsim.loop_analysis import analyze_loop_matrix
+    from flexsim.linear.loop_analysis import analyze_loop_matrix
 
     z = analyze_loop_matrix(np.diag([0.99, 0.5]), [], RATE)
     assert z.stable and z.max_abs_z == 0.99 and z.max_pole_real == pytest.approx(math.log(0.99) * RATE)
@@ -296,7 +296,7 @@ def test_loop_analysis_edge_cases():
 
 
 def test_a_static_controllers_gains_and_the_nominal_report(motors):
-    from flexsim.loop_analysis import controller_gains, nominal_report
+    from flexsim.linear.loop_analysis import controller_gains, nominal_report
 
     K = control.ss(np.zeros((0, 0)), np.zeros((0, 2)), np.zeros((2, 0)), np.array([[2.0, 0.5], [0.0, 3.0]]))
     g = controller_gains(K, RATE)
@@ -326,8 +326,8 @@ def test_an_unstable_grid_point_has_no_margin(motors):
 def test_the_linear_twin_is_the_sampled_loop_simulated_by_hand(motors, delay):
     """simulate_sampled_loop against a sample-by-sample loop written out here: x⁺ = Φ x + Γ u_{k−d},
     u_k = Cd xk + Dd e_k, xk⁺ = Ad xk + Bd e_k, e = r − θ."""
-    from flexsim.linear_loop import discretize_controller, simulate_sampled_loop
-    from flexsim.linear_sim import zoh_discretize
+    from flexsim.linear.linear_loop import discretize_controller, simulate_sampled_loop
+    from flexsim.linear.linear_sim import zoh_discretize
 
     K, _ = pd_controller((1.0, 0.8), (0.1, 0.02), 2000.0)
     fem = arm_fem(motors)
@@ -354,7 +354,7 @@ def test_the_linear_twin_is_the_sampled_loop_simulated_by_hand(motors, delay):
 
 def test_loop_checks_refuse_what_is_not_a_loop(motors):
     from flexsim.errors import SpecError
-    from flexsim.loop_analysis import sampled_loop_matrix
+    from flexsim.linear.loop_analysis import sampled_loop_matrix
 
     Kd = (np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[-1.0]]))
     for d in (-1, -0.5, 1.5):
@@ -367,7 +367,7 @@ def test_loop_checks_refuse_what_is_not_a_loop(motors):
 
 
 def test_stability_and_modes_beyond_the_poles():
-    from flexsim.loop_analysis import analyze_loop_matrix
+    from flexsim.linear.loop_analysis import analyze_loop_matrix
 
     up = analyze_loop_matrix(np.diag([0.5, -3.0]), [], None)
     assert not up.stable and up.max_pole_real == 0.5 and up.margin == -0.5
@@ -383,7 +383,7 @@ def test_stability_and_modes_beyond_the_poles():
 
 
 def test_a_controllers_gain_is_its_largest_over_the_band_and_integral_action_is_infinitely_stiff():
-    from flexsim.loop_analysis import controller_gains
+    from flexsim.linear.loop_analysis import controller_gains
 
     # a lag 1/(s/10 + 1) per joint: largest gain at DC (1 N·m/rad), not at high frequency
     lag = control.ss(np.diag([-10.0, -10.0]), np.diag([10.0, 10.0]), np.eye(2), np.zeros((2, 2)))
@@ -404,7 +404,7 @@ def test_a_controllers_gain_is_its_largest_over_the_band_and_integral_action_is_
 def test_the_grid_summary_takes_both_of_modes_1_and_2(motors):
     """min ζ(modes 1, 2) over the stable points is the smaller of the two at each point (here mode
     2's at one point), unstable points left out; margins are reported for the sampled loop only."""
-    from flexsim.loop_analysis import LoopAnalysis, RobustnessReport
+    from flexsim.linear.loop_analysis import LoopAnalysis, RobustnessReport
 
     def point(z1, z2, stable=True):
         a = LoopAnalysis(stable, -1.0 if stable else 2.0, None, [z1, z2, 0.001, 0.5], [200.0, 230.0, 600.0, 900.0])

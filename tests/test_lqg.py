@@ -9,13 +9,13 @@ import scipy.signal
 
 from flexsim.cli import main
 from flexsim.errors import SpecError
-from flexsim.fem import arm_fem
-from flexsim.linear_loop import controller_layout, measurement_matrices
-from flexsim.linear_sim import zoh_discretize
-from flexsim.loop_analysis import analyze_loop, loop_matrices, sampled_loop_matrix
-from flexsim.lqg import LqgWeights, lqg_controller, lqg_design
+from flexsim.model.fem import arm_fem
+from flexsim.linear.linear_loop import controller_layout, measurement_matrices
+from flexsim.linear.linear_sim import zoh_discretize
+from flexsim.linear.loop_analysis import analyze_loop, loop_matrices, sampled_loop_matrix
+from flexsim.design.lqg import LqgWeights, lqg_controller, lqg_design
 from flexsim.tustin import inverse_tustin
-from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
 RATE = 1000.0
 
@@ -54,7 +54,7 @@ def test_gains_equal_slicot_riccati_solutions(fem, delay):
 
 
 def _modal(fem, d):
-    from flexsim.design import DesignSpec, arm_plant
+    from flexsim.design.weighted import DesignSpec, arm_plant
 
     P = arm_plant(fem, DesignSpec(modal_damping_ratio=0.0, flexible_modes=d.flexible_modes), d.flexible_modes)
     return np.asarray(P.A), np.asarray(P.B)
@@ -122,8 +122,8 @@ def test_synth_lqg_cli(tmp_path, capsys):
 def test_a_file_name_with_dots_is_a_controller_name(tmp_path):
     """`--out runs/lqg.v2.npz`: python-control refuses '.' in a system name; the synthesis must
     not fail at the end over it."""
-    from flexsim.arm_synthesis import system_name
-    from flexsim.collocated import CollocatedStructure
+    from flexsim.design.arm_synthesis import system_name
+    from flexsim.design.collocated import CollocatedStructure
 
     assert system_name("lqg.v2 final") == "K_lqg_v2_final"
     st = CollocatedStructure(1, 0.3, 2000.0)
@@ -141,7 +141,7 @@ def test_an_lqg_reading_the_strain_gauges_holds_the_rig_and_damps_its_first_mode
     import control
 
     from flexsim.resources import MODELS_DIR
-    from flexsim.strain_structure import STRAIN_CHANNELS
+    from flexsim.design.strain_structure import STRAIN_CHANNELS
 
     rig = load_arm_spec(MODELS_DIR / "two_link_rig.toml")
     rfem = arm_fem(rig)

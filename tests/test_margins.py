@@ -12,13 +12,13 @@ import pytest
 from slycot import ab13md
 
 from flexsim.cli import main
-from flexsim.controller_files import load_controller
-from flexsim.fem import arm_fem
-from flexsim.linear_loop import discretize_controller, measurement_matrices
-from flexsim.linear_sim import zoh_discretize
-from flexsim.loop_analysis import GridSpec, analyze_loop, robustness_grid, sampled_loop_matrix
-from flexsim.margins import _mu_diag2, frequency_grid, loop_margins, sampled_loop, sensitivities
-from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+from flexsim.io.controller_files import load_controller
+from flexsim.model.fem import arm_fem
+from flexsim.linear.linear_loop import discretize_controller, measurement_matrices
+from flexsim.linear.linear_sim import zoh_discretize
+from flexsim.linear.loop_analysis import GridSpec, analyze_loop, robustness_grid, sampled_loop_matrix
+from flexsim.linear.margins import _mu_diag2, frequency_grid, loop_margins, sampled_loop, sensitivities
+from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
 RATE = 1000.0
 

@@ -7,9 +7,9 @@ import pytest
 
 from flexsim import methods
 from flexsim.cli import build_parser, main
-from flexsim.collocated import pd_controller
-from flexsim.controller_files import run_arm_spec_path
-from flexsim.spec import DAMPED_ARM_SPEC_PATH, MOTORS_ARM_SPEC_PATH
+from flexsim.design.collocated import pd_controller
+from flexsim.io.controller_files import run_arm_spec_path
+from flexsim.model.spec import DAMPED_ARM_SPEC_PATH, MOTORS_ARM_SPEC_PATH
 
 
 @pytest.mark.parametrize("name", list(methods.METHODS))
@@ -30,7 +30,7 @@ def test_synth_offers_exactly_the_registry():
 def synthesize_toy(spec, *, rate_hz, name, progress=None, reads=None):
     import time
 
-    from flexsim.arm_synthesis import ArmController, controller_record
+    from flexsim.design.arm_synthesis import ArmController, controller_record
 
     t0 = time.perf_counter()
     K, _ = pd_controller((1.0, 1.0), (0.05, 0.01), 2000.0)
@@ -77,7 +77,7 @@ def test_synthesize_dispatches_to_every_registered_method_with_one_signature(toy
 def synthesize_gained(spec, *, rate_hz, name, progress=None, gain=None):
     import time
 
-    from flexsim.arm_synthesis import ArmController, controller_record
+    from flexsim.design.arm_synthesis import ArmController, controller_record
 
     t0 = time.perf_counter()
     g = 1.0 if gain is None else gain
@@ -165,9 +165,9 @@ def test_every_method_writes_one_record_type_that_states_its_arm(name):
     damped preset for the LMI designs made with design damping."""
     import time
 
-    from flexsim.arm_synthesis import controller_record
-    from flexsim.controller_record import ControllerRecord
-    from flexsim.spec import load_arm_spec
+    from flexsim.design.arm_synthesis import controller_record
+    from flexsim.io.controller_record import ControllerRecord
+    from flexsim.model.spec import load_arm_spec
 
     spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
     K, _ = pd_controller((1.0, 1.0), (0.05, 0.01), 2000.0)
@@ -181,7 +181,7 @@ def test_every_method_writes_one_record_type_that_states_its_arm(name):
 
 
 def test_the_record_decides_the_arm_not_the_method(tmp_path):
-    from flexsim.controller_files import CONTROLLERS_DIR, load_controller
+    from flexsim.io.controller_files import CONTROLLERS_DIR, load_controller
 
     for f in sorted(CONTROLLERS_DIR.rglob("*.npz")):               # every committed file states it
         assert load_controller(f)[1]["runs_on"].startswith("models/"), f
@@ -199,7 +199,7 @@ def test_the_record_decides_the_arm_not_the_method(tmp_path):
     ({"name": "", "method": "pd"}, "name = ''"),
 ])
 def test_a_record_that_is_not_one_is_refused_naming_the_field(data, words):
-    from flexsim.controller_record import ControllerRecord
+    from flexsim.io.controller_record import ControllerRecord
     from flexsim.errors import SpecError
 
     with pytest.raises(SpecError, match=words):

@@ -10,7 +10,7 @@ import pytest
 import scipy.optimize
 
 from flexsim.evaluation.rows import SETTLE_TOL_RAD, _settle_time
-from flexsim.metrics import joint_metrics, manoeuvre_metrics, tip_metrics, torque_metrics
+from flexsim.sim.metrics import joint_metrics, manoeuvre_metrics, tip_metrics, torque_metrics
 
 DT = 1e-5
 

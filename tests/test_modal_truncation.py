@@ -1,4 +1,4 @@
-"""The modal cut of design plants (flexsim.modal_truncation) against independent references: a
+"""The modal cut of design plants (flexsim.linear.modal_truncation) against independent references: a
 state space built from known modes, and the FEM's own generalized eigenproblem."""
 
 import math
@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from flexsim.fem import arm_fem
-from flexsim.linear_loop import plant_outputs
-from flexsim.modal_truncation import modal_truncation
+from flexsim.model.fem import arm_fem
+from flexsim.linear.linear_loop import plant_outputs
+from flexsim.linear.modal_truncation import modal_truncation
 
 
 def _modal_system(rng, omegas, zetas):
@@ -81,10 +81,10 @@ def test_a_cut_that_loses_the_quasi_static_strain_is_refused_and_one_that_keeps_
     on the paper's arm (the torque straight onto the link root) the root strain is the torque at
     every frequency, through the stiff modes a cut drops: the design plant refuses the cut."""
     from flexsim.errors import SynthesisError
-    from flexsim.modal_truncation import cut_error
-    from flexsim.robust_design import DEFAULT_CONDITIONS, arm_generalized_plant
-    from flexsim.spec import load_arm_spec
-    from flexsim.strain_structure import STRAIN_CHANNELS
+    from flexsim.linear.modal_truncation import cut_error
+    from flexsim.design.robust_design import DEFAULT_CONDITIONS, arm_generalized_plant
+    from flexsim.model.spec import load_arm_spec
+    from flexsim.design.strain_structure import STRAIN_CHANNELS
 
     rig = load_arm_spec("models/two_link_rig.toml")
     fem = arm_fem(rig, rig.initial_angles_rad)

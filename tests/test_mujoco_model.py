@@ -6,11 +6,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from flexsim.compare import compare_modes, compare_response
+from flexsim.linear.compare import compare_modes, compare_response
 from flexsim.errors import SimulationDiverged, SpecError
-from flexsim.fem import arm_fem
-from flexsim.mjcf import build_mjcf
-from flexsim.mujoco_arm import MujocoArm
+from flexsim.model.fem import arm_fem
+from flexsim.model.mjcf import build_mjcf
+from flexsim.model.mujoco_arm import MujocoArm
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -189,7 +189,7 @@ def test_gravity_option_acts_in_the_plane(paper_spec):
 def test_simulate_with_several_physics_steps_per_sample(paper_spec):
     """A sample period spanning several physics steps: one row per sample, at the sample times,
     and the same motion as one step per sample with the torque repeated."""
-    from flexsim.mujoco_arm import MujocoArm
+    from flexsim.model.mujoco_arm import MujocoArm
 
     arm = MujocoArm.from_spec(paper_spec)
     h = arm.timestep_s
@@ -204,9 +204,9 @@ def test_simulate_with_several_physics_steps_per_sample(paper_spec):
 def test_ten_segment_chain_with_a_payload(paper_spec):
     """With a 0.1 kg payload the 10-segment chain keeps the first four modes within 0.2 % of the
     FEM and is 0.6 % / 1.5 % off on modes 5 and 6 (README); 20 segments cut the error 3-4×."""
-    from flexsim.compare import compare_modes
-    from flexsim.fem import arm_fem
-    from flexsim.mujoco_arm import MujocoArm
+    from flexsim.linear.compare import compare_modes
+    from flexsim.model.fem import arm_fem
+    from flexsim.model.mujoco_arm import MujocoArm
 
     spec = paper_spec.replace(payload_mass_kg=0.1, payload_inertia_kg_m2=1e-5)
     errs = {n: np.abs(compare_modes(spec, MujocoArm.from_spec(spec, n), arm_fem(spec, elements=n)).rel_err)
@@ -218,12 +218,12 @@ def test_ten_segment_chain_with_a_payload(paper_spec):
 
 @pytest.mark.parametrize("variant", ["motors", "gravity, payload, hub, odd angles", "paper, 3 segments"])
 def test_the_timestep_rules_chain_is_mujocos_own_linearization(paper_spec, variant):
-    """flexsim.chain computes the chain's M and K from the spec alone; MuJoCo (mj_fullM, central
+    """flexsim.model.chain computes the chain's M and K from the spec alone; MuJoCo (mj_fullM, central
     differences of its forces) is the truth. The automatic timestep rests on it."""
     import dataclasses
 
-    from flexsim.chain import chain_matrices, chain_max_omega_rad_s
-    from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+    from flexsim.model.chain import chain_matrices, chain_max_omega_rad_s
+    from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
     motors = load_arm_spec(MOTORS_ARM_SPEC_PATH)
     spec, n = {"motors": (motors, 6),
@@ -243,7 +243,7 @@ def test_the_mjcf_generator_does_not_import_the_simulator():
     import subprocess
     import sys
 
-    code = ("import sys; from flexsim.mjcf import build_mjcf; from flexsim.spec import load_arm_spec; "
+    code = ("import sys; from flexsim.model.mjcf import build_mjcf; from flexsim.model.spec import load_arm_spec; "
             "build_mjcf(load_arm_spec()); print('mujoco' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert out.stdout.strip() == "False", out.stderr[-500:]

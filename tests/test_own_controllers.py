@@ -124,7 +124,7 @@ def test_run_takes_a_plain_function_and_robust_refuses_it(tmp_path, capsys):
 
 
 def test_a_gain_scheduled_law_blends_and_keeps_every_state():
-    from flexsim.control_laws import GainScheduledLaw, LinearLaw
+    from flexsim.linear.control_laws import GainScheduledLaw, LinearLaw
     from own_controllers import PD as pd_ss
 
     soft = pd_ss * 0.5
@@ -150,7 +150,7 @@ def test_a_gain_scheduled_law_blends_and_keeps_every_state():
 
 def test_example_scheduled_runs_and_its_recording_shows_the_schedule(tmp_path):
     """Two LMI H∞ designs at θ2 = ∓60°, blended on the measured θ2, on MuJoCo."""
-    from flexsim.record import blueprint_names, read_recording
+    from flexsim.io.record import blueprint_names, read_recording
 
     out = tmp_path / "s.rrd"
     r = subprocess.run([sys.executable, "examples/scheduled.py", "--out", str(out), "--duration", "2",
@@ -169,7 +169,7 @@ def test_a_batched_law_serves_a_whole_batch_in_one_call_and_each_arm_is_as_alone
     from own_controllers import FILTERED_P, FilteredP
 
     from flexsim.evaluation.cases import case_run
-    from flexsim.mujoco_loop import run_closed_loops
+    from flexsim.sim.mujoco_loop import run_closed_loops
 
     suite = _suite()
     runs = [case_run("own_controllers:FILTERED_P", c, suite.arm_spec) for c in suite.cases]

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from flexsim.errors import SynthesisError
-from flexsim.fem import arm_shape
-from flexsim.record import record_run, to_view_xy
-from flexsim.mujoco_loop import Reference, rigid_shape
+from flexsim.model.fem import arm_shape
+from flexsim.io.record import record_run, to_view_xy
+from flexsim.sim.mujoco_loop import Reference, rigid_shape
 
 
 def test_quintic_comes_to_rest_at_both_ends():
@@ -51,7 +51,7 @@ def test_recording_reads_back_channel_by_channel(tmp_path):
     """θ1 ≠ θ2 and τ1 ≠ τ2 in the run: a swapped channel in the recording is caught."""
     from rerun.chunk import RrdReader
 
-    from flexsim.mujoco_loop import RunResult
+    from flexsim.sim.mujoco_loop import RunResult
 
     k = 200
     t = np.arange(k) * 1e-3
@@ -106,8 +106,8 @@ def test_synthesis_calls_its_verification_and_obeys_it(monkeypatch):
 def test_mujoco_arm_shape_at_rest_is_the_rigid_arm(paper_spec):
     """The shapes a run records (MuJoCo sites) at rest, at a configuration, against the rigid arm
     computed by hand: root, elbow and tip where trigonometry puts them."""
-    from flexsim.mujoco_arm import MujocoArm
-    from flexsim.mujoco_loop import _shapes
+    from flexsim.model.mujoco_arm import MujocoArm
+    from flexsim.sim.mujoco_loop import _shapes
 
     arm = MujocoArm.from_spec(paper_spec)
     th1, th2 = math.radians(-40), math.radians(110)
@@ -126,8 +126,8 @@ def test_recorded_arm_views_read_back_against_the_shapes(tmp_path):
     both y-flipped into rerun's view coordinates; a bent link tells the two apart."""
     from rerun.chunk import RrdReader
 
-    from flexsim.record import magnify_deflection
-    from flexsim.mujoco_loop import RunResult
+    from flexsim.io.record import magnify_deflection
+    from flexsim.sim.mujoco_loop import RunResult
 
     k = 50
     t = np.arange(k) * 1e-3
@@ -155,7 +155,7 @@ def test_recorded_arm_views_read_back_against_the_shapes(tmp_path):
 def test_the_magnified_view_in_closed_form():
     """Each link's deflection w(x) from its root tangent, scaled; link 2 rides on link 1's
     magnified tip: P = x·u1 + s·w1·n1, Q = p_tip + (s − 1)·w1(L)·n1 + y·u2 + s·w2·n2."""
-    from flexsim.record import magnify_deflection
+    from flexsim.io.record import magnify_deflection
 
     def frame(angle):
         return np.array([math.cos(angle), math.sin(angle)]), np.array([-math.sin(angle), math.cos(angle)])
@@ -177,7 +177,7 @@ def test_a_recording_frames_the_workspace_and_names_and_colours_every_series(tmp
     every series named, and every overlaid channel of a panel in a colour of its own."""
     from rerun.chunk import RrdReader
 
-    from flexsim.mujoco_loop import RunResult
+    from flexsim.sim.mujoco_loop import RunResult
 
     k = 20
     t = np.arange(k) * 1e-3

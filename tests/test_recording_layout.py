@@ -7,7 +7,7 @@ import types
 import numpy as np
 
 from flexsim.cli import main
-from flexsim.record import COLORS, PANELS, blueprint_names, record_comparison
+from flexsim.io.record import COLORS, PANELS, blueprint_names, record_comparison
 
 
 def _units(names):

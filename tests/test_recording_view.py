@@ -98,11 +98,11 @@ def _both_arm_views_drawn(img, colour):
 def test_demo_recording_shows_the_arm_in_the_web_viewer(tmp_path):
     from PIL import Image
 
-    from flexsim.controller_files import load_controller
-    from flexsim.mujoco_arm import MujocoArm
-    from flexsim.record import COLORS, record_run
-    from flexsim.mujoco_loop import Reference, RunOptions, run_closed_loop
-    from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+    from flexsim.io.controller_files import load_controller
+    from flexsim.model.mujoco_arm import MujocoArm
+    from flexsim.io.record import COLORS, record_run
+    from flexsim.sim.mujoco_loop import Reference, RunOptions, run_closed_loop
+    from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
     spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
     K, _ = load_controller(ROOT / "controllers" / "recommended.npz")

@@ -106,7 +106,7 @@ def test_fast_path_lines_and_files_in_the_report():
 
 def test_the_report_says_which_controllers_compensate_friction():
     md = report_markdown(ROWS, types.SimpleNamespace(name="s", cases=[1]), friction_compensation={"a": (2e-3, 1e-3)})
-    assert ("Coulomb friction compensation at rest (flexsim.friction_compensation; in the MuJoCo runs only, the linear "
+    assert ("Coulomb friction compensation at rest (flexsim.sim.friction_compensation; in the MuJoCo runs only, the linear "
             "twin has neither it nor the friction): a from 2 / 1 mN·m.") in md
     assert "friction compensation" not in report_markdown(ROWS, types.SimpleNamespace(name="s", cases=[1]))
 
@@ -166,13 +166,13 @@ def test_the_figures_are_written(tmp_path):
 @pytest.fixture
 def drawn(monkeypatch):
     """The figures the report draws, kept open for reading instead of saved."""
-    import flexsim.plots
+    import flexsim.io.plots
 
     figures = []
-    monkeypatch.setattr(flexsim.plots, "save_figure", lambda fig, path: figures.append(fig))
+    monkeypatch.setattr(flexsim.io.plots, "save_figure", lambda fig, path: figures.append(fig))
     yield figures
     for f in figures:
-        flexsim.plots.plt.close(f)
+        flexsim.io.plots.plt.close(f)
 
 
 def test_the_box_panels_hold_each_metric_in_its_unit(drawn):

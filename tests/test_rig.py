@@ -1,4 +1,4 @@
-"""The rig's sensors and actuators (flexsim.rig, flexsim.sensing): each effect against a hand
+"""The rig's sensors and actuators (flexsim.model.rig, flexsim.model.sensing): each effect against a hand
 computation, the linear plant against MuJoCo, and the ideal rig unchanged."""
 
 import math
@@ -7,17 +7,17 @@ import mujoco
 import numpy as np
 import pytest
 
-from flexsim.control_laws import CallableLaw
-from flexsim.controller_files import load_controller
+from flexsim.linear.control_laws import CallableLaw
+from flexsim.io.controller_files import load_controller
 from flexsim.errors import SpecError
-from flexsim.fem import arm_fem
-from flexsim.linear_loop import controller_channels, simulate_sampled_loop
-from flexsim.mujoco_arm import MujocoArm
-from flexsim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, prepare_run, run_closed_loops
-from flexsim.noise_torque import noise_torque_rms
+from flexsim.model.fem import arm_fem
+from flexsim.linear.linear_loop import controller_channels, simulate_sampled_loop
+from flexsim.model.mujoco_arm import MujocoArm
+from flexsim.sim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, prepare_run, run_closed_loops
+from flexsim.linear.noise_torque import noise_torque_rms
 from flexsim.resources import CONTROLLERS_DIR, MODELS_DIR
-from flexsim.sensing import root_strain_weights
-from flexsim.spec import MOTORS_ARM_SPEC_PATH, arm_spec_as_dict, arm_spec_from_dict, load_arm_spec
+from flexsim.model.sensing import root_strain_weights
+from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, arm_spec_as_dict, arm_spec_from_dict, load_arm_spec
 
 RIG = MODELS_DIR / "two_link_rig.toml"
 
@@ -48,7 +48,7 @@ def test_the_ideal_rig_is_todays_arm_bit_for_bit(motors):
     explicit = _with(motors, {"encoder_counts_per_rev": [0, 0], "strain_noise": 0.0, "delay_samples": 0},
                      {"drive": "torque", "gear_ratio": [1, 1], "viscous_nms_rad": 0.0})
     assert explicit == motors and "sensors" not in arm_spec_as_dict(explicit)
-    from flexsim.mjcf import build_mjcf
+    from flexsim.model.mjcf import build_mjcf
 
     assert build_mjcf(explicit) == build_mjcf(motors)
     K, _ = load_controller(CONTROLLERS_DIR / "recommended.npz")
@@ -178,7 +178,7 @@ def test_mujoco_strain_follows_the_fem_strain_on_a_small_pulse(rig):
     run_closed_loops([run], linear_twin=False)
     fem = arm_fem(spec)
     P = fem.state_matrices(("theta1", "theta2", "v_tip", "strain_root1", "strain_root2"))
-    from flexsim.linear_sim import zoh_discretize
+    from flexsim.linear.linear_sim import zoh_discretize
 
     Phi, Gam = zoh_discretize(P.A, P.B, 1 / rate)
     x, lin = np.zeros(P.A.shape[0]), []
@@ -195,7 +195,7 @@ def test_mujoco_strain_follows_the_fem_strain_on_a_small_pulse(rig):
 def test_sensor_delay_in_the_twin_is_a_late_reading():
     """The twin's sensor delay: the controller sees θ of d samples ago, the reference now (a hand
     loop of a one-state plant)."""
-    from flexsim.fem import PlantMatrices
+    from flexsim.model.fem import PlantMatrices
 
     a, b, dt = -2.0, 3.0, 0.01
     P = PlantMatrices(np.diag([a, a, a]), np.array([[b, 0.0], [0.0, b], [0.0, 0.0]]), np.eye(3))
@@ -241,7 +241,7 @@ def test_controller_inputs_name_the_channels():
     with pytest.raises(SpecError, match="measured channel"):
         controller_channels(bad)
     # a copy of a committed file with its inputs renamed is refused, not run as the original
-    from flexsim.controller_files import ControllerMatrices
+    from flexsim.io.controller_files import ControllerMatrices
 
     K3, _ = load_controller(CONTROLLERS_DIR / "recommended.npz")
     for names, needle in ((("e2", "e1", "v_tip"), "first two must be e1, e2"), (("x", "y", "z"), "first two"),
@@ -315,7 +315,7 @@ def test_a_runs_budget_and_the_amplifiers_limit_the_lower_wins_per_joint():
     """Where the candidates differ: a case's 0.2 N·m budget below the rig's 0.53 N·m amplifiers
     binds; a 1 N·m budget above them does not; without a budget the amplifiers alone, per joint;
     an ideal arm keeps the run's own."""
-    from flexsim.mujoco_loop import torque_limits
+    from flexsim.sim.mujoco_loop import torque_limits
 
     rig = load_arm_spec(RIG)
     amp = 50 * 7.1e-3 * 1.5
@@ -332,7 +332,7 @@ def test_a_delayed_sensor_reads_the_arm_at_rest_until_its_first_reading_arrives(
     before any has arrived (k < d) the arm at rest, as at sample 0 — not zeros (a zero encoder
     reading at θ = (0.5, 1.0) rad would be a 1 rad step in the controller's error). By hand, on a
     sensor stage of two arms with delays 1 and 2."""
-    from flexsim.sensing import RigSensors, SensorStage
+    from flexsim.model.sensing import RigSensors, SensorStage
 
     def rig(delay):
         return RigSensors(quantum_rad=np.zeros(2), strain_qpos=np.array([[0, 1], [2, 3]]),
@@ -355,7 +355,7 @@ def test_the_sensor_stage_reads_what_each_sensor_makes_by_hand():
     the gain times the filtered strain plus offset plus its sample's noise, the filter over a sample's substeps as
     a loop over them; the ideal arm reads its angle and its raw strain untouched by the other's
     count, offset or noise."""
-    from flexsim.sensing import RigSensors, SensorStage
+    from flexsim.model.sensing import RigSensors, SensorStage
 
     S, q, a = 4, 1e-3, 0.3
     noise = np.array([[2e-6, -1e-6], [5e-7, 3e-6], [-4e-6, 1e-6]])
@@ -394,7 +394,7 @@ def test_rig_sensors_take_their_hinges_filter_and_seeded_noise_from_the_spec(rig
     link (by MuJoCo's own names), the filter's step 1 − exp(−h/T), the gauges' noise N(0, σ) per
     sample and link drawn from the run's seed plus ``seed_offset``; none without noise; and the
     strain a recording or `compare` reads (``RigSensors.strain``) is w₁φ₁ + w₂φ₂."""
-    from flexsim.sensing import rig_sensors
+    from flexsim.model.sensing import rig_sensors
 
     spec = _with(rig, sensors={"strain_noise": 2e-6, "strain_filter_hz": 200.0, "seed_offset": 11})
     arm = MujocoArm.from_spec(spec, 10)
@@ -469,7 +469,7 @@ def test_mujoco_tip_accelerometers_follow_the_fem_on_a_small_pulse(rig, actuator
                         RunOptions(T, rate_hz=rate))
     result = run_closed_loops([run], linear_twin=False)[0]
     P = arm_fem(spec).state_matrices(("theta1", "theta2", "v_tip", "accel_tip1", "accel_tip2"))
-    from flexsim.linear_sim import zoh_discretize
+    from flexsim.linear.linear_sim import zoh_discretize
 
     Phi, Gam = zoh_discretize(P.A, P.B, 1 / rate)
     x, lin = np.zeros(P.A.shape[0]), []
@@ -489,7 +489,7 @@ def test_the_fem_acceleration_is_the_second_derivative_of_the_tip_displacement(r
     difference's accuracy."""
     spec = _with(rig, {"accelerometers": [True, True]}, {"drive": "current", "current_loop_hz": [1000.0, 1000.0]})
     P = arm_fem(spec).state_matrices(("lateral_tip1", "lateral_tip2", "accel_tip1", "accel_tip2"))
-    from flexsim.linear_sim import zoh_discretize
+    from flexsim.linear.linear_sim import zoh_discretize
 
     h = 2e-6
     Phi, Gam = zoh_discretize(P.A, P.B, h)

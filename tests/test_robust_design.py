@@ -7,14 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from flexsim.collocated import CollocatedStructure, pd_controller
-from flexsim.controller_files import load_controller
-from flexsim.fem import arm_fem
-from flexsim.loop_analysis import GridSpec, analyze_loop, controller_gains, loop_matrices
+from flexsim.design.collocated import CollocatedStructure, pd_controller
+from flexsim.io.controller_files import load_controller
+from flexsim.model.fem import arm_fem
+from flexsim.linear.loop_analysis import GridSpec, analyze_loop, controller_gains, loop_matrices
 from flexsim.resources import CONTROLLERS_DIR
-from flexsim.robust_design import (DEFAULT_CONDITIONS, LoopCondition, RobustTargets, RobustWeights, arm_generalized_plant,
+from flexsim.design.robust_design import (DEFAULT_CONDITIONS, LoopCondition, RobustTargets, RobustWeights, arm_generalized_plant,
                                    check_targets)
-from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 from flexsim.synthesis.structured import closed_loop_poles
 from flexsim.synthesis.structures import tustin
 
@@ -50,10 +50,10 @@ def test_the_strain_structure_closes_the_rigs_loop_as_the_loop_analysis_does(con
     """On the rig (motor lag, joint friction, the gauges' filter as FEM states) with a sensor
     delay of one sample: the generalized plant the design optimizes and the loop analysis that
     checks it give the same closed-loop poles for a controller reading the gauges."""
-    from flexsim.linear_loop import plant_outputs
+    from flexsim.linear.linear_loop import plant_outputs
     from flexsim.resources import MODELS_DIR
-    from flexsim.spec import arm_spec_as_dict, arm_spec_from_dict
-    from flexsim.strain_structure import STRAIN_CHANNELS, StrainStructure
+    from flexsim.model.spec import arm_spec_as_dict, arm_spec_from_dict
+    from flexsim.design.strain_structure import STRAIN_CHANNELS, StrainStructure
 
     d = arm_spec_as_dict(load_arm_spec(MODELS_DIR / "two_link_rig.toml"))
     d["sensors"]["delay_samples"] = 1
@@ -170,10 +170,10 @@ def test_synthesize_robust_writes_a_verified_record(tmp_path):
     """The whole path of ``flexsim synth --method robust`` on a one-point grid and one loop,
     warm-started from the committed design: a record with the shared fields, the worst-case γ
     equal to the largest per-plant γ, and a file that reads back."""
-    from flexsim.controller_files import read_controller, save_controller
-    from flexsim.loop_analysis import GridSpec
-    from flexsim.robust_design import LoopCondition, synthesize_robust
-    from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+    from flexsim.io.controller_files import read_controller, save_controller
+    from flexsim.linear.loop_analysis import GridSpec
+    from flexsim.design.robust_design import LoopCondition, synthesize_robust
+    from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
     spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
     x0 = read_controller("controllers/recommended.npz")[1]["robust"]["rounds"][-1]["parameters"]
@@ -245,8 +245,8 @@ def rig_check():
 
 
 def test_the_rig_controller_reads_only_encoders_and_gauges_and_holds_the_rig(rig_check):
-    from flexsim.linear_loop import controller_channels
-    from flexsim.strain_structure import STRAIN_CHANNELS
+    from flexsim.linear.linear_loop import controller_channels
+    from flexsim.design.strain_structure import STRAIN_CHANNELS
 
     K, record, check = rig_check
     assert controller_channels(K) == STRAIN_CHANNELS and record["runs_on"] == "models/two_link_rig.toml"
@@ -280,7 +280,7 @@ def test_the_strain_structures_friction_stiffness_floor_bounds_its_low_pass_term
     """``lowpass_min_nm_rad``: one low-pass term per joint whose gain cannot go below the floor
     f / band of the rig's Coulomb friction (2 / 1 mN·m over 0.01°: 11.46 / 5.73 N·m/rad)."""
     from flexsim.resources import MODELS_DIR
-    from flexsim.strain_structure import StrainStructure, friction_stiffness
+    from flexsim.design.strain_structure import StrainStructure, friction_stiffness
 
     floor = friction_stiffness(load_arm_spec(MODELS_DIR / "two_link_rig.toml"), math.radians(0.01))
     assert floor == pytest.approx((2e-3 / math.radians(0.01), 1e-3 / math.radians(0.01)), rel=1e-12)
@@ -305,7 +305,7 @@ def test_the_round_kept_is_the_one_that_misses_least_grid_before_spread_later_of
     """The robust search keeps the round that misses least, where the rounds differ: fewest grid
     misses first (a round with no grid miss beats one with no spread miss), then fewest spread
     misses, and of two equal rounds the later (it was designed on the larger model set)."""
-    from flexsim.robust_design import least_missing_round
+    from flexsim.design.robust_design import least_missing_round
 
     def r(grid, spread):
         return {"grid_misses": list(range(grid)), "spread_misses": list(range(spread))}
@@ -321,7 +321,7 @@ def test_the_strain_structure_is_its_collocated_part_plus_strain_rate_terms_by_h
     g·jω/(jω/p + 1) with g = 10·t (N·m·s per unit strain) and p = exp(t) (rad/s). Its default start
     reads no strain (gains 0) with 30 rad/s poles; random starts scatter by 0.3 about it within the
     bounds; its name says what it reads."""
-    from flexsim.strain_structure import StrainStructure
+    from flexsim.design.strain_structure import StrainStructure
 
     S = StrainStructure(terms=2)
     C = CollocatedStructure(terms=2, dc_stiffness_nm_rad=0.33, max_pole_rad_s=2000.0, tip_feedback=False)
@@ -351,7 +351,7 @@ def test_strain_structure_own_filter_in_closed_form():
     at every frequency (a filter at the wrong place, the wrong corner or none differs); the joint
     columns and the parameter count are the unfiltered structure's; the record names the corner;
     a corner that is not a finite positive frequency is refused, naming it."""
-    from flexsim.strain_structure import StrainStructure
+    from flexsim.design.strain_structure import StrainStructure
 
     S0, S = StrainStructure(terms=2), StrainStructure(terms=2, strain_filter_hz=150.0)
     assert S.nparams == S0.nparams
@@ -376,7 +376,7 @@ def test_check_targets_on_other_arms():
     (θ2, payload, E, k). rig_robust, made on the rig (its motor lag and gauge filter in its loop),
     is unstable at θ2 = ±150° without them (the ideal motor preset, 1 kHz): the check finds those
     points on that arm, and only where its own loop (computed here) is unstable or under target."""
-    from flexsim.controller_files import read_controller
+    from flexsim.io.controller_files import read_controller
     from flexsim.resources import MODELS_DIR
 
     K, _ = read_controller(CONTROLLERS_DIR / "rig_robust.npz")
@@ -403,8 +403,8 @@ def test_a_loop_the_design_set_did_not_hold_joins_it_for_every_point():
     "held by the delayed loop") cannot be fixed by adding points under the loops it holds: the
     set then holds that loop for every grid point it has, and for each point added later; the
     spread points keep their own loop."""
-    from flexsim.robust_design import RobustWeights, initial_model_set
-    from flexsim.robust_targets import SPREAD_CORNERS, hardest_conditions
+    from flexsim.design.robust_design import RobustWeights, initial_model_set
+    from flexsim.design.robust_targets import SPREAD_CORNERS, hardest_conditions
 
     spec = load_arm_spec(MOTORS_ARM_SPEC_PATH)
     held = hardest_conditions(DEFAULT_CONDITIONS)
@@ -444,8 +444,8 @@ def test_the_rig_controller_for_both_arms_holds_every_point_of_both(both_check):
     configuration), HF gain ≤ 50 N·m/rad, DC stiffness ≥ 0.3 N·m/rad; on the arm without lag and
     filter no point misses any target (rig_robust, phase-tuned to the rig's filter, was unstable at
     43 of them at 1 kHz)."""
-    from flexsim.linear_loop import controller_channels
-    from flexsim.strain_structure import STRAIN_CHANNELS
+    from flexsim.linear.linear_loop import controller_channels
+    from flexsim.design.strain_structure import STRAIN_CHANNELS
 
     K, record, rig, ideal, check = both_check
     assert controller_channels(K) == STRAIN_CHANNELS

@@ -9,13 +9,13 @@ import pytest
 import scipy.linalg
 
 from flexsim.cli import main
-from flexsim.collocated import CollocatedStructure
-from flexsim.controller_files import read_controller
-from flexsim.loop_analysis import GridSpec
-from flexsim.robust_design import (LoopCondition, RobustTargets, RobustWeights, hardest_conditions,
+from flexsim.design.collocated import CollocatedStructure
+from flexsim.io.controller_files import read_controller
+from flexsim.linear.loop_analysis import GridSpec
+from flexsim.design.robust_design import (LoopCondition, RobustTargets, RobustWeights, hardest_conditions,
                                    initial_model_set, with_margin)
-from flexsim.robust_sweep import robust_tradeoff
-from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+from flexsim.design.robust_sweep import robust_tradeoff
+from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 from flexsim.synthesis.structured import StructuredOptions
 from flexsim.tustin import tustin
 

@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 
 from flexsim.cli import main
-from flexsim.controller_files import load_controller
+from flexsim.io.controller_files import load_controller
 from flexsim.errors import SpecError
 from flexsim.resources import CONTROLLERS_DIR
-from flexsim.shaping import ShapedReference, closed_loop_modes, design_shaper, ei, zv, zvd, zvdd
-from flexsim.mujoco_loop import Reference
-from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+from flexsim.motion.shaping import ShapedReference, closed_loop_modes, design_shaper, ei, zv, zvd, zvdd
+from flexsim.sim.mujoco_loop import Reference
+from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
 
 @pytest.mark.parametrize("zeta", [0.0, 0.05, 0.2])
@@ -124,7 +124,7 @@ def test_the_recommended_file_shapes_and_feeds_forward_by_its_own_rule(tmp_path,
 
 def toy_shaper(omega_rad_s, zeta):
     """A toy shaper for the registry's test: two equal impulses a full undamped period apart."""
-    from flexsim.shaping import Shaper
+    from flexsim.motion.shaping import Shaper
 
     return Shaper((0.0, 2 * math.pi / omega_rad_s), (0.5, 0.5), "toy", ((float(omega_rad_s), float(zeta)),))
 
@@ -150,8 +150,8 @@ def test_a_registered_toy_shaper_and_feedforward_are_one_registration_each(toys)
     the toy's impulses at the loop's slowest mode, the feedforward the toy's torque; a taken name and
     'none' are refused; unregistered, they are refused again."""
     from flexsim.cli import build_parser
-    from flexsim.mujoco_loop import Reference
-    from flexsim.two_dof import TwoDof
+    from flexsim.sim.mujoco_loop import Reference
+    from flexsim.motion.two_dof import TwoDof
 
     parser = build_parser()
     for cmd in (["run", "--controller", "x.npz"], ["shape", "--controller", "x.npz", "--out", "y.npz"]):

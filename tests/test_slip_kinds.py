@@ -36,10 +36,10 @@ def test_verification_refuses_a_bound_1_percent_below_the_true_norm():
 
 
 def test_a_tuned_design_that_missed_a_grid_point_is_refused(monkeypatch):
-    import flexsim.collocated as col
-    import flexsim.collocated_tuning as tuning
-    from flexsim.arm_synthesis import synthesize_collocated
-    from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+    import flexsim.design.collocated as col
+    import flexsim.design.collocated_tuning as tuning
+    from flexsim.design.arm_synthesis import synthesize_collocated
+    from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
     def missed(spec, rate_hz, progress=None):
         gains = col.DEFAULT_START

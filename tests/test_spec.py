@@ -6,7 +6,7 @@ import pytest
 
 from flexsim.errors import SpecError
 from flexsim.resources import PROJECT_ROOT as ROOT
-from flexsim.spec import arm_spec_from_dict, load_arm_spec
+from flexsim.model.spec import arm_spec_from_dict, load_arm_spec
 
 
 def test_paper_table_one(paper_spec):
@@ -113,7 +113,7 @@ def _paper_dict():
 
 def test_presets_are_the_paper_arm_plus_their_differences():
     # built by hand from the paper preset: the overlays must give exactly this, every other key the paper's
-    from flexsim.spec import DAMPED_ARM_SPEC_PATH, MOTORS_ARM_SPEC_PATH
+    from flexsim.model.spec import DAMPED_ARM_SPEC_PATH, MOTORS_ARM_SPEC_PATH
     d = _paper_dict()
     d["arm"]["name"] = "two_link_damped"
     d["damping"]["stiffness_damping_s"] = 2e-5

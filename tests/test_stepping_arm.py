@@ -7,11 +7,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from flexsim.controller_files import read_controller
+from flexsim.io.controller_files import read_controller
 from flexsim.errors import SpecError
-from flexsim.mujoco_arm import MujocoArm
-from flexsim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, prepare_run, run_closed_loops
-from flexsim.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+from flexsim.model.mujoco_arm import MujocoArm
+from flexsim.sim.mujoco_loop import ClosedLoopRun, Reference, RunOptions, prepare_run, run_closed_loops
+from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
 
 @pytest.fixture(scope="module")

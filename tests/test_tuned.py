@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexsim.controller_files import load_controller
-from flexsim.collocated import CollocatedGains, collocated_controller
-from flexsim.loop_analysis import GridSpec, analyze_loop, robustness_grid
-from flexsim.mujoco_arm import MujocoArm
-from flexsim.mujoco_loop import Reference, RunOptions, TorqueDisturbance, run_closed_loop
-from flexsim.spec import DAMPED_ARM_SPEC_PATH, DEFAULT_ARM_SPEC_PATH, MOTORS_ARM_SPEC_PATH, load_arm_spec
+from flexsim.io.controller_files import load_controller
+from flexsim.design.collocated import CollocatedGains, collocated_controller
+from flexsim.linear.loop_analysis import GridSpec, analyze_loop, robustness_grid
+from flexsim.model.mujoco_arm import MujocoArm
+from flexsim.sim.mujoco_loop import Reference, RunOptions, TorqueDisturbance, run_closed_loop
+from flexsim.model.spec import DAMPED_ARM_SPEC_PATH, DEFAULT_ARM_SPEC_PATH, MOTORS_ARM_SPEC_PATH, load_arm_spec
 
 ROOT = Path(__file__).resolve().parent.parent
 RATE = 1000.0
@@ -147,8 +147,8 @@ def test_recommended_is_what_synth_tuned_makes(recommended, motors, tuned_synthe
 
 
 def test_pd_baseline_kd_tuned_for_first_mode_damping(motors):
-    from flexsim.arm_synthesis import synthesize_collocated
-    from flexsim.collocated import pd_controller
+    from flexsim.design.arm_synthesis import synthesize_collocated
+    from flexsim.design.collocated import pd_controller
 
     d = synthesize_collocated(motors, "pd", rate_hz=RATE)
     kd = (d.record["gains"]["shoulder"]["derivative_nms_rad"][0], d.record["gains"]["elbow"]["derivative_nms_rad"][0])

@@ -9,9 +9,9 @@ import argparse
 import re
 import sys
 
-from ..errors import FlexsimError
+from flexsim.errors import FlexsimError
 
-from . import evaluate, excite, identify, model, robust, run, shape, sweep, synth
+from flexsim.cli import evaluate, excite, identify, model, robust, run, shape, sweep, synth
 
 __all__ = ["main", "build_parser"]
 
@@ -31,7 +31,7 @@ def build_parser():
     parser = _Parser(
         prog="flexsim",
         description="Robust control testbed for flexible-link robot arms.")
-    from .._version import __version__
+    from flexsim._version import __version__
 
     parser.add_argument("--version", action="version", version=f"flexsim {__version__}",
                         help="print the version and exit")

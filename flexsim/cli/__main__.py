@@ -1,4 +1,4 @@
-from . import main
+from flexsim.cli import main
 import sys
 
 sys.exit(main())

@@ -6,8 +6,8 @@ import argparse
 import math
 import sys
 
-from ..errors import SpecError
-from ..formatting import fmt
+from flexsim.errors import SpecError
+from flexsim.formatting import fmt
 
 
 def _angles(text):
@@ -69,7 +69,7 @@ def _positive_int(text):
 
 
 def _print_json(data):
-    from ..strict_json import dumps
+    from flexsim.strict_json import dumps
 
     print(dumps(data, indent=2))
 
@@ -115,7 +115,7 @@ def _parse_ns(text):
 
 def _grid(text):
     """'theta2=-150:150:30deg payload=0,0.05,0.1,0.2 e=0.8,1,1.2' (any subset, ';' or spaces between)."""
-    from ..loop_analysis import GridSpec
+    from flexsim.linear.loop_analysis import GridSpec
 
     fields = {"theta2": "theta2_rad", "payload": "payload_kg", "e": "e_factor"}
     values = {}
@@ -198,7 +198,7 @@ def _claim_output(path, flag, args):
     and, unless ``--overwrite`` was given, one that does not exist yet."""
     from pathlib import Path
 
-    from ..atomic import check_destination
+    from flexsim.atomic import check_destination
 
     path = check_destination(Path(path))
     if path.exists() and not getattr(args, "overwrite", False):

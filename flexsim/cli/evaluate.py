@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import sys
 
-from ..errors import SpecError
-from ._common import _bounded, _cores, _path, _print_json
+from flexsim.errors import SpecError
+from flexsim.cli._common import _bounded, _cores, _path, _print_json
 
 
 # --- evaluate -------------------------------------------------------------------------------------
@@ -22,7 +22,7 @@ def _print_progress(done, total, rate, eta):
 
 def _controllers_of(args):
     """--controllers as a checked list: importable, existing, unique by name."""
-    from ..evaluation.runner import _check_controllers
+    from flexsim.evaluation.runner import _check_controllers
 
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     if not controllers:
@@ -33,7 +33,7 @@ def _controllers_of(args):
 
 def _check_fast(controllers, suite):
     """--fast must earn its place: per controller, a few cases on both paths first."""
-    from ..evaluation.fast_path import check_fast_path
+    from flexsim.evaluation.fast_path import check_fast_path
 
     print("--fast: checking the discrete integrator against the accurate path on 3 cases per controller …",
           file=sys.stderr, flush=True)
@@ -71,12 +71,12 @@ def _outputs(controllers, rows, suite, out, fast, args):
     """Figures, worst-case recordings and the report; (report text, files, worst cases)."""
     from pathlib import Path
 
-    from ..atomic import write_text_atomic
-    from ..evaluation import report_markdown
-    from ..evaluation.report import plot_boxes, plot_workspace
-    from ..evaluation.runner import record_worst_cases
+    from flexsim.atomic import write_text_atomic
+    from flexsim.evaluation import report_markdown
+    from flexsim.evaluation.report import plot_boxes, plot_workspace
+    from flexsim.evaluation.runner import record_worst_cases
 
-    from ..errors import FlexsimError
+    from flexsim.errors import FlexsimError
 
     files, failed = [], {}
     figures = (("boxplots.png", lambda p: plot_boxes(rows, p) is not False),
@@ -95,7 +95,7 @@ def _outputs(controllers, rows, suite, out, fast, args):
     for name, (case_id, why) in not_recorded.items():
         print(f"flexsim evaluate: the worst case of {name} ({case_id}) was not recorded: {why}", file=sys.stderr)
     files += [Path(p) for _, p in worst.values()]
-    from ..evaluation.sensor_torque import sensor_torques
+    from flexsim.evaluation.sensor_torque import sensor_torques
 
     text = report_markdown(rows, suite, fast=fast, files=[f.relative_to(out) for f in files],
                            sensor_torque=sensor_torques(controllers, suite), not_recorded=not_recorded,
@@ -108,18 +108,18 @@ def _cmd_evaluate(args):
     import logging
     from pathlib import Path
 
-    from ..evaluation import evaluate, load_suite
-    from ..evaluation.output_lock import output_lock
+    from flexsim.evaluation import evaluate, load_suite
+    from flexsim.evaluation.output_lock import output_lock
 
     controllers = _controllers_of(args)
     # A diverging case is a row (stable = false, with the reason), not a stream of MuJoCo warnings.
     logging.getLogger("flexsim.mujoco").setLevel(logging.ERROR)
     if args.scheduler is not None:
-        from ..evaluation.runner import _check_scheduler_address
+        from flexsim.evaluation.runner import _check_scheduler_address
 
         _check_scheduler_address(args.scheduler)          # before the banner names it
     suite = load_suite(args.suite)
-    from ..evaluation.runner import check_sample_rates
+    from flexsim.evaluation.runner import check_sample_rates
 
     check_sample_rates(suite)                             # before the banner: one line
     for w in suite.warnings:
@@ -173,8 +173,8 @@ def register(add):
 
 def _compensated(controllers):
     """{controller: its friction compensation's starting estimate} for the files that carry one."""
-    from ..controller_files import controller_id, read_controller
-    from ..friction_compensation import FrictionCompensation
+    from flexsim.io.controller_files import controller_id, read_controller
+    from flexsim.sim.friction_compensation import FrictionCompensation
 
     out = {}
     for c in controllers:

@@ -1,18 +1,18 @@
 """``flexsim excite``: an excitation that identifies the arm's flexible modes, played beside a
 stabilizing controller on MuJoCo within the torque budget and the joint range, written as the plan
-a rig plays and as the simulated log (:mod:`flexsim.excitation`, :mod:`flexsim.logs`)."""
+a rig plays and as the simulated log (:mod:`flexsim.identify.excitation`, :mod:`flexsim.io.logs`)."""
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
 
-from ..errors import SpecError
-from ._common import _add_overwrite, _angles, _bounded, _claim_output, _path, _rate, _seed
+from flexsim.errors import SpecError
+from flexsim.cli._common import _add_overwrite, _angles, _bounded, _claim_output, _path, _rate, _seed
 
 
 def _band(text):
-    from ._common import _pair
+    from flexsim.cli._common import _pair
 
     lo, hi = _pair(text)
     return (lo, hi)
@@ -45,18 +45,18 @@ def register(add):
     p.add_argument("--out", type=_path, required=True, metavar="PLAN.csv",
                    help="the plan: time and the excitation torque per joint, to add to the rig's controller")
     p.add_argument("--log", type=_path, default=None, metavar="FILE.csv|FILE.parquet",
-                   help="also the simulated log of the experiment (flexsim.logs)")
+                   help="also the simulated log of the experiment (flexsim.io.logs)")
     _add_overwrite(p)
     p.set_defaults(func=_cmd_excite)
 
 
 def _cmd_excite(args):
-    from ..controller_files import check_rate, read_controller, run_arm_spec_path
-    from ..excitation import excitation, run_excitation, write_plan
-    from ..logs import log_from_run, write_log
-    from ..mujoco_arm import MujocoArm
-    from ..resources import CONTROLLERS_DIR
-    from ..spec import load_arm_spec
+    from flexsim.io.controller_files import check_rate, read_controller, run_arm_spec_path
+    from flexsim.identify.excitation import excitation, run_excitation, write_plan
+    from flexsim.io.logs import log_from_run, write_log
+    from flexsim.model.mujoco_arm import MujocoArm
+    from flexsim.resources import CONTROLLERS_DIR
+    from flexsim.model.spec import load_arm_spec
 
     if Path(args.out).suffix != ".csv":
         raise SpecError(f"--out {args.out!r}: the plan is a .csv file")

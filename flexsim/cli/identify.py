@@ -1,14 +1,14 @@
 """``flexsim identify``: the spec's parameters fitted to a rig log (grey-box, on MuJoCo in closed
-loop with ``mujoco.sysid``; :mod:`flexsim.calibration`), written as a spec overlay with a report;
-and the log's frequency response and modes (:mod:`flexsim.identification`)."""
+loop with ``mujoco.sysid``; :mod:`flexsim.identify.calibration`), written as a spec overlay with a report;
+and the log's frequency response and modes (:mod:`flexsim.identify.identification`)."""
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
 
-from ..errors import SpecError
-from ._common import _add_overwrite, _angles, _bounded, _claim_output, _cores, _path, _positive_int
+from flexsim.errors import SpecError
+from flexsim.cli._common import _add_overwrite, _angles, _bounded, _claim_output, _cores, _path, _positive_int
 
 
 def register(add):
@@ -16,7 +16,7 @@ def register(add):
     p = add("identify", "Fit the spec's parameters (E, damping, payload, inertias, friction, gauge offsets, the sensor "
                         "delay) to a rig log of an excitation, on MuJoCo in closed loop with mujoco.sysid; write the "
                         "calibrated spec overlay and a report.")
-    p.add_argument("--log", type=_path, required=True, metavar="L", help="the rig's log (.csv or .parquet, flexsim.logs)")
+    p.add_argument("--log", type=_path, required=True, metavar="L", help="the rig's log (.csv or .parquet, flexsim.io.logs)")
     p.add_argument("--plan", type=_path, required=True, metavar="PLAN.csv",
                    help="the excitation plan the log was made with (flexsim excite --out)")
     p.add_argument("--spec", type=_path, required=True, metavar="BASE.toml",
@@ -43,10 +43,10 @@ def register(add):
 
 
 def _cmd_identify(args):
-    from ..calibration import Experiment, calibrate, write_overlay
-    from ..excitation import read_plan
-    from ..logs import read_log
-    from ..spec import load_arm_spec
+    from flexsim.identify.calibration import Experiment, calibrate, write_overlay
+    from flexsim.identify.excitation import read_plan
+    from flexsim.io.logs import read_log
+    from flexsim.model.spec import load_arm_spec
 
     names = [n.strip() for n in args.params.split(",") if n.strip()]
     if Path(args.out).suffix != ".toml":
@@ -70,7 +70,7 @@ def _cmd_identify(args):
     if not controller:
         raise SpecError(f"--plan {args.plan!r} does not name its controller: give --controller")
     if args.controller is None and not Path(controller).is_file():
-        from ..resources import PROJECT_ROOT
+        from flexsim.resources import PROJECT_ROOT
 
         if (PROJECT_ROOT / controller).is_file():     # the plan names it as flexsim excite was given it
             controller = str(PROJECT_ROOT / controller)
@@ -96,7 +96,7 @@ def _cmd_identify(args):
         print("  NRMSE on the log after the window (not fitted): " + ", ".join(
             f"{c} {v:.4f}" for c, v in cal.nrmse_unseen.items()))
     if args.report is not None:
-        from ..calibration_report import write_report
+        from flexsim.identify.calibration_report import write_report
 
         write_report(cal, args.report, log, exc)
     print(f"wrote {args.out}" + (f" and {args.report}/report.md, fit.png" if args.report else "") +

@@ -5,16 +5,16 @@ from __future__ import annotations
 import math
 import sys
 
-from ..errors import SpecError
-from ._common import (_add_overwrite, _angles, _claim_output, _duration, _elements, _path, _png, _positive_int, _print_json,
+from flexsim.errors import SpecError
+from flexsim.cli._common import (_add_overwrite, _angles, _claim_output, _duration, _elements, _path, _png, _positive_int, _print_json,
                       _segments)
 
 
 # --- modes --------------------------------------------------------------------------------------
 
 def _cmd_modes(args):
-    from ..fem import arm_fem
-    from ..spec import load_arm_spec
+    from flexsim.model.fem import arm_fem
+    from flexsim.model.spec import load_arm_spec
 
     if args.plot:
         _claim_output(args.plot, "--plot", args)
@@ -23,7 +23,7 @@ def _cmd_modes(args):
     modes = model.modes
     count = min(args.count, len(modes.frequencies_hz))
     if args.plot:
-        from ..plots import plot_mode_shapes
+        from flexsim.io.plots import plot_mode_shapes
 
         plot_mode_shapes(model, args.plot, count=min(count, 4))
     if args.json:
@@ -55,10 +55,10 @@ def _cmd_modes(args):
 # --- model build --------------------------------------------------------------------------------
 
 def _cmd_model_build(args):
-    from ..atomic import write_text_atomic
-    from ..mjcf import build_mjcf
-    from ..mujoco_arm import MujocoArm
-    from ..spec import load_arm_spec
+    from flexsim.atomic import write_text_atomic
+    from flexsim.model.mjcf import build_mjcf
+    from flexsim.model.mujoco_arm import MujocoArm
+    from flexsim.model.spec import load_arm_spec
 
     _claim_output(args.out, "--out", args)
     spec = load_arm_spec(args.config)
@@ -71,7 +71,7 @@ def _cmd_model_build(args):
 
 
 def _register_model(add):
-    from ..mjcf import INTEGRATORS
+    from flexsim.model.mjcf import INTEGRATORS
 
     p = add("model", "Build the MuJoCo (MJCF) model of the arm from its spec.")
     sub = p.add_subparsers(dest="model_command", metavar="ACTION", required=True)
@@ -93,12 +93,12 @@ def _register_model(add):
 def _cmd_compare(args):
     from pathlib import Path
 
-    from ..compare import SWEEP_AMPLITUDES_DEG, compare_modes, compare_response, sweep_amplitudes
-    from ..fem import arm_fem
-    from ..mujoco_arm import MujocoArm
-    from ..plots import plot_comparison
-    from ..record import record_comparison
-    from ..spec import load_arm_spec
+    from flexsim.linear.compare import SWEEP_AMPLITUDES_DEG, compare_modes, compare_response, sweep_amplitudes
+    from flexsim.model.fem import arm_fem
+    from flexsim.model.mujoco_arm import MujocoArm
+    from flexsim.io.plots import plot_comparison
+    from flexsim.io.record import record_comparison
+    from flexsim.model.spec import load_arm_spec
 
     spec = load_arm_spec(args.config)
     if args.duration <= 0:
@@ -150,7 +150,7 @@ def _cmd_compare(args):
 
 
 def _register_compare(add):
-    DEFAULT_AMPLITUDE_DEG = 0.02     # flexsim.compare.DEFAULT_AMPLITUDE_DEG (not imported: --help stays fast)
+    DEFAULT_AMPLITUDE_DEG = 0.02     # flexsim.linear.compare.DEFAULT_AMPLITUDE_DEG (not imported: --help stays fast)
 
     p = add("compare", "Check the MuJoCo model against the FEM model: frequencies and pulse responses.")
     p.add_argument("--config", metavar="F", help="arm spec TOML (default models/two_link.toml)")
@@ -166,7 +166,7 @@ def _register_compare(add):
 
 
 def _cmd_view(args):
-    from ..record import view
+    from flexsim.io.record import view
 
     return view(args.file)
 

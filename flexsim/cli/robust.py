@@ -6,8 +6,8 @@ import math
 import sys
 import time
 
-from ..errors import SpecError
-from ._common import _add_overwrite, _claim_output, _fmt, _grid, _png, _print_json, _rate
+from flexsim.errors import SpecError
+from flexsim.cli._common import _add_overwrite, _claim_output, _fmt, _grid, _png, _print_json, _rate
 
 
 # --- robust ---------------------------------------------------------------------------------------
@@ -16,8 +16,8 @@ def _plots(args, record, spec, K, data):
     """The heat map at ``--plot`` and the nominal point's S, T, KS beside it; the latter's path."""
     from pathlib import Path
 
-    from ..margins import nominal_sensitivities
-    from ..plots import plot_robustness, plot_sensitivities
+    from flexsim.linear.margins import nominal_sensitivities
+    from flexsim.io.plots import plot_robustness, plot_sensitivities
 
     name = record.get("name", args.controller)
     plot_robustness(data, args.plot, title=f"{name} on {spec.name}: full-order FEM, its own damping")
@@ -49,9 +49,9 @@ def _print_loops(data):
 
 
 def _cmd_robust(args):
-    from ..controller_files import load_controller
-    from ..loop_analysis import GridSpec, robustness_grid
-    from ..spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+    from flexsim.io.controller_files import load_controller
+    from flexsim.linear.loop_analysis import GridSpec, robustness_grid
+    from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
     K, record = load_controller(args.controller)
     spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
@@ -69,11 +69,11 @@ def _cmd_robust(args):
         if i % 22 == 0 or i == n:
             print(f"  {i}/{n} points", file=sys.stderr, flush=True)
 
-    from ..loop_analysis import controller_gains
+    from flexsim.linear.loop_analysis import controller_gains
 
     rep = robustness_grid(spec, K, grid, rate_hz=args.rate, progress=progress, delay_samples=args.delay_samples,
                           margins=not args.no_margins)
-    from ..noise_torque import noise_torque_rms
+    from flexsim.linear.noise_torque import noise_torque_rms
 
     noise = noise_torque_rms(spec, K, args.rate, args.delay_samples, run_noise_rad=args.noise)
     data = rep.to_dict() | {"controller": args.controller, "time_s": time.perf_counter() - t0,

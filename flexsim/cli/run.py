@@ -7,9 +7,9 @@ import math
 import sys
 from pathlib import Path
 
-from ..errors import SpecError
-from ..motion_kinds import feedforward_choices, shaper_choices
-from ._common import _add_overwrite, _claim_output, _angles, _bounded, _disturbance, _duration, _move_time, _noise, _path, _positive_int, _print_json, _rate, _report_error, _seed, _segments, _torque
+from flexsim.errors import SpecError
+from flexsim.motion_kinds import feedforward_choices, shaper_choices
+from flexsim.cli._common import _add_overwrite, _claim_output, _angles, _bounded, _disturbance, _duration, _move_time, _noise, _path, _positive_int, _print_json, _rate, _report_error, _seed, _segments, _torque
 
 
 # --- run, paper, demo -------------------------------------------------------------------------------
@@ -54,7 +54,7 @@ def _unfinished_warning(reference, duration_s):
 def _linear_loop_stable(spec, K, args, reference):
     """The sampled loop (the run's rate and delay) on the spec's full-order FEM at the start and the
     target configurations: stable at each?"""
-    from ..loop_analysis import analyze_loop
+    from flexsim.linear.loop_analysis import analyze_loop
 
     Kss = K.to_statespace() if hasattr(K, "to_statespace") else K
     return {at: bool(analyze_loop(spec, Kss, args.rate, theta_rad=tuple(th), delay_samples=args.delay_samples).stable)
@@ -73,7 +73,7 @@ def _late_disturbance_warning(args):
 def _friction_compensation(args, spec, K, record):
     """The run's Coulomb friction compensation: the controller file's own rule, ``spec``'s (the arm
     run) with ``--friction-compensation spec``, none with ``none``."""
-    from ..friction_compensation import FrictionCompensation
+    from flexsim.sim.friction_compensation import FrictionCompensation
 
     choice = getattr(args, "friction_compensation", None)
     if choice == "none":
@@ -87,10 +87,10 @@ def _friction_compensation(args, spec, K, record):
 
 
 def _run_one(spec, arm, K, record, args, reference, out, recorder=None, feedforward=None, friction_compensation=None):
-    from ..errors import SimulationDiverged
-    from ..mujoco_loop import RunOptions, run_closed_loop
+    from flexsim.errors import SimulationDiverged
+    from flexsim.sim.mujoco_loop import RunOptions, run_closed_loop
 
-    from ..mujoco_loop import TorqueDisturbance
+    from flexsim.sim.mujoco_loop import TorqueDisturbance
 
     dist = TorqueDisturbance(args.disturbance[0], args.disturbance[1], tuple(args.disturbance[2:])) \
         if getattr(args, "disturbance", None) else None
@@ -109,8 +109,8 @@ def _run_one(spec, arm, K, record, args, reference, out, recorder=None, feedforw
         title = f"flexsim {record.get('name', 'run')}"
         recorded = recorder.record(result, out, title, twin=(spec, K) if twin_there else None) if recorder else None
         if recorded is None:
-            from ..record import record_run
-            from ..mujoco_loop import with_linear_twin
+            from flexsim.io.record import record_run
+            from flexsim.sim.mujoco_loop import with_linear_twin
 
             if twin_there:
                 result = with_linear_twin(result, spec, K)
@@ -121,12 +121,12 @@ def _run_one(spec, arm, K, record, args, reference, out, recorder=None, feedforw
 
 
 def _reference_from_args(spec, args):
-    from ..mujoco_loop import Reference
+    from flexsim.sim.mujoco_loop import Reference
 
     start = args.start or spec.initial_angles_rad
     target = args.target or (start[0] + math.radians(30), start[1] + math.radians(30))
     if args.profile == "time-optimal":
-        from ..planning import time_optimal_reference
+        from flexsim.motion.planning import time_optimal_reference
 
         if getattr(args, "velocity_limit", None) is None or getattr(args, "acceleration_limit", None) is None:
             raise SpecError("--profile time-optimal: the minimum-time move within joint speed and acceleration "
@@ -138,7 +138,7 @@ def _reference_from_args(spec, args):
 
 def _cmd_run(args):
     # The recording writer starts first, so rerun's import overlaps ours and the simulation.
-    from .. import recorder_process
+    from flexsim.io import recorder_process
 
     recorder = recorder_process.start()
     try:
@@ -167,8 +167,8 @@ def _planned_reference(args, spec, K, record, reference, linear):
     or planned within --torque-limit (--profile optimal); (reference, feedforward, planned)."""
     import dataclasses
 
-    from ..planning import plan_move
-    from ..two_dof import TwoDof
+    from flexsim.motion.planning import plan_move
+    from flexsim.motion.two_dof import TwoDof
 
     if args.shaper not in (None, "none") and not linear:
         raise SpecError(f"--shaper {args.shaper}: the shaper is designed on the closed loop's linear model, and "
@@ -193,9 +193,9 @@ def _planned_reference(args, spec, K, record, reference, linear):
 
 
 def _run_command(args, recorder):
-    from ..controller_files import read_controller
-    from ..mujoco_arm import MujocoArm
-    from ..spec import load_arm_spec
+    from flexsim.io.controller_files import read_controller
+    from flexsim.model.mujoco_arm import MujocoArm
+    from flexsim.model.spec import load_arm_spec
 
     if args.duration <= 0:
         raise SpecError(f"--duration {args.duration!r}: must be > 0 s")
@@ -203,7 +203,7 @@ def _run_command(args, recorder):
         raise SpecError(f"--move-time {args.move_time!r}: must be > 0 s")
     if args.rate <= 0:
         raise SpecError(f"--rate {args.rate!r}: must be > 0 Hz")
-    from ..controller_files import check_rate, controller_id, run_arm_spec_path
+    from flexsim.io.controller_files import check_rate, controller_id, run_arm_spec_path
 
     K, record = read_controller(args.controller)
     check_rate(record, args.rate)
@@ -228,7 +228,7 @@ def _run_command(args, recorder):
     fc = _friction_compensation(args, spec, K, record)
     result, error = _run_one(spec, arm, K, record, args, reference, out, recorder, feedforward, fc)
     if args.log is not None:
-        from ..logs import log_from_run, write_log
+        from flexsim.io.logs import log_from_run, write_log
 
         write_log(log_from_run(result, spec, args.controller), args.log)
     linear_ok = _linear_loop_stable(spec, K, args, reference) if linear else None
@@ -256,7 +256,7 @@ def _run_command(args, recorder):
 def _say_arm_of_object(command, args, record, spec):
     """A controller object has no record to say its arm: say which one it runs on, and how to
     choose another (``evaluate`` runs it on its suite's arm, the same preset for the standard one)."""
-    from ..controller_record import OBJECT_METHODS
+    from flexsim.io.controller_record import OBJECT_METHODS
 
     if args.config is None and record.get("method") in OBJECT_METHODS:
         import os
@@ -309,13 +309,13 @@ def _add_run_options(p, duration=3.0):
 
 
 def _controllers_dir():
-    from ..resources import CONTROLLERS_DIR
+    from flexsim.resources import CONTROLLERS_DIR
 
     return CONTROLLERS_DIR
 
 
 def _damped():
-    from ..spec import DAMPED_ARM_SPEC_PATH
+    from flexsim.model.spec import DAMPED_ARM_SPEC_PATH
 
     return DAMPED_ARM_SPEC_PATH
 
@@ -352,13 +352,13 @@ def _register_run(add):
                    help="rigid: add the rigid arm's inverse-dynamics torque of the (shaped) reference (default: the "
                         "controller file's own rule, else none)")
     p.add_argument("--friction-compensation", choices=["none", "spec"], default=None,
-                   help="Coulomb friction compensation at rest beside the controller (flexsim.friction_compensation): "
+                   help="Coulomb friction compensation at rest beside the controller (flexsim.sim.friction_compensation): "
                         "spec: from the arm's [actuators] coulomb_nm; none: off (default: the controller file's own "
                         "rule, else none)")
     _add_run_options(p)
     p.add_argument("--out", type=_path, metavar="FILE.rrd", help="recording (default runs/CONTROLLER.rrd)")
     p.add_argument("--log", type=_path, metavar="FILE.csv|FILE.parquet",
-                   help="also write the run as a rig would log it (flexsim.logs: time, commanded torques, encoder "
+                   help="also write the run as a rig would log it (flexsim.io.logs: time, commanded torques, encoder "
                         "angles, gauges and accelerometers where the arm has them, each with its unit)")
     _add_overwrite(p)
     p.add_argument("--json", action="store_true", help="print the metrics as JSON on stdout")
@@ -368,7 +368,7 @@ def _register_run(add):
 def _cmd_paper(args):
     from pathlib import Path
 
-    from ..paper import reproduce_paper
+    from flexsim.paper import reproduce_paper
 
     out = Path(args.out)
     report = reproduce_paper(args.config, out, progress=lambda m: print(f"  {m}", file=sys.stderr, flush=True),
@@ -393,9 +393,9 @@ def _register_paper(add):
 def _cmd_demo(args):
     from pathlib import Path
 
-    from ..controller_files import read_controller, run_arm_spec_path
-    from ..mujoco_arm import MujocoArm
-    from ..spec import load_arm_spec
+    from flexsim.io.controller_files import read_controller, run_arm_spec_path
+    from flexsim.model.mujoco_arm import MujocoArm
+    from flexsim.model.spec import load_arm_spec
 
     path = Path(args.controller)
     K, record = read_controller(path)
@@ -404,7 +404,7 @@ def _cmd_demo(args):
     arm = MujocoArm.from_spec(spec, args.segments)
     reference = _reference_from_args(spec, args)
     _claim_output(args.out, "--out", args)
-    from ..two_dof import TwoDof
+    from flexsim.motion.two_dof import TwoDof
 
     plan = TwoDof.from_record(record) if hasattr(K, "A") else TwoDof()
     reference, feedforward = plan.apply(spec, K, reference, args.rate, getattr(args, "delay_samples", 0))

@@ -1,12 +1,12 @@
 """``flexsim shape``: a two-degree-of-freedom controller — a copy of a controller file whose record
-carries its reference shaping and feedforward rule (:mod:`flexsim.two_dof`), and optionally its
-Coulomb friction compensation at rest (:mod:`flexsim.friction_compensation`)."""
+carries its reference shaping and feedforward rule (:mod:`flexsim.motion.two_dof`), and optionally its
+Coulomb friction compensation at rest (:mod:`flexsim.sim.friction_compensation`)."""
 
 from __future__ import annotations
 
-from ..errors import SpecError
-from ..motion_kinds import feedforward_choices, shaper_choices
-from ._common import _add_overwrite, _claim_output, _path, _positive_int
+from flexsim.errors import SpecError
+from flexsim.motion_kinds import feedforward_choices, shaper_choices
+from flexsim.cli._common import _add_overwrite, _claim_output, _path, _positive_int
 
 
 def register(add):
@@ -39,8 +39,8 @@ def register(add):
 def _cmd_shape(args):
     from pathlib import Path
 
-    from ..controller_files import is_reference, load_controller, save_controller
-    from ..two_dof import TwoDof
+    from flexsim.io.controller_files import is_reference, load_controller, save_controller
+    from flexsim.motion.two_dof import TwoDof
 
     if is_reference(args.controller):
         raise SpecError(f"--controller {args.controller!r}: give a controller file; an object's shaping is passed "
@@ -61,9 +61,9 @@ def _cmd_shape(args):
     K, record = load_controller(args.controller)
     extra = {}
     if args.friction_compensation == "spec":
-        from ..controller_files import run_arm_spec_path
-        from ..friction_compensation import FrictionCompensation
-        from ..spec import load_arm_spec
+        from flexsim.io.controller_files import run_arm_spec_path
+        from flexsim.sim.friction_compensation import FrictionCompensation
+        from flexsim.model.spec import load_arm_spec
 
         fc = FrictionCompensation.for_spec(load_arm_spec(run_arm_spec_path(record)), ramp_time_s=args.friction_ramp_time)
         extra["friction_compensation"] = fc.to_dict()

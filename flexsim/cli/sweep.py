@@ -5,18 +5,18 @@ from __future__ import annotations
 import sys
 import time
 
-from ..errors import SpecError
-from ._common import _bounded, _fmt, _grid, _parse_ns, _path, _print_json
-from .synth import _synth_summary
+from flexsim.errors import SpecError
+from flexsim.cli._common import _bounded, _fmt, _grid, _parse_ns, _path, _print_json
+from flexsim.cli.synth import _synth_summary
 
 
 def _cmd_sweep_robust(args):
     from pathlib import Path
 
-    from ..atomic import write_text_atomic
-    from ..plots import plot_robust_tradeoff
-    from ..robust_sweep import robust_tradeoff
-    from ..spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+    from flexsim.atomic import write_text_atomic
+    from flexsim.io.plots import plot_robust_tradeoff
+    from flexsim.design.robust_sweep import robust_tradeoff
+    from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
     if args.design is not None or args.save is not None:
         raise SpecError("--design and --save apply to the paper's sweep, not --robust")
@@ -25,7 +25,7 @@ def _cmd_sweep_robust(args):
     start = None
     start_file = args.start or ("controllers/robust.npz" if args.terms == 4 else None)
     if start_file:
-        from ..controller_files import read_controller
+        from flexsim.io.controller_files import read_controller
 
         record = read_controller(start_file)[1]
         try:
@@ -39,7 +39,7 @@ def _cmd_sweep_robust(args):
 
     print(f"robust γ/ν trade-off for {spec.name} over the model set, n = {', '.join(f'{n:g}' for n in args.n or (1.05, 1.1, 1.15, 1.2))} "
           f"(minutes per design) ...", file=sys.stderr, flush=True)
-    from ..loop_analysis import GridSpec
+    from flexsim.linear.loop_analysis import GridSpec
 
     res = robust_tradeoff(spec, ns=args.n or (1.05, 1.1, 1.15, 1.2), grid=args.grid or GridSpec(), terms=args.terms,
                           start_x=start, progress=progress)
@@ -69,8 +69,8 @@ def _cmd_sweep_robust(args):
 
 def _sweep_figures(res, rows, out):
     """The trade-off (Fig. 7) and the step responses (Fig. 5–7) of the paper's designs."""
-    from ..linear_loop import step_responses
-    from ..plots import plot_pareto, plot_step_responses
+    from flexsim.linear.linear_loop import step_responses
+    from flexsim.io.plots import plot_pareto, plot_step_responses
 
     mixed_rows = [r for r in rows if r["design"].startswith("n=")]
     plot_pareto(mixed_rows, out / "pareto.png", res["nu0"])
@@ -95,11 +95,11 @@ def _cmd_sweep(args):
     if args.start is not None or args.grid is not None or args.terms != 4:
         raise SpecError("--start, --grid and --terms apply to --robust only")
 
-    from ..arm_synthesis import paper_workflow
-    from ..controller_files import save_controller
-    from ..atomic import write_text_atomic
-    from ..design import load_design_spec
-    from ..spec import load_arm_spec
+    from flexsim.design.arm_synthesis import paper_workflow
+    from flexsim.io.controller_files import save_controller
+    from flexsim.atomic import write_text_atomic
+    from flexsim.design.weighted import load_design_spec
+    from flexsim.model.spec import load_arm_spec
 
     spec = load_arm_spec(args.config)
     design = load_design_spec(args.design)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 import sys
 
-from ..errors import SpecError
-from ._common import _add_overwrite, _bounded, _claim_output, _fmt, _pair, _path, _print_json, _rate, _verification_lines
+from flexsim.errors import SpecError
+from flexsim.cli._common import _add_overwrite, _bounded, _claim_output, _fmt, _pair, _path, _print_json, _rate, _verification_lines
 
 
 # --- synth, sweep ---------------------------------------------------------------------------------
@@ -33,7 +33,7 @@ def _synth_out(args, name):
 
 def _option_flags():
     """Every registered method option: its argparse destination → the flag a user types."""
-    from ..methods import OPTIONS
+    from flexsim.methods import OPTIONS
 
     return {name: o.flag for name, o in OPTIONS.items()}
 
@@ -41,7 +41,7 @@ def _option_flags():
 def _add_method_options(p):
     """One flag per option the registered methods define, built from its registration
     (:class:`flexsim.methods.MethodOption`), with the methods that take it."""
-    from ..methods import METHODS, OPTIONS
+    from flexsim.methods import METHODS, OPTIONS
 
     for name, o in OPTIONS.items():
         takers = ", ".join(m.name for m in METHODS.values() if name in m.options)
@@ -74,11 +74,11 @@ def _check_synth_options(args, method):
 def _cmd_synth_robust(args):
     from pathlib import Path
 
-    from ..controller_files import save_controller
-    from ..method_entries import _robust_start, robust_conditions, robust_measure
-    from ..methods import synthesize
-    from ..robust_design import RobustTargets
-    from ..spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+    from flexsim.io.controller_files import save_controller
+    from flexsim.design.method_entries import _robust_start, robust_conditions, robust_measure
+    from flexsim.methods import synthesize
+    from flexsim.design.robust_design import RobustTargets
+    from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
     spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
     out = _synth_out(args, "robust")
@@ -118,7 +118,7 @@ def _cmd_synth_robust(args):
 
 
 def _grid_check_lines(checks):
-    from ..robust_design import LoopCondition
+    from flexsim.design.robust_design import LoopCondition
 
     for c in checks:
         print(f"  {LoopCondition(c['rate_hz'], c['delay_samples']).label():<24} stable {c['stable']}/{c['total']}, "
@@ -133,9 +133,9 @@ def _gains_line(g):
 def _cmd_synth_lqg(args):
     from pathlib import Path
 
-    from ..controller_files import save_controller
-    from ..methods import synthesize
-    from ..spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+    from flexsim.io.controller_files import save_controller
+    from flexsim.methods import synthesize
+    from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
     spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
     out = _synth_out(args, "lqg")
@@ -167,10 +167,10 @@ def _cmd_synth_registered(args, method):
     the file's name and the options it takes (those given)."""
     from pathlib import Path
 
-    from ..controller_files import save_controller
-    from ..spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+    from flexsim.io.controller_files import save_controller
+    from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
-    from ..methods import synthesize
+    from flexsim.methods import synthesize
 
     spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
     out = _synth_out(args, method.name)
@@ -192,9 +192,9 @@ def _cmd_synth_collocated(args):
     """pd, tuned: the collocated designs on the motor preset."""
     from pathlib import Path
 
-    from ..controller_files import save_controller
-    from ..methods import synthesize
-    from ..spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
+    from flexsim.io.controller_files import save_controller
+    from flexsim.methods import synthesize
+    from flexsim.model.spec import MOTORS_ARM_SPEC_PATH, load_arm_spec
 
     spec = load_arm_spec(args.config or MOTORS_ARM_SPEC_PATH)
     out = _synth_out(args, args.method)
@@ -223,9 +223,9 @@ def _print_verification(spec, record, where):
 
 def _cmd_synth_lmi(args):
     """h2, hinf, mixed: the paper's LMI designs."""
-    from ..controller_files import save_controller
-    from ..methods import synthesize
-    from ..spec import load_arm_spec
+    from flexsim.io.controller_files import save_controller
+    from flexsim.methods import synthesize
+    from flexsim.model.spec import load_arm_spec
 
     spec = load_arm_spec(args.config)
     if args.method != "mixed" and args.n is not None:
@@ -255,7 +255,7 @@ def _cmd_synth_lmi(args):
 
 
 def _cmd_synth(args):
-    from ..methods import get_method
+    from flexsim.methods import get_method
 
     method = get_method(args.method)
     _check_synth_options(args, method)
@@ -267,7 +267,7 @@ def _cmd_synth(args):
 
 def register(add):
     """Add ``synth``: ``add(name, help)`` returns a subparser."""
-    from ..methods import METHODS
+    from flexsim.methods import METHODS
 
     p = add("synth", "Synthesize an arm controller by one of the registered methods (--method); each verified on "
                      "the spec's own full-order FEM.")

@@ -1,7 +1,7 @@
 """One episode of the arm: a case's arm, reference, noise and disturbance, and the stepped state.
 
 Shared by the single environment and the vector one; the physics of a sample is
-:func:`flexsim.lockstep.sample_step` (the engine's lean path), so an episode driven by a
+:func:`flexsim.sim.lockstep.sample_step` (the engine's lean path), so an episode driven by a
 controller is the engine's run of that case, bit for bit.
 """
 
@@ -12,7 +12,7 @@ import functools
 import mujoco
 import numpy as np
 
-from ..errors import SpecError
+from flexsim.errors import SpecError
 
 __all__ = ["Episode", "OBSERVATION", "REWARD_WEIGHTS", "reset_option", "reward_terms"]
 
@@ -33,8 +33,8 @@ class Episode:
     """A case set up for stepping: ``k`` samples done of ``nsamples``."""
 
     def __init__(self, case, arm_spec_path, torque_budget_nm, fast=False):
-        from ..evaluation.cases import case_setting
-        from ..mujoco_loop import loop_signals
+        from flexsim.evaluation.cases import case_setting
+        from flexsim.sim.mujoco_loop import loop_signals
 
         self.case = case
         spec, arm, reference, options = case_setting(case, arm_spec_path, fast)

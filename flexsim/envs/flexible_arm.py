@@ -9,11 +9,11 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from ..errors import SpecError
-from ..evaluation.suite import Case
-from ..lockstep import sample_step
-from ..mujoco_arm import diverged
-from .episode import Episode, OBSERVATION, REWARD_WEIGHTS, reset_option, reward_terms
+from flexsim.errors import SpecError
+from flexsim.evaluation.suite import Case
+from flexsim.sim.lockstep import sample_step
+from flexsim.model.mujoco_arm import diverged
+from flexsim.envs.episode import Episode, OBSERVATION, REWARD_WEIGHTS, reset_option, reward_terms
 
 __all__ = ["FlexibleArmEnv", "motor_budget_nm"]
 
@@ -27,7 +27,7 @@ def motor_budget_nm(suite) -> float:
     SpecError
         Neither states one: give ``torque_budget_nm``.
     """
-    from ..spec import load_arm_spec
+    from flexsim.model.spec import load_arm_spec
 
     limits = load_arm_spec(suite.arm_spec).actuators.torque_limit_nm
     if limits is not None:
@@ -87,7 +87,7 @@ class FlexibleArmEnv(gym.Env):
 
     ## Episode End
 
-    Terminated when the simulation diverges (:func:`flexsim.mujoco_arm.diverged`: a reset,
+    Terminated when the simulation diverges (:func:`flexsim.model.mujoco_arm.diverged`: a reset,
     NaN, a runaway tip or joint; the observation is then the last good one); truncated at the
     end of the case's duration.
 
@@ -128,7 +128,7 @@ class FlexibleArmEnv(gym.Env):
 
     def __init__(self, suite="standard", families=None, torque_budget_nm=None, reward_weights=None,
                  divergence_penalty=-100.0, fast=False, render_mode=None):
-        from ..evaluation.suite import load_suite
+        from flexsim.evaluation.suite import load_suite
 
         self.suite = load_suite(None if suite == "standard" else suite)
         if isinstance(families, str):
@@ -215,7 +215,7 @@ class FlexibleArmEnv(gym.Env):
                 return self._renderer.render().copy()
             except Exception:                        # a model of another size (a new case): draw
                 pass
-        from .drawing import draw_arm
+        from flexsim.envs.drawing import draw_arm
 
         return draw_arm(self.episode)
 

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control_laws import as_law, fresh_law
+from flexsim.linear.control_laws import as_law, fresh_law
 
 __all__ = ["ControllerPolicy"]
 
 
 class ControllerPolicy:
     """``policy(obs) -> action``: a controller (a ``.npz`` file, a state space or a
-    :class:`~flexsim.control_laws.ControlLaw`) reading the environment's observation.
+    :class:`~flexsim.linear.control_laws.ControlLaw`) reading the environment's observation.
 
     Call :meth:`reset` with the episode's sample period (``info["sample_period_s"]``) at every
     ``env.reset``: it zeroes the controller's state and discretizes it at the case's rate. The
@@ -23,7 +23,7 @@ class ControllerPolicy:
     Parameters
     ----------
     controller : str, path, state space or ControlLaw
-        A controller file (``controllers/*.npz``), anything :func:`~flexsim.control_laws.as_law` takes.
+        A controller file (``controllers/*.npz``), anything :func:`~flexsim.linear.control_laws.as_law` takes.
     feedback_only : bool
         A two-degree-of-freedom file (``flexsim shape``: its record's ``two_dof``) shapes the
         reference and feeds forward in the engine; the environment's reference is the case's own,
@@ -37,8 +37,8 @@ class ControllerPolicy:
 
     def __init__(self, controller, feedback_only=False):
         if isinstance(controller, str) or hasattr(controller, "__fspath__"):
-            from ..controller_files import read_controller
-            from ..errors import SpecError
+            from flexsim.io.controller_files import read_controller
+            from flexsim.errors import SpecError
 
             path = controller
             controller, record = read_controller(path)
@@ -49,7 +49,7 @@ class ControllerPolicy:
                                 f"file ({record.get('feedback_from', 'feedback_from in its record')})")
         self.template = as_law(controller)
         if any(c != "v_tip" for c in self.template.channels):
-            from ..errors import SpecError
+            from flexsim.errors import SpecError
 
             raise SpecError(f"controller {self.template.name!r} reads {', '.join(self.template.channels)}: the "
                             f"environment observes the joints and v_tip only; run it with flexsim run or evaluate, "

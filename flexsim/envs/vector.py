@@ -9,12 +9,12 @@ from gymnasium.vector import VectorEnv
 from gymnasium.vector.utils import batch_space
 from gymnasium.vector.vector_env import AutoresetMode
 
-from .._lockstep_batch import _CONTROL, _STATE
-from ..errors import SpecError
-from ..lockstep import size_signature
-from ..mujoco_arm import diverged
-from .episode import Episode, OBSERVATION, reset_option, reward_terms
-from .flexible_arm import FlexibleArmEnv
+from flexsim.sim._lockstep_batch import _CONTROL, _STATE
+from flexsim.errors import SpecError
+from flexsim.sim.lockstep import size_signature
+from flexsim.model.mujoco_arm import diverged
+from flexsim.envs.episode import Episode, OBSERVATION, reset_option, reward_terms
+from flexsim.envs.flexible_arm import FlexibleArmEnv
 
 __all__ = ["FlexibleArmVectorEnv"]
 

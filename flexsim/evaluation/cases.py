@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import functools
 
-from .suite import Case
+from flexsim.evaluation.suite import Case
 
 __all__ = ["case_run", "case_setting", "with_rig", "FAST_TIMESTEP_S"]
 
@@ -17,8 +17,8 @@ FAST_TIMESTEP_S = 1e-3
 
 @functools.lru_cache(maxsize=32)
 def _arm(spec_path, payload_kg, e_factor, beta, hub, armature_factor, fast, rig=None):
-    from ..mujoco_arm import MujocoArm
-    from ..spec import load_arm_spec
+    from flexsim.model.mujoco_arm import MujocoArm
+    from flexsim.model.spec import load_arm_spec
 
     spec = load_arm_spec(spec_path)
     if rig is not None:
@@ -33,7 +33,7 @@ def with_rig(spec, rig_json):
     """The spec with a case's ``[sensors]`` / ``[actuators]`` keys (JSON text) replacing its own."""
     import json
 
-    from ..spec import arm_spec_as_dict, arm_spec_from_dict
+    from flexsim.model.spec import arm_spec_as_dict, arm_spec_from_dict
 
     d = arm_spec_as_dict(spec)
     for section, body in json.loads(rig_json).items():
@@ -43,19 +43,19 @@ def with_rig(spec, rig_json):
 
 @functools.lru_cache(maxsize=8)
 def _controller(path):
-    from ..controller_files import read_controller
+    from flexsim.io.controller_files import read_controller
 
     return read_controller(path)
 
 
 def case_run(controller_path, case: Case, arm_spec_path, fast=False):
-    """The :class:`flexsim.mujoco_loop.ClosedLoopRun` of one case (its arm variant, controller, reference
+    """The :class:`flexsim.sim.mujoco_loop.ClosedLoopRun` of one case (its arm variant, controller, reference
     and options)."""
-    from ..controller_files import check_rate
-    from ..friction_compensation import FrictionCompensation
-    from ..mujoco_loop import ClosedLoopRun
-    from ..planning import plan_move
-    from ..two_dof import TwoDof
+    from flexsim.io.controller_files import check_rate
+    from flexsim.sim.friction_compensation import FrictionCompensation
+    from flexsim.sim.mujoco_loop import ClosedLoopRun
+    from flexsim.motion.planning import plan_move
+    from flexsim.motion.two_dof import TwoDof
 
     K, record = _controller(str(controller_path))
     check_rate(record, case.rate_hz)
@@ -75,7 +75,7 @@ def case_run(controller_path, case: Case, arm_spec_path, fast=False):
 @functools.lru_cache(maxsize=32)
 def _known_arm(spec_path, payload_kg):
     """What a two-degree-of-freedom controller knows of a case's arm: the nominal spec, the payload."""
-    from ..spec import load_arm_spec
+    from flexsim.model.spec import load_arm_spec
 
     spec = load_arm_spec(spec_path)
     return spec if payload_kg is None else spec.variant(payload_kg, 1.0)
@@ -84,7 +84,7 @@ def _known_arm(spec_path, payload_kg):
 def case_setting(case: Case, arm_spec_path, fast=False):
     """What a case is, controller aside: (arm spec variant, its MuJoCo arm, reference, run options).
     The evaluation and the Gymnasium environment (:mod:`flexsim.envs`) build a case's run from this."""
-    from ..mujoco_loop import Reference, RunOptions, TorqueDisturbance
+    from flexsim.sim.mujoco_loop import Reference, RunOptions, TorqueDisturbance
 
     spec, arm = _arm(str(arm_spec_path), case.payload_kg, case.e_factor, case.stiffness_damping_s,
                      case.hub_inertia_kg_m2, case.armature_factor, bool(fast), case.rig)

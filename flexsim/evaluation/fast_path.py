@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import SpecError
-from .cases import FAST_TIMESTEP_S, case_run
-from .suite import Suite
+from flexsim.errors import SpecError
+from flexsim.evaluation.cases import FAST_TIMESTEP_S, case_run
+from flexsim.evaluation.suite import Suite
 
 __all__ = ["FAST_TIMESTEP_S", "FAST_MAX_THETA_DIFF_RAD", "FAST_MAX_TIP_DIFF_REL", "fast_path_error", "check_fast_path"]
 
@@ -19,9 +19,9 @@ def fast_path_error(controller, suite: Suite, ncases=3):
     deflection difference over the largest tip deflection, the largest settling-time difference
     (s), and ``agree``: whether every case has the same outcome (stable, settled, success) on both
     paths — the fast path is only a valid stand-in where it does."""
-    from ..controller_files import controller_id
-    from ..mujoco_loop import run_closed_loops
-    from .rows import _row_values
+    from flexsim.io.controller_files import controller_id
+    from flexsim.sim.mujoco_loop import run_closed_loops
+    from flexsim.evaluation.rows import _row_values
 
     cases = suite.cases[::max(1, len(suite.cases) // ncases)][:ncases]
     acc = run_closed_loops([case_run(controller, c, suite.arm_spec, False) for c in cases])

@@ -18,7 +18,7 @@ import contextlib
 import os
 from pathlib import Path
 
-from ..errors import SpecError
+from flexsim.errors import SpecError
 
 __all__ = ["output_lock"]
 

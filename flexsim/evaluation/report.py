@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..formatting import fmt
-from .suite import Suite
+from flexsim.formatting import fmt
+from flexsim.evaluation.suite import Suite
 
 __all__ = ["report_markdown", "summary_rows", "plot_boxes", "box_values", "plot_workspace", "workspace_cell",
            "worst_case"]
@@ -100,7 +100,7 @@ def report_markdown(rows, suite: Suite, fast=None, files=(), sensor_torque=(), n
             rms = s["rms_nm"] or (None, None)
             lines.append(f"| {s['controller']} | {fmt(rms[0], '.3g')} | {fmt(rms[1], '.3g')} |")
     if friction_compensation:
-        lines += ["", "Coulomb friction compensation at rest (flexsim.friction_compensation; in the MuJoCo runs only, the "
+        lines += ["", "Coulomb friction compensation at rest (flexsim.sim.friction_compensation; in the MuJoCo runs only, the "
                       "linear twin has neither it nor the friction): " + "; ".join(
                           f"{name} from {1e3 * f[0]:.3g} / {1e3 * f[1]:.3g} mN·m"
                           for name, f in sorted(friction_compensation.items())) + "."]
@@ -123,7 +123,7 @@ def box_values(rows, controller, key, scale=1.0):
 def plot_boxes(rows, path):
     """One panel per metric, one box per controller (successful and failed cases alike; cases
     that never settled are counted under the settling panel's title)."""
-    from ..plots import plt, save_figure
+    from flexsim.io.plots import plt, save_figure
 
     ctrls = sorted({r["controller"] for r in rows})
     fig, axes = plt.subplots(1, len(_BOX_METRICS), figsize=(4.2 * len(_BOX_METRICS), 4.2), layout="constrained")
@@ -168,7 +168,7 @@ def plot_workspace(rows, suite: Suite, path, metric="settling"):
     θ2 (columns) and move size (rows); ✗ = diverged, pink = not settled or over the budget."""
     from matplotlib.colors import LogNorm
 
-    from ..plots import plt, save_figure
+    from flexsim.io.plots import plt, save_figure
 
     key, label, scale, log, _ = WORKSPACE_METRICS[metric]
 

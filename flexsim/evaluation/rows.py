@@ -115,7 +115,7 @@ def _settle_time(t, err, after_s):
 
 
 def _row_values(case, r):
-    """A case's row. A diverged run (:func:`flexsim.mujoco_arm.diverged`: a reset, NaN, runaway
+    """A case's row. A diverged run (:func:`flexsim.model.mujoco_arm.diverged`: a reset, NaN, runaway
     tip or joint) has ``diverged`` and ``diverged_at_s`` and no metrics: its truncated trace says
     nothing about how the controller moves the arm, and must not feed the report's worst columns."""
     ref, dist = r.reference_spec, r.options.disturbance

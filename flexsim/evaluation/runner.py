@@ -2,7 +2,7 @@
 calls), rows stored as they finish so an interrupted evaluation resumes where it stopped
 (:func:`evaluate`).
 
-Cases run in lock-step batches (:mod:`flexsim.lockstep`): one controller update for all the arms
+Cases run in lock-step batches (:mod:`flexsim.sim.lockstep`): one controller update for all the arms
 of a batch, one ``mujoco.rollout`` per sample. Batches go to local processes (``workers``) or to a
 Dask cluster (``scheduler``); a case's numbers do not depend on its batch, its process or its
 machine (each case carries its own seed), so the rows are the same whichever runs them.
@@ -25,12 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import write_text_atomic
-from ..controller_files import controller_id
-from ..errors import EvaluationError, EvaluationInterrupted, FlexsimError, SpecError
-from ..strict_json import dumps
-from .output_lock import output_lock
-from .suite import Case, Suite
+from flexsim.atomic import write_text_atomic
+from flexsim.io.controller_files import controller_id
+from flexsim.errors import EvaluationError, EvaluationInterrupted, FlexsimError, SpecError
+from flexsim.strict_json import dumps
+from flexsim.evaluation.output_lock import output_lock
+from flexsim.evaluation.suite import Case, Suite
 
 __all__ = ["case_row", "case_rows", "evaluate",
            "SETTLE_TOL_RAD", "DEFAULT_BATCH"]
@@ -43,8 +43,8 @@ __all__ = ["case_row", "case_rows", "evaluate",
 #: ``flexsim run``'s ``settling_time_2pct_s`` (2 % band, from t = 0).
 ROW_VERSION = 5
 
-from .cases import _controller, case_run  # noqa: E402
-from .rows import SETTLE_TOL_RAD, CaseRow, _row_values  # noqa: E402
+from flexsim.evaluation.cases import _controller, case_run  # noqa: E402
+from flexsim.evaluation.rows import SETTLE_TOL_RAD, CaseRow, _row_values  # noqa: E402
 
 #: Cases per lock-step batch (a batch is also the unit of work sent to a process or a Dask worker).
 DEFAULT_BATCH = 16
@@ -53,7 +53,7 @@ DEFAULT_BATCH = 16
 def case_rows(items, arm_spec_path, fast=False, nthread=1) -> list:
     """Cases ``items`` = [(controller path, :class:`Case`), …] in one lock-step batch on the
     nonlinear MuJoCo arm (and its linear twin): a result row (strict JSON) for each, in order."""
-    from ..mujoco_loop import run_closed_loops
+    from flexsim.sim.mujoco_loop import run_closed_loops
 
     t0 = time.perf_counter()
     rows, runs, where = [None] * len(items), [], []
@@ -86,7 +86,7 @@ def _row_path(out, controller_stem, case_id, key):
 def _file_digest(path):
     """A file's content hash; for a controller object (``module:object``), its matrices'. Cached
     per (path, size, modification time): a file edited in place is hashed again."""
-    from ..controller_files import is_reference
+    from flexsim.io.controller_files import is_reference
 
     if is_reference(path):
         return _digest(path, None, None)
@@ -98,7 +98,7 @@ def _file_digest(path):
 def _digest(path, size, mtime_ns):
     import hashlib
 
-    from ..controller_files import is_reference
+    from flexsim.io.controller_files import is_reference
 
     if is_reference(path):
         K, record = _controller(path)
@@ -112,7 +112,7 @@ def _digest(path, size, mtime_ns):
 def _spec_digest(path):
     """The arm spec's content as loaded: an overlay and every file it stands on (``base``), so an
     edit to a base invalidates the rows of the arms built on it."""
-    from ..spec import arm_spec_as_dict, load_arm_spec
+    from flexsim.model.spec import arm_spec_as_dict, load_arm_spec
 
     return arm_spec_as_dict(load_arm_spec(path))
 
@@ -223,8 +223,8 @@ def check_sample_rates(suite: Suite):
     must be above twice the arm's first flexible mode (Nyquist; the FEM at the spec's own
     configuration). Below it the tip's peak and residual, read at the samples, alias to nonsense
     (at 3 Hz two samples of a 0.5 s run read a tip peak of 0 and a "stable" arm)."""
-    from ..fem import arm_fem
-    from ..spec import load_arm_spec
+    from flexsim.model.fem import arm_fem
+    from flexsim.model.spec import load_arm_spec
 
     slow = min(suite.cases, key=lambda c: c.rate_hz, default=None)
     if slow is None:
@@ -379,7 +379,7 @@ def _write_parquet(rows, path):
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from ..atomic import atomic_path
+    from flexsim.atomic import atomic_path
 
     with atomic_path(path) as tmp:
         pq.write_table(pa.Table.from_pylist(rows), str(tmp))
@@ -388,7 +388,7 @@ def _write_parquet(rows, path):
 def _check_controllers(paths):
     """Every controller exists (an object: importable) and has its own name: rows, the table and
     the report are keyed by it (a file's stem, an object's name)."""
-    from ..controller_files import is_reference, read_controller
+    from flexsim.io.controller_files import is_reference, read_controller
 
     for p in paths:
         if is_reference(p):
@@ -412,10 +412,10 @@ def record_worst_cases(controllers, rows, suite: Suite, out_dir, fast=False, fai
     others are still recorded."""
     import dataclasses
 
-    from ..errors import FlexsimError
-    from ..mujoco_loop import run_closed_loops
-    from ..record import record_run
-    from .report import worst_case
+    from flexsim.errors import FlexsimError
+    from flexsim.sim.mujoco_loop import run_closed_loops
+    from flexsim.io.record import record_run
+    from flexsim.evaluation.report import worst_case
 
     written = {}
     cases = {c.case_id: c for c in suite.cases}

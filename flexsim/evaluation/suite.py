@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SpecError
-from ..resources import PROJECT_ROOT
-from ..spec import read_toml
+from flexsim.errors import SpecError
+from flexsim.resources import PROJECT_ROOT
+from flexsim.model.spec import read_toml
 
 __all__ = ["Case", "Suite", "load_suite", "suite_from_dict", "STANDARD_SUITE_PATH", "FAMILY_KINDS", "family_kind"]
 
@@ -251,7 +251,7 @@ def _rig_variants(fam, where):
     suite arm's (checked as a spec section is); [None] without."""
     import json
 
-    from ..rig import actuators_from_dict, sensors_from_dict
+    from flexsim.model.rig import actuators_from_dict, sensors_from_dict
 
     variants = fam.get("rig_variants")
     if variants is None:

@@ -8,9 +8,9 @@ import warnings
 import cvxpy as cp
 import numpy as np
 
-from ..errors import SynthesisError
-from .lmi_types import PoleRegion
-from .plant import Partition
+from flexsim.errors import SynthesisError
+from flexsim.synthesis.lmi_types import PoleRegion
+from flexsim.synthesis.plant import Partition
 
 
 def _sym(M):

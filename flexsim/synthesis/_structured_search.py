@@ -12,11 +12,11 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-from ..errors import SynthesisError
+from flexsim.errors import SynthesisError
 
-from ._structured_plant import _Plant, _freq_response, _freq_response_derivatives, _local_maxima
-from .structured_types import DampingBand, StructuredOptions
-from .structures import Structure, tustin
+from flexsim.synthesis._structured_plant import _Plant, _freq_response, _freq_response_derivatives, _local_maxima
+from flexsim.synthesis.structured_types import DampingBand, StructuredOptions
+from flexsim.synthesis.structures import Structure, tustin
 
 
 class OutOfBudget(Exception):

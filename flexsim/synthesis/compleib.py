@@ -15,7 +15,7 @@ from pathlib import Path
 import control
 import numpy as np
 
-from ..errors import SpecError
+from flexsim.errors import SpecError
 
 __all__ = ["CompleibPlant", "load_compleib", "COMPLEIB_DIR"]
 

@@ -36,12 +36,12 @@ from typing import NamedTuple
 import control
 import numpy as np
 
-from ..errors import SynthesisError
-from ._lmi_problem import (NORM_TOLERANCE, _balancing_transform, _reconstruct, _scale_outputs, _score,
+from flexsim.errors import SynthesisError
+from flexsim.synthesis._lmi_problem import (NORM_TOLERANCE, _balancing_transform, _reconstruct, _scale_outputs, _score,
                            _solve_problem, _spread, _transform_states)
-from .lmi_types import LmiOptions, PoleRegion, SynthesisResult
-from .plant import Partition, condition, partition
-from .verify import BOUND_TOLERANCE, verify
+from flexsim.synthesis.lmi_types import LmiOptions, PoleRegion, SynthesisResult
+from flexsim.synthesis.plant import Partition, condition, partition
+from flexsim.synthesis.verify import BOUND_TOLERANCE, verify
 
 __all__ = ["PoleRegion", "SynthesisResult", "hinfsyn_lmi", "h2syn_lmi", "h2hinfsyn", "LmiOptions"]
 

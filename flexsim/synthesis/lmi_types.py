@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import control
 import numpy as np
 
-from ..errors import SynthesisError
+from flexsim.errors import SynthesisError
 
 __all__ = ["PoleRegion", "LmiOptions", "SynthesisResult"]
 

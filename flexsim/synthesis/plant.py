@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from ..errors import SynthesisError
+from flexsim.errors import SynthesisError
 
 __all__ = ["Partition", "partition", "condition"]
 

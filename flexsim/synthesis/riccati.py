@@ -23,7 +23,7 @@ import control
 import numpy as np
 import scipy.linalg
 
-from ..errors import SynthesisError
+from flexsim.errors import SynthesisError
 
 __all__ = ["hinfsyn_riccati", "RiccatiResult", "norm_below"]
 

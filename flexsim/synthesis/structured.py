@@ -36,16 +36,16 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 
-from ..errors import SynthesisError
-from .lmi import PoleRegion
-from .structured_types import DampingBand, StructuredOptions, StructuredResult
-from .structures import Structure, as_structure
+from flexsim.errors import SynthesisError
+from flexsim.synthesis.lmi import PoleRegion
+from flexsim.synthesis.structured_types import DampingBand, StructuredOptions, StructuredResult
+from flexsim.synthesis.structures import Structure, as_structure
 
 __all__ = ["hinfstruct", "StructuredOptions", "StructuredResult", "DampingBand", "closed_loop_poles"]
 
 
-from ._structured_plant import _Plant, _finite
-from ._structured_search import (OutOfBudget, _Problem, _backtrack, _bounds_ok, _polish, _solve_round,  # noqa: F401
+from flexsim.synthesis._structured_plant import _Plant, _finite
+from flexsim.synthesis._structured_search import (OutOfBudget, _Problem, _backtrack, _bounds_ok, _polish, _solve_round,  # noqa: F401
                                  _stabilize, _worst)
 
 
@@ -61,7 +61,7 @@ def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=
         continuous or all discrete with one sample time.
     structure : int or Structure
         An integer n: a full n-state controller. Or a :class:`~flexsim.synthesis.Pid`,
-        :class:`~flexsim.synthesis.UserStructure`, :class:`~flexsim.collocated.CollocatedStructure`.
+        :class:`~flexsim.synthesis.UserStructure`, :class:`~flexsim.design.collocated.CollocatedStructure`.
     nmeas, ncon : int
         Measurements (the last outputs) and controls (the last inputs).
     nz2 : int
@@ -124,7 +124,7 @@ def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=
     nz_inf, mode, discrete = _problem_shape(plants, structure, nmeas, ncon, nz2, gamma_max, nu_max)
     weights = tuple(weights) if weights is not None else (1.0, 1.0)
     if options.start_scale is not None and isinstance(structure, (int, np.integer)) and not isinstance(structure, bool):
-        from .structures import FullOrder
+        from flexsim.synthesis.structures import FullOrder
 
         structure = FullOrder(int(structure), nmeas, ncon, discrete=discrete,
                               scale=_plant_scale(plants[0], nmeas, ncon) if options.start_scale == "plant"
@@ -155,7 +155,7 @@ def hinfstruct(plants, structure, nmeas, ncon, *, nz2=0, gamma_max=None, nu_max=
             raise SynthesisError(f"start controller: structure {structure.name!r} cannot represent it")
         firsts.append(x)
     if lmi_start == "auto":
-        from .structures import FullOrder
+        from flexsim.synthesis.structures import FullOrder
 
         if (isinstance(structure, FullOrder) and len(plants) == 1 and plants[0].isctime()
                 and structure.order == plants[0].nstates and mode in ("hinf", "h2") and region is None
@@ -394,7 +394,7 @@ def _riccati_start(plants, structure, nmeas, ncon, mode, options):
     """(parameters, lower bound on the optimum) of the full-order H∞ controller by γ-iteration
     (:func:`~flexsim.synthesis.riccati.hinfsyn_riccati`), or None where it does not apply (not H∞
     alone, D22 ≠ 0) or does not verify."""
-    from .riccati import hinfsyn_riccati
+    from flexsim.synthesis.riccati import hinfsyn_riccati
 
     if mode != "hinf":
         return None
@@ -412,8 +412,8 @@ def _riccati_start(plants, structure, nmeas, ncon, mode, options):
 
 
 def _lmi_start(plants, structure, nmeas, ncon, nz2, mode):
-    from .lmi import h2syn_lmi, hinfsyn_lmi
-    from .structures import FullOrder
+    from flexsim.synthesis.lmi import h2syn_lmi, hinfsyn_lmi
+    from flexsim.synthesis.structures import FullOrder
 
     if not isinstance(structure, FullOrder) or len(plants) != 1 or not plants[0].isctime() or \
             structure.order != plants[0].nstates:
@@ -464,7 +464,7 @@ def lft(P, K, nmeas, ncon):
 def _verified(prob, plants, x, mode, nmeas, ncon, nz_inf, nz2, gamma_max, nu_max, iterations, rounds, log, t0,
               kept=()):
     """Rebuild every closed loop (:func:`lft`) and recompute what the result claims."""
-    from .verify import h2_norm
+    from flexsim.synthesis.verify import h2_norm
 
     Ak, Bk, Ck, Dk = prob.controller(x)
     dt = prob.dt

@@ -10,9 +10,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import SynthesisError
-from ._structured_plant import _finite
-from .lmi import PoleRegion
+from flexsim.errors import SynthesisError
+from flexsim.synthesis._structured_plant import _finite
+from flexsim.synthesis.lmi import PoleRegion
 
 __all__ = ["DampingBand", "StructuredOptions", "StructuredResult"]
 

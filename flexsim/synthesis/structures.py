@@ -9,7 +9,7 @@ many parameters it has, where a search may start, and the bounds the parameters 
 - :class:`Pid` — a PID with a first-order derivative filter per channel (diagonal: y_i → u_i).
 - :class:`UserStructure` — any function of the parameters the user writes.
 
-The arm's collocated multi-term structure is :class:`flexsim.collocated.CollocatedStructure`.
+The arm's collocated multi-term structure is :class:`flexsim.design.collocated.CollocatedStructure`.
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import SynthesisError
-from ..tustin import tustin
+from flexsim.errors import SynthesisError
+from flexsim.tustin import tustin
 
 __all__ = ["Structure", "FullOrder", "Pid", "UserStructure", "as_structure", "tustin"]
 
@@ -238,4 +238,4 @@ def as_structure(structure, nmeas, ncon, discrete=False) -> Structure:
                                  f"{structure.ncon} controls; the plants have nmeas = {nmeas}, ncon = {ncon}")
         return structure
     raise SynthesisError(f"structure {structure!r}: pass an integer order or a flexsim.synthesis Structure "
-                         f"(FullOrder, Pid, UserStructure, flexsim.collocated.CollocatedStructure)")
+                         f"(FullOrder, Pid, UserStructure, flexsim.design.collocated.CollocatedStructure)")

@@ -14,7 +14,7 @@ import control
 import numpy as np
 import scipy.linalg
 
-from ..errors import SynthesisError
+from flexsim.errors import SynthesisError
 
 __all__ = ["Verification", "verify", "closed_loop", "hinf_norm", "h2_norm"]
 

@@ -1,0 +1,1 @@
+"""Calibration to a rig: excitation, frequency responses from logs, grey-box identification with mujoco.sysid."""

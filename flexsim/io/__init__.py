@@ -1,0 +1,1 @@
+"""What flexsim reads and writes: controller files and records, rig logs, rerun recordings, figures."""

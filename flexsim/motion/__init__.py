@@ -1,0 +1,1 @@
+"""Moves: input shaping, feedforward, two-degree-of-freedom rules, planning within a budget."""

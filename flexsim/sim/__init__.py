@@ -1,0 +1,1 @@
+"""The closed loop on MuJoCo: the lock-step engine, its batch path, runs, friction compensation, metrics."""
