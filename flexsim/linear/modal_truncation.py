@@ -74,7 +74,19 @@ def modal_truncation(A, B, C, max_rad_s):
 def cut_error(full, cut, omegas_rad_s):
     """The largest relative error of the cut model's frequency response, per output, at the
     given frequencies: max over ω and inputs of |G_cut − G| / max |G| (each output its own
-    scale). ``full`` and ``cut`` are (A, B, C) triples."""
+    scale).
+
+    Parameters
+    ----------
+    full, cut : tuple of ndarray
+        (A, B, C) of the full and the cut state space.
+    omegas_rad_s : sequence of float
+        The frequencies (rad/s).
+
+    Returns
+    -------
+    float
+    """
     out = 0.0
     for w in omegas_rad_s:
         G, Gc = (C @ np.linalg.solve(1j * w * np.eye(A.shape[0]) - A, B) for A, B, C in (full, cut))

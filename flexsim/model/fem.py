@@ -355,7 +355,7 @@ def link_fem(link: LinkSpec, elements: int = 10, hub_inertia_kg_m2: float = 0.0,
     >>> link = load_arm_spec().link1
     >>> w1 = link_fem(link, clamped=True).modes.omega_rad_s[0]
     >>> beam = 1.875104 ** 2 * math.sqrt(link.flexural_rigidity_n_m2 / (link.mass_per_length_kg_m * link.length_m ** 4))
-    >>> abs(w1 / beam - 1) < 1e-5
+    >>> bool(abs(w1 / beam - 1) < 1e-5)
     True
     """
     if elements < 1:

@@ -226,6 +226,8 @@ def build_mjcf(spec: ArmSpec, segments: int | None = None, timestep_s: float | N
         ``implicitfast`` (default) treats the hinge damping implicitly and costs no more than
         Euler. ``discrete`` is implicit in position too (stable at large steps, numerically
         damped): for closed-loop statistics only, see :data:`INTEGRATORS`.
+    timestep_margin : float
+        The automatic timestep's fraction of the explicit stability limit 2/ω_max, in (0, 1].
 
     Returns
     -------

@@ -169,6 +169,18 @@ def plan_move(spec, K, start_rad, target_rad, budget_nm, rate_hz=1000.0, delay_s
     ------
     SpecError
         If even ``max_move_time_s`` asks more than the budget, or the budget is not positive.
+
+    Examples
+    --------
+    The fastest septic move of 0.3 rad on both joints within 0.2 N·m per joint:
+
+    >>> import flexsim as fx
+    >>> from flexsim.resources import CONTROLLERS_DIR
+    >>> spec = fx.load_arm_spec(fx.MOTORS_ARM_SPEC_PATH)
+    >>> K, _ = fx.load_controller(CONTROLLERS_DIR / "recommended.npz")
+    >>> plan = fx.plan_move(spec, K, (0.0, 0.0), (0.3, 0.3), 0.2)
+    >>> 0.2 < plan.move_time_s < 1.0, bool(plan.peak_torque_nm <= 0.2)
+    (True, True)
     """
     from flexsim.linear.control_laws import LinearLaw
     from flexsim.model.fem import arm_fem

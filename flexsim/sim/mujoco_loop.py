@@ -345,6 +345,20 @@ def run_closed_loop(spec, arm: MujocoArm, K, reference: Reference, options: RunO
     SimulationDiverged
         On NaN, MuJoCo's bad-acceleration reset, or runaway tip deflection; ``exc.trace`` is the
         :class:`RunResult` up to that sample (stable = False).
+
+    Examples
+    --------
+    The recommended controller moves both joints by 0.2 rad in 0.5 s on a 4-segment chain:
+
+    >>> import flexsim as fx
+    >>> from flexsim.resources import CONTROLLERS_DIR
+    >>> spec = fx.load_arm_spec(fx.MOTORS_ARM_SPEC_PATH)
+    >>> K, _ = fx.load_controller(CONTROLLERS_DIR / "recommended.npz")
+    >>> arm = fx.MujocoArm.from_spec(spec, segments=4)
+    >>> move = fx.Reference((0.0, 0.0), (0.2, 0.2), "quintic", 0.5)
+    >>> result = fx.run_closed_loop(spec, arm, K, move, fx.RunOptions(duration_s=1.5))
+    >>> result.stable, result.theta.shape, bool(abs(result.reference[-1] - result.theta[-1]).max() < 1e-3)
+    (True, (1500, 2), True)
     """
     result = run_closed_loops([ClosedLoopRun(spec, arm, K, reference, options, feedforward, friction_compensation)],
                               linear_twin)[0]

@@ -73,7 +73,20 @@ def norm_below(A, B, C, D, g):
     """Whether the stable system (A, B, C, D) has H∞ norm below g: σ̄(D) < g and the Hamiltonian
     of the bounded-real lemma has no eigenvalue on the imaginary axis (Boyd–Balakrishnan,
     Bruinsma–Steinbuch). An exact test of one level, where a norm routine's peak search can
-    miss (SLICOT's ab13dd reports COMPleib's DIS5 loop 8e-5 above its σ̄ at the peak)."""
+    miss (SLICOT's ab13dd reports COMPleib's DIS5 loop 8e-5 above its σ̄ at the peak).
+
+    Parameters
+    ----------
+    A, B, C, D : ndarray
+        A stable continuous state space.
+    g : float
+        The level.
+
+    Returns
+    -------
+    bool
+        True if the H∞ norm is below g.
+    """
     if np.linalg.norm(D, 2) >= g:
         return False
     R = g * g * np.eye(D.shape[1]) - D.T @ D
