@@ -24,6 +24,7 @@ import numpy as np
 import scipy.linalg
 
 from flexsim.errors import SynthesisError
+from flexsim.synthesis._structured_plant import _Plant
 
 __all__ = ["hinfsyn_riccati", "RiccatiResult", "norm_below"]
 
@@ -55,18 +56,6 @@ class RiccatiResult:
     def __repr__(self):
         return (f"RiccatiResult(gamma={self.gamma:.6g}, gamma_lower={self.gamma_lower:.6g}, solves={self.solves}, "
                 f"time_s={self.time_s:.3g})")
-
-
-def _closed_loop(A, B, C, D, K, nmeas, ncon):
-    """w → z with u = K y (D22 = 0 assumed by the caller)."""
-    Ak, Bk, Ck, Dk = K
-    nw, nz = B.shape[1] - ncon, C.shape[0] - nmeas
-    B1, B2, C1, C2 = B[:, :nw], B[:, nw:], C[:nz], C[nz:]
-    D11, D12, D21 = D[:nz, :nw], D[:nz, nw:], D[nz:, :nw]
-    Acl = np.block([[A + B2 @ Dk @ C2, B2 @ Ck], [Bk @ C2, Ak]])
-    Bcl = np.vstack([B1 + B2 @ Dk @ D21, Bk @ D21])
-    Ccl = np.hstack([C1 + D12 @ Dk @ C2, D12 @ Ck])
-    return Acl, Bcl, Ccl, D11 + D12 @ Dk @ D21
 
 
 def norm_below(A, B, C, D, g):
@@ -146,6 +135,7 @@ def hinfsyn_riccati(P, nmeas, ncon, *, rtol=1e-5, max_solves=200) -> RiccatiResu
     _, (scale, _) = scipy.linalg.matrix_balance(A, permute=False, separate=True)
     A, B, C = A / scale[:, None] * scale[None, :], B / scale[:, None], C * scale[None, :]
     n, m, p = A.shape[0], B.shape[1], C.shape[0]
+    plant = _Plant(control.ss(A, B, C, D), nmeas, ncon, p - nmeas, 0, 2)     # its closed-loop assembly
     if np.any(D[p - nmeas:, m - ncon:]):
         raise SynthesisError("hinfsyn_riccati: D22 ≠ 0; the γ-iteration here assumes D22 = 0")
     solves = 0
@@ -163,7 +153,7 @@ def hinfsyn_riccati(P, nmeas, ncon, *, rtol=1e-5, max_solves=200) -> RiccatiResu
         if not all(np.all(np.isfinite(M)) for M in K):
             return None, math.inf
         try:
-            cl = _closed_loop(A, B, C, D, K, nmeas, ncon)
+            cl = plant.loop(K)
             if np.linalg.eigvals(cl[0]).real.max() >= 0 or not norm_below(*cl, g * (1 + 1e-7)):
                 return None, math.inf
         except (ValueError, np.linalg.LinAlgError, ArithmeticError):
